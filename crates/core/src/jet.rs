@@ -1,0 +1,506 @@
+//! Truncated Taylor series ("jets") for Taylor-mode automatic differentiation.
+//!
+//! A [`Jet`] holds the coefficients $a_0, \dots, a_{n-1}$ of
+//! $a(t) = \sum_k a_k t^k + O(t^n)$, with $n \le$ [`JET_CAPACITY`] (order 16).
+//! Elementary functions use the classical recurrences (Griewank & Walther,
+//! *Evaluating Derivatives*, ch. 13): one coefficient costs $O(k)$, a whole
+//! jet $O(n^2)$.
+//!
+//! Written by hand: the only Taylor-mode crate found (echidna, first released
+//! 2026) is young and fixes the order at compile time, while the Lie-derivative
+//! engine wants a runtime order (cost adapts to the relative degree) and real
+//! odd roots of negative numbers ($x_5^{1/3}$ of seed 001).
+
+use std::fmt;
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+
+use crate::scalar::Scalar;
+
+/// Number of stored coefficients: orders 0..=16.
+pub const JET_CAPACITY: usize = 17;
+
+/// A truncated Taylor series with up to [`JET_CAPACITY`] coefficients.
+///
+/// Invariant: coefficients at index `>= len` are zero, so jets of different
+/// lengths combine exactly (a constant has length 1).
+#[derive(Clone, Copy, PartialEq)]
+pub struct Jet {
+    c: [f64; JET_CAPACITY],
+    len: u8,
+}
+
+impl fmt::Debug for Jet {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Jet{:?}", self.coeffs())
+    }
+}
+
+impl Jet {
+    /// A constant.
+    #[inline]
+    pub fn constant(v: f64) -> Self {
+        let mut c = [0.0; JET_CAPACITY];
+        c[0] = v;
+        Jet { c, len: 1 }
+    }
+
+    /// The jet $x_0 + t$ with `len` coefficients (an independent variable).
+    /// `len` is clamped to `1..=JET_CAPACITY`.
+    pub fn variable(x0: f64, len: usize) -> Self {
+        let mut j = Self::constant(x0);
+        j.len = len.clamp(1, JET_CAPACITY) as u8;
+        if j.len > 1 {
+            j.c[1] = 1.0;
+        }
+        j
+    }
+
+    /// A jet from coefficients (at most [`JET_CAPACITY`] are used).
+    pub fn from_coeffs(coeffs: &[f64]) -> Self {
+        let len = coeffs.len().clamp(1, JET_CAPACITY);
+        let mut c = [0.0; JET_CAPACITY];
+        c[..coeffs.len().min(JET_CAPACITY)].copy_from_slice(&coeffs[..coeffs.len().min(JET_CAPACITY)]);
+        Jet { c, len: len as u8 }
+    }
+
+    /// Number of coefficients carried.
+    #[inline]
+    pub fn len(&self) -> usize {
+        self.len as usize
+    }
+
+    /// Always false: a jet carries at least its value.
+    #[inline]
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The coefficients $a_0, \dots, a_{n-1}$.
+    #[inline]
+    pub fn coeffs(&self) -> &[f64] {
+        &self.c[..self.len()]
+    }
+
+    /// Coefficient $a_k$ (zero beyond the carried length).
+    #[inline]
+    pub fn coeff(&self, k: usize) -> f64 {
+        if k < JET_CAPACITY { self.c[k] } else { 0.0 }
+    }
+
+    /// Set coefficient $a_k$, extending the length if needed (ignored past capacity).
+    #[inline]
+    pub fn set_coeff(&mut self, k: usize, v: f64) {
+        if k < JET_CAPACITY {
+            self.c[k] = v;
+            if k >= self.len() {
+                self.len = (k + 1) as u8;
+            }
+        }
+    }
+
+    /// The $k$-th derivative at $t = 0$: $k!\,a_k$.
+    pub fn derivative(&self, k: usize) -> f64 {
+        self.coeff(k) * factorial(k)
+    }
+
+    #[inline]
+    fn empty(len: usize) -> Self {
+        Jet { c: [0.0; JET_CAPACITY], len: len as u8 }
+    }
+
+    /// $y = a^p$ for constant $p$, given $y_0$ (which fixes the real branch):
+    /// from $a\,y' = p\,a'\,y$,
+    /// $y_k = \frac{1}{k a_0}\sum_{j=1}^{k} ((p+1)j - k)\,a_j\,y_{k-j}$.
+    fn pow_with_value(self, p: f64, y0: f64) -> Self {
+        let n = self.len();
+        let mut y = Self::empty(n);
+        y.c[0] = y0;
+        let a = &self.c;
+        for k in 1..n {
+            let mut s = 0.0;
+            for j in 1..=k {
+                s += ((p + 1.0) * j as f64 - k as f64) * a[j] * y.c[k - j];
+            }
+            y.c[k] = s / (k as f64 * a[0]);
+        }
+        y
+    }
+}
+
+/// $k!$ as f64 (exact up to 22!).
+pub fn factorial(k: usize) -> f64 {
+    (1..=k).fold(1.0, |acc, i| acc * i as f64)
+}
+
+impl Add for Jet {
+    type Output = Jet;
+    #[inline]
+    fn add(mut self, rhs: Jet) -> Jet {
+        let n = self.len().max(rhs.len());
+        for k in 0..n {
+            self.c[k] += rhs.c[k];
+        }
+        self.len = n as u8;
+        self
+    }
+}
+
+impl Sub for Jet {
+    type Output = Jet;
+    #[inline]
+    fn sub(mut self, rhs: Jet) -> Jet {
+        let n = self.len().max(rhs.len());
+        for k in 0..n {
+            self.c[k] -= rhs.c[k];
+        }
+        self.len = n as u8;
+        self
+    }
+}
+
+impl Mul for Jet {
+    type Output = Jet;
+    /// Cauchy product $c_k = \sum_{j=0}^k a_j b_{k-j}$.
+    #[inline]
+    fn mul(self, rhs: Jet) -> Jet {
+        let n = self.len().max(rhs.len());
+        let mut out = Jet::empty(n);
+        if self.len() == 1 {
+            for k in 0..n {
+                out.c[k] = self.c[0] * rhs.c[k];
+            }
+        } else if rhs.len() == 1 {
+            for k in 0..n {
+                out.c[k] = self.c[k] * rhs.c[0];
+            }
+        } else {
+            for k in 0..n {
+                let mut s = 0.0;
+                for j in 0..=k {
+                    s += self.c[j] * rhs.c[k - j];
+                }
+                out.c[k] = s;
+            }
+        }
+        out
+    }
+}
+
+impl Div for Jet {
+    type Output = Jet;
+    /// $c_k = (a_k - \sum_{j=0}^{k-1} c_j b_{k-j}) / b_0$.
+    #[inline]
+    fn div(self, rhs: Jet) -> Jet {
+        let n = self.len().max(rhs.len());
+        let mut out = Jet::empty(n);
+        let b0 = rhs.c[0];
+        for k in 0..n {
+            let mut s = self.c[k];
+            for j in 0..k {
+                s -= out.c[j] * rhs.c[k - j];
+            }
+            out.c[k] = s / b0;
+        }
+        out
+    }
+}
+
+impl Neg for Jet {
+    type Output = Jet;
+    #[inline]
+    fn neg(mut self) -> Jet {
+        for k in 0..self.len() {
+            self.c[k] = -self.c[k];
+        }
+        self
+    }
+}
+
+impl Add<f64> for Jet {
+    type Output = Jet;
+    #[inline]
+    fn add(mut self, rhs: f64) -> Jet {
+        self.c[0] += rhs;
+        self
+    }
+}
+impl Sub<f64> for Jet {
+    type Output = Jet;
+    #[inline]
+    fn sub(mut self, rhs: f64) -> Jet {
+        self.c[0] -= rhs;
+        self
+    }
+}
+impl Mul<f64> for Jet {
+    type Output = Jet;
+    #[inline]
+    fn mul(mut self, rhs: f64) -> Jet {
+        for k in 0..self.len() {
+            self.c[k] *= rhs;
+        }
+        self
+    }
+}
+impl Div<f64> for Jet {
+    type Output = Jet;
+    #[inline]
+    fn div(self, rhs: f64) -> Jet {
+        self * (1.0 / rhs)
+    }
+}
+
+macro_rules! assign_ops {
+    ($($tr:ident $m:ident $op:tt),*) => {$(
+        impl $tr for Jet { #[inline] fn $m(&mut self, rhs: Jet) { *self = *self $op rhs; } }
+        impl $tr<f64> for Jet { #[inline] fn $m(&mut self, rhs: f64) { *self = *self $op rhs; } }
+    )*};
+}
+assign_ops!(AddAssign add_assign +, SubAssign sub_assign -, MulAssign mul_assign *, DivAssign div_assign /);
+
+impl Scalar for Jet {
+    #[inline]
+    fn cst(v: f64) -> Self {
+        Jet::constant(v)
+    }
+    #[inline]
+    fn re(&self) -> f64 {
+        self.c[0]
+    }
+
+    /// Binary powering: exact for $a_0 = 0$ too, where the $a^p$ recurrence divides by $a_0$.
+    fn powi(self, n: i32) -> Self {
+        let mut base = self;
+        let mut e = n.unsigned_abs();
+        let mut acc = Jet::constant(1.0);
+        while e > 0 {
+            if e & 1 == 1 {
+                acc = acc * base;
+            }
+            e >>= 1;
+            if e > 0 {
+                base = base * base;
+            }
+        }
+        if n < 0 { Jet::constant(1.0) / acc } else { acc }
+    }
+
+    fn powf(self, p: f64) -> Self {
+        if p.fract() == 0.0 && p.abs() < i32::MAX as f64 {
+            return self.powi(p as i32);
+        }
+        self.pow_with_value(p, self.c[0].powf(p))
+    }
+
+    /// $y_k = (a_k - \sum_{j=1}^{k-1} y_j y_{k-j}) / (2 y_0)$.
+    fn sqrt(self) -> Self {
+        let n = self.len();
+        let mut y = Jet::empty(n);
+        y.c[0] = self.c[0].sqrt();
+        for k in 1..n {
+            let mut s = self.c[k];
+            for j in 1..k {
+                s -= y.c[j] * y.c[k - j];
+            }
+            y.c[k] = s / (2.0 * y.c[0]);
+        }
+        y
+    }
+
+    /// Real cube root: the $a^{1/3}$ recurrence holds on the real branch through
+    /// $y_0 = \sqrt[3]{a_0}$, negative for negative $a_0$.
+    fn cbrt(self) -> Self {
+        self.pow_with_value(1.0 / 3.0, self.c[0].cbrt())
+    }
+
+    fn root(self, n: u32) -> Self {
+        match n {
+            1 => self,
+            2 => self.sqrt(),
+            _ => {
+                let a0 = self.c[0];
+                let y0 = if n % 2 == 1 && a0 < 0.0 {
+                    -(-a0).powf(1.0 / n as f64)
+                } else {
+                    a0.powf(1.0 / n as f64)
+                };
+                self.pow_with_value(1.0 / n as f64, y0)
+            }
+        }
+    }
+
+    fn sin(self) -> Self {
+        self.sin_cos().0
+    }
+    fn cos(self) -> Self {
+        self.sin_cos().1
+    }
+
+    /// $s' = c\,a'$, $c' = -s\,a'$: $s_k = \frac1k\sum_{j=1}^k j a_j c_{k-j}$,
+    /// $c_k = -\frac1k\sum_{j=1}^k j a_j s_{k-j}$.
+    fn sin_cos(self) -> (Self, Self) {
+        let n = self.len();
+        let (mut s, mut c) = (Jet::empty(n), Jet::empty(n));
+        (s.c[0], c.c[0]) = self.c[0].sin_cos();
+        for k in 1..n {
+            let (mut ss, mut cs) = (0.0, 0.0);
+            for j in 1..=k {
+                let ja = j as f64 * self.c[j];
+                ss += ja * c.c[k - j];
+                cs += ja * s.c[k - j];
+            }
+            s.c[k] = ss / k as f64;
+            c.c[k] = -cs / k as f64;
+        }
+        (s, c)
+    }
+
+    /// $y' = (1 + y^2)\,a'$ with $w = 1 + y^2$ built alongside.
+    fn tan(self) -> Self {
+        let n = self.len();
+        let (mut y, mut w) = (Jet::empty(n), Jet::empty(n));
+        y.c[0] = self.c[0].tan();
+        w.c[0] = 1.0 + y.c[0] * y.c[0];
+        for k in 1..n {
+            let mut s = 0.0;
+            for j in 1..=k {
+                s += j as f64 * self.c[j] * w.c[k - j];
+            }
+            y.c[k] = s / k as f64;
+            let mut q = 0.0;
+            for j in 0..=k {
+                q += y.c[j] * y.c[k - j];
+            }
+            w.c[k] = q;
+        }
+        y
+    }
+
+    /// $y_k = \frac1k \sum_{j=1}^k j a_j y_{k-j}$.
+    fn exp(self) -> Self {
+        let n = self.len();
+        let mut y = Jet::empty(n);
+        y.c[0] = self.c[0].exp();
+        for k in 1..n {
+            let mut s = 0.0;
+            for j in 1..=k {
+                s += j as f64 * self.c[j] * y.c[k - j];
+            }
+            y.c[k] = s / k as f64;
+        }
+        y
+    }
+
+    /// $y_k = (a_k - \frac1k\sum_{j=1}^{k-1} j\,y_j\,a_{k-j}) / a_0$.
+    fn ln(self) -> Self {
+        let n = self.len();
+        let mut y = Jet::empty(n);
+        y.c[0] = self.c[0].ln();
+        for k in 1..n {
+            let mut s = 0.0;
+            for j in 1..k {
+                s += j as f64 * y.c[j] * self.c[k - j];
+            }
+            y.c[k] = (self.c[k] - s / k as f64) / self.c[0];
+        }
+        y
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const N: usize = JET_CAPACITY;
+
+    fn t_var(x0: f64) -> Jet {
+        Jet::variable(x0, N)
+    }
+
+    /// Coefficient-wise comparison with a known series, relative to the
+    /// coefficient scale: every recurrence is a short sum of O(k) products, so
+    /// 1e-12 leaves room for ~16 orders of cancellation-free accumulation.
+    fn assert_series(j: Jet, expected: impl Fn(usize) -> f64, what: &str) {
+        for k in 0..N {
+            let e = expected(k);
+            let got = j.coeff(k);
+            assert!(
+                (got - e).abs() <= 1e-12 * (1.0 + e.abs()),
+                "{what}: coefficient {k}: got {got}, expected {e}"
+            );
+        }
+    }
+
+    fn binom_general(p: f64, k: usize) -> f64 {
+        (0..k).fold(1.0, |acc, i| acc * (p - i as f64) / (i as f64 + 1.0))
+    }
+
+    #[test]
+    fn exp_ln_sin_cos_match_known_series_at_zero() {
+        let t = t_var(0.0);
+        assert_series(t.exp(), |k| 1.0 / factorial(k), "exp(t)");
+        assert_series((t + 1.0).ln(), |k| if k == 0 { 0.0 } else { (-1f64).powi(k as i32 + 1) / k as f64 }, "ln(1+t)");
+        assert_series(t.sin(), |k| if k % 2 == 1 { (-1f64).powi((k / 2) as i32) / factorial(k) } else { 0.0 }, "sin t");
+        assert_series(t.cos(), |k| if k % 2 == 0 { (-1f64).powi((k / 2) as i32) / factorial(k) } else { 0.0 }, "cos t");
+    }
+
+    #[test]
+    fn powers_and_roots_match_binomial_series() {
+        let t = t_var(0.0);
+        // (1+t)^p = sum binom(p, k) t^k
+        for &p in &[0.5, 1.0 / 3.0, -2.0 / 3.0, 2.5] {
+            assert_series((t + 1.0).powf(p), |k| binom_general(p, k), "(1+t)^p");
+        }
+        assert_series((t + 1.0).sqrt(), |k| binom_general(0.5, k), "sqrt(1+t)");
+        assert_series((t + 1.0).cbrt(), |k| binom_general(1.0 / 3.0, k), "cbrt(1+t)");
+        // real odd root of a negative argument: cbrt(-8 + t) = -2 cbrt(1 - t/8)
+        let neg = (t - 8.0).cbrt();
+        assert_series(neg, |k| -2.0 * binom_general(1.0 / 3.0, k) * (-1.0f64 / 8.0).powi(k as i32), "cbrt(-8+t)");
+        let r5 = (t - 32.0).root(5);
+        assert_series(r5, |k| -2.0 * binom_general(0.2, k) * (-1.0f64 / 32.0).powi(k as i32), "root5(-32+t)");
+        // powi through zero value: t^3
+        assert_series(t.powi(3), |k| if k == 3 { 1.0 } else { 0.0 }, "t^3");
+        assert_series((t + 2.0).powi(-1), |k| 0.5 * (-0.5f64).powi(k as i32), "1/(2+t)");
+    }
+
+    #[test]
+    fn tan_and_division_satisfy_identities() {
+        let t = t_var(0.3);
+        let a = (t * 0.7 + t.sin()).exp() * 0.4; // a generic non-polynomial jet, value 0.66 (far from tan poles)
+        let lhs = a.tan() * a.cos();
+        let rhs = a.sin();
+        for k in 0..N {
+            assert!((lhs.coeff(k) - rhs.coeff(k)).abs() < 1e-10 * (1.0 + rhs.coeff(k).abs()));
+        }
+        let q = (a / (t + 3.0)) * (t + 3.0);
+        for k in 0..N {
+            assert!((q.coeff(k) - a.coeff(k)).abs() < 1e-11 * (1.0 + a.coeff(k).abs()));
+        }
+        let l = a.ln().exp();
+        for k in 0..N {
+            assert!((l.coeff(k) - a.coeff(k)).abs() < 1e-10 * (1.0 + a.coeff(k).abs()));
+        }
+    }
+
+    #[test]
+    fn derivatives_agree_with_dual_numbers() {
+        use crate::scalar::Dual64;
+        fn g<S: Scalar>(x: S) -> S {
+            (x * x + 1.0).sqrt() * x.tan() - x.pow_ratio(7, 3) / (x.exp() + 2.0)
+        }
+        for &x0 in &[-1.1, 0.2, 0.9] {
+            let jet = g(Jet::variable(x0, 2));
+            let dual = g(Dual64::new(x0, 1.0));
+            assert!((jet.coeff(0) - dual.re).abs() < 1e-14);
+            assert!((jet.coeff(1) - dual.eps).abs() < 1e-13 * (1.0 + dual.eps.abs()));
+        }
+    }
+
+    #[test]
+    fn mixed_lengths_combine_exactly() {
+        let a = Jet::variable(1.0, 4);
+        let b = Jet::constant(2.0);
+        let c = a * b + b;
+        assert_eq!(c.coeffs(), &[4.0, 2.0, 0.0, 0.0]);
+    }
+}

@@ -1,0 +1,22 @@
+//! # nrfl-core
+//!
+//! The foundation of nrfl: the closed scalar set (`f64`, [`Dual64`], [`Jet`]),
+//! the [`Plant`] / [`Controller`] plugin traits, the Lie-derivative engine
+//! ([`lie`]), linear design helpers ([`hurwitz`]), exact real-root counting
+//! ([`poly`]) and the error type for bad input.
+
+pub mod error;
+//TMP pub mod hurwitz;
+pub mod jet;
+pub mod lie;
+pub mod linalg;
+//TMP pub mod poly;
+pub mod scalar;
+pub mod system;
+
+pub use error::Error;
+pub use jet::Jet;
+pub use scalar::{Dual64, Scalar};
+pub use system::{
+    Control, Controller, ControllerSpec, Crossing, Dims, Dynamics, InitialSpec, Mode, NormalForm, Plant,
+};

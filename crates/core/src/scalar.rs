@@ -1,0 +1,217 @@
+//! The closed set of scalars every model is written over.
+//!
+//! Physics is written once, generic over [`Scalar`], and evaluated with
+//! - `f64` for simulation,
+//! - [`Dual64`] (forward dual, from `num-dual`) for Jacobians and structure checks,
+//! - [`Jet`] (truncated Taylor series) for repeated Lie derivatives.
+//!
+//! Adding a scalar is a deliberate, workspace-wide change: the umbrella traits
+//! `Plant` and `Controller` list exactly these three.
+
+use std::fmt::Debug;
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+
+pub use crate::jet::Jet;
+pub use num_dual::Dual64;
+
+/// A real scalar: `f64`, a forward dual, or a Taylor jet.
+///
+/// Mixed arithmetic with `f64` works with the `f64` on the right
+/// (`x * 2.0`); write `S::cst(2.0) * x` when it must stand on the left.
+pub trait Scalar:
+    Copy
+    + Debug
+    + Send
+    + Sync
+    + 'static
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+    + DivAssign
+    + Add<f64, Output = Self>
+    + Sub<f64, Output = Self>
+    + Mul<f64, Output = Self>
+    + Div<f64, Output = Self>
+{
+    /// A constant (all derivative parts zero).
+    fn cst(v: f64) -> Self;
+    /// The value part (the real part of a dual, the zeroth coefficient of a jet).
+    fn re(&self) -> f64;
+    fn powi(self, n: i32) -> Self;
+    /// `self^p` for a constant real exponent; the value part must be positive
+    /// unless `p` is an integer.
+    fn powf(self, p: f64) -> Self;
+    fn sqrt(self) -> Self;
+    /// Real cube root, defined for negative values: `cbrt(-8) = -2`.
+    fn cbrt(self) -> Self;
+    fn sin(self) -> Self;
+    fn cos(self) -> Self;
+    fn tan(self) -> Self;
+    fn exp(self) -> Self;
+    fn ln(self) -> Self;
+
+    fn zero() -> Self {
+        Self::cst(0.0)
+    }
+    fn one() -> Self {
+        Self::cst(1.0)
+    }
+    fn recip(self) -> Self {
+        Self::one() / self
+    }
+    fn sin_cos(self) -> (Self, Self) {
+        (self.sin(), self.cos())
+    }
+    /// Real odd root `x^(1/n)` for odd `n`, defined for negative `x`
+    /// (`x^(1/n) = -|x|^(1/n)`); `n` even is the ordinary root of `x >= 0`.
+    fn root(self, n: u32) -> Self {
+        match n {
+            1 => self,
+            2 => self.sqrt(),
+            3 => self.cbrt(),
+            _ => {
+                if n % 2 == 1 && self.re() < 0.0 {
+                    -((-self).powf(1.0 / n as f64))
+                } else {
+                    self.powf(1.0 / n as f64)
+                }
+            }
+        }
+    }
+    /// Real power `x^(p/q)` of a real odd root, `(x^(1/q))^p`, for odd `q`:
+    /// `x^(2/3)` is positive for negative `x`, `x^(5/3)` negative.
+    fn pow_ratio(self, p: i32, q: u32) -> Self {
+        self.root(q).powi(p)
+    }
+}
+
+impl Scalar for f64 {
+    #[inline]
+    fn cst(v: f64) -> Self {
+        v
+    }
+    #[inline]
+    fn re(&self) -> f64 {
+        *self
+    }
+    #[inline]
+    fn powi(self, n: i32) -> Self {
+        f64::powi(self, n)
+    }
+    #[inline]
+    fn powf(self, p: f64) -> Self {
+        f64::powf(self, p)
+    }
+    #[inline]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline]
+    fn cbrt(self) -> Self {
+        f64::cbrt(self)
+    }
+    #[inline]
+    fn sin(self) -> Self {
+        f64::sin(self)
+    }
+    #[inline]
+    fn cos(self) -> Self {
+        f64::cos(self)
+    }
+    #[inline]
+    fn tan(self) -> Self {
+        f64::tan(self)
+    }
+    #[inline]
+    fn exp(self) -> Self {
+        f64::exp(self)
+    }
+    #[inline]
+    fn ln(self) -> Self {
+        f64::ln(self)
+    }
+    #[inline]
+    fn sin_cos(self) -> (Self, Self) {
+        f64::sin_cos(self)
+    }
+}
+
+impl Scalar for Dual64 {
+    #[inline]
+    fn cst(v: f64) -> Self {
+        Dual64::from_re(v)
+    }
+    #[inline]
+    fn re(&self) -> f64 {
+        self.re
+    }
+    #[inline]
+    fn powi(self, n: i32) -> Self {
+        num_dual::DualNum::powi(&self, n)
+    }
+    #[inline]
+    fn powf(self, p: f64) -> Self {
+        num_dual::DualNum::powf(&self, p)
+    }
+    #[inline]
+    fn sqrt(self) -> Self {
+        num_dual::DualNum::sqrt(&self)
+    }
+    #[inline]
+    fn cbrt(self) -> Self {
+        num_dual::DualNum::cbrt(&self)
+    }
+    #[inline]
+    fn sin(self) -> Self {
+        num_dual::DualNum::sin(&self)
+    }
+    #[inline]
+    fn cos(self) -> Self {
+        num_dual::DualNum::cos(&self)
+    }
+    #[inline]
+    fn tan(self) -> Self {
+        num_dual::DualNum::tan(&self)
+    }
+    #[inline]
+    fn exp(self) -> Self {
+        num_dual::DualNum::exp(&self)
+    }
+    #[inline]
+    fn ln(self) -> Self {
+        num_dual::DualNum::ln(&self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The same generic expression on f64 and on a dual agrees in value and the
+    /// dual's derivative matches a central difference (h = 1e-6: error ~h^2 * f''' ~ 1e-11).
+    #[test]
+    fn dual_derivative_matches_finite_difference() {
+        fn g<S: Scalar>(x: S) -> S {
+            x.cbrt() * x.sin() + (x * 2.0).exp() / (x.powi(2) + 1.0) + x.pow_ratio(5, 3)
+        }
+        for &x0 in &[-2.3, -0.7, 0.4, 1.9] {
+            let d = g(Dual64::new(x0, 1.0));
+            let h = 1e-6;
+            let fd = (g(x0 + h) - g(x0 - h)) / (2.0 * h);
+            assert!((d.re - g(x0)).abs() < 1e-14);
+            assert!((d.eps - fd).abs() < 1e-7 * (1.0 + fd.abs()), "x0={x0}: {} vs {fd}", d.eps);
+        }
+    }
+
+    #[test]
+    fn odd_roots_of_negative_numbers_are_real() {
+        assert!((Scalar::root(-32.0_f64, 5) + 2.0).abs() < 1e-15);
+        assert!((Scalar::pow_ratio(-8.0_f64, 2, 3) - 4.0).abs() < 1e-14);
+        assert!((Scalar::pow_ratio(-8.0_f64, 5, 3) + 32.0).abs() < 1e-13);
+    }
+}
