@@ -1,0 +1,408 @@
+//! The planar PPR robot of seed 001, section 5: two prismatic joints and a
+//! passive revolute joint, steered only by the Cartesian forces
+//! $F = [F_x, F_y]^T$ at the end effector (De Luca, Mattone, Oriolo 1998).
+//!
+//! $$M(q_3)\ddot q + H(q_3, \dot q_3) = J^T(q_3) F \qquad (30)$$
+//! with, for the end effector at $(q_2 + l_3\cos q_3,\ q_1 + l_3 \sin q_3)$,
+//! $$M = \begin{bmatrix} a_1 & 0 & a_4 c_3 \\ 0 & a_2 & -a_4 s_3 \\ a_4 c_3 & -a_4 s_3 & a_3\end{bmatrix},\
+//! H = -a_4 \dot q_3^2 \begin{bmatrix} s_3 \\ c_3 \\ 0 \end{bmatrix},\
+//! J = \begin{bmatrix} 0 & 1 & -l_3 s_3 \\ 1 & 0 & l_3 c_3 \end{bmatrix}.$$
+//! The paper prints $M_{33} = -a_3$; the kinetic energy gives $+a_3$
+//! (`docs/errata.md`, E001-1).
+//!
+//! Chained coordinates, (32):
+//! $y_1 = q_2 - \frac{a_6}{a_5}(\cos q_3 - 1)$, $y_2 = a_5 \tan q_3$,
+//! $y_3 = q_1 - a_6 \sin q_3$, with the chained inputs (33) computed from
+//! $v = (\ddot q_2, \ddot q_3)$ of (31). The map is singular at
+//! $q_3 = \pi/2 + k\pi$.
+
+use nrfl_core::error::{require_finite, require_positive, require_vector};
+use nrfl_core::linalg::solve_in_place;
+use nrfl_core::{Dims, Dynamics, Error, InitialSpec, NormalForm, Plant, Scalar};
+use serde::{Deserialize, Serialize};
+
+/// PPR robot parameters; defaults are Table 1 of seed 001.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PprRobot {
+    /// Mass of link 1 (kg).
+    pub m1: f64,
+    /// Mass of link 2 (kg).
+    pub m2: f64,
+    /// Mass of link 3 (kg).
+    pub m3: f64,
+    /// Central moment of inertia of link 3 (kg m^2).
+    #[serde(rename = "I3")]
+    pub i3: f64,
+    /// Distance from joint 3 to the centre of mass of link 3 (m).
+    pub d3: f64,
+    /// Length of link 3 (m).
+    pub l3: f64,
+}
+
+impl Default for PprRobot {
+    fn default() -> Self {
+        PprRobot { m1: 0.5, m2: 0.5, m3: 1.0, i3: 1.0, d3: 1.0, l3: 2.0 }
+    }
+}
+
+/// The derived constants $a_1..a_6$ of section 5.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PprConstants {
+    pub a1: f64,
+    pub a2: f64,
+    pub a3: f64,
+    pub a4: f64,
+    pub a5: f64,
+    pub a6: f64,
+}
+
+impl PprRobot {
+    /// $a_1 = m_1+m_2+m_3$, $a_2 = m_2+m_3$, $a_3 = I_3 + m_3 d_3^2$, $a_4 = m_3 d_3$,
+    /// $a_5 = \frac{a_4 - a_2 l_3}{a_4 - a_1 l_3}$, $a_6 = \frac{a_4 l_3 - a_3}{a_4 - a_1 l_3}$.
+    pub fn constants(&self) -> PprConstants {
+        let a1 = self.m1 + self.m2 + self.m3;
+        let a2 = self.m2 + self.m3;
+        let a3 = self.i3 + self.m3 * self.d3 * self.d3;
+        let a4 = self.m3 * self.d3;
+        let den = a4 - a1 * self.l3;
+        PprConstants { a1, a2, a3, a4, a5: (a4 - a2 * self.l3) / den, a6: (a4 * self.l3 - a3) / den }
+    }
+
+    /// Mass matrix (row-major), bias $H$ and $J^T F$ at $(q, \dot q)$.
+    fn terms<S: Scalar>(&self, q3: S, dq3: S, f: &[S]) -> ([S; 9], [S; 3], [S; 3]) {
+        let k = self.constants();
+        let (s, c) = q3.sin_cos();
+        let z = S::zero();
+        let m = [
+            S::cst(k.a1), z, c * k.a4,
+            z, S::cst(k.a2), -s * k.a4,
+            c * k.a4, -s * k.a4, S::cst(k.a3),
+        ];
+        let w = dq3 * dq3 * (-k.a4);
+        let h = [w * s, w * c, z];
+        let jtf = [f[1], f[0], -s * self.l3 * f[0] + c * self.l3 * f[1]];
+        (m, h, jtf)
+    }
+
+    /// Generalized accelerations $\ddot q = M^{-1}(J^T F - H)$.
+    pub fn accelerations<S: Scalar>(&self, x: &[S], f: &[S]) -> [S; 3] {
+        let (mut m, h, jtf) = self.terms(x[2], x[5], f);
+        let mut b = [jtf[0] - h[0], jtf[1] - h[1], jtf[2] - h[2]];
+        if !solve_in_place(&mut m, &mut b) {
+            return [S::cst(f64::NAN); 3];
+        }
+        b
+    }
+}
+
+impl Dims for PprRobot {
+    fn n_states(&self) -> usize {
+        6
+    }
+    fn n_inputs(&self) -> usize {
+        2
+    }
+}
+
+impl<S: Scalar> Dynamics<S> for PprRobot {
+    fn xdot(&self, _t: f64, x: &[S], u: &[S], out: &mut [S]) {
+        let a = self.accelerations(x, u);
+        out[..3].copy_from_slice(&x[3..6]);
+        out[3..].copy_from_slice(&a);
+    }
+}
+
+#[typetag::serde(name = "ppr")]
+impl Plant for PprRobot {
+    fn state_names(&self) -> Vec<String> {
+        ["q1", "q2", "q3", "dq1", "dq2", "dq3"].map(String::from).to_vec()
+    }
+    fn input_names(&self) -> Vec<String> {
+        vec!["Fx".into(), "Fy".into()]
+    }
+    fn validate(&self) -> Result<(), Error> {
+        require_positive("plant.m1", self.m1)?;
+        require_positive("plant.m2", self.m2)?;
+        require_positive("plant.m3", self.m3)?;
+        require_positive("plant.d3", self.d3)?;
+        require_positive("plant.l3", self.l3)?;
+        require_finite("plant.I3", self.i3)?;
+        if self.i3 < 0.0 {
+            return Err(Error::invalid("plant.I3", self.i3, "a moment of inertia must be >= 0"));
+        }
+        let k = self.constants();
+        // det M = a1 a2 a3 - a4^2 (a1 s^2 + a2 c^2) > 0 for all q3 iff a2 a3 > a4^2 (a1 >= a2).
+        if k.a2 * k.a3 <= k.a4 * k.a4 {
+            return Err(Error::invalid("plant.I3", self.i3, "mass matrix is singular: need (m2+m3)(I3+m3 d3^2) > (m3 d3)^2"));
+        }
+        if (k.a4 - k.a1 * self.l3).abs() < 1e-12 * k.a1 * self.l3 {
+            return Err(Error::invalid("plant.l3", self.l3, "the Caplygin form (31) needs m3 d3 != (m1+m2+m3) l3"));
+        }
+        if (k.a4 - k.a2 * self.l3).abs() < 1e-12 * k.a2 * self.l3 {
+            return Err(Error::invalid("plant.l3", self.l3, "the chained form (32) needs a5 != 0, i.e. m3 d3 != (m2+m3) l3"));
+        }
+        Ok(())
+    }
+    fn normal_form(&self) -> Option<&dyn NormalForm> {
+        Some(self)
+    }
+    fn initial_state(&self, init: &InitialSpec) -> Result<Vec<f64>, Error> {
+        if init.x.is_some() {
+            return Err(Error::NotApplicable(
+                "`initial.x` is not used by the PPR robot: give `initial.q` = [q1, q2, q3] and `initial.qdot`".into(),
+            ));
+        }
+        let q = init.q.as_ref().ok_or_else(|| Error::NotApplicable("`initial.q` is missing: give [q1, q2, q3]".into()))?;
+        require_vector("initial.q", q, 3)?;
+        let zero = vec![0.0; 3];
+        let qd = init.qdot.as_ref().unwrap_or(&zero);
+        require_vector("initial.qdot", qd, 3)?;
+        Ok(vec![q[0], q[1], q[2], qd[0], qd[1], qd[2]])
+    }
+    fn clone_box(&self) -> Box<dyn Plant> {
+        Box::new(self.clone())
+    }
+}
+
+impl NormalForm for PprRobot {
+    fn form(&self) -> &'static str {
+        "chained"
+    }
+    fn n_form_states(&self) -> usize {
+        6
+    }
+
+    /// (32) and its time derivative:
+    /// $\dot y_1 = \dot q_2 + \frac{a_6}{a_5} s_3 \dot q_3$, $\dot y_2 = a_5 \sec^2 q_3\, \dot q_3$,
+    /// $\dot y_3 = \dot q_1 - a_6 c_3 \dot q_3$.
+    fn to_form(&self, x: &[f64], y: &mut [f64]) -> bool {
+        let k = self.constants();
+        let (s, c) = x[2].sin_cos();
+        if c == 0.0 {
+            return false;
+        }
+        let r = k.a6 / k.a5;
+        y[0] = x[1] - r * (c - 1.0);
+        y[1] = x[4] + r * s * x[5];
+        y[2] = k.a5 * s / c;
+        y[3] = k.a5 * x[5] / (c * c);
+        y[4] = x[0] - k.a6 * s;
+        y[5] = x[3] - k.a6 * c * x[5];
+        true
+    }
+
+    /// Inverse of (32) on the branch $q_3 \in (-\pi/2, \pi/2)$.
+    fn from_form(&self, y: &[f64], x: &mut [f64]) -> bool {
+        let k = self.constants();
+        let q3 = (y[2] / k.a5).atan();
+        let (s, c) = q3.sin_cos();
+        let r = k.a6 / k.a5;
+        let dq3 = y[3] * c * c / k.a5;
+        x[2] = q3;
+        x[1] = y[0] + r * (c - 1.0);
+        x[0] = y[4] + k.a6 * s;
+        x[5] = dq3;
+        x[4] = y[1] - r * s * dq3;
+        x[3] = y[5] + k.a6 * c * dq3;
+        x.iter().all(|v| v.is_finite())
+    }
+
+    /// Inverts (33) for $v = (\ddot q_2, \ddot q_3)$, completes $\ddot q_1$ by (31), and
+    /// returns the unique $F$ with $J^T F = M \ddot q + H$ (consistent by construction;
+    /// computed as $F = (J J^T)^{-1} J (M\ddot q + H)$).
+    fn input_to_plant(&self, x: &[f64], w: &[f64], u: &mut [f64]) -> bool {
+        let k = self.constants();
+        let (s, c) = x[2].sin_cos();
+        if c == 0.0 {
+            return false;
+        }
+        let dq3s = x[5] * x[5];
+        let t = s / c;
+        let v2 = w[1] * c * c / k.a5 - 2.0 * t * dq3s;
+        let v1 = w[0] - (k.a6 / k.a5) * (s * v2 + c * dq3s);
+        let qdd = [k.a5 * t * v1 + k.a6 * v2 / c, v1, v2];
+        let (m, h, _) = self.terms(x[2], x[5], &[0.0, 0.0]);
+        let mut b = [0.0; 3];
+        for i in 0..3 {
+            b[i] = (0..3).map(|j| m[3 * i + j] * qdd[j]).sum::<f64>() + h[i];
+        }
+        // J b and J J^T for J = [[0, 1, -l s], [1, 0, l c]]
+        let l = self.l3;
+        let jb = [b[1] - l * s * b[2], b[0] + l * c * b[2]];
+        let mut jjt = [1.0 + l * l * s * s, -l * l * s * c, -l * l * s * c, 1.0 + l * l * c * c];
+        let mut f = jb;
+        if !solve_in_place(&mut jjt, &mut f) {
+            return false;
+        }
+        u[0] = f[0];
+        u[1] = f[1];
+        true
+    }
+
+    /// (33) with $v = (\ddot q_2, \ddot q_3)$ from the dynamics (30):
+    /// $u_1 = v_1 + \frac{a_6}{a_5}(s_3 v_2 + c_3 \dot q_3^2)$,
+    /// $u_2 = a_5 \sec^2 q_3\,(v_2 + 2 \tan q_3\, \dot q_3^2)$.
+    fn input_to_form(&self, x: &[f64], u: &[f64], w: &mut [f64]) -> bool {
+        let k = self.constants();
+        let (s, c) = x[2].sin_cos();
+        if c == 0.0 {
+            return false;
+        }
+        let a = self.accelerations(x, u);
+        let (v1, v2) = (a[1], a[2]);
+        let dq3s = x[5] * x[5];
+        w[0] = v1 + (k.a6 / k.a5) * (s * v2 + c * dq3s);
+        w[1] = k.a5 / (c * c) * (v2 + 2.0 * (s / c) * dq3s);
+        w.iter().all(|v| v.is_finite())
+    }
+
+    fn singularity(&self, x: &[f64]) -> f64 {
+        x[2].cos()
+    }
+
+    fn form_state_names(&self) -> Vec<String> {
+        (1..=6).map(|i| format!("x{i}")).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Kinetic energy written from the geometry, independent of `M`:
+    /// link 1 moves with $q_1$ (y), link 2 with $(q_2, q_1)$, link 3's centre of
+    /// mass at $(q_2 + d_3 c_3, q_1 + d_3 s_3)$.
+    fn kinetic_energy(p: &PprRobot, x: &[f64]) -> f64 {
+        let (s, c) = x[2].sin_cos();
+        let (dq1, dq2, dq3) = (x[3], x[4], x[5]);
+        let vx3 = dq2 - p.d3 * s * dq3;
+        let vy3 = dq1 + p.d3 * c * dq3;
+        0.5 * p.m1 * dq1 * dq1 + 0.5 * p.m2 * (dq1 * dq1 + dq2 * dq2) + 0.5 * p.m3 * (vx3 * vx3 + vy3 * vy3) + 0.5 * p.i3 * dq3 * dq3
+    }
+
+    /// Deterministic pseudo-random states, |q3| < 1.3 (away from pi/2).
+    fn states(n: usize) -> Vec<([f64; 6], [f64; 2])> {
+        let mut seed = 0x2545F4914F6CDD1Du64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        (0..n)
+            .map(|_| {
+                let x = [3.0 * rnd(), 3.0 * rnd(), 1.3 * rnd(), 2.0 * rnd(), 2.0 * rnd(), 2.0 * rnd()];
+                (x, [5.0 * rnd(), 5.0 * rnd()])
+            })
+            .collect()
+    }
+
+    /// Power balance $\frac{d}{dt} T = \dot q^T J^T F$ along (30): checks M, H and J
+    /// together against the kinetic energy (a sign error in M33 breaks it).
+    #[test]
+    fn dynamics_satisfy_the_power_balance() {
+        let p = PprRobot::default();
+        for (x, f) in states(50) {
+            let mut xd = [0.0; 6];
+            p.xdot(0.0, &x, &f, &mut xd);
+            let h = 1e-6;
+            let xp: Vec<f64> = (0..6).map(|i| x[i] + h * xd[i]).collect();
+            let xm: Vec<f64> = (0..6).map(|i| x[i] - h * xd[i]).collect();
+            let dtdt = (kinetic_energy(&p, &xp) - kinetic_energy(&p, &xm)) / (2.0 * h);
+            let (s, c) = x[2].sin_cos();
+            let v_ee = [x[4] - p.l3 * s * x[5], x[3] + p.l3 * c * x[5]];
+            let power = f[0] * v_ee[0] + f[1] * v_ee[1];
+            // central difference: O(h^2) ~ 1e-12 truncation, ~1e-10 rounding on O(10) values
+            assert!((dtdt - power).abs() < 1e-7 * (1.0 + power.abs()), "{dtdt} vs {power}");
+        }
+    }
+
+    /// $M$ equals the Hessian of $T$ in $\dot q$ (polarization of the quadratic form).
+    #[test]
+    fn mass_matrix_is_the_kinetic_energy_hessian() {
+        let p = PprRobot::default();
+        let q3 = 0.7;
+        let (m, _, _) = p.terms(q3, 0.0, &[0.0, 0.0]);
+        let t = |v: [f64; 3]| kinetic_energy(&p, &[0.0, 0.0, q3, v[0], v[1], v[2]]);
+        for i in 0..3 {
+            for j in 0..3 {
+                let mut e = [0.0; 3];
+                e[i] += 1.0;
+                e[j] += 1.0;
+                let mut ei = [0.0; 3];
+                ei[i] = 1.0;
+                let mut ej = [0.0; 3];
+                ej[j] = 1.0;
+                let mij = if i == j { 2.0 * t(ei) } else { t(e) - t(ei) - t(ej) };
+                assert!((mij - m[3 * i + j]).abs() < 1e-13, "M[{i}][{j}]");
+            }
+        }
+    }
+
+    /// Along (30), the chained coordinates (32) obey the chained system (16) with
+    /// the inputs (33): $\frac{d}{dt}\Phi(x) = F_{16}(\Phi(x), w(x, F))$.
+    #[test]
+    fn chained_coordinates_obey_system_16() {
+        let p = PprRobot::default();
+        for (x, f) in states(50) {
+            let mut xd = [0.0; 6];
+            p.xdot(0.0, &x, &f, &mut xd);
+            let h = 1e-6;
+            let phi = |x: &[f64]| {
+                let mut y = [0.0; 6];
+                assert!(p.to_form(x, &mut y));
+                y
+            };
+            let xp: Vec<f64> = (0..6).map(|i| x[i] + h * xd[i]).collect();
+            let xm: Vec<f64> = (0..6).map(|i| x[i] - h * xd[i]).collect();
+            let (yp, ym, y) = (phi(&xp), phi(&xm), phi(&x));
+            let mut w = [0.0; 2];
+            assert!(p.input_to_form(&x, &f, &mut w));
+            let expected = [y[1], w[0], y[3], w[1], y[5], y[2] * w[0]];
+            for i in 0..6 {
+                let fd = (yp[i] - ym[i]) / (2.0 * h);
+                // O(h^2) truncation with third derivatives up to ~1e3 near |q3| = 1.3 (sec^2 terms)
+                assert!((fd - expected[i]).abs() < 1e-5 * (1.0 + expected[i].abs()), "component {i}: {fd} vs {}", expected[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn state_and_input_maps_invert_each_other() {
+        let p = PprRobot { m1: 0.7, m2: 0.4, m3: 1.3, i3: 0.6, d3: 0.8, l3: 1.5 }; // a6 != 0
+        assert!(p.constants().a6.abs() > 0.05);
+        for (x, f) in states(50) {
+            let (mut y, mut xb) = ([0.0; 6], [0.0; 6]);
+            assert!(p.to_form(&x, &mut y));
+            assert!(p.from_form(&y, &mut xb));
+            for i in 0..6 {
+                assert!((xb[i] - x[i]).abs() < 1e-12 * (1.0 + x[i].abs()), "state {i}");
+            }
+            let (mut w, mut fb) = ([0.0; 2], [0.0; 2]);
+            assert!(p.input_to_form(&x, &f, &mut w));
+            assert!(p.input_to_plant(&x, &w, &mut fb));
+            for i in 0..2 {
+                // conditioning of M and sec^2 q3 (<= 15 at |q3| = 1.3)
+                assert!((fb[i] - f[i]).abs() < 1e-10 * (1.0 + f[i].abs()), "force {i}: {} vs {}", fb[i], f[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn table_1_constants() {
+        let k = PprRobot::default().constants();
+        assert_eq!((k.a1, k.a2, k.a3, k.a4), (2.0, 1.5, 2.0, 1.0));
+        assert!((k.a5 - 2.0 / 3.0).abs() < 1e-15);
+        assert_eq!(k.a6, 0.0);
+    }
+
+    #[test]
+    fn non_physical_parameters_are_refused() {
+        let bad = PprRobot { m1: -1.0, ..Default::default() };
+        assert!(bad.validate().unwrap_err().to_string().contains("plant.m1"));
+        let nan = PprRobot { d3: f64::NAN, ..Default::default() };
+        assert!(nan.validate().unwrap_err().to_string().contains("plant.d3"));
+        assert!(PprRobot::default().validate().is_ok());
+    }
+}
