@@ -1,1 +1,56 @@
-//! Integration tests live in tests/.
+//! Shared helpers of the workspace-level integration tests (the papers reproduced).
+
+/// Deterministic uniform samples in [-1, 1) (xorshift64*): tests need no RNG crate.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Rng(seed.wrapping_mul(0x9E3779B97F4A7C15) | 1)
+    }
+    pub fn uniform(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        let r = self.0.wrapping_mul(0x2545F4914F6CDD1D);
+        (r >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+    pub fn vec(&mut self, scale: &[f64]) -> Vec<f64> {
+        scale.iter().map(|s| s * self.uniform()).collect()
+    }
+}
+
+/// The exact solution of the Brunovsky chain $z^{(6)}_1 = -\sum k_i z_i$ with all
+/// poles at $-\lambda$, by an independent route: $z_1(t) = e^{-\lambda t} q(t)$ with
+/// $q^{(m)}(0) = \sum_j \binom{m}{j}\lambda^{m-j} z_1^{(j)}(0)$ (a quintic), and
+/// $z_{i+1} = \dot z_i$ computed on the polynomial: $\frac{d}{dt}(e^{-\lambda t} q) = e^{-\lambda t}(q' - \lambda q)$.
+pub fn brunovsky_solution(z0: &[f64], lambda: f64, t: f64) -> Vec<f64> {
+    let n = z0.len();
+    // q coefficients (ascending) from the Taylor data of e^{λt} z1 at 0
+    let mut q = vec![0.0; n];
+    let mut fact = 1.0;
+    for m in 0..n {
+        if m > 0 {
+            fact *= m as f64;
+        }
+        let mut binom = 1.0;
+        let mut s = 0.0;
+        for j in 0..=m {
+            s += binom * lambda.powi((m - j) as i32) * z0[j];
+            binom = binom * (m - j) as f64 / (j + 1) as f64;
+        }
+        q[m] = s / fact;
+    }
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        let val: f64 = q.iter().rev().fold(0.0, |acc, c| acc * t + c);
+        out.push((-lambda * t).exp() * val);
+        // q <- q' - λ q
+        let mut next = vec![0.0; n];
+        for k in 0..n {
+            let d = if k + 1 < n { (k + 1) as f64 * q[k + 1] } else { 0.0 };
+            next[k] = d - lambda * q[k];
+        }
+        q = next;
+    }
+    out
+}

@@ -6,11 +6,11 @@
 //! ([`poly`]) and the error type for bad input.
 
 pub mod error;
-//TMP pub mod hurwitz;
+pub mod hurwitz;
 pub mod jet;
 pub mod lie;
 pub mod linalg;
-//TMP pub mod poly;
+pub mod poly;
 pub mod scalar;
 pub mod system;
 
@@ -19,4 +19,5 @@ pub use jet::Jet;
 pub use scalar::{Dual64, Scalar};
 pub use system::{
     Control, Controller, ControllerSpec, Crossing, Dims, Dynamics, InitialSpec, Mode, NormalForm, Plant,
+    PlantBoilerplate, Singular,
 };

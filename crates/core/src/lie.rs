@@ -88,9 +88,19 @@ pub fn closed_loop_lie_derivatives(
     lie_derivatives(&f, h, x0, order)
 }
 
+/// The output derivatives along the closed loop and the decoupling
+/// coefficient of one input, at one state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decoupling {
+    /// $h, L_f h, \dots, L_f^r h$ with the input's offset at zero.
+    pub derivatives: Vec<f64>,
+    /// $L_{g_j} L_f^{r-1} h$.
+    pub coefficient: f64,
+}
+
 /// The decoupling coefficient $L_{g_j} L_f^{r-1} h(x_0)$ of input `input` at
 /// relative degree `r`, along the closed loop under `feedback` (which fixes
-/// the other inputs), and $L_f^r h(x_0)$ with the input's offset at zero.
+/// the other inputs), with the derivatives $L_f^k h(x_0)$, $k \le r$.
 pub fn decoupling(
     plant: &dyn Plant,
     feedback: &dyn Fn(&[Jet], &mut [Jet]),
@@ -98,13 +108,15 @@ pub fn decoupling(
     h: &dyn Fn(&[Jet]) -> Jet,
     x0: &[f64],
     r: usize,
-) -> Result<(f64, f64), OrderTooHigh> {
+) -> Result<Decoupling, OrderTooHigh> {
     let f0 = closed_loop_field(plant, feedback, Some((input, 0.0)));
     let f1 = closed_loop_field(plant, feedback, Some((input, 1.0)));
-    let h0 = h(&flow_jets(&f0, x0, r)?).coeff(r);
-    let h1 = h(&flow_jets(&f1, x0, r)?).coeff(r);
-    let fact = factorial(r);
-    Ok(((h1 - h0) * fact, h0 * fact))
+    let h0 = h(&flow_jets(&f0, x0, r)?);
+    let h1 = h(&flow_jets(&f1, x0, r)?);
+    Ok(Decoupling {
+        derivatives: (0..=r).map(|k| h0.coeff(k) * factorial(k)).collect(),
+        coefficient: (h1.coeff(r) - h0.coeff(r)) * factorial(r),
+    })
 }
 
 #[cfg(test)]

@@ -6,10 +6,12 @@
 //! Plants and controllers are immutable (`&self`, `Send + Sync`): the run state
 //! (time, state, switching mode, buffers) belongs to the simulator.
 
+use std::any::Any;
 use std::fmt::Debug;
 
 use crate::error::Error;
 use crate::scalar::{Dual64, Jet, Scalar};
+
 
 /// State and input dimensions.
 pub trait Dims {
@@ -50,7 +52,7 @@ pub trait NormalForm: Send + Sync {
 /// (usually one generic `impl<S: Scalar> Dynamics<S>`). Everything else is an
 /// optional capability with a default.
 #[typetag::serde(tag = "type")]
-pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + Debug + Send + Sync {
+pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + PlantBoilerplate + Debug + Send + Sync {
     fn state_names(&self) -> Vec<String>;
     fn input_names(&self) -> Vec<String>;
     /// Checks the parameters once, before anything runs.
@@ -70,8 +72,23 @@ pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + Debug
         crate::error::require_vector("initial.x", x, self.n_states())?;
         Ok(x.clone())
     }
-    /// Deep copy behind the trait object.
+}
+
+/// Implemented for every `Clone` plant: deep copies and downcasts behind
+/// `dyn Plant`, so plugin authors need not write them.
+pub trait PlantBoilerplate {
     fn clone_box(&self) -> Box<dyn Plant>;
+    /// For controllers built for one concrete model (`downcast_ref`).
+    fn as_any(&self) -> &dyn Any;
+}
+
+impl<T: Plant + Clone + 'static> PlantBoilerplate for T {
+    fn clone_box(&self) -> Box<dyn Plant> {
+        Box::new(self.clone())
+    }
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
 }
 
 impl Clone for Box<dyn Plant> {
@@ -108,6 +125,15 @@ impl Mode {
     }
 }
 
+/// Distance-like value of a singular surface the run must not reach.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Singular {
+    /// Zero on the surface; $|value| \le$ `singular_tol` counts as reached.
+    pub value: f64,
+    /// Which surface, for outcomes (e.g. `"x5 = 0"`).
+    pub surface: &'static str,
+}
+
 /// Direction in which a guard function must cross zero to fire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Crossing {
@@ -125,7 +151,15 @@ pub trait Control<S: Scalar> {
 
 /// A controller: pure function of (t, x, mode) plus, for hybrid controllers,
 /// guards and a mode update at events.
-pub trait Controller: Control<f64> + Control<Dual64> + Control<Jet> + Debug + Send + Sync {
+///
+/// Required: the feedback on `f64` and the dimensions. A controller written
+/// generically also offers itself on jets ([`Controller::on_jets`]) so the
+/// Lie-derivative engine can differentiate the closed loop.
+pub trait Controller: Control<f64> + Debug + Send + Sync {
+    /// The same feedback on Taylor jets, where the controller is written generically.
+    fn on_jets(&self) -> Option<&dyn Control<Jet>> {
+        None
+    }
     fn n_states(&self) -> usize;
     fn n_inputs(&self) -> usize;
     /// The mode to start in from state `x`.
@@ -148,7 +182,7 @@ pub trait Controller: Control<f64> + Control<Dual64> + Control<Jet> + Debug + Se
     /// A function of the state whose zero set is the controller's singular
     /// surface in `mode` (seed 001: $z_3 = x_5^{1/3}$), scaled so that
     /// $|s| \le$ the simulator's `singular_tol` means "reached".
-    fn singular(&self, _t: f64, _x: &[f64], _mode: &Mode) -> Option<f64> {
+    fn singular(&self, _t: f64, _x: &[f64], _mode: &Mode) -> Option<Singular> {
         None
     }
     /// A short label of `mode` for outputs.

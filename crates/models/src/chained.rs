@@ -102,9 +102,6 @@ impl Plant for Chained {
         }
         Ok(())
     }
-    fn clone_box(&self) -> Box<dyn Plant> {
-        Box::new(self.clone())
-    }
 }
 
 #[cfg(test)]

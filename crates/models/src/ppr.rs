@@ -160,9 +160,6 @@ impl Plant for PprRobot {
         require_vector("initial.qdot", qd, 3)?;
         Ok(vec![q[0], q[1], q[2], qd[0], qd[1], qd[2]])
     }
-    fn clone_box(&self) -> Box<dyn Plant> {
-        Box::new(self.clone())
-    }
 }
 
 impl NormalForm for PprRobot {

@@ -1,0 +1,188 @@
+//! Nonregular feedback linearization of the second-order chained system (16),
+//! seed 001 section 3.
+//!
+//! With $u_1 = \phi(x) = x_5^{1/3}$ (17) and output $h = x_1$, write
+//! $s = x_5^{1/3}$. The coordinates (18) are
+//! $$z = \Big[x_1,\ x_2,\ s,\ \frac{x_6}{3 s^2},\ \frac{x_3}{3 s} - \frac{2 x_6^2}{9 s^5},\
+//! \frac{x_4}{3 s} - \frac{5 x_3 x_6}{9 s^4} + \frac{10 x_6^3}{27 s^8}\Big]$$
+//! and $\dot z_6 = v = \alpha(x) + \beta(x) u_2$ (19) with $\beta = \frac{1}{3s}$ and
+//! $$\alpha = -\frac{5}{9}\frac{x_3^2}{x_5} + \frac{50}{27}\frac{x_3 x_6^2}{x_5^{7/3}}
+//! - \frac{2}{3}\frac{x_4 x_6}{x_5^{4/3}} - \frac{80}{81}\frac{x_6^4}{x_5^{11/3}}$$
+//! (the paper prints $x_5^3$ in the second term: errata E001-3). The linear
+//! feedback $v = -Kz$ (24) gives the closed loop (25). Both maps are
+//! singular on $S_D = \{x_5 = 0\}$ (20); the inverse (21) is polynomial.
+
+use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
+use nrfl_core::{Control, Controller, Error, Jet, Mode, Plant, Scalar, Singular};
+use serde::{Deserialize, Serialize};
+
+use crate::certificates::chained::{self as cert, Certificate};
+use crate::via_form::on_chained_form;
+
+/// $z = T(x)$, (18).
+pub fn transform<S: Scalar>(x: &[S]) -> [S; 6] {
+    let s = x[4].cbrt();
+    let (s2, s4) = (s * s, s.powi(4));
+    let (x3, x4, x6) = (x[2], x[3], x[5]);
+    [
+        x[0],
+        x[1],
+        s,
+        x6 / (s2 * 3.0),
+        x3 / (s * 3.0) - x6 * x6 * 2.0 / (s4 * s * 9.0),
+        x4 / (s * 3.0) - x3 * x6 * 5.0 / (s4 * 9.0) + x6.powi(3) * 10.0 / (s4 * s4 * 27.0),
+    ]
+}
+
+/// $x = T^{-1}(z)$, (21): polynomial, defined everywhere.
+pub fn inverse_transform<S: Scalar>(z: &[S]) -> [S; 6] {
+    [
+        z[0],
+        z[1],
+        z[2] * z[4] * 3.0 + z[3] * z[3] * 6.0,
+        z[2] * z[5] * 3.0 + z[3] * z[4] * 15.0,
+        z[2].powi(3),
+        z[2] * z[2] * z[3] * 3.0,
+    ]
+}
+
+/// The drift $\alpha(x)$ and the decoupling coefficient $\beta(x)$ of (19):
+/// $\dot z_6 = \alpha + \beta u_2$ along (16) with $u_1 = x_5^{1/3}$.
+pub fn v_terms<S: Scalar>(x: &[S]) -> (S, S) {
+    let s = x[4].cbrt();
+    let x5 = x[4];
+    let (x3, x4, x6) = (x[2], x[3], x[5]);
+    let s4 = s.powi(4);
+    let alpha = -(x3 * x3 * 5.0) / (x5 * 9.0) + x3 * x6 * x6 * 50.0 / (s.powi(7) * 27.0)
+        - x4 * x6 * 2.0 / (s4 * 3.0)
+        - x6.powi(4) * 80.0 / (s.powi(11) * 81.0);
+    (alpha, (s * 3.0).recip())
+}
+
+/// The inputs from $(z, v)$, (22) corrected: $u = [z_3,\ 3 z_3 v + 18 z_4 z_6 + 15 z_5^2]$
+/// (the paper prints $45 z_5^2$: errata E001-4).
+pub fn inputs_from_z<S: Scalar>(z: &[S], v: S) -> [S; 2] {
+    [z[2], z[2] * v * 3.0 + z[3] * z[5] * 18.0 + z[4] * z[4] * 15.0]
+}
+
+/// The closed-loop feedback (25) exactly as printed, for the gains (24) $k_1..k_6$.
+pub fn feedback_25_as_printed(x: &[f64], k: &[f64; 6]) -> [f64; 2] {
+    let (x1, x2, x3, x4, x5, x6) = (x[0], x[1], x[2], x[3], x[4], x[5]);
+    let c = |p: f64| x5.abs().powf(p).copysign(1.0); // |x5|^p, sign handled below
+    let r = |p: i32, q: u32| Scalar::pow_ratio(x5, p, q); // x5^(p/q), real odd roots
+    let _ = c;
+    let u2 = -k[4] * x3 - k[5] * x4 - 3.0 * k[0] * x1 * r(1, 3) - 3.0 * k[1] * x2 * r(1, 3) - 3.0 * k[2] * r(2, 3)
+        - k[3] * x6 / r(1, 3)
+        + 5.0 / 3.0 * x3 * x3 / r(2, 3)
+        + 5.0 / 3.0 * k[5] * x3 * x6 / x5
+        + 2.0 * x4 * x6 / x5
+        + 2.0 / 3.0 * k[4] * x6 * x6 / r(4, 3)
+        - 50.0 / 9.0 * x3 * x6 * x6 / (x5 * x5)
+        - 10.0 / 9.0 * k[5] * x6.powi(3) / r(7, 3)
+        + 80.0 / 27.0 * x6.powi(4) / r(10, 3);
+    [x5.cbrt(), u2]
+}
+
+/// The discontinuous linearizing controller (25) for the chained system (16).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChainedLinearizing {
+    /// $k_1..k_6$ of $v = -\sum k_i z_i$ (24).
+    pub gains: [f64; 6],
+    /// The repeated pole $-\lambda$, when all poles are at one value (enables D and W).
+    pub lambda: Option<f64>,
+}
+
+impl ChainedLinearizing {
+    /// All poles at $-\lambda$, $\lambda > 0$: $k_i = \binom{6}{i-1}\lambda^{7-i}$ (24).
+    pub fn all_poles_at(lambda: f64) -> Result<Self, Error> {
+        let g = gains_all_at(lambda, 6).map_err(|e| Error::invalid("controller.lambda", lambda, e.to_string()))?;
+        Ok(ChainedLinearizing { gains: g.try_into().expect("6 gains"), lambda: Some(lambda) })
+    }
+
+    /// Any Hurwitz pole set (complex poles in conjugate pairs).
+    pub fn with_poles(poles: &[(f64, f64)]) -> Result<Self, Error> {
+        if poles.len() != 6 {
+            return Err(Error::Dimension { key: "controller.poles".into(), expected: 6, got: poles.len() });
+        }
+        let g = gains_from_poles(poles)
+            .map_err(|e| Error::invalid("controller.poles", format!("{poles:?}"), e.to_string()))?;
+        let same = poles.iter().all(|p| p.1 == 0.0 && p.0 == poles[0].0);
+        Ok(ChainedLinearizing { gains: g.try_into().expect("6 gains"), lambda: same.then_some(-poles[0].0) })
+    }
+
+    /// $v = -Kz$.
+    pub fn v<S: Scalar>(&self, z: &[S; 6]) -> S {
+        let mut v = S::zero();
+        for i in 0..6 {
+            v -= z[i] * self.gains[i];
+        }
+        v
+    }
+
+    /// The certificate (D, W) of the closed loop, for repeated poles.
+    pub fn certificate(&self) -> Option<Certificate> {
+        self.lambda.map(Certificate::new)
+    }
+}
+
+impl<S: Scalar> Control<S> for ChainedLinearizing {
+    /// $u_1 = x_5^{1/3}$, $u_2 = (v - \alpha)/\beta$ with $v = -K T(x)$.
+    fn control(&self, _t: f64, x: &[S], _mode: &Mode, u: &mut [S]) {
+        let z = transform(x);
+        let (alpha, beta) = v_terms(x);
+        u[0] = z[2];
+        u[1] = (self.v(&z) - alpha) / beta;
+    }
+}
+
+impl Controller for ChainedLinearizing {
+    fn on_jets(&self) -> Option<&dyn Control<Jet>> {
+        Some(self)
+    }
+    fn n_states(&self) -> usize {
+        6
+    }
+    fn n_inputs(&self) -> usize {
+        2
+    }
+    fn singular(&self, _t: f64, x: &[f64], _mode: &Mode) -> Option<Singular> {
+        Some(Singular { value: cert::singular_distance(x), surface: "x5 = 0" })
+    }
+    fn transformed_names(&self) -> Vec<String> {
+        (1..=6).map(|i| format!("z{i}")).collect()
+    }
+    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+        out[..6].copy_from_slice(&transform(x));
+    }
+}
+
+/// Scenario form: `type = "chained-linearizing"`, `lambda` (default 1) or `poles`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChainedLinearizingSpec {
+    #[serde(default = "one")]
+    pub lambda: f64,
+    /// Closed-loop poles as `[re, im]` pairs; overrides `lambda`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub poles: Option<Vec<[f64; 2]>>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl ChainedLinearizingSpec {
+    pub fn law(&self) -> Result<ChainedLinearizing, Error> {
+        match &self.poles {
+            Some(p) => ChainedLinearizing::with_poles(&p.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>()),
+            None => ChainedLinearizing::all_poles_at(self.lambda),
+        }
+    }
+}
+
+#[typetag::serde(name = "chained-linearizing")]
+impl nrfl_core::ControllerSpec for ChainedLinearizingSpec {
+    fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
+        on_chained_form(plant, self.law()?, "chained-linearizing")
+    }
+}

@@ -1,0 +1,8 @@
+//! Nonregular feedback linearizing controllers.
+//!
+//! - [`chained`]: the second-order chained system (16), seed 001 section 3, (17)-(25);
+//! - [`high_order`]: high-order chained systems (14), seed 001 section 4, (28)-(29),
+//!   with the coordinates computed by the Lie-derivative engine.
+
+pub mod chained;
+pub mod high_order;

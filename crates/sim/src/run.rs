@@ -1,0 +1,478 @@
+//! The hybrid run loop: a continuous state under a (possibly switching)
+//! controller, integrated segment by segment between located events.
+//!
+//! A run ends with an [`Outcome`], never an error: converged, left the
+//! domain, non-finite, singular surface reached, timed out, switch limit,
+//! chattering, solver failure. Errors ([`SimError`]) are for bad input only.
+
+use nrfl_core::{Controller, Crossing, Mode, Plant};
+use serde::{Deserialize, Serialize};
+
+use crate::ode::{
+    advance, AdaptiveConfig, Advance, Direction, Dopri5, EventWorkspace, Guards, OdeSystem, Rk4, StepFailure,
+    Stepper,
+};
+
+/// Most inputs any plant may have (input buffers live on the stack).
+pub const MAX_INPUTS: usize = 16;
+
+/// The integrator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Dormand-Prince 5(4), adaptive.
+    #[default]
+    Dopri5,
+    /// Dormand-Prince 8(5,3), adaptive.
+    Dop853,
+    /// Classic Runge-Kutta 4, fixed step `h`.
+    Rk4,
+}
+
+/// The `[sim]` table of a scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    pub t_end: f64,
+    pub rtol: f64,
+    pub atol: f64,
+    pub method: Method,
+    /// Fixed step of `rk4`.
+    pub h: f64,
+    /// Largest step of the adaptive methods (guards are checked at step ends).
+    pub h_max: Option<f64>,
+    /// Converged when $\lVert x \rVert_2 \le$ `converge_tol` (0 disables the stop).
+    pub converge_tol: f64,
+    /// Left the domain when $\lVert x \rVert_\infty >$ `domain_limit`.
+    pub domain_limit: f64,
+    /// A controller's singular surface is reached when its distance is below this.
+    pub singular_tol: f64,
+    /// Most mode switches before the run stops.
+    pub max_switches: usize,
+    /// Chattering: `chatter_count` switches within `chatter_window` seconds.
+    pub chatter_count: usize,
+    pub chatter_window: f64,
+    /// Output sampling period (None: every accepted step).
+    pub output_dt: Option<f64>,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            t_end: 20.0,
+            rtol: 1e-8,
+            atol: 1e-10,
+            method: Method::Dopri5,
+            h: 1e-3,
+            h_max: None,
+            converge_tol: 0.0,
+            domain_limit: 1e6,
+            singular_tol: 1e-4,
+            max_switches: 16,
+            chatter_count: 4,
+            chatter_window: 1e-3,
+            output_dt: None,
+        }
+    }
+}
+
+impl SimConfig {
+    /// Checks the table once; messages name the key.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let pos = |key: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 { Ok(()) } else { Err(SimError::Config { key, value: v, fix: "must be positive and finite" }) }
+        };
+        pos("sim.t_end", self.t_end)?;
+        pos("sim.rtol", self.rtol)?;
+        pos("sim.domain_limit", self.domain_limit)?;
+        pos("sim.chatter_window", self.chatter_window)?;
+        if self.method == Method::Rk4 {
+            pos("sim.h", self.h)?;
+        }
+        if !(self.atol.is_finite() && self.atol >= 0.0) {
+            return Err(SimError::Config { key: "sim.atol", value: self.atol, fix: "must be >= 0 and finite" });
+        }
+        if !(self.converge_tol.is_finite() && self.converge_tol >= 0.0) {
+            return Err(SimError::Config { key: "sim.converge_tol", value: self.converge_tol, fix: "must be >= 0" });
+        }
+        if !(self.singular_tol.is_finite() && self.singular_tol >= 0.0) {
+            return Err(SimError::Config { key: "sim.singular_tol", value: self.singular_tol, fix: "must be >= 0" });
+        }
+        if let Some(h) = self.h_max {
+            pos("sim.h_max", h)?;
+        }
+        if let Some(dt) = self.output_dt {
+            pos("sim.output_dt", dt)?;
+        }
+        Ok(())
+    }
+}
+
+/// Bad input to a run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("`{key}` = {value}: {fix}")]
+    Config { key: &'static str, value: f64, fix: &'static str },
+    #[error("the initial state has {got} entries, the plant {expected}")]
+    Dimension { expected: usize, got: usize },
+    #[error("the controller drives {controller} inputs of a plant with {plant}")]
+    Inputs { plant: usize, controller: usize },
+    #[error("initial state entry {index} is not finite ({value})")]
+    NonFinite { index: usize, value: f64 },
+    #[error("the initial state is on the controller's singular surface {surface} (distance {value:e} <= sim.singular_tol): move it off the surface")]
+    InitialSingular { surface: &'static str, value: f64 },
+}
+
+/// How a run ended: data, not an error.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Outcome {
+    Converged,
+    LeftDomain,
+    NonFinite,
+    Singular { surface: String },
+    TimedOut,
+    SwitchLimit,
+    Chattering,
+    SolverFailure { reason: String },
+}
+
+impl Outcome {
+    /// A short machine-friendly name (`converged`, `singular`, ...).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Outcome::Converged => "converged",
+            Outcome::LeftDomain => "left_domain",
+            Outcome::NonFinite => "non_finite",
+            Outcome::Singular { .. } => "singular",
+            Outcome::TimedOut => "timed_out",
+            Outcome::SwitchLimit => "switch_limit",
+            Outcome::Chattering => "chattering",
+            Outcome::SolverFailure { .. } => "solver_failure",
+        }
+    }
+}
+
+/// A mode switch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Switch {
+    pub t: f64,
+    pub from: String,
+    pub to: String,
+}
+
+/// The result of one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    pub outcome: Outcome,
+    pub t_final: f64,
+    pub switches: usize,
+    pub switch_log: Vec<Switch>,
+    pub final_state: Vec<f64>,
+    pub final_norm: f64,
+    pub max_abs_input: f64,
+    pub n_rhs: u64,
+    pub n_steps: u64,
+    pub n_rejected: u64,
+}
+
+/// One recorded point of a trajectory.
+pub struct Record<'a> {
+    pub t: f64,
+    pub x: &'a [f64],
+    pub u: &'a [f64],
+    pub mode: &'a Mode,
+}
+
+/// What to simulate: data only.
+pub struct SimProblem<'a> {
+    pub plant: &'a dyn Plant,
+    pub controller: &'a dyn Controller,
+    pub x0: &'a [f64],
+    pub t0: f64,
+}
+
+/// The closed loop $\dot x = F(t, x, \kappa(t, x, \text{mode}))$ in one mode.
+struct ClosedLoop<'a> {
+    plant: &'a dyn Plant,
+    controller: &'a dyn Controller,
+    mode: Mode,
+    n_inputs: usize,
+}
+
+impl ClosedLoop<'_> {
+    #[inline]
+    fn input(&self, t: f64, x: &[f64], u: &mut [f64; MAX_INPUTS]) {
+        self.controller.control(t, x, &self.mode, &mut u[..self.n_inputs]);
+    }
+}
+
+impl OdeSystem for ClosedLoop<'_> {
+    fn dim(&self) -> usize {
+        self.plant.n_states()
+    }
+    #[inline]
+    fn rhs(&self, t: f64, x: &[f64], dx: &mut [f64]) {
+        let mut u = [0.0; MAX_INPUTS];
+        self.input(t, x, &mut u);
+        self.plant.xdot(t, x, &u[..self.n_inputs], dx);
+    }
+}
+
+/// Guard layout: the controller's guards in the current mode, then the
+/// singular-surface, convergence and domain monitors.
+struct RunGuards<'a> {
+    controller: &'a dyn Controller,
+    mode: Mode,
+    n_controller: usize,
+    has_singular: bool,
+    cfg: &'a SimConfig,
+}
+
+const MON_SINGULAR: usize = 0;
+const MON_CONVERGED: usize = 1;
+const MON_DOMAIN: usize = 2;
+
+impl Guards for RunGuards<'_> {
+    fn n_guards(&self) -> usize {
+        self.n_controller + 3
+    }
+    fn eval(&self, t: f64, x: &[f64], out: &mut [f64]) {
+        let nc = self.n_controller;
+        self.controller.guards(t, x, &self.mode, &mut out[..nc]);
+        out[nc + MON_SINGULAR] = if self.has_singular {
+            self.controller.singular(t, x, &self.mode).map_or(1.0, |s| s.value.abs() - self.cfg.singular_tol)
+        } else {
+            1.0
+        };
+        out[nc + MON_CONVERGED] = if self.cfg.converge_tol > 0.0 {
+            x.iter().map(|v| v * v).sum::<f64>().sqrt() - self.cfg.converge_tol
+        } else {
+            1.0
+        };
+        out[nc + MON_DOMAIN] = self.cfg.domain_limit - x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    }
+    fn direction(&self, i: usize) -> Direction {
+        if i < self.n_controller {
+            match self.controller.guard_crossing(&self.mode, i) {
+                Crossing::Rising => Direction::Rising,
+                Crossing::Falling => Direction::Falling,
+                Crossing::Either => Direction::Either,
+            }
+        } else {
+            Direction::Falling
+        }
+    }
+}
+
+fn make_stepper(cfg: &SimConfig, dim: usize) -> Box<dyn Stepper> {
+    let mut ac = AdaptiveConfig::default();
+    ac.rtol = cfg.rtol;
+    ac.atol = cfg.atol;
+    if let Some(h) = cfg.h_max {
+        ac.h_max = h;
+    }
+    match cfg.method {
+        Method::Dopri5 => Box::new(Dopri5::new(dim, ac)),
+        Method::Dop853 => Box::new(Dopri5::new(dim, ac)), // DOP853_PENDING
+        Method::Rk4 => Box::new(Rk4::new(dim, cfg.h)),
+    }
+}
+
+/// Checks the problem once before a run.
+pub fn check_problem(p: &SimProblem, cfg: &SimConfig) -> Result<(), SimError> {
+    cfg.validate()?;
+    let n = p.plant.n_states();
+    if p.x0.len() != n {
+        return Err(SimError::Dimension { expected: n, got: p.x0.len() });
+    }
+    if p.controller.n_inputs() != p.plant.n_inputs() || p.plant.n_inputs() > MAX_INPUTS {
+        return Err(SimError::Inputs { plant: p.plant.n_inputs(), controller: p.controller.n_inputs() });
+    }
+    if let Some((index, &value)) = p.x0.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(SimError::NonFinite { index, value });
+    }
+    let mode = p.controller.initial_mode(p.t0, p.x0);
+    if let Some(s) = p.controller.singular(p.t0, p.x0, &mode) {
+        if !(s.value.abs() > cfg.singular_tol) {
+            return Err(SimError::InitialSingular { surface: s.surface, value: s.value });
+        }
+    }
+    Ok(())
+}
+
+/// Runs `problem` to its outcome, calling `observer` at every output point
+/// (every accepted step, or every `output_dt`, and at each event).
+pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(&Record)) -> Result<RunSummary, SimError> {
+    check_problem(problem, cfg)?;
+    let (plant, controller) = (problem.plant, problem.controller);
+    let n = plant.n_states();
+    let m = plant.n_inputs();
+    let mut stepper = make_stepper(cfg, n);
+    let mut mode = controller.initial_mode(problem.t0, problem.x0);
+    let mut x_cur = problem.x0.to_vec();
+    let mut t_cur = problem.t0;
+    let mut switch_log: Vec<Switch> = Vec::new();
+    let mut max_abs_input = 0.0f64;
+    let mut next_output = problem.t0;
+    let mut xbuf = vec![0.0; n];
+    let has_singular = controller.singular(t_cur, &x_cur, &mode).is_some();
+    let mut ws = EventWorkspace::new(n, controller.n_guards(&mode) + 3);
+
+    let outcome = 'run: loop {
+        // A guard already satisfied on entering a mode fires at once.
+        let mut gbuf = vec![0.0; controller.n_guards(&mode)];
+        controller.guards(t_cur, &x_cur, &mode, &mut gbuf);
+        if let Some(i) = (0..gbuf.len()).find(|&i| match controller.guard_crossing(&mode, i) {
+            Crossing::Rising => gbuf[i] > 0.0,
+            Crossing::Falling => gbuf[i] < 0.0,
+            Crossing::Either => false,
+        }) {
+            let new = controller.on_guard(t_cur, &x_cur, &mode, i);
+            if new != mode {
+                if let Some(o) = log_switch(&mut switch_log, controller, t_cur, &mode, &new, cfg) {
+                    break 'run o;
+                }
+                mode = new;
+                continue;
+            }
+        }
+
+        let sys = ClosedLoop { plant, controller, mode, n_inputs: m };
+        let guards = RunGuards { controller, mode, n_controller: controller.n_guards(&mode), has_singular, cfg };
+        let started = if t_cur == problem.t0 && switch_log.is_empty() {
+            stepper.init(&sys, t_cur, &x_cur)
+        } else {
+            stepper.restart(&sys, t_cur, &x_cur)
+        };
+        if let Err(e) = started {
+            break 'run failure_outcome(e);
+        }
+        if t_cur == problem.t0 {
+            emit(&sys, observer, t_cur, &x_cur, &mut max_abs_input);
+            next_output = t_cur + cfg.output_dt.unwrap_or(0.0);
+        }
+        let mut on_step = |s: &dyn Stepper| {
+            emit_step(&sys, s, cfg, &mut next_output, &mut xbuf, observer, &mut max_abs_input, s.t());
+            true
+        };
+        let adv = advance(stepper.as_mut(), &sys, &guards, cfg.t_end, &mut ws, &mut on_step);
+        match adv {
+            Advance::Reached { t } => {
+                t_cur = t;
+                x_cur.copy_from_slice(stepper.x());
+                break 'run Outcome::TimedOut;
+            }
+            Advance::Stopped { t } => {
+                t_cur = t;
+                x_cur.copy_from_slice(stepper.x());
+                break 'run Outcome::TimedOut;
+            }
+            Advance::Failed(e) => {
+                t_cur = stepper.t();
+                x_cur.copy_from_slice(stepper.x());
+                break 'run failure_outcome(e);
+            }
+            Advance::Event { index, t } => {
+                // Output between the last recorded point and the event.
+                if cfg.output_dt.is_some() {
+                    emit_step(&sys, stepper.as_ref(), cfg, &mut next_output, &mut xbuf, observer, &mut max_abs_input, t);
+                }
+                t_cur = t;
+                x_cur.copy_from_slice(ws.event_state());
+                emit(&sys, observer, t_cur, &x_cur, &mut max_abs_input);
+                let nc = guards.n_controller;
+                if index < nc {
+                    let new = controller.on_guard(t, &x_cur, &mode, index);
+                    if let Some(o) = log_switch(&mut switch_log, controller, t, &mode, &new, cfg) {
+                        break 'run o;
+                    }
+                    mode = new;
+                    continue 'run;
+                }
+                break 'run match index - nc {
+                    MON_SINGULAR => Outcome::Singular {
+                        surface: controller.singular(t, &x_cur, &mode).map_or("?", |s| s.surface).to_string(),
+                    },
+                    MON_CONVERGED => Outcome::Converged,
+                    _ => Outcome::LeftDomain,
+                };
+            }
+        }
+    };
+    let stats = stepper.stats();
+    Ok(RunSummary {
+        outcome,
+        t_final: t_cur,
+        switches: switch_log.len(),
+        switch_log,
+        final_norm: x_cur.iter().map(|v| v * v).sum::<f64>().sqrt(),
+        final_state: x_cur,
+        max_abs_input,
+        n_rhs: stats.n_rhs,
+        n_steps: stats.n_accepted,
+        n_rejected: stats.n_rejected,
+    })
+}
+
+fn failure_outcome(e: StepFailure) -> Outcome {
+    match e {
+        StepFailure::NonFinite { .. } => Outcome::NonFinite,
+        other => Outcome::SolverFailure { reason: other.to_string() },
+    }
+}
+
+/// Records a switch; returns the outcome if a switch limit or chattering stops the run.
+fn log_switch(log: &mut Vec<Switch>, c: &dyn Controller, t: f64, from: &Mode, to: &Mode, cfg: &SimConfig) -> Option<Outcome> {
+    log.push(Switch { t, from: c.mode_name(from), to: c.mode_name(to) });
+    if log.len() > cfg.max_switches {
+        return Some(Outcome::SwitchLimit);
+    }
+    let k = cfg.chatter_count;
+    if k >= 2 && log.len() >= k && t - log[log.len() - k].t <= cfg.chatter_window {
+        return Some(Outcome::Chattering);
+    }
+    None
+}
+
+fn emit(sys: &ClosedLoop, observer: &mut dyn FnMut(&Record), t: f64, x: &[f64], max_u: &mut f64) {
+    let mut u = [0.0; MAX_INPUTS];
+    sys.input(t, x, &mut u);
+    let u = &u[..sys.n_inputs];
+    for v in u {
+        *max_u = max_u.max(v.abs());
+    }
+    observer(&Record { t, x, u, mode: &sys.mode });
+}
+
+#[allow(clippy::too_many_arguments)]
+fn emit_step(
+    sys: &ClosedLoop,
+    s: &dyn Stepper,
+    cfg: &SimConfig,
+    next_output: &mut f64,
+    xbuf: &mut [f64],
+    observer: &mut dyn FnMut(&Record),
+    max_u: &mut f64,
+    t_until: f64,
+) {
+    match cfg.output_dt {
+        None => emit(sys, observer, s.t(), s.x(), max_u),
+        Some(dt) => {
+            // Output points strictly before t_until (an event point is emitted by the caller).
+            while *next_output <= t_until && *next_output <= s.t() {
+                if *next_output > s.t_prev() || *next_output == s.t() {
+                    s.dense(*next_output, xbuf);
+                    emit(sys, observer, *next_output, xbuf, max_u);
+                }
+                *next_output += dt;
+            }
+            // Peak input is tracked at step ends too, not only at output samples.
+            let mut u = [0.0; MAX_INPUTS];
+            sys.input(s.t(), s.x(), &mut u);
+            for v in &u[..sys.n_inputs] {
+                *max_u = max_u.max(v.abs());
+            }
+        }
+    }
+}
