@@ -66,6 +66,9 @@ impl<C: Controller> Controller for OnNormalForm<C> {
             _ => Some(plant),
         }
     }
+    fn certify(&self, x: &[f64]) -> Option<nrfl_core::Membership> {
+        self.inner.certify(&self.to_form(x))
+    }
     fn mode_name(&self, mode: &Mode) -> String {
         self.inner.mode_name(mode)
     }

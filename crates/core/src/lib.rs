@@ -19,5 +19,5 @@ pub use jet::Jet;
 pub use scalar::{Dual64, Scalar};
 pub use system::{
     Control, Controller, ControllerSpec, Crossing, Dims, Dynamics, InitialSpec, Mode, NormalForm, Plant,
-    PlantBoilerplate, Singular,
+    Membership, PlantBoilerplate, Singular,
 };

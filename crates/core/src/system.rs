@@ -134,6 +134,17 @@ pub struct Singular {
     pub surface: &'static str,
 }
 
+/// Membership of a state in a controller's certificate sets.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Membership {
+    /// In the sufficient set (seed 001: D).
+    pub in_d: bool,
+    /// In the exact set (seed 001: W, $z_3(t) \ne 0$ for all $t > 0$).
+    pub in_w: bool,
+    /// When the closed loop reaches the singular surface, if it does.
+    pub singular_time: Option<f64>,
+}
+
 /// Direction in which a guard function must cross zero to fire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Crossing {
@@ -183,6 +194,11 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     /// surface in `mode` (seed 001: $z_3 = x_5^{1/3}$), scaled so that
     /// $|s| \le$ the simulator's `singular_tol` means "reached".
     fn singular(&self, _t: f64, _x: &[f64], _mode: &Mode) -> Option<Singular> {
+        None
+    }
+    /// Where `x` stands with respect to the controller's certificate sets
+    /// (seed 001: D and W of (25)), if it has them.
+    fn certify(&self, _x: &[f64]) -> Option<Membership> {
         None
     }
     /// A short label of `mode` for outputs.

@@ -29,9 +29,9 @@ pub struct Certificate {
     gains: [f64; 6],
 }
 
-/// Where an initial state stands with respect to D and W.
+/// Where an initial state stands with respect to D and W, with the evidence.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Membership {
+pub struct Classification {
     pub in_d: bool,
     pub in_w: bool,
     /// $z_3(0)\,a_i$, $i = 1..6$ (all positive iff in D).
@@ -73,16 +73,22 @@ impl Certificate {
     }
 
     /// Membership of the state `x` of (16) in D and W.
-    pub fn classify(&self, x: &[f64]) -> Membership {
+    pub fn classify(&self, x: &[f64]) -> Classification {
         let z = transform(x);
         if x[4] == 0.0 || !z.iter().all(|v| v.is_finite()) {
-            return Membership { in_d: false, in_w: false, z3_a: [0.0; 6], singular_time: Some(0.0) };
+            return Classification { in_d: false, in_w: false, z3_a: [0.0; 6], singular_time: Some(0.0) };
         }
         let a = self.a_coefficients(&z);
         let z3_a = a.map(|ai| z[2] * ai);
         let in_d = z3_a.iter().all(|&v| v > 0.0);
         let singular_time = Poly::new(a.to_vec()).ok().and_then(|p| SturmChain::new(&p).first_root_after(0.0));
-        Membership { in_d, in_w: singular_time.is_none(), z3_a, singular_time }
+        Classification { in_d, in_w: singular_time.is_none(), z3_a, singular_time }
+    }
+
+    /// The certificate summary the simulator reports.
+    pub fn membership(&self, x: &[f64]) -> nrfl_core::Membership {
+        let c = self.classify(x);
+        nrfl_core::Membership { in_d: c.in_d, in_w: c.in_w, singular_time: c.singular_time }
     }
 
     /// $\min_{i \ge 2} z_3 a_i (i-1)! / (\lambda^{i-1} z_3^2)$: positive exactly in D

@@ -148,6 +148,9 @@ impl Controller for ChainedLinearizing {
     fn singular(&self, _t: f64, x: &[f64], _mode: &Mode) -> Option<Singular> {
         Some(Singular { value: cert::singular_distance(x), surface: "x5 = 0" })
     }
+    fn certify(&self, x: &[f64]) -> Option<nrfl_core::Membership> {
+        self.certificate().map(|c| c.membership(x))
+    }
     fn transformed_names(&self) -> Vec<String> {
         (1..=6).map(|i| format!("z{i}")).collect()
     }

@@ -21,6 +21,7 @@
 //! while s.t() < 1.0 { s.step(&sys, 1.0)?; }
 //! ```
 
+mod dop853;
 mod dopri5;
 mod events;
 mod rk4;
@@ -28,6 +29,7 @@ mod rk4;
 #[cfg(test)]
 mod tests;
 
+pub use dop853::Dop853;
 pub use dopri5::Dopri5;
 pub use events::{Advance, Direction, EventWorkspace, FnGuards, Guards, NoGuards, advance};
 pub use rk4::Rk4;
