@@ -1,1 +1,4 @@
-fn main(){}
+//! The `nrfl` binary.
+fn main() -> std::process::ExitCode {
+    nrfl_cli::run()
+}

@@ -42,6 +42,9 @@ impl<C: Controller> Controller for OnNormalForm<C> {
     fn n_inputs(&self) -> usize {
         self.model.n_inputs()
     }
+    fn is_switching(&self) -> bool {
+        self.inner.is_switching()
+    }
     fn initial_mode(&self, t: f64, x: &[f64]) -> Mode {
         self.inner.initial_mode(t, &self.to_form(x))
     }

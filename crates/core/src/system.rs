@@ -173,6 +173,10 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     }
     fn n_states(&self) -> usize;
     fn n_inputs(&self) -> usize;
+    /// Whether the controller switches modes (outputs then carry a `mode` column).
+    fn is_switching(&self) -> bool {
+        false
+    }
     /// The mode to start in from state `x`.
     fn initial_mode(&self, _t: f64, _x: &[f64]) -> Mode {
         Mode::default()

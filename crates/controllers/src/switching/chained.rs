@@ -71,7 +71,7 @@ pub struct SwitchingParams {
 
 impl Default for SwitchingParams {
     fn default() -> Self {
-        SwitchingParams { lambda: 1.0, omega: None, x3_min: 1.0, x5_min: 1.0, eta: 0.01, d_margin: 1e-3, eta_zero: 1e-7, t_place: None }
+        SwitchingParams { lambda: 1.0, omega: None, x3_min: 1.0, x5_min: 1.0, eta: 0.01, d_margin: 1e-3, eta_zero: 1e-5, t_place: None }
     }
 }
 
@@ -229,6 +229,9 @@ impl Controller for ChainedSwitching {
     }
     fn n_inputs(&self) -> usize {
         2
+    }
+    fn is_switching(&self) -> bool {
+        true
     }
     /// The first mode whose precondition holds at `x`.
     fn initial_mode(&self, t: f64, x: &[f64]) -> Mode {

@@ -187,7 +187,8 @@ const ERR_PREV_INIT: f64 = 1e-4;
 ///
 /// **Error estimate** (as in `dop853.f`): with $s_i = \mathrm{atol} + \mathrm{rtol}\max(|x_i|, |\hat x_i|)$,
 /// $E_5 = \sum_i (e^{(5)}_i/s_i)^2$ from the embedded 5th-order solution and
-/// $E_3 = \sum_i (e^{(3)}_i/s_i)^2$ from the embedded 3rd-order one,
+/// $E_3 = \sum_i (e^{(3)}_i/s_i)^2$ from the embedded 3rd-order one (the
+/// differences $e = \sum_j (b_j - \hat b_j) k_j$ per unit step),
 /// $$\mathrm{err} = |h|\,\frac{E_5}{\sqrt{n\,(E_5 + 0.01\,E_3)}},$$
 /// which behaves like an 8th-order estimate ($h^{12}/h^4$) but is robust
 /// when the 5th-order difference is accidentally small. A step is accepted
@@ -354,6 +355,8 @@ impl Dop853 {
     /// Does `dense` currently use the 7th-order interpolant (rather than the
     /// cubic Hermite fallback)? Always true after an accepted step in eager
     /// mode; in lazy mode after a successful [`prepare_dense`](Self::prepare_dense).
+    /// Also true when there is no step to interpolate (after `init`, or after
+    /// a failed `step` collapsed the interpolant to the constant `x()`).
     pub fn has_full_dense(&self) -> bool {
         self.dense_ready || self.h_done == 0.0
     }

@@ -739,3 +739,606 @@ fn zero_dimensional_system_is_harmless() {
     let mut s = Dopri5::new(0, AdaptiveConfig::default());
     integrate(&mut s, &sys, 0.0, &[], 5.0);
 }
+
+// ---------- DOP853 ----------
+
+/// Van der Pol in Hairer's scaling $\varepsilon \ddot y - (1 - y^2)\dot y + y = 0$
+/// (the problem of Hairer's driver `dr_dop853.f`).
+fn van_der_pol(eps: f64) -> FnSystem<impl Fn(f64, &[f64], &mut [f64])> {
+    FnSystem::new(2, move |_t, y: &[f64], dy: &mut [f64]| {
+        dy[0] = y[1];
+        dy[1] = ((1.0 - y[0] * y[0]) * y[1] - y[0]) / eps;
+    })
+}
+
+fn sci(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| format!("{x:.3e}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn lazy_dop853(dim: usize, cfg: AdaptiveConfig) -> Dop853 {
+    let mut s = Dop853::new(dim, cfg);
+    s.set_eager_dense(false);
+    s
+}
+
+#[test]
+fn dop853_fixed_step_is_eighth_order() {
+    // Halving h must divide the global error by 2^8. With h = 1 .. 0.25 the
+    // smallest errors (oscillator ~9e-12 absolute, decay ~1e-11 relative to
+    // x(10) = 4.5e-5) stay >= 100x above the accumulated roundoff (~1e-16 per
+    // step over <= 40 steps); asymptotically the observed order is 8 + O(h),
+    // we allow ±0.3 (observed 8.07..8.17). One wrong digit in any a_ij or b_i
+    // breaks an order condition and drops the order to <= 7.
+    let t_end = 10.0;
+    for (name, sys, x0) in [
+        (
+            "oscillator",
+            &oscillator() as &dyn OdeSystem,
+            vec![1.0, 0.0],
+        ),
+        ("decay", &decay(), vec![1.0]),
+    ] {
+        let errors: Vec<f64> = [1.0, 0.5, 0.25]
+            .iter()
+            .map(|&h| {
+                let mut s = Dop853::new(x0.len(), fixed_step(h));
+                let x = integrate(&mut s, sys, 0.0, &x0, t_end);
+                assert_eq!(s.stats().n_rejected, 0);
+                assert_eq!(s.stats().n_accepted, (t_end / h).round() as u64);
+                if x0.len() == 2 {
+                    osc_error(&x, t_end)
+                } else {
+                    (x[0] - (-t_end).exp()).abs()
+                }
+            })
+            .collect();
+        let orders = observed_order(&errors);
+        println!(
+            "dop853 {name} fixed-step errors {} orders {orders:.3?}",
+            sci(&errors)
+        );
+        assert!(orders.iter().all(|p| (p - 8.0).abs() < 0.3), "{orders:?}");
+    }
+}
+
+#[test]
+fn dop853_local_error_is_ninth_order() {
+    // One step of size h from the exact initial value of the oscillator: the
+    // local error of an 8th-order method is O(h^9), ratio 2^9 per halving
+    // (observed exponents 8.89, 8.98 at h = 0.8 .. 0.2; ±0.3 allowed).
+    let sys = oscillator();
+    let errs: Vec<f64> = [0.8, 0.4, 0.2]
+        .iter()
+        .map(|&h| {
+            let mut s = Dop853::new(2, fixed_step(h));
+            let x = integrate(&mut s, &sys, 0.0, &[1.0, 0.0], h);
+            osc_error(&x, h)
+        })
+        .collect();
+    let orders = observed_order(&errs);
+    println!("dop853 local errors {} exponents {orders:.3?}", sci(&errs));
+    assert!(orders.iter().all(|p| (p - 9.0).abs() < 0.3), "{orders:?}");
+}
+
+#[test]
+fn dop853_global_error_is_proportional_to_tolerance() {
+    // The combined estimate is ~ h^8, so h ~ tol^(1/8) while the propagated
+    // (8th-order) solution has local error ~ h^9 ~ tol^(9/8): the global error
+    // is ~ C·tol. Over 6 decades each 100x tolerance cut must cut the error by
+    // 20..500x (a factor ~5 of slack for the discrete step-size sequence and the
+    // few steps at loose tolerances), and the error must stay below 100·tol.
+    let t_end: f64 = 10.0;
+    for (name, sys, x0, exact) in [
+        (
+            "decay",
+            &decay() as &dyn OdeSystem,
+            vec![1.0],
+            vec![(-t_end).exp()],
+        ),
+        (
+            "oscillator",
+            &oscillator(),
+            vec![1.0, 0.0],
+            vec![t_end.cos(), -t_end.sin()],
+        ),
+    ] {
+        let mut errors = vec![];
+        for tol in [1e-6, 1e-8, 1e-10, 1e-12] {
+            let mut s = Dop853::new(x0.len(), AdaptiveConfig::with_tol(tol, tol));
+            let x = integrate(&mut s, sys, 0.0, &x0, t_end);
+            let err = x
+                .iter()
+                .zip(&exact)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            println!("dop853 {name}: tol {tol:e} error {err:.3e} {:?}", s.stats());
+            assert!(err < 100.0 * tol, "{name}: error {err:e} at tol {tol:e}");
+            errors.push(err);
+        }
+        for w in errors.windows(2) {
+            let ratio = w[0] / w[1];
+            println!("dop853 {name}: error ratio per 100x tolerance {ratio:.1}");
+            assert!((20.0..500.0).contains(&ratio), "{name}: ratio {ratio}");
+        }
+    }
+}
+
+#[test]
+fn dop853_dense_output_is_seventh_order() {
+    // One step of size h from the exact initial value: the continuous extension
+    // has order 7, so its local error at interior θ is O(h^8) (ratio 2^8 per
+    // halving; ±0.3 in the exponent), while the step end is O(h^9). Without the
+    // extra stages (lazy mode before prepare_dense) the cubic Hermite fallback
+    // is used: local error O(h^4). A wrong digit in a d_ij or in rows 14..16
+    // of the tableau would leave the step end intact but break the first check.
+    let sys = oscillator();
+    let hs = [0.8, 0.4, 0.2, 0.1];
+    let mut full = vec![];
+    let mut hermite = vec![];
+    for &h in &hs {
+        let mut eager = Dop853::new(2, fixed_step(h));
+        let mut lazy = lazy_dop853(2, fixed_step(h));
+        integrate(&mut eager, &sys, 0.0, &[1.0, 0.0], h);
+        integrate(&mut lazy, &sys, 0.0, &[1.0, 0.0], h);
+        let (mut e_full, mut e_herm) = (0.0f64, 0.0f64);
+        let mut u = [0.0; 2];
+        let mut v = [0.0; 2];
+        for q in [0.2, 0.37, 0.5, 0.81] {
+            let t = q * h;
+            assert!(!lazy.has_full_dense());
+            lazy.dense(t, &mut v);
+            e_herm = e_herm.max(osc_error(&v, t));
+            eager.dense(t, &mut u);
+            e_full = e_full.max(osc_error(&u, t));
+        }
+        // Lazy + prepare_dense gives bit-for-bit the eager interpolant.
+        let before = lazy.stats().n_rhs;
+        lazy.prepare_dense(&sys).unwrap();
+        lazy.prepare_dense(&sys).unwrap(); // idempotent
+        assert_eq!(lazy.stats().n_rhs, before + 3);
+        assert!(lazy.has_full_dense());
+        for q in [0.0, 0.3, 0.6, 1.0] {
+            eager.dense(q * h, &mut u);
+            lazy.dense(q * h, &mut v);
+            assert_eq!(u, v);
+        }
+        full.push(e_full);
+        hermite.push(e_herm);
+    }
+    let (o_full, o_herm) = (observed_order(&full), observed_order(&hermite));
+    println!(
+        "dop853 dense local errors {} exponents {o_full:.3?}",
+        sci(&full)
+    );
+    println!(
+        "hermite fallback local errors {} exponents {o_herm:.3?}",
+        sci(&hermite)
+    );
+    assert!(o_full.iter().all(|p| (p - 8.0).abs() < 0.3), "{o_full:?}");
+    assert!(o_herm.iter().all(|p| (p - 4.0).abs() < 0.3), "{o_herm:?}");
+}
+
+#[test]
+fn dop853_dense_output_matches_solution_between_steps() {
+    // Adaptive run: the interpolant's local error is O(h^8), the same order as
+    // the controlled error estimate (~ tol per step), so inside each step the
+    // error must stay within 3x the largest global error at the step ends
+    // plus 3·tol, as for Dopri5. End points must be reproduced (the formula
+    // gives x_prev at θ = 0 exactly and x up to rounding at θ = 1).
+    let sys = oscillator();
+    let tol = 1e-9;
+    let mut s = Dop853::new(2, AdaptiveConfig::with_tol(tol, tol));
+    s.init(&sys, 0.0, &[1.0, 0.0]).unwrap();
+    let (mut node_err, mut dense_err) = (0.0f64, 0.0f64);
+    let mut u = [0.0; 2];
+    let mut x_prev = [1.0, 0.0];
+    while s.t() < 20.0 {
+        s.step(&sys, 20.0).unwrap();
+        node_err = node_err.max(osc_error(s.x(), s.t()));
+        s.dense(s.t_prev(), &mut u);
+        assert_eq!(u, x_prev);
+        s.dense(s.t(), &mut u);
+        assert!((u[0] - s.x()[0]).abs() < 1e-14 && (u[1] - s.x()[1]).abs() < 1e-14);
+        for q in [0.25, 0.5, 0.75] {
+            let t = s.t_prev() + q * (s.t() - s.t_prev());
+            s.dense(t, &mut u);
+            dense_err = dense_err.max(osc_error(&u, t));
+        }
+        x_prev.copy_from_slice(s.x());
+    }
+    println!(
+        "dop853 dense: node error {node_err:.2e}, interior error {dense_err:.2e}, {:?}",
+        s.stats()
+    );
+    assert!(
+        dense_err <= 3.0 * node_err + 3.0 * tol,
+        "{dense_err:e} vs {node_err:e}"
+    );
+}
+
+#[test]
+fn dop853_reproduces_hairer_dop853f_on_van_der_pol() {
+    // dop853.f run of Hairer's driver dr_dop853.f: Van der Pol, ε = 1e-3,
+    // y0 = (2, 0) on [0, 2], rtol = atol = 1e-9, its default controller
+    // (safety 0.9, fac 0.333..6, beta 0), h = 1e-6 given, hmax = xend - x0.
+    // dop853.f reports 1469 steps, 1348 accepted, 121 rejected and
+    // y(2) = (1.763234540172087, -0.8356886819301910) (data file
+    // fortran_dop853_van_der_pol.txt of the russell_ode test suite). Identical
+    // step counts mean identical coefficients, error estimate and controller;
+    // the state agrees to the rounding of a different summation order (1e-12:
+    // ~1e-16 roundoff amplified through 1469 steps of a stiffish problem).
+    //
+    // dop853.f's nfcn = 21553 = 2 + 11·1469 + 1348 + 3·1348 (it counts two
+    // calls at the start and, with dense output on, 3 stages per accepted
+    // step). Ours (lazy dense): 1 + 11·1469 + 1348 = 17508.
+    let sys = van_der_pol(1e-3);
+    let cfg = AdaptiveConfig {
+        h0: Some(1e-6),
+        h_max: 2.0,
+        ..Dop853::hairer_config(1e-9, 1e-9)
+    };
+    let mut s = lazy_dop853(2, cfg);
+    let y = integrate(&mut s, &sys, 0.0, &[2.0, 0.0], 2.0);
+    let st = s.stats();
+    println!("dop853.f reproduction: {st:?}, y = {y:?}");
+    assert_eq!(
+        (st.n_accepted + st.n_rejected, st.n_accepted, st.n_rejected),
+        (1469, 1348, 121)
+    );
+    assert_eq!(st.n_rhs, 1 + 11 * 1469 + 1348);
+    let reference = [1.763234540172087E+00, -8.35688681930191E-01];
+    for (a, b) in y.iter().zip(reference) {
+        assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+    }
+    // Eager dense stages change only the count: 3 more per accepted step.
+    let mut e = Dop853::new(2, cfg);
+    let y_e = integrate(&mut e, &sys, 0.0, &[2.0, 0.0], 2.0);
+    assert_eq!(y_e, y);
+    assert_eq!(e.stats().n_rhs, st.n_rhs + 3 * 1348);
+}
+
+#[test]
+fn dop853_rhs_count_is_exact() {
+    // 11 new stages per attempt, +1 FSAL derivative per accepted step (+3
+    // dense stages per accepted step in eager mode), plus f(t0) and one hinit
+    // probe.
+    let sys = arenstorf();
+    for eager in [true, false] {
+        let mut s = Dop853::new(4, AdaptiveConfig::with_tol(1e-6, 1e-6));
+        s.set_eager_dense(eager);
+        integrate(&mut s, &sys, 0.0, &ARENSTORF_Y0, ARENSTORF_T);
+        let st = s.stats();
+        assert!(st.n_rejected > 0, "Arenstorf should provoke rejections");
+        let per_accepted = if eager { 15 } else { 12 };
+        assert_eq!(
+            st.n_rhs,
+            per_accepted * st.n_accepted + 11 * st.n_rejected + 2
+        );
+    }
+}
+
+#[test]
+fn dop853_arenstorf_orbit_closes() {
+    // Hairer I, Fig. II.0.1 / II.10: one period of the Arenstorf orbit. The
+    // orbit amplifies errors ~1e2-1e3 (see arenstorf_orbit_closes); DOP853's
+    // global error is ~tol·C like Dopri5's, so we ask for closure 1e-3 at
+    // tol 1e-7 and 1e-6 at 1e-10 (observed values are printed). The counts
+    // are reported for both controller settings (our defaults and dop853.f's).
+    let sys = arenstorf();
+    for tol in [1e-7, 1e-10] {
+        for (name, cfg) in [
+            (
+                "AdaptiveConfig::with_tol",
+                AdaptiveConfig::with_tol(tol, tol),
+            ),
+            ("Dop853::hairer_config", Dop853::hairer_config(tol, tol)),
+        ] {
+            let mut s = lazy_dop853(4, cfg);
+            let y = integrate(&mut s, &sys, 0.0, &ARENSTORF_Y0, ARENSTORF_T);
+            let err = (y[0] - ARENSTORF_Y0[0])
+                .abs()
+                .max((y[1] - ARENSTORF_Y0[1]).abs());
+            let st = s.stats();
+            println!(
+                "dop853 arenstorf tol {tol:e} ({name}): closure error {err:.2e}, \
+                 accepted {} rejected {} rhs {}",
+                st.n_accepted, st.n_rejected, st.n_rhs
+            );
+            assert!(err < if tol == 1e-7 { 1e-3 } else { 1e-6 }, "{err}");
+        }
+    }
+}
+
+#[test]
+fn dop853_needs_fewer_rhs_than_dopri5() {
+    // At rtol 1e-8 / atol 1e-10 an 8th-order method takes far fewer steps
+    // (h ~ tol^(1/8) instead of tol^(1/5)), more than compensating 12 vs 6
+    // calls per step. Bounds, with the observed ratios (lazy dense, i.e. pure
+    // integration work): oscillator over 50 time units < 0.4 (0.27); Arenstorf
+    // < 0.8 (0.71: its close approaches at both ends of the period force
+    // short steps and repeated rejections, where the higher order pays less;
+    // at equal *accuracy* instead of equal tolerance the ratio is ~0.5). Both
+    // methods must meet the accuracy: oscillator error < 1e-6 (100·rtol);
+    // Arenstorf closure < 1e-5 (amplification ~1e2-1e3, see above).
+    let cfg = AdaptiveConfig::with_tol(1e-8, 1e-10);
+    let arenstorf_sys = arenstorf();
+    let osc = oscillator();
+    // (name, system, x0, t_end, ratio bound, exact end state)
+    type Case<'a> = (&'a str, &'a dyn OdeSystem, &'a [f64], f64, f64, &'a [f64]);
+    let cases: [Case; 2] = [
+        (
+            "oscillator",
+            &osc,
+            &[1.0, 0.0],
+            50.0,
+            0.4,
+            &[50f64.cos(), -50f64.sin()],
+        ),
+        (
+            "arenstorf",
+            &arenstorf_sys,
+            &ARENSTORF_Y0,
+            ARENSTORF_T,
+            0.8,
+            &ARENSTORF_Y0[..2],
+        ),
+    ];
+    for (name, sys, x0, t_end, bound, exact) in cases {
+        let err = |y: &[f64]| {
+            y.iter()
+                .zip(exact)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+        };
+        let mut d5 = Dopri5::new(x0.len(), cfg);
+        let e5 = err(&integrate(&mut d5, sys, 0.0, x0, t_end));
+        let mut d8 = lazy_dop853(x0.len(), cfg);
+        let e8 = err(&integrate(&mut d8, sys, 0.0, x0, t_end));
+        let mut d8e = Dop853::new(x0.len(), cfg);
+        integrate(&mut d8e, sys, 0.0, x0, t_end);
+        let (n5, n8, n8e) = (d5.stats().n_rhs, d8.stats().n_rhs, d8e.stats().n_rhs);
+        let ratio = n8 as f64 / n5 as f64;
+        println!(
+            "{name}: dopri5 {:?} error {e5:.1e}; dop853 {:?} error {e8:.1e}; \
+             rhs ratio dop853/dopri5 = {ratio:.3} (eager dense: {n8e}, ratio {:.3})",
+            d5.stats(),
+            d8.stats(),
+            n8e as f64 / n5 as f64
+        );
+        let tol = if name == "oscillator" { 1e-6 } else { 1e-5 };
+        assert!(e5 < tol && e8 < tol, "{name}: errors {e5:e} {e8:e}");
+        assert!(ratio < bound, "{name}: ratio {ratio}");
+    }
+}
+
+#[test]
+fn dop853_event_location_through_advance() {
+    // q = cos t crosses zero at (k + 1/2)π. At tol 1e-12 DOP853 takes steps
+    // of ~0.3-0.5 (a crossing lies deep inside a step) and the state error is
+    // ~1e-12·t, so the located time is within ~1e-11 of the exact one after
+    // 10 events (t ≈ 30); we ask for 1e-10. Restarting at each event must not
+    // re-trigger, and each step containing an event must be long, so the root
+    // is really found on the 7th-order interpolant.
+    let sys = oscillator();
+    let guards = FnGuards::new([Direction::Either], |_t, x: &[f64], out: &mut [f64]| {
+        out[0] = x[0]
+    });
+    let mut s = Dop853::new(2, AdaptiveConfig::with_tol(1e-12, 1e-12));
+    s.init(&sys, 0.0, &[1.0, 0.0]).unwrap();
+    let mut ws = EventWorkspace::new(2, 1);
+    for k in 0..10 {
+        let (out, times) = advance_collect(&mut s, &sys, &guards, 100.0, &mut ws);
+        let Advance::Event { index: 0, t } = out else {
+            panic!("{out:?}")
+        };
+        let exact = (k as f64 + 0.5) * std::f64::consts::PI;
+        assert!((t - exact).abs() < 1e-10, "event {k}: {t} vs {exact}");
+        assert!(
+            s.t() - s.t_prev() > 0.1,
+            "step containing the event is short"
+        );
+        assert_monotone_before(&times, t);
+        let x = ws.event_state().to_vec();
+        s.restart(&sys, t, &x).unwrap();
+    }
+
+    // Quadratic solution (as in falling_body_hits_ground_at_analytic_time):
+    // integrated and interpolated exactly, so only the 1e-12 bracket remains.
+    let g = 9.81;
+    let t_star = (20.0f64 / g).sqrt();
+    let sys = constant_accel(-g);
+    let mut s = Dop853::new(2, loose());
+    s.init(&sys, 0.0, &[10.0, 0.0]).unwrap();
+    let out = advance(&mut s, &sys, &guards, 10.0, &mut ws, &mut ignore);
+    let Advance::Event { index: 0, t } = out else {
+        panic!("{out:?}")
+    };
+    assert!((t - t_star).abs() < 1e-10, "{t} vs {t_star}");
+    assert!(
+        s.t_prev() < t_star - 0.1,
+        "the crossing step should be large"
+    );
+}
+
+#[test]
+fn dop853_lazy_dense_is_hermite_inside_advance() {
+    // Documents the limitation of lazy mode: `advance` cannot call
+    // prepare_dense, so it locates roots on the cubic Hermite interpolant.
+    // Guard q - 1/2 crosses at t = π/3, where the 4th derivative cos t = 1/2
+    // (at a zero of cos the Hermite error term h^4 θ²(1-θ)² q⁗/24 would
+    // vanish by accident). At tol 1e-12 (h ≈ 0.2) the eager event is within
+    // 1e-10 of π/3; the Hermite one is off by up to h^4/384·(1/2)/|q'| ~ 1e-6
+    // and must be at least 1e3x worse.
+    let sys = oscillator();
+    let guards = FnGuards::new([Direction::Falling], |_t, x: &[f64], out: &mut [f64]| {
+        out[0] = x[0] - 0.5
+    });
+    let mut errors = vec![];
+    for eager in [true, false] {
+        let mut s = Dop853::new(2, AdaptiveConfig::with_tol(1e-12, 1e-12));
+        s.set_eager_dense(eager);
+        s.init(&sys, 0.0, &[1.0, 0.0]).unwrap();
+        let mut ws = EventWorkspace::new(2, 1);
+        let out = advance(&mut s, &sys, &guards, 10.0, &mut ws, &mut ignore);
+        let Advance::Event { t, .. } = out else {
+            panic!("{out:?}")
+        };
+        errors.push((t - std::f64::consts::FRAC_PI_3).abs());
+    }
+    println!(
+        "event time error: eager {:.1e}, lazy {:.1e}",
+        errors[0], errors[1]
+    );
+    assert!(
+        errors[0] < 1e-10 && errors[1] > 1e3 * errors[0],
+        "{errors:?}"
+    );
+}
+
+#[test]
+fn dop853_failures_are_reported() {
+    // Same contract as Dopri5 (see the failure tests above).
+    let blow_up = FnSystem::new(1, |_t, x: &[f64], dx: &mut [f64]| dx[0] = x[0] * x[0]);
+    let mut s = Dop853::new(1, AdaptiveConfig::default());
+    s.init(&blow_up, 0.0, &[1.0]).unwrap();
+    let out = advance(
+        &mut s,
+        &blow_up,
+        &NoGuards,
+        2.0,
+        &mut EventWorkspace::new(1, 0),
+        &mut ignore,
+    );
+    println!("dop853 blow-up: {out:?} {:?}", s.stats());
+    match out {
+        Advance::Failed(
+            StepFailure::StepSizeUnderflow { t, .. } | StepFailure::NonFinite { t },
+        ) => assert!((t - 1.0).abs() < 1e-3),
+        other => panic!("{other:?}"),
+    }
+    assert!(s.stats().n_rhs < 100_000);
+
+    // f = NaN for t > 1: NonFinite just before 1, dense collapsed to x.
+    let nan_after_1 = FnSystem::new(1, |t, _x: &[f64], dx: &mut [f64]| {
+        dx[0] = if t > 1.0 { f64::NAN } else { 1.0 }
+    });
+    for eager in [true, false] {
+        let mut s = Dop853::new(1, AdaptiveConfig::default());
+        s.set_eager_dense(eager);
+        s.init(&nan_after_1, 0.0, &[0.0]).unwrap();
+        let out = advance(
+            &mut s,
+            &nan_after_1,
+            &NoGuards,
+            2.0,
+            &mut EventWorkspace::new(1, 0),
+            &mut ignore,
+        );
+        let Advance::Failed(StepFailure::NonFinite { t }) = out else {
+            panic!("{out:?}")
+        };
+        assert!(t <= 1.0 && t > 1.0 - 1e-6, "{t}");
+        let mut u = [f64::NAN];
+        s.dense(s.t() - 1e-3, &mut u);
+        assert_eq!(u[0], s.x()[0]);
+        assert!(
+            s.prepare_dense(&nan_after_1).is_ok(),
+            "no-op after collapse"
+        );
+        assert!(s.stats().n_rhs < 100_000);
+    }
+
+    // NaN only at the extra dense stages' times (c14 = 0.1, c15 = 0.2 of a
+    // unit step, never a node of the 12 stages): in lazy mode the step
+    // succeeds and prepare_dense reports NonFinite, keeping the Hermite
+    // fallback; in eager mode the step is rejected and retried smaller.
+    let sys = FnSystem::new(1, |t: f64, _x: &[f64], dx: &mut [f64]| {
+        dx[0] = if (t - 0.1).abs() < 1e-9 {
+            f64::NAN
+        } else {
+            1.0
+        }
+    });
+    let mut s = lazy_dop853(1, fixed_step(1.0));
+    s.init(&sys, 0.0, &[0.0]).unwrap();
+    s.step(&sys, 1.0).unwrap();
+    assert_eq!(
+        s.prepare_dense(&sys),
+        Err(StepFailure::NonFinite { t: 0.0 })
+    );
+    assert!(!s.has_full_dense());
+    let mut u = [0.0];
+    s.dense(0.5, &mut u);
+    assert!(
+        (u[0] - 0.5).abs() < 1e-15,
+        "Hermite fallback is exact on x = t"
+    );
+    let mut s = Dop853::new(
+        1,
+        AdaptiveConfig {
+            h0: Some(1.0),
+            ..AdaptiveConfig::default()
+        },
+    );
+    s.init(&sys, 0.0, &[0.0]).unwrap();
+    s.step(&sys, 1.0).unwrap();
+    assert_eq!(s.stats().n_rejected, 1);
+    assert!(s.has_full_dense() && s.t() < 1.0);
+
+    // Too many steps, bad input, zero dimension.
+    let osc = oscillator();
+    let mut s = Dop853::new(
+        2,
+        AdaptiveConfig {
+            max_steps: 10,
+            ..AdaptiveConfig::default()
+        },
+    );
+    s.init(&osc, 0.0, &[1.0, 0.0]).unwrap();
+    let out = advance(
+        &mut s,
+        &osc,
+        &NoGuards,
+        100.0,
+        &mut EventWorkspace::new(2, 0),
+        &mut ignore,
+    );
+    assert!(
+        matches!(out, Advance::Failed(StepFailure::TooManySteps { .. })),
+        "{out:?}"
+    );
+    let invalid = |r: Result<(), StepFailure>| matches!(r, Err(StepFailure::InvalidInput { .. }));
+    let mut s = Dop853::new(2, AdaptiveConfig::default());
+    assert!(invalid(s.step(&osc, 1.0)), "step before init");
+    assert!(invalid(s.init(&osc, 0.0, &[1.0])), "short state");
+    assert!(invalid(s.init(&decay(), 0.0, &[1.0, 0.0])));
+    assert!(invalid(s.init(&osc, f64::NAN, &[1.0, 0.0])));
+    assert!(invalid(s.init(&osc, 0.0, &[f64::INFINITY, 0.0])));
+    let mut bad_cfg = Dop853::new(
+        2,
+        AdaptiveConfig {
+            fac_max: 0.5,
+            ..AdaptiveConfig::default()
+        },
+    );
+    assert!(invalid(bad_cfg.init(&osc, 0.0, &[1.0, 0.0])));
+    s.init(&osc, 0.0, &[1.0, 0.0]).unwrap();
+    assert!(invalid(s.step(&osc, f64::NAN)));
+    assert_eq!(s.step(&osc, -1.0), Ok(()));
+    let mut short = [0.0; 1];
+    s.dense(0.5, &mut short);
+    s.step(&osc, 1.0).unwrap();
+    s.set_eager_dense(false);
+    s.step(&osc, 2.0).unwrap();
+    assert!(
+        invalid(s.prepare_dense(&decay())),
+        "system of other dimension"
+    );
+    s.dense(1.5, &mut short); // shorter output buffer: no panic
+    let zero = FnSystem::new(0, |_t, _x: &[f64], _dx: &mut [f64]| {});
+    let mut z = Dop853::new(0, AdaptiveConfig::default());
+    integrate(&mut z, &zero, 0.0, &[], 5.0);
+}

@@ -1,0 +1,100 @@
+//! `nrfl figures`: the papers' figures regenerated from the shipped scenarios.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+
+use crate::output::{run, summary_file, write_csv, write_json, SummaryFile, Trajectory};
+use crate::plot::{draw, Panel};
+use crate::scenario;
+
+/// The scenarios shipped with nrfl, by name (embedded so `figures` runs anywhere).
+pub const SCENARIOS: &[(&str, &str)] = &[
+    ("ppr-in-d", include_str!("../../../scenarios/ppr-in-d.toml")),
+    ("ppr-in-w", include_str!("../../../scenarios/ppr-in-w.toml")),
+    ("ppr-switching", include_str!("../../../scenarios/ppr-switching.toml")),
+    ("chained-in-d", include_str!("../../../scenarios/chained-in-d.toml")),
+    ("chained-switching", include_str!("../../../scenarios/chained-switching.toml")),
+];
+
+fn scenario_text(name: &str) -> &'static str {
+    SCENARIOS.iter().find(|(n, _)| *n == name).map(|(_, t)| *t).unwrap_or("")
+}
+
+fn status(s: &SummaryFile) -> String {
+    let cert = match &s.certificate {
+        Some(c) => format!(
+            "x0 {} D, {} W{}",
+            if c.in_d { "in" } else { "not in" },
+            if c.in_w { "in" } else { "not in" },
+            c.singular_time.map(|t| format!(" (linear z3(t) = 0 at t = {t:.3} s)")).unwrap_or_default()
+        ),
+        None => String::new(),
+    };
+    let outcome = match &s.singular_surface {
+        Some(surf) => format!("run stopped at the singular surface {surf} at t = {:.3} s", s.t_final),
+        None => format!("outcome: {} at t = {:.2} s, |x| = {:.1e}", s.outcome, s.t_final, s.final_norm),
+    };
+    format!("{cert}; {outcome}; {} switches; max |F| = {:.1} N", s.switches, s.max_abs_input)
+}
+
+fn markers(s: &SummaryFile) -> Vec<f64> {
+    s.switch_log.iter().map(|w| w.t).collect()
+}
+
+fn panel(t: &Trajectory, s: &SummaryFile, title: &str, y: &str, cols: &[(&str, &str)]) -> Panel {
+    Panel {
+        title: title.into(),
+        x_label: "t (s)".into(),
+        y_label: y.into(),
+        series: cols.iter().map(|(c, label)| (label.to_string(), t.series(c))).collect(),
+        markers: markers(s),
+    }
+}
+
+/// Figures 1-3 (or 4-6) of seed 001 for one PPR scenario.
+fn ppr_figures(out: &Path, name: &str, first: usize, suffix: &str, heading: &str, note: &str) -> Result<SummaryFile> {
+    let sc = scenario::from_str(scenario_text(name), name, &[])?;
+    let (r, traj) = run(&sc)?;
+    let summary = summary_file(&sc, &r);
+    write_csv(&out.join(format!("{name}.csv")), &traj)?;
+    write_json(&out.join(format!("{name}.summary.json")), &summary)?;
+    let q0 = &sc.x0;
+    let start = format!(
+        "q0 = ({:.3}, {:.3}, {:.4} pi), qdot0 = ({:.2}, {:.2}, {:.2})",
+        q0[0], q0[1], q0[2] / std::f64::consts::PI, q0[3], q0[4], q0[5]
+    );
+    let figs = [
+        ("coordinates", "generalized coordinates", "q (m, m, rad)", vec![("q1", "q1 (m)"), ("q2", "q2 (m)"), ("q3", "q3 (rad)")]),
+        ("velocities", "generalized velocities", "dq (m/s, m/s, rad/s)", vec![("dq1", "dq1"), ("dq2", "dq2"), ("dq3", "dq3")]),
+        ("forces", "applied forces", "F (N)", vec![("Fx", "Fx"), ("Fy", "Fy")]),
+    ];
+    for (k, (file, what, y, cols)) in figs.iter().enumerate() {
+        let n = first + k;
+        let caption = format!("Seed 001, Fig. {n}{suffix}: {heading}, {what}\n{start}\n{}{note}", status(&summary));
+        let p = panel(&traj, &summary, what, y, cols);
+        draw(&out.join(format!("fig{n}{suffix}_{file}.png")), &caption, &[p])?;
+    }
+    Ok(summary)
+}
+
+/// Regenerates the figures of `paper` into `out`.
+pub fn figures(paper: &str, out: &Path) -> Result<Vec<SummaryFile>> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
+    match paper {
+        "001" => Ok(vec![
+            ppr_figures(out, "ppr-in-d", 1, "", "PPR robot under (25), printed start", "")?,
+            ppr_figures(
+                out,
+                "ppr-in-w",
+                1,
+                "b",
+                "PPR robot under (25), nearest start in W",
+                "\nchanged: printed x0 with x2 = -2.2 (not -2.5), mapped back by (32); the printed start reaches x5 = 0",
+            )?,
+            ppr_figures(out, "ppr-switching", 4, "", "PPR robot under the switching controller (27), repaired", "")?,
+        ]),
+        "000" | "002" => bail!("--paper {paper}: not available yet (seed 000/002 models are a later capability); use --paper 001"),
+        other => bail!("--paper {other}: unknown paper; choose 001"),
+    }
+}
