@@ -94,6 +94,7 @@ pub fn build(table: toml::Table, fallback_name: &str) -> Result<Scenario> {
     for key in ["plant", "controller"] {
         match table.get(key) {
             None => bail!("the scenario has no [{key}] table: add one with a `type` key"),
+            Some(v) if !v.is_table() => bail!("`{key}` must be a table ([{key}] with a `type` key), got `{v}`"),
             Some(v) if v.get("type").is_none() => {
                 bail!("[{key}] has no `type`: add e.g. type = \"{}\"", if key == "plant" { "ppr" } else { "chained-linearizing" })
             }

@@ -63,7 +63,7 @@ impl<C: Controller> Controller for OnNormalForm<C> {
     /// The nearer of the form's own singularity ($\cos q_3 = 0$ for the PPR
     /// robot) and the inner controller's.
     fn singular(&self, t: f64, x: &[f64], mode: &Mode) -> Option<Singular> {
-        let plant = Singular { value: self.form().singularity(x), surface: "normal form singular (q3 = pi/2 + k pi)" };
+        let plant = Singular { value: self.form().singularity(x), surface: "q3 = pi/2 + k pi (the chained form is undefined)" };
         match self.inner.singular(t, &self.to_form(x), mode) {
             Some(s) if s.value.abs() < plant.value.abs() => Some(s),
             _ => Some(plant),

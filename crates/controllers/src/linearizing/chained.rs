@@ -95,6 +95,9 @@ pub struct ChainedLinearizing {
 impl ChainedLinearizing {
     /// All poles at $-\lambda$, $\lambda > 0$: $k_i = \binom{6}{i-1}\lambda^{7-i}$ (24).
     pub fn all_poles_at(lambda: f64) -> Result<Self, Error> {
+        if !(lambda.is_finite() && lambda > 0.0) {
+            return Err(Error::invalid("controller.lambda", lambda, "must be positive and finite (all poles at -lambda)"));
+        }
         let g = gains_all_at(lambda, 6).map_err(|e| Error::invalid("controller.lambda", lambda, e.to_string()))?;
         Ok(ChainedLinearizing { gains: g.try_into().expect("6 gains"), lambda: Some(lambda) })
     }

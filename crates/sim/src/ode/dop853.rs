@@ -912,3 +912,246 @@ impl Stepper for Dop853 {
         self.stats
     }
 }
+
+#[cfg(test)]
+mod tableau_tests {
+    //! Order conditions of the coefficient tables, checked directly: every
+    //! rooted tree $t$ of order $\le p$ must satisfy $b^T\Phi(t) = 1/\gamma(t)$
+    //! (dense output: $b(\theta)^T\Phi(t) = \theta^{|t|}/\gamma(t)$). Exact
+    //! coefficients rounded to f64 leave residuals ~1e-15; the bound 1e-13
+    //! catches a perturbation of ~1e-11 in any single coefficient, far below
+    //! what the integration tests in `tests.rs` can resolve.
+    use super::*;
+
+    const S: usize = 16;
+
+    fn tableau() -> ([[f64; S]; S], [f64; S]) {
+        let mut a = [[0.0; S]; S];
+        let rows: [&[(usize, f64)]; S] = [
+            &[],
+            &[(1, A21)],
+            &[(1, A31), (2, A32)],
+            &[(1, A41), (3, A43)],
+            &[(1, A51), (3, A53), (4, A54)],
+            &[(1, A61), (4, A64), (5, A65)],
+            &[(1, A71), (4, A74), (5, A75), (6, A76)],
+            &[(1, A81), (4, A84), (5, A85), (6, A86), (7, A87)],
+            &[(1, A91), (4, A94), (5, A95), (6, A96), (7, A97), (8, A98)],
+            &[
+                (1, A101),
+                (4, A104),
+                (5, A105),
+                (6, A106),
+                (7, A107),
+                (8, A108),
+                (9, A109),
+            ],
+            &[
+                (1, A111),
+                (4, A114),
+                (5, A115),
+                (6, A116),
+                (7, A117),
+                (8, A118),
+                (9, A119),
+                (10, A1110),
+            ],
+            &[
+                (1, A121),
+                (4, A124),
+                (5, A125),
+                (6, A126),
+                (7, A127),
+                (8, A128),
+                (9, A129),
+                (10, A1210),
+                (11, A1211),
+            ],
+            &[
+                (1, B1),
+                (6, B6),
+                (7, B7),
+                (8, B8),
+                (9, B9),
+                (10, B10),
+                (11, B11),
+                (12, B12),
+            ],
+            &[
+                (1, A141),
+                (7, A147),
+                (8, A148),
+                (9, A149),
+                (10, A1410),
+                (11, A1411),
+                (12, A1412),
+                (13, A1413),
+            ],
+            &[
+                (1, A151),
+                (6, A156),
+                (7, A157),
+                (8, A158),
+                (11, A1511),
+                (12, A1512),
+                (13, A1513),
+                (14, A1514),
+            ],
+            &[
+                (1, A161),
+                (6, A166),
+                (7, A167),
+                (8, A168),
+                (9, A169),
+                (13, A1613),
+                (14, A1614),
+                (15, A1615),
+            ],
+        ];
+        let mut c = [0.0; S];
+        for (i, row) in rows.iter().enumerate() {
+            for &(j, v) in *row {
+                a[i][j - 1] = v;
+            }
+            c[i] = row.iter().map(|&(_, v)| v).sum();
+        }
+        (a, c)
+    }
+
+    /// All ordered (plane) rooted trees of order `n` as `(Φ, γ)`; duplicates of
+    /// the same unordered tree are harmless (the condition is checked twice).
+    fn trees(a: &[[f64; S]; S], n: usize) -> Vec<([f64; S], f64)> {
+        // Forests of total order m: (elementwise product of A·Φ(child), Π γ(child)).
+        fn forests(a: &[[f64; S]; S], m: usize) -> Vec<([f64; S], f64)> {
+            if m == 0 {
+                return vec![([1.0; S], 1.0)];
+            }
+            let mut out = vec![];
+            for k in 1..=m {
+                for (phi, g) in trees(a, k) {
+                    let mut aphi = [0.0; S];
+                    for i in 0..S {
+                        aphi[i] = (0..S).map(|j| a[i][j] * phi[j]).sum();
+                    }
+                    for (rest, gr) in forests(a, m - k) {
+                        let mut p = [0.0; S];
+                        for i in 0..S {
+                            p[i] = aphi[i] * rest[i];
+                        }
+                        out.push((p, g * gr));
+                    }
+                }
+            }
+            out
+        }
+        forests(a, n - 1)
+            .into_iter()
+            .map(|(p, g)| (p, g * n as f64))
+            .collect()
+    }
+
+    fn max_residual(a: &[[f64; S]; S], w: &[f64; S], order: usize, theta: f64) -> f64 {
+        let mut worst = 0.0f64;
+        for n in 1..=order {
+            for (phi, gamma) in trees(a, n) {
+                let lhs: f64 = (0..S).map(|i| w[i] * phi[i]).sum();
+                worst = worst.max((lhs - theta.powi(n as i32) / gamma).abs());
+            }
+        }
+        worst
+    }
+
+    fn weights(pairs: &[(usize, f64)]) -> [f64; S] {
+        let mut w = [0.0; S];
+        for &(j, v) in pairs {
+            w[j - 1] += v;
+        }
+        w
+    }
+
+    #[test]
+    fn order_conditions_hold() {
+        let (a, c) = tableau();
+        let expect_c = [
+            0.0, C2, C3, C4, C5, C6, C7, C8, C9, C10, C11, 1.0, 1.0, C14, C15, C16,
+        ];
+        for i in 0..S {
+            assert!((c[i] - expect_c[i]).abs() < 1e-14, "row sum {i}: {}", c[i]);
+        }
+        let b = weights(&[
+            (1, B1),
+            (6, B6),
+            (7, B7),
+            (8, B8),
+            (9, B9),
+            (10, B10),
+            (11, B11),
+            (12, B12),
+        ]);
+        let r8 = max_residual(&a, &b, 8, 1.0);
+        // The order-9 conditions must fail (else the test could not see anything).
+        let r9 = (trees(&a, 9).iter())
+            .map(|(phi, g)| ((0..S).map(|i| b[i] * phi[i]).sum::<f64>() - 1.0 / g).abs())
+            .fold(0.0, f64::max);
+        let er = weights(&[
+            (1, ER1),
+            (6, ER6),
+            (7, ER7),
+            (8, ER8),
+            (9, ER9),
+            (10, ER10),
+            (11, ER11),
+            (12, ER12),
+        ]);
+        let b5: [f64; S] = std::array::from_fn(|i| b[i] - er[i]);
+        let r5 = max_residual(&a, &b5, 5, 1.0);
+        let b3 = weights(&[(1, BHH1), (9, BHH2), (12, BHH3)]);
+        let r3 = max_residual(&a, &b3, 3, 1.0);
+        println!("order residuals: b {r8:.1e} (order 9: {r9:.1e}), b5 {r5:.1e}, b3 {r3:.1e}");
+        assert!(r8 < 1e-13 && r5 < 1e-13 && r3 < 1e-13);
+        assert!(r9 > 1e-6);
+
+        // Dense output: u(θ) = x + h Σ b_i(θ) k_i with contd8's polynomial.
+        let d = [
+            [
+                D41, D46, D47, D48, D49, D410, D411, D412, D413, D414, D415, D416,
+            ],
+            [
+                D51, D56, D57, D58, D59, D510, D511, D512, D513, D514, D515, D516,
+            ],
+            [
+                D61, D66, D67, D68, D69, D610, D611, D612, D613, D614, D615, D616,
+            ],
+            [
+                D71, D76, D77, D78, D79, D710, D711, D712, D713, D714, D715, D716,
+            ],
+        ];
+        let stages = [1, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16];
+        let dv: Vec<[f64; S]> = d
+            .iter()
+            .map(|row| {
+                weights(
+                    &stages
+                        .iter()
+                        .copied()
+                        .zip(row.iter().copied())
+                        .collect::<Vec<_>>(),
+                )
+            })
+            .collect();
+        for theta in [0.2, 0.5, 0.9] {
+            let t1 = 1.0 - theta;
+            let w: [f64; S] = std::array::from_fn(|i| {
+                let e1 = if i == 0 { 1.0 } else { 0.0 };
+                let e13 = if i == 12 { 1.0 } else { 0.0 };
+                let (r2, r3) = (b[i], e1 - b[i]);
+                let r4 = r2 - e13 - r3;
+                let p = dv[0][i] + theta * (dv[1][i] + t1 * (dv[2][i] + theta * dv[3][i]));
+                theta * (r2 + t1 * (r3 + theta * (r4 + t1 * p)))
+            });
+            let r7 = max_residual(&a, &w, 7, theta);
+            println!("dense θ = {theta}: order-7 residual {r7:.1e}");
+            assert!(r7 < 1e-13, "θ = {theta}: {r7:e}");
+        }
+    }
+}

@@ -1,0 +1,114 @@
+//! The `nrfl` binary end to end: outputs as documented, bad input refused
+//! with a one-line error naming the key, never a panic.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn nrfl() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_nrfl"))
+}
+
+fn scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios").join(name)
+}
+
+fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nrfl-cli-test-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn simulate_writes_trajectory_summary_and_plot() {
+    let d = tmpdir("sim");
+    let (csv, json, png) = (d.join("t.csv"), d.join("s.json"), d.join("p.png"));
+    let out = nrfl()
+        .arg("simulate")
+        .arg(scenario("ppr-switching.toml"))
+        .args(["--out", csv.to_str().unwrap(), "--summary", json.to_str().unwrap(), "--plot", png.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header = text.lines().next().unwrap();
+    assert_eq!(
+        header,
+        "t,q1,q2,q3,dq1,dq2,dq3,Fx,Fy,x1,x2,x3,x4,x5,x6,z1,z2,z3,z4,z5,z6,mode"
+    );
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in ["outcome", "t_final", "switches", "final_state", "max_abs_input"] {
+        assert!(s.get(key).is_some(), "summary lacks {key}");
+    }
+    assert_eq!(s["outcome"], "converged");
+    assert!(s["switches"].as_u64().unwrap() <= 4);
+    assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+}
+
+#[test]
+fn overrides_reach_every_table() {
+    let out = nrfl()
+        .arg("simulate")
+        .arg(scenario("ppr-switching.toml"))
+        .args(["--set", "initial.q=[5,0,0.785398]", "--set", "plant.d3=0.5", "--set", "controller.lambda=2", "--set", "sim.t_end=3"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("timed_out at t = 3.0000"), "{stdout}");
+}
+
+#[test]
+fn figures_for_paper_001() {
+    let d = tmpdir("fig");
+    let out = nrfl().args(["figures", "--paper", "001", "--out", d.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["fig1_coordinates", "fig2_velocities", "fig3_forces", "fig1b_coordinates", "fig4_coordinates", "fig5_velocities", "fig6_forces"] {
+        assert!(std::fs::metadata(d.join(format!("{f}.png"))).unwrap().len() > 10_000, "{f}");
+    }
+}
+
+/// Each bad input: exit code 2, one line on stderr naming what to fix, no panic.
+#[test]
+fn bad_input_gets_a_one_line_error() {
+    let d = tmpdir("bad");
+    let malformed = d.join("bad.toml");
+    std::fs::write(&malformed, "plant = [").unwrap();
+    let ppr = scenario("ppr-in-d.toml");
+    let ch = scenario("chained-in-d.toml");
+    let cases: Vec<(PathBuf, Vec<&str>, &str)> = vec![
+        (d.join("missing.toml"), vec![], "cannot read"),
+        (malformed, vec![], "not valid TOML"),
+        (ppr.clone(), vec!["plant.type=foo"], "plant.type"),
+        (ppr.clone(), vec!["controller.type=bar"], "controller.type"),
+        (ppr.clone(), vec!["initial.q=[1,2]"], "initial.q"),
+        (ppr.clone(), vec!["plant.m1=-1"], "plant.m1"),
+        (ppr.clone(), vec!["plant.d3=nan"], "plant.d3"),
+        (ppr.clone(), vec!["plant.foo=1"], "foo"),
+        (ppr.clone(), vec!["controller.lambda=-1"], "controller.lambda"),
+        (ppr.clone(), vec!["controller.poles=[[1,0],[-1,0],[-1,0],[-1,0],[-1,0],[-1,0]]"], "controller.poles"),
+        (ppr.clone(), vec!["controller.poles=[[-1,1],[-1,0],[-1,0],[-1,0],[-1,0],[-1,0]]"], "controller.poles"),
+        (ppr.clone(), vec!["initial.q=[1,2,1.5707963267948966]"], "singular"),
+        (ppr.clone(), vec!["sim.rtol=0"], "sim.rtol"),
+        (ppr.clone(), vec!["sim.method=rk45"], "sim.method"),
+        (ppr.clone(), vec!["plant=3"], "plant"),
+        (ppr.clone(), vec!["nokey"], "KEY=VALUE"),
+        (ch.clone(), vec!["initial.x=[1,0,0,0,0,0]"], "singular surface x5 = 0"),
+        (ch.clone(), vec!["initial.x=[1,0,0,0,inf,0]"], "initial.x[4]"),
+        (ch.clone(), vec!["plant.orders=[2,2]"], "plant.orders"),
+        (ch.clone(), vec!["initial.x=[1,0,0,0,1]"], "initial.x"),
+        (ch.clone(), vec!["controller.type=chained-switching", "controller.eta=1"], "controller.eta"),
+    ];
+    for (file, sets, expect) in cases {
+        let mut cmd = nrfl();
+        cmd.arg("simulate").arg(&file);
+        for s in &sets {
+            cmd.args(["--set", s]);
+        }
+        let out = cmd.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{sets:?}: {err}");
+        assert!(!err.contains("panicked"), "{sets:?} panicked: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{sets:?}: not one line: {err}");
+        assert!(err.contains(expect), "{sets:?}: `{err}` lacks `{expect}`");
+    }
+}
