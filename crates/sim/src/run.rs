@@ -9,7 +9,7 @@ use nrfl_core::{Controller, Crossing, Mode, Plant};
 use serde::{Deserialize, Serialize};
 
 use crate::ode::{
-    advance, AdaptiveConfig, Advance, Direction, Dopri5, EventWorkspace, Guards, OdeSystem, Rk4, StepFailure,
+    advance, AdaptiveConfig, Advance, Direction, Dop853, Dopri5, EventWorkspace, Guards, OdeSystem, Rk4, StepFailure,
     Stepper,
 };
 
@@ -274,7 +274,13 @@ fn make_stepper(cfg: &SimConfig, dim: usize) -> Box<dyn Stepper> {
     }
     match cfg.method {
         Method::Dopri5 => Box::new(Dopri5::new(dim, ac)),
-        Method::Dop853 => Box::new(Dopri5::new(dim, ac)), // DOP853_PENDING
+        Method::Dop853 => {
+            // The 7th-order interpolant's 3 extra stages are computed only for steps
+            // with a guard crossing (prepare_dense in `advance`) or an output sample.
+            let mut s = Dop853::new(dim, ac);
+            s.set_eager_dense(cfg.output_dt.is_some());
+            Box::new(s)
+        }
         Method::Rk4 => Box::new(Rk4::new(dim, cfg.h)),
     }
 }

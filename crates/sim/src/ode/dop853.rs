@@ -702,6 +702,10 @@ impl Dop853 {
 }
 
 impl Stepper for Dop853 {
+    fn prepare_dense(&mut self, sys: &dyn OdeSystem) -> Result<(), StepFailure> {
+        Dop853::prepare_dense(self, sys)
+    }
+
     fn dim(&self) -> usize {
         self.dim
     }

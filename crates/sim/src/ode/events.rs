@@ -187,8 +187,14 @@ pub fn advance(
         }
         let (t_a, t_b) = (stepper.t_prev(), stepper.t());
         guards.eval(t_b, stepper.x(), &mut ws.g_end);
-        if let Some((index, t)) = earliest_event(&*stepper, guards, ws, t_a, t_b) {
-            return Advance::Event { index, t };
+        let any_crossing = (0..ws.g_start.len()).any(|i| guards.direction(i).crossed(ws.g_start[i], ws.g_end[i]));
+        if any_crossing {
+            if let Err(e) = stepper.prepare_dense(sys) {
+                return Advance::Failed(e);
+            }
+            if let Some((index, t)) = earliest_event(&*stepper, guards, ws, t_a, t_b) {
+                return Advance::Event { index, t };
+            }
         }
         if !on_step(&*stepper) {
             return Advance::Stopped { t: t_b };

@@ -250,6 +250,13 @@ pub trait Stepper {
     /// interpolant may collapse to the constant `x()` (and `t_prev() == t()`).
     fn dense(&self, t: f64, out: &mut [f64]);
     fn stats(&self) -> Stats;
+    /// Makes `dense` exact to the method's interpolation order for the last
+    /// step, for methods whose interpolant costs extra stages (DOP853). Called
+    /// by [`advance`] only when a guard changed sign in the step, so steps
+    /// without events pay nothing. Default: nothing to do.
+    fn prepare_dense(&mut self, _sys: &dyn OdeSystem) -> Result<(), StepFailure> {
+        Ok(())
+    }
 }
 
 /// `out = x + h * Σ_j a_j k_j` for `M` stage vectors; `M` is a constant so the

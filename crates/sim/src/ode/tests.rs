@@ -1164,19 +1164,17 @@ fn dop853_event_location_through_advance() {
 }
 
 #[test]
-fn dop853_lazy_dense_is_hermite_inside_advance() {
-    // Documents the limitation of lazy mode: `advance` cannot call
-    // prepare_dense, so it locates roots on the cubic Hermite interpolant.
-    // Guard q - 1/2 crosses at t = π/3, where the 4th derivative cos t = 1/2
-    // (at a zero of cos the Hermite error term h^4 θ²(1-θ)² q⁗/24 would
-    // vanish by accident). At tol 1e-12 (h ≈ 0.2) the eager event is within
-    // 1e-10 of π/3; the Hermite one is off by up to h^4/384·(1/2)/|q'| ~ 1e-6
-    // and must be at least 1e3x worse.
+fn dop853_lazy_dense_locates_events_as_well_as_eager() {
+    // `advance` calls `prepare_dense` on steps with a sign change, so lazy mode
+    // (12 rhs per step) locates events on the 7th-order interpolant like eager
+    // mode (15 rhs per step). Guard q - 1/2 crosses at t = π/3; the Hermite
+    // fallback alone would be ~1e-6 off at this step size (h ≈ 0.2).
     let sys = oscillator();
     let guards = FnGuards::new([Direction::Falling], |_t, x: &[f64], out: &mut [f64]| {
         out[0] = x[0] - 0.5
     });
     let mut errors = vec![];
+    let mut rhs = vec![];
     for eager in [true, false] {
         let mut s = Dop853::new(2, AdaptiveConfig::with_tol(1e-12, 1e-12));
         s.set_eager_dense(eager);
@@ -1187,15 +1185,10 @@ fn dop853_lazy_dense_is_hermite_inside_advance() {
             panic!("{out:?}")
         };
         errors.push((t - std::f64::consts::FRAC_PI_3).abs());
+        rhs.push(s.stats().n_rhs);
     }
-    println!(
-        "event time error: eager {:.1e}, lazy {:.1e}",
-        errors[0], errors[1]
-    );
-    assert!(
-        errors[0] < 1e-10 && errors[1] > 1e3 * errors[0],
-        "{errors:?}"
-    );
+    assert!(errors[0] < 1e-10 && errors[1] < 1e-10, "{errors:?}");
+    assert!(rhs[1] < rhs[0], "lazy mode must save rhs calls: {rhs:?}");
 }
 
 #[test]
