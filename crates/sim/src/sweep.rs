@@ -1,0 +1,81 @@
+//! Monte Carlo sweeps: many independent runs, in parallel, delivered in index
+//! order so outputs are identical for any thread count, and can be streamed to
+//! disk with constant memory.
+
+use std::ops::Range;
+
+/// Runs `f(i)` for every `i` in `indices` on `pool`, `chunk` samples at a time,
+/// and hands the results to `sink` strictly in index order. Memory holds one
+/// chunk of results; `sink` errors stop the sweep after the current chunk.
+pub fn run_ordered<R, E, F, S>(indices: Range<u64>, chunk: u64, pool: &rayon::ThreadPool, f: F, mut sink: S) -> Result<(), E>
+where
+    R: Send,
+    F: Fn(u64) -> R + Sync + Send,
+    S: FnMut(u64, R) -> Result<(), E>,
+{
+    use rayon::prelude::*;
+    let chunk = chunk.max(1);
+    let mut start = indices.start;
+    while start < indices.end {
+        let end = (start + chunk).min(indices.end);
+        let results: Vec<R> = pool.install(|| (start..end).into_par_iter().map(&f).collect());
+        for (k, r) in results.into_iter().enumerate() {
+            sink(start + k as u64, r)?;
+        }
+        start = end;
+    }
+    Ok(())
+}
+
+/// The Wilson score interval for a binomial proportion $k/n$ at normal quantile
+/// $z$ (1.959964 for 95 %):
+/// $$\frac{\hat p + \frac{z^2}{2n} \pm z\sqrt{\frac{\hat p(1-\hat p)}{n} + \frac{z^2}{4n^2}}}{1 + \frac{z^2}{n}}.$$
+pub fn wilson_interval(k: u64, n: u64, z: f64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let n_f = n as f64;
+    let p = k as f64 / n_f;
+    let z2 = z * z;
+    let denom = 1.0 + z2 / n_f;
+    let centre = (p + z2 / (2.0 * n_f)) / denom;
+    let half = z * (p * (1.0 - p) / n_f + z2 / (4.0 * n_f * n_f)).sqrt() / denom;
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// The 95 % normal quantile.
+pub const Z95: f64 = 1.959_963_984_540_054;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Against the textbook case (Wilson 1927; Newcombe 1998, Table I): 81/263 gives
+    /// [0.2553, 0.3662]; 0/10 gives [0, 0.2775]; 10/10 gives [0.7225, 1].
+    #[test]
+    fn wilson_interval_matches_published_values() {
+        let (lo, hi) = wilson_interval(81, 263, Z95);
+        assert!((lo - 0.2553).abs() < 5e-5 && (hi - 0.3662).abs() < 5e-5, "{lo} {hi}");
+        let (lo, hi) = wilson_interval(0, 10, Z95);
+        assert!(lo.abs() < 1e-12 && (hi - 0.2775).abs() < 5e-5, "{lo} {hi}");
+        let (lo, hi) = wilson_interval(10, 10, Z95);
+        assert!((lo - 0.7225).abs() < 5e-5 && (hi - 1.0).abs() < 1e-12, "{lo} {hi}");
+    }
+
+    #[test]
+    fn results_arrive_in_order_for_any_thread_count() {
+        let mut outs = Vec::new();
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut got = Vec::new();
+            run_ordered::<_, (), _, _>(5..1005, 64, &pool, |i| i * i % 97, |i, r| {
+                got.push((i, r));
+                Ok(())
+            })
+            .unwrap();
+            assert!(got.windows(2).all(|w| w[0].0 + 1 == w[1].0));
+            outs.push(got);
+        }
+        assert!(outs[0] == outs[1] && outs[1] == outs[2]);
+    }
+}
