@@ -5,9 +5,11 @@
 //! whole CLI from a one-line `main`.
 
 pub mod figures;
+pub mod map;
 pub mod output;
 pub mod plot;
 pub mod scenario;
+pub mod sweep;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -46,6 +48,56 @@ enum Command {
         #[arg(long)]
         summary: Option<PathBuf>,
     },
+    /// Monte Carlo over initial states and parameters ([sweep] table), streamed to CSV.
+    Sweep {
+        file: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Samples CSV, one row per sample in index order (default: NAME.samples.csv).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Summary JSON: outcome counts, basin fraction with its 95% Wilson interval, counterexamples, rate.
+        #[arg(long)]
+        summary: Option<PathBuf>,
+        /// PNG map: 2-D slice with D and W, or basin fraction against one parameter.
+        #[arg(long)]
+        map: Option<PathBuf>,
+        /// Run shard K of N (contiguous index ranges; `nrfl merge` joins them).
+        #[arg(long, value_name = "K/N")]
+        shard: Option<String>,
+        /// Complete an interrupted --out file.
+        #[arg(long)]
+        resume: bool,
+        /// Overwrite an existing --out file.
+        #[arg(long)]
+        force: bool,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Merge shard CSVs of one sweep into the single-run file.
+    Merge {
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        summary: Option<PathBuf>,
+    },
+    /// Rerun one sample of a sweep as a simulation, with its trajectory.
+    Replay {
+        samples: PathBuf,
+        index: u64,
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        #[arg(long)]
+        summary: Option<PathBuf>,
+    },
     /// Regenerate a paper's figures as PNG.
     Figures {
         /// Which paper: 001.
@@ -59,6 +111,10 @@ enum Command {
 
 fn simulate(file: PathBuf, set: Vec<String>, out: Option<PathBuf>, plot: Option<PathBuf>, summary: Option<PathBuf>) -> Result<()> {
     let sc = scenario::load(&file, &set)?;
+    run_and_write(sc, out, plot, summary)
+}
+
+fn run_and_write(sc: scenario::Scenario, out: Option<PathBuf>, plot: Option<PathBuf>, summary: Option<PathBuf>) -> Result<()> {
     let (r, traj) = output::run(&sc)?;
     let s = output::summary_file(&sc, &r);
     if let Some(p) = &out {
@@ -114,6 +170,30 @@ pub fn run() -> ExitCode {
     };
     let result = match cli.command {
         Command::Simulate { file, set, out, plot, summary } => simulate(file, set, out, plot, summary),
+        Command::Sweep { file, set, out, summary, map, shard, resume, force, threads, quiet } => (|| {
+            let shard = shard.as_deref().map(sweep::parse_shard).transpose()?;
+            let s = sweep::sweep(&file, &set, sweep::SweepArgs { out, summary, map, shard, resume, force, threads, quiet })?;
+            println!(
+                "{} samples: basin {:.4} [{:.4}, {:.4}], {} counterexamples, {:.0} traj/s on {} threads, outcomes {:?}",
+                s.n, s.basin_fraction, s.basin_wilson95.0, s.basin_wilson95.1, s.n_counterexamples, s.traj_per_s, s.threads, s.outcomes
+            );
+            if let Some(r) = &s.refinement {
+                println!("refinement: {} simulations instead of {} ({:.1}%), basin area {:.4}", r.simulated, r.full_grid, 100.0 * r.simulated as f64 / r.full_grid as f64, r.basin_area_fraction);
+            }
+            Ok(())
+        })(),
+        Command::Merge { shards, out, summary } => (|| {
+            let n = sweep::merge(&shards, &out)?;
+            if let Some(p) = summary {
+                let (s, _) = sweep::summarize_file(&out)?;
+                output::write_json(&p, &s)?;
+            }
+            println!("merged {n} samples into {}", out.display());
+            Ok(())
+        })(),
+        Command::Replay { samples, index, out, plot, summary } => {
+            sweep::replay_scenario(&samples, index).and_then(|sc| run_and_write(sc, out, plot, summary))
+        }
         Command::Figures { paper, out } => figures::figures(&paper, &out).map(|summaries| {
             for s in summaries {
                 println!("{}: {} at t = {:.3}, {} switches", s.scenario, s.outcome, s.t_final, s.switches);

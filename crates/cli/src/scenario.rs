@@ -89,8 +89,10 @@ fn one_line(s: &str) -> String {
 }
 
 /// Deserializes and checks a resolved scenario: plant parameters, controller
-/// (against the plant), initial state, simulation settings, singular start.
-pub fn build(table: toml::Table, fallback_name: &str) -> Result<Scenario> {
+/// (against the plant), initial state.
+pub fn build_unchecked(mut table: toml::Table, fallback_name: &str) -> Result<Scenario> {
+    // [sweep] belongs to `nrfl sweep`; a sweep scenario is also a valid simulate scenario.
+    let sweep = table.remove("sweep");
     for key in ["plant", "controller"] {
         match table.get(key) {
             None => bail!("the scenario has no [{key}] table: add one with a `type` key"),
@@ -104,6 +106,9 @@ pub fn build(table: toml::Table, fallback_name: &str) -> Result<Scenario> {
     let file: ScenarioFile = toml::Value::Table(table.clone())
         .try_into()
         .map_err(|e: toml::de::Error| anyhow!("scenario: {}", one_line(&e.to_string())))?;
+    if let Some(s) = sweep {
+        table.insert("sweep".into(), s);
+    }
     file.plant.validate().map_err(|e| anyhow!("{e}"))?;
     let controller = file.controller.build(file.plant.as_ref()).map_err(|e| anyhow!("{e}"))?;
     let x0 = file.plant.initial_state(&file.initial).map_err(|e| anyhow!("{e}"))?;
@@ -115,6 +120,12 @@ pub fn build(table: toml::Table, fallback_name: &str) -> Result<Scenario> {
         sim: file.sim,
         resolved: table,
     };
+    Ok(scenario)
+}
+
+/// [`build_unchecked`] plus the run's own checks (dimensions, finite start, not on a singular surface).
+pub fn build(table: toml::Table, fallback_name: &str) -> Result<Scenario> {
+    let scenario = build_unchecked(table, fallback_name)?;
     check_problem(&scenario.problem(), &scenario.sim).map_err(|e| anyhow!("{e}"))?;
     Ok(scenario)
 }

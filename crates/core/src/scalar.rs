@@ -113,7 +113,7 @@ impl Scalar for f64 {
     }
     #[inline]
     fn cbrt(self) -> Self {
-        f64::cbrt(self)
+        fast_cbrt(self)
     }
     #[inline]
     fn sin(self) -> Self {
@@ -139,6 +139,52 @@ impl Scalar for f64 {
     fn sin_cos(self) -> (Self, Self) {
         f64::sin_cos(self)
     }
+}
+
+/// Real cube root, fdlibm/musl's algorithm (error < 0.667 ulp): a bit-level
+/// estimate, a polynomial to 23 bits, one Newton step to 53 bits.
+///
+/// Written here because `f64::cbrt` resolves to the correctly rounded CORE-MATH
+/// port in `compiler_builtins`, which took a quarter of the closed-loop time of
+/// (25) (one cube root per right-hand side): this is ~3x faster.
+#[inline]
+pub fn fast_cbrt(x: f64) -> f64 {
+    const B1: u32 = 715_094_163; // (1023 - 1023/3 - 0.03306235651) * 2^20
+    const B2: u32 = 696_219_795; // (1023 - 1023/3 - 54/3 - 0.03306235651) * 2^20
+    const P0: f64 = 1.875_951_824_271_770_096_43;
+    const P1: f64 = -1.884_979_795_433_771_698_75;
+    const P2: f64 = 1.621_429_720_105_354_466_140;
+    const P3: f64 = -0.758_397_934_778_766_047_437;
+    const P4: f64 = 0.145_996_192_886_612_446_982;
+    let mut ui = x.to_bits();
+    let mut hx = (ui >> 32) as u32 & 0x7fff_ffff;
+    if hx >= 0x7ff0_0000 {
+        return x + x; // NaN, inf
+    }
+    if hx < 0x0010_0000 {
+        // zero or subnormal: scale by 2^54 first
+        ui = (x * f64::from_bits(0x4350_0000_0000_0000)).to_bits();
+        hx = (ui >> 32) as u32 & 0x7fff_ffff;
+        if hx == 0 {
+            return x;
+        }
+        hx = hx / 3 + B2;
+    } else {
+        hx = hx / 3 + B1;
+    }
+    ui &= 1 << 63;
+    ui |= (hx as u64) << 32;
+    let mut t = f64::from_bits(ui);
+    let r = (t * t) * (t / x);
+    t *= (P0 + r * (P1 + r * P2)) + ((r * r) * r) * (P3 + r * P4);
+    ui = t.to_bits();
+    ui = (ui + 0x8000_0000) & 0xffff_ffff_c000_0000;
+    t = f64::from_bits(ui);
+    let s = t * t;
+    let r = x / s;
+    let w = t + t;
+    let r = (r - t) / (w + r);
+    t + t * r
 }
 
 impl Scalar for Dual64 {
@@ -206,6 +252,28 @@ mod tests {
             assert!((d.re - g(x0)).abs() < 1e-14);
             assert!((d.eps - fd).abs() < 1e-7 * (1.0 + fd.abs()), "x0={x0}: {} vs {fd}", d.eps);
         }
+    }
+
+    /// The hand-written cube root against std's correctly rounded one: within 1 ulp
+    /// (fdlibm's bound is 0.667 ulp) over 40 orders of magnitude, both signs,
+    /// subnormals, and exact at perfect cubes, zeros, infinities and NaN.
+    #[test]
+    fn fast_cbrt_is_within_one_ulp() {
+        let mut x = 1e-310_f64;
+        while x < 1e300 {
+            for v in [x, -x, x * 1.234_567, -x * 7.654_321] {
+                let (a, b) = (fast_cbrt(v), v.cbrt());
+                let ulp = (b.abs() * f64::EPSILON).max(f64::MIN_POSITIVE);
+                assert!((a - b).abs() <= ulp, "cbrt({v}) = {a}, std {b}");
+            }
+            x *= 1.37;
+        }
+        assert_eq!(fast_cbrt(27.0), 3.0);
+        assert_eq!(fast_cbrt(-8.0), -2.0);
+        assert_eq!(fast_cbrt(0.0).to_bits(), 0.0f64.to_bits());
+        assert_eq!(fast_cbrt(-0.0).to_bits(), (-0.0f64).to_bits());
+        assert_eq!(fast_cbrt(f64::INFINITY), f64::INFINITY);
+        assert!(fast_cbrt(f64::NAN).is_nan());
     }
 
     #[test]

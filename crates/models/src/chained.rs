@@ -58,8 +58,9 @@ impl Dims for Chained {
 }
 
 impl<S: Scalar> Dynamics<S> for Chained {
+    #[inline]
     fn xdot(&self, _t: f64, x: &[S], u: &[S], out: &mut [S]) {
-        let mut start = 0;
+        let (mut start, mut prev_start) = (0, 0);
         for (i, &r) in self.orders.iter().enumerate() {
             for k in 0..r - 1 {
                 out[start + k] = x[start + k + 1];
@@ -67,8 +68,9 @@ impl<S: Scalar> Dynamics<S> for Chained {
             out[start + r - 1] = match i {
                 0 => u[0],
                 1 => u[1],
-                _ => x[self.index(i - 1, 0)] * u[0],
+                _ => x[prev_start] * u[0],
             };
+            prev_start = start;
             start += r;
         }
     }

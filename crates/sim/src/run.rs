@@ -5,6 +5,8 @@
 //! domain, non-finite, singular surface reached, timed out, switch limit,
 //! chattering, solver failure. Errors ([`SimError`]) are for bad input only.
 
+use std::cell::Cell;
+
 use nrfl_core::{Controller, Crossing, Mode, Plant};
 use serde::{Deserialize, Serialize};
 
@@ -193,17 +195,46 @@ pub struct SimProblem<'a> {
 }
 
 /// The closed loop $\dot x = F(t, x, \kappa(t, x, \text{mode}))$ in one mode.
+///
+/// It remembers the input of its last evaluation (simulator-owned run state, not
+/// model state): the FSAL stage of an accepted step is evaluated at the step's
+/// end point, so recording the peak input there costs no second evaluation.
 struct ClosedLoop<'a> {
     plant: &'a dyn Plant,
     controller: &'a dyn Controller,
     mode: Mode,
     n_inputs: usize,
+    last_t: Cell<f64>,
+    last_x: [Cell<f64>; MAX_STATES],
+    last_u: [Cell<f64>; MAX_INPUTS],
 }
 
-impl ClosedLoop<'_> {
+/// States beyond this are not cached (the cache is only an optimization).
+const MAX_STATES: usize = 16;
+
+impl<'a> ClosedLoop<'a> {
+    fn new(plant: &'a dyn Plant, controller: &'a dyn Controller, mode: Mode, n_inputs: usize) -> Self {
+        ClosedLoop {
+            plant,
+            controller,
+            mode,
+            n_inputs,
+            last_t: Cell::new(f64::NAN),
+            last_x: std::array::from_fn(|_| Cell::new(f64::NAN)),
+            last_u: std::array::from_fn(|_| Cell::new(0.0)),
+        }
+    }
+
     #[inline]
     fn input(&self, t: f64, x: &[f64], u: &mut [f64; MAX_INPUTS]) {
-        self.controller.control(t, x, &self.mode, &mut u[..self.n_inputs]);
+        let m = self.n_inputs;
+        if self.last_t.get() == t && x.len() <= MAX_STATES && x.iter().zip(&self.last_x).all(|(a, b)| *a == b.get()) {
+            for (o, c) in u[..m].iter_mut().zip(&self.last_u) {
+                *o = c.get();
+            }
+            return;
+        }
+        self.controller.control(t, x, &self.mode, &mut u[..m]);
     }
 }
 
@@ -213,9 +244,19 @@ impl OdeSystem for ClosedLoop<'_> {
     }
     #[inline]
     fn rhs(&self, t: f64, x: &[f64], dx: &mut [f64]) {
+        let m = self.n_inputs;
         let mut u = [0.0; MAX_INPUTS];
-        self.input(t, x, &mut u);
-        self.plant.xdot(t, x, &u[..self.n_inputs], dx);
+        self.controller.control(t, x, &self.mode, &mut u[..m]);
+        self.plant.xdot(t, x, &u[..m], dx);
+        if x.len() <= MAX_STATES {
+            self.last_t.set(t);
+            for (c, v) in self.last_x.iter().zip(x) {
+                c.set(*v);
+            }
+            for (c, v) in self.last_u.iter().zip(&u[..m]) {
+                c.set(*v);
+            }
+        }
     }
 }
 
@@ -344,7 +385,7 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
             }
         }
 
-        let sys = ClosedLoop { plant, controller, mode, n_inputs: m };
+        let sys = ClosedLoop::new(plant, controller, mode, m);
         let guards = RunGuards { controller, mode, n_controller: controller.n_guards(&mode), has_singular, cfg };
         let started = if t_cur == problem.t0 && switch_log.is_empty() {
             stepper.init(&sys, t_cur, &x_cur)

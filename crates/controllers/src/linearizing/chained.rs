@@ -21,17 +21,34 @@ use crate::via_form::on_chained_form;
 
 /// $z = T(x)$, (18).
 pub fn transform<S: Scalar>(x: &[S]) -> [S; 6] {
+    fused(x).0
+}
+
+/// $z = T(x)$ of (18) and $\alpha(x)$ of (19) in one pass: one cube root and one
+/// division, every negative power of $s = x_5^{1/3}$ as a product of $1/s$ (the
+/// closed loop evaluates this ~2,400 times per trajectory).
+#[inline]
+fn fused<S: Scalar>(x: &[S]) -> ([S; 6], S, S) {
     let s = x[4].cbrt();
-    let (s2, s4) = (s * s, s.powi(4));
+    let ic = s.recip();
+    let ic2 = ic * ic;
+    let ic3 = ic2 * ic;
+    let ic4 = ic2 * ic2;
+    let ic7 = ic4 * ic3;
     let (x3, x4, x6) = (x[2], x[3], x[5]);
-    [
+    let x6s = x6 * x6;
+    let z = [
         x[0],
         x[1],
         s,
-        x6 / (s2 * 3.0),
-        x3 / (s * 3.0) - x6 * x6 * 2.0 / (s4 * s * 9.0),
-        x4 / (s * 3.0) - x3 * x6 * 5.0 / (s4 * 9.0) + x6.powi(3) * 10.0 / (s4 * s4 * 27.0),
-    ]
+        x6 * ic2 * (1.0 / 3.0),
+        x3 * ic * (1.0 / 3.0) - x6s * ic4 * ic * (2.0 / 9.0),
+        x4 * ic * (1.0 / 3.0) - x3 * x6 * ic4 * (5.0 / 9.0) + x6s * x6 * ic4 * ic4 * (10.0 / 27.0),
+    ];
+    let alpha = -(x3 * x3 * ic3 * (5.0 / 9.0)) + x3 * x6s * ic7 * (50.0 / 27.0)
+        - x4 * x6 * ic4 * (2.0 / 3.0)
+        - x6s * x6s * ic7 * ic4 * (80.0 / 81.0);
+    (z, alpha, ic)
 }
 
 /// $x = T^{-1}(z)$, (21): polynomial, defined everywhere.
@@ -46,17 +63,11 @@ pub fn inverse_transform<S: Scalar>(z: &[S]) -> [S; 6] {
     ]
 }
 
-/// The drift $\alpha(x)$ and the decoupling coefficient $\beta(x)$ of (19):
+/// The drift $\alpha(x)$ and the decoupling coefficient $\beta(x) = \frac{1}{3 x_5^{1/3}}$ of (19):
 /// $\dot z_6 = \alpha + \beta u_2$ along (16) with $u_1 = x_5^{1/3}$.
 pub fn v_terms<S: Scalar>(x: &[S]) -> (S, S) {
-    let s = x[4].cbrt();
-    let x5 = x[4];
-    let (x3, x4, x6) = (x[2], x[3], x[5]);
-    let s4 = s.powi(4);
-    let alpha = -(x3 * x3 * 5.0) / (x5 * 9.0) + x3 * x6 * x6 * 50.0 / (s.powi(7) * 27.0)
-        - x4 * x6 * 2.0 / (s4 * 3.0)
-        - x6.powi(4) * 80.0 / (s.powi(11) * 81.0);
-    (alpha, (s * 3.0).recip())
+    let (_, alpha, ic) = fused(x);
+    (alpha, ic * (1.0 / 3.0))
 }
 
 /// The inputs from $(z, v)$, (22) corrected: $u = [z_3,\ 3 z_3 v + 18 z_4 z_6 + 15 z_5^2]$
@@ -130,11 +141,11 @@ impl ChainedLinearizing {
 
 impl<S: Scalar> Control<S> for ChainedLinearizing {
     /// $u_1 = x_5^{1/3}$, $u_2 = (v - \alpha)/\beta$ with $v = -K T(x)$.
+    #[inline]
     fn control(&self, _t: f64, x: &[S], _mode: &Mode, u: &mut [S]) {
-        let z = transform(x);
-        let (alpha, beta) = v_terms(x);
+        let (z, alpha, _) = fused(x);
         u[0] = z[2];
-        u[1] = (self.v(&z) - alpha) / beta;
+        u[1] = (self.v(&z) - alpha) * z[2] * 3.0;
     }
 }
 

@@ -387,7 +387,10 @@ impl Stepper for Dopri5 {
 
             if err <= 1.0 {
                 // err = 0 gives +inf here, clamped to fac_max.
-                let mut fac = cfg.safety * err.powf(-exponent) * self.err_prev.powf(cfg.beta);
+                let mut fac = cfg.safety * err.powf(-exponent);
+                if cfg.beta != 0.0 {
+                    fac *= self.err_prev.powf(cfg.beta);
+                }
                 fac = fac.clamp(cfg.fac_min, cfg.fac_max);
                 self.err_prev = err.max(ERR_PREV_INIT);
                 if rejected {

@@ -1,0 +1,170 @@
+//! `--map`: the outcome map of a sweep. For a 2-D slice of the state space:
+//! outcomes as colours with the boundaries of D and W (from the controller's
+//! certificate, decided analytically on a fine grid) drawn over them. For one
+//! varied parameter: the basin fraction against it, with Wilson intervals.
+
+use std::path::Path;
+
+use anyhow::{anyhow, bail, Result};
+use nrfl_sim::sweep::{wilson_interval, Z95};
+use plotters::prelude::*;
+
+use crate::sweep::{Sweep, SweepSummary};
+
+fn outcome_color(o: &str) -> RGBColor {
+    match o {
+        "converged" => RGBColor(44, 160, 44),
+        "singular" => RGBColor(214, 39, 40),
+        "timed_out" => RGBColor(255, 187, 120),
+        "left_domain" => RGBColor(148, 103, 189),
+        "non_finite" | "solver_failure" => RGBColor(60, 60, 60),
+        "switch_limit" | "chattering" => RGBColor(23, 190, 207),
+        _ => RGBColor(150, 150, 150),
+    }
+}
+
+pub fn draw_map(path: &Path, sw: &Sweep, rows: &[Vec<String>], summary: &SweepSummary) -> Result<()> {
+    crate::plot::register_fonts();
+    let d = sw.spec.vary.len();
+    let err = |e: &dyn std::fmt::Display| anyhow!("drawing `{}`: {e}", path.display());
+    let outcome_col = 1 + d;
+    match d {
+        2 => {
+            let states = sw.targets_are_states();
+            let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| err(&e))?;
+            let (lo, hi) = (&sw.spec.lower, &sw.spec.upper);
+            let pad = |k: usize| if hi[k] > lo[k] { 0.0 } else { 0.5 };
+            let title = format!(
+                "{}: {} samples, basin {:.1}% [{:.1}, {:.1}]",
+                sw.base().name,
+                summary.n,
+                100.0 * summary.basin_fraction,
+                100.0 * summary.basin_wilson95.0,
+                100.0 * summary.basin_wilson95.1
+            );
+            let mut chart = ChartBuilder::on(&root)
+                .caption(title, ("sans-serif", 22))
+                .margin(15)
+                .x_label_area_size(45)
+                .y_label_area_size(60)
+                .build_cartesian_2d((lo[0] - pad(0))..(hi[0] + pad(0)), (lo[1] - pad(1))..(hi[1] + pad(1)))
+                .map_err(|e| err(&e))?;
+            chart
+                .configure_mesh()
+                .x_desc(&sw.spec.vary[0])
+                .y_desc(&sw.spec.vary[1])
+                .label_style(("sans-serif", 15))
+                .axis_desc_style(("sans-serif", 18))
+                .draw()
+                .map_err(|e| err(&e))?;
+            let size = if rows.len() > 40_000 { 1 } else if rows.len() > 5_000 { 2 } else { 4 };
+            let mut names: Vec<String> = rows.iter().map(|r| r[outcome_col].clone()).collect();
+            names.sort();
+            names.dedup();
+            for name in &names {
+                let c = outcome_color(name);
+                let pts: Vec<(f64, f64)> = rows
+                    .iter()
+                    .filter(|r| &r[outcome_col] == name)
+                    .filter_map(|r| Some((r[1].parse().ok()?, r[2].parse().ok()?)))
+                    .collect();
+                chart
+                    .draw_series(pts.iter().map(|&p| Circle::new(p, size, c.filled())))
+                    .map_err(|e| err(&e))?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| Circle::new((x + 8, y), 5, c.filled()));
+            }
+            // D and W boundaries, decided analytically on a fine grid of the slice
+            if let (Some(i), Some(j)) = (states[0], states[1]) {
+                let base = sw.base();
+                if base.controller.certify(&base.x0).is_some() {
+                    let g = 300usize;
+                    let mut in_d = vec![false; g * g];
+                    let mut in_w = vec![false; g * g];
+                    let mut x = base.x0.clone();
+                    for b in 0..g {
+                        for a in 0..g {
+                            x[i] = lo[0] + (hi[0] - lo[0]) * a as f64 / (g - 1) as f64;
+                            x[j] = lo[1] + (hi[1] - lo[1]) * b as f64 / (g - 1) as f64;
+                            if let Some(m) = base.controller.certify(&x) {
+                                in_d[a + g * b] = m.in_d;
+                                in_w[a + g * b] = m.in_w;
+                            }
+                        }
+                    }
+                    for (set, color, label) in [(&in_w, RGBColor(0, 0, 0), "boundary of W"), (&in_d, RGBColor(30, 60, 220), "boundary of D")] {
+                        let mut pts = Vec::new();
+                        for b in 0..g {
+                            for a in 0..g {
+                                let v = set[a + g * b];
+                                let edge = (a + 1 < g && set[a + 1 + g * b] != v) || (b + 1 < g && set[a + g * (b + 1)] != v);
+                                if edge {
+                                    pts.push((
+                                        lo[0] + (hi[0] - lo[0]) * (a as f64 + 0.5) / (g - 1) as f64,
+                                        lo[1] + (hi[1] - lo[1]) * (b as f64 + 0.5) / (g - 1) as f64,
+                                    ));
+                                }
+                            }
+                        }
+                        chart
+                            .draw_series(pts.iter().map(|&p| Circle::new(p, 1, color.filled())))
+                            .map_err(|e| err(&e))?
+                            .label(label)
+                            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(3)));
+                    }
+                }
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 16))
+                .draw()
+                .map_err(|e| err(&e))?;
+            root.present().map_err(|e| err(&e))?;
+        }
+        1 => {
+            let (lo, hi) = (sw.spec.lower[0], sw.spec.upper[0]);
+            let bins = (rows.len() / 20).clamp(1, 40);
+            let mut k = vec![0u64; bins];
+            let mut n = vec![0u64; bins];
+            for r in rows {
+                let v: f64 = r[1].parse().unwrap_or(f64::NAN);
+                let b = if hi > lo { (((v - lo) / (hi - lo)) * bins as f64).floor() as usize } else { 0 }.min(bins - 1);
+                n[b] += 1;
+                if r[outcome_col] == "converged" {
+                    k[b] += 1;
+                }
+            }
+            let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| err(&e))?;
+            let mut chart = ChartBuilder::on(&root)
+                .caption(format!("{}: basin fraction against {} ({} samples)", sw.base().name, sw.spec.vary[0], rows.len()), ("sans-serif", 22))
+                .margin(15)
+                .x_label_area_size(45)
+                .y_label_area_size(60)
+                .build_cartesian_2d(lo..(if hi > lo { hi } else { lo + 1.0 }), 0.0..1.05)
+                .map_err(|e| err(&e))?;
+            chart
+                .configure_mesh()
+                .x_desc(&sw.spec.vary[0])
+                .y_desc("basin fraction (95% Wilson)")
+                .label_style(("sans-serif", 15))
+                .axis_desc_style(("sans-serif", 18))
+                .draw()
+                .map_err(|e| err(&e))?;
+            let centre = |b: usize| lo + (hi - lo) * (b as f64 + 0.5) / bins as f64;
+            let pts: Vec<(f64, f64)> = (0..bins).filter(|&b| n[b] > 0).map(|b| (centre(b), k[b] as f64 / n[b] as f64)).collect();
+            chart.draw_series(LineSeries::new(pts.clone(), BLUE.stroke_width(2))).map_err(|e| err(&e))?;
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, BLUE.filled()))).map_err(|e| err(&e))?;
+            for b in (0..bins).filter(|&b| n[b] > 0) {
+                let (l, h) = wilson_interval(k[b], n[b], Z95);
+                chart.draw_series(LineSeries::new(vec![(centre(b), l), (centre(b), h)], BLACK)).map_err(|e| err(&e))?;
+            }
+            root.present().map_err(|e| err(&e))?;
+        }
+        _ => bail!("--map draws 1 or 2 varied coordinates; this sweep varies {d}"),
+    }
+    Ok(())
+}
