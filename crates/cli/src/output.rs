@@ -130,11 +130,16 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()
         "{}.tmp",
         path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_default()
     ));
-    {
+    let result = (|| {
         let f = std::fs::File::create(&tmp).with_context(|| format!("cannot create `{}`", tmp.display()))?;
         let mut w = std::io::BufWriter::new(f);
         write(&mut w)?;
         w.flush()?;
+        Ok(())
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+        return result;
     }
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write `{}`", path.display()))
 }

@@ -10,6 +10,7 @@ pub mod hurwitz;
 pub mod jet;
 pub mod lie;
 pub mod linalg;
+pub mod mechanics;
 pub mod poly;
 pub mod scalar;
 pub mod system;

@@ -63,6 +63,10 @@ pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + Plant
     fn normal_form(&self) -> Option<&dyn NormalForm> {
         None
     }
+    /// The plant's mechanical structure ($M$, $N$, $B$, the actuation split), if it is a mechanical system.
+    fn as_lagrangian(&self) -> Option<&dyn crate::mechanics::Lagrangian> {
+        None
+    }
     /// Builds the state vector from a scenario's `[initial]` table: `q`/`qdot`
     /// for mechanical plants, `x` otherwise. Default: `x` only.
     fn initial_state(&self, init: &InitialSpec) -> Result<Vec<f64>, Error> {

@@ -60,6 +60,12 @@ impl Dims for Chained {
 impl<S: Scalar> Dynamics<S> for Chained {
     #[inline]
     fn xdot(&self, _t: f64, x: &[S], u: &[S], out: &mut [S]) {
+        if let ([2, 2, 2], [x1, x2, x3, x4, x5, x6], [u1, u2], [o1, o2, o3, o4, o5, o6]) = (&self.orders[..], x, u, &mut *out) {
+            // (16) written out: the Monte Carlo hot path
+            let _ = (x1, x5);
+            (*o1, *o2, *o3, *o4, *o5, *o6) = (*x2, *u1, *x4, *u2, *x6, *x3 * *u1);
+            return;
+        }
         let (mut start, mut prev_start) = (0, 0);
         for (i, &r) in self.orders.iter().enumerate() {
             for k in 0..r - 1 {

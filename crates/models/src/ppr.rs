@@ -18,6 +18,7 @@
 
 use nrfl_core::error::{require_finite, require_positive, require_vector};
 use nrfl_core::linalg::solve_in_place;
+use nrfl_core::mechanics::{Lagrangian, MechanicalDims, MechanicsOf, Split};
 use nrfl_core::{Dims, Dynamics, Error, InitialSpec, NormalForm, Plant, Scalar};
 use serde::{Deserialize, Serialize};
 
@@ -96,6 +97,44 @@ impl PprRobot {
     }
 }
 
+/// (30) as a mechanical system: $M$ and $H$ from `PprRobot::terms`, input
+/// map $B = J^T(q_3)$, $q_3$ (the passive joint) unactuated. $B$ has no zero
+/// row, so the printed collocated form (2) of seed 002 does not apply; the
+/// general partial-feedback route of [`nrfl_core::mechanics`] does.
+impl MechanicalDims for PprRobot {
+    fn n_q(&self) -> usize {
+        3
+    }
+    fn n_u(&self) -> usize {
+        2
+    }
+    fn split(&self) -> Split {
+        Split::from_unactuated(&[2], 3).unwrap_or_else(|_| Split::first(0, 3))
+    }
+}
+
+impl<S: Scalar> MechanicsOf<S> for PprRobot {
+    fn mass_matrix(&self, q: &[S], out: &mut [S]) {
+        let (m, _, _) = self.terms(q[2], S::zero(), &[S::zero(), S::zero()]);
+        out[..9].copy_from_slice(&m);
+    }
+    fn bias(&self, q: &[S], qd: &[S], out: &mut [S]) {
+        let (_, h, _) = self.terms(q[2], qd[2], &[S::zero(), S::zero()]);
+        out[..3].copy_from_slice(&h);
+    }
+    fn input_map(&self, q: &[S], out: &mut [S]) {
+        // column k of J^T is J^T e_k
+        for k in 0..2 {
+            let mut f = [S::zero(), S::zero()];
+            f[k] = S::one();
+            let (_, _, jtf) = self.terms(q[2], S::zero(), &f);
+            for i in 0..3 {
+                out[i * 2 + k] = jtf[i];
+            }
+        }
+    }
+}
+
 impl Dims for PprRobot {
     fn n_states(&self) -> usize {
         6
@@ -145,6 +184,9 @@ impl Plant for PprRobot {
         Ok(())
     }
     fn normal_form(&self) -> Option<&dyn NormalForm> {
+        Some(self)
+    }
+    fn as_lagrangian(&self) -> Option<&dyn Lagrangian> {
         Some(self)
     }
     fn initial_state(&self, init: &InitialSpec) -> Result<Vec<f64>, Error> {
@@ -383,6 +425,97 @@ mod tests {
                 // conditioning of M and sec^2 q3 (<= 15 at |q3| = 1.3)
                 assert!((fb[i] - f[i]).abs() < 1e-10 * (1.0 + f[i].abs()), "force {i}: {} vs {}", fb[i], f[i]);
             }
+        }
+    }
+
+    /// The PPR robot given by its energies alone: $T$ from the geometry (as in
+    /// [`kinetic_energy`], generic), $V = 0$ (horizontal plane), $B = J^T$.
+    struct PprEnergies(PprRobot);
+    impl MechanicalDims for PprEnergies {
+        fn n_q(&self) -> usize {
+            3
+        }
+        fn n_u(&self) -> usize {
+            2
+        }
+        fn split(&self) -> Split {
+            self.0.split()
+        }
+    }
+    impl<S: Scalar> crate::energy::EnergiesOf<S> for PprEnergies {
+        fn kinetic(&self, q: &[S], qd: &[S]) -> S {
+            let p = &self.0;
+            let (s, c) = q[2].sin_cos();
+            let vx3 = qd[1] - s * qd[2] * p.d3;
+            let vy3 = qd[0] + c * qd[2] * p.d3;
+            (qd[0] * qd[0] * (p.m1 + p.m2) + qd[1] * qd[1] * p.m2 + (vx3 * vx3 + vy3 * vy3) * p.m3 + qd[2] * qd[2] * p.i3) * 0.5
+        }
+        fn potential(&self, _q: &[S]) -> S {
+            S::zero()
+        }
+        fn input_map(&self, q: &[S], out: &mut [S]) {
+            let (s, c) = q[2].sin_cos();
+            let z = S::zero();
+            out[..6].copy_from_slice(&[z, S::one(), S::one(), z, -s * self.0.l3, c * self.0.l3]);
+        }
+    }
+
+    /// Hand-written $M$, $H$ and $J^T$ of (30) against the Euler-Lagrange
+    /// derivation from the geometric kinetic energy, on f64 and on duals.
+    #[test]
+    fn hand_written_terms_match_the_lagrangian_of_the_geometry() {
+        use crate::energy::LagrangianPlant;
+        use nrfl_core::Dual64;
+        let p = PprRobot { m1: 0.7, m2: 0.4, m3: 1.3, i3: 0.6, d3: 0.8, l3: 1.5 };
+        let derived = LagrangianPlant(PprEnergies(p.clone()));
+        for (x, _) in states(30) {
+            let (q, qd) = (&x[..3], &x[3..]);
+            let (mut m, mut md, mut h, mut hd) = ([0.0; 9], [0.0; 9], [0.0; 3], [0.0; 3]);
+            MechanicsOf::<f64>::mass_matrix(&p, q, &mut m);
+            derived.mass_matrix(q, &mut md);
+            MechanicsOf::<f64>::bias(&p, q, qd, &mut h);
+            derived.bias(q, qd, &mut hd);
+            // jet coefficients of trigonometric polynomials: a few dozen roundings on O(1..10) values
+            for k in 0..9 {
+                assert!((m[k] - md[k]).abs() < 1e-12 * (1.0 + m[k].abs()), "M[{k}]: {} vs {}", m[k], md[k]);
+            }
+            for k in 0..3 {
+                assert!((h[k] - hd[k]).abs() < 1e-12 * (1.0 + h[k].abs()), "H[{k}]: {} vs {}", h[k], hd[k]);
+            }
+            let (mut b, mut bd) = ([0.0; 6], [0.0; 6]);
+            MechanicsOf::<f64>::input_map(&p, q, &mut b);
+            derived.input_map(q, &mut bd);
+            assert_eq!(b, bd);
+            // derivatives along a state direction agree too (dual parts)
+            let qq: Vec<Dual64> = (0..3).map(|i| Dual64::new(q[i], qd[i])).collect();
+            let vv: Vec<Dual64> = (0..3).map(|i| Dual64::new(qd[i], 0.3 * i as f64 - 0.5)).collect();
+            let (mut h1, mut h2) = ([Dual64::from_re(0.0); 3], [Dual64::from_re(0.0); 3]);
+            MechanicsOf::<Dual64>::bias(&p, &qq, &vv, &mut h1);
+            derived.bias(&qq, &vv, &mut h2);
+            for k in 0..3 {
+                assert!((h1[k].eps - h2[k].eps).abs() < 1e-11 * (1.0 + h1[k].eps.abs()), "dH[{k}]");
+            }
+        }
+    }
+
+    /// The general partial-feedback route with the passive $q_3$ unactuated:
+    /// under its torque (here the forces F), $\ddot q_{1,2} = u$ and
+    /// $\ddot q_3 = J u + R$ along the robot's own dynamics (30).
+    #[test]
+    fn partial_feedback_applies_with_a_non_collocated_input_map() {
+        use nrfl_core::mechanics::partial_feedback;
+        let p = PprRobot { m1: 0.7, m2: 0.4, m3: 1.3, i3: 0.6, d3: 0.8, l3: 1.5 };
+        for (x, f) in states(30) {
+            let pf = partial_feedback(&p, &x[..3], &x[3..]).unwrap();
+            let mut force = [0.0; 2];
+            pf.torque(&f, &mut force);
+            let a = p.accelerations(&x, &force);
+            let mut q3dd = [0.0];
+            pf.unactuated_acceleration(&f, &mut q3dd);
+            // conditioning of M and of [M^-1 J^T]_2 at |q3| < 1.3: ~1e2 amplification of 1e-16
+            assert!((a[0] - f[0]).abs() < 1e-11 * (1.0 + f[0].abs()));
+            assert!((a[1] - f[1]).abs() < 1e-11 * (1.0 + f[1].abs()));
+            assert!((a[2] - q3dd[0]).abs() < 1e-11 * (1.0 + a[2].abs()));
         }
     }
 

@@ -1,0 +1,483 @@
+//! Checks of the flexible-joint robots by second routes: the Lagrangian of
+//! their energies, the printed partial-feedback formulas, the energy balance,
+//! the scalars against each other and the scenario round trip.
+
+use super::*;
+use crate::cascade::Cascade;
+use crate::energy::LagrangianPlant;
+use nrfl_core::lie::flow_jets;
+use nrfl_core::mechanics::{forward_dynamics, partial_feedback};
+use nrfl_core::{Dual64, Jet};
+
+/// Deterministic pseudo-random numbers in [-1, 1].
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+    fn vec(&mut self, n: usize, scale: f64) -> Vec<f64> {
+        (0..n).map(|_| scale * self.next()).collect()
+    }
+}
+
+/// A planar arm with rotors, gravity and friction, n links.
+fn planar(n: usize) -> FlexJoint {
+    let masses: Vec<f64> = (0..n).map(|i| 1.2 - 0.2 * i as f64).collect();
+    let lengths: Vec<f64> = (0..n).map(|i| 0.7 - 0.1 * i as f64).collect();
+    let link_inertias: Vec<f64> = (0..n).map(|i| 0.05 + 0.01 * i as f64).collect();
+    let rotors: Vec<f64> = (0..n).map(|i| 0.3 - 0.05 * i as f64).collect();
+    let stiffness: Vec<f64> = (0..n).map(|i| 100.0 + 50.0 * i as f64).collect();
+    let mut p = FlexJoint::planar_with_rotors(&masses, &lengths, &link_inertias, &rotors, &stiffness, 9.81);
+    p.link_damping = (0..n).map(|i| 0.1 + 0.05 * i as f64).collect();
+    p.motor_damping = (0..n).map(|i| 0.2 + 0.1 * i as f64).collect();
+    p
+}
+
+/// A planar arm with a user M2 (not from rotors) and a full M3.
+fn planar_user_coupling() -> FlexJoint {
+    FlexJoint {
+        links: LinkInertia::PlanarArm { masses: vec![1.0, 0.7, 0.5], lengths: vec![0.6, 0.5, 0.4], inertias: vec![], gravity: 9.81 },
+        m2: vec![vec![0.0, 0.15, -0.05], vec![0.0, 0.0, 0.1], vec![0.0, 0.0, 0.0]],
+        m3: vec![vec![1.0, 0.1, 0.0], vec![0.1, 0.8, 0.0], vec![0.0, 0.0, 0.6]],
+        stiffness: vec![120.0, 90.0, 60.0],
+        link_damping: vec![],
+        motor_damping: vec![0.3, 0.3, 0.3],
+    }
+}
+
+fn constant_links() -> FlexJoint {
+    FlexJoint {
+        links: LinkInertia::Constant { m1: vec![vec![2.0, 0.3, 0.1], vec![0.3, 1.5, 0.2], vec![0.1, 0.2, 1.0]] },
+        m2: vec![vec![0.0, 0.2, 0.1], vec![0.0, 0.0, 0.2], vec![0.0, 0.0, 0.0]],
+        m3: vec![vec![1.0, 0.0, 0.0], vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]],
+        stiffness: vec![100.0, 100.0, 100.0],
+        link_damping: vec![0.5, 0.5, 0.5],
+        motor_damping: vec![],
+    }
+}
+
+/// Every n-link variant under test.
+fn robots() -> Vec<(String, FlexJoint)> {
+    let mut v: Vec<(String, FlexJoint)> = (2..=4).map(|n| (format!("planar n={n}"), planar(n))).collect();
+    v.push(("planar, user M2/M3".into(), planar_user_coupling()));
+    v.push(("constant M1".into(), constant_links()));
+    v.push(("default".into(), FlexJoint::default()));
+    v
+}
+
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol * (1.0 + a.abs().max(b.abs()))
+}
+
+/// M and N of a Lagrangian against a reference, f64 and dual parts.
+fn compare_mechanics<A: Lagrangian, B: Lagrangian>(what: &str, a: &A, b: &B, rng: &mut Rng) {
+    let nq = MechanicalDims::n_q(a);
+    for _ in 0..20 {
+        let (q, qd) = (rng.vec(nq, 3.0), rng.vec(nq, 2.0));
+        let (mut ma, mut mb) = (vec![0.0; nq * nq], vec![0.0; nq * nq]);
+        MechanicsOf::<f64>::mass_matrix(a, &q, &mut ma);
+        MechanicsOf::<f64>::mass_matrix(b, &q, &mut mb);
+        let (mut na, mut nb) = (vec![0.0; nq], vec![0.0; nq]);
+        MechanicsOf::<f64>::bias(a, &q, &qd, &mut na);
+        MechanicsOf::<f64>::bias(b, &q, &qd, &mut nb);
+        // Entries are O(1) inertias and O(1e3) spring/gravity forces, each a
+        // short sum; the jet polarizations add a few roundings: 1e-11 relative.
+        for k in 0..nq * nq {
+            assert!(close(ma[k], mb[k], 1e-11), "{what}: M[{k}] {} vs {}", ma[k], mb[k]);
+        }
+        for k in 0..nq {
+            assert!(close(na[k], nb[k], 1e-11), "{what}: N[{k}] {} vs {}", na[k], nb[k]);
+        }
+        // Dual parts: derivatives along a random state direction (third
+        // derivatives of T by order-3 jets: a few more roundings, 1e-10).
+        let (dq, dv) = (rng.vec(nq, 1.0), rng.vec(nq, 1.0));
+        let qq: Vec<Dual64> = (0..nq).map(|i| Dual64::new(q[i], dq[i])).collect();
+        let vv: Vec<Dual64> = (0..nq).map(|i| Dual64::new(qd[i], dv[i])).collect();
+        let (mut ma, mut mb) = (vec![Dual64::from_re(0.0); nq * nq], vec![Dual64::from_re(0.0); nq * nq]);
+        MechanicsOf::<Dual64>::mass_matrix(a, &qq, &mut ma);
+        MechanicsOf::<Dual64>::mass_matrix(b, &qq, &mut mb);
+        let (mut na, mut nb) = (vec![Dual64::from_re(0.0); nq], vec![Dual64::from_re(0.0); nq]);
+        MechanicsOf::<Dual64>::bias(a, &qq, &vv, &mut na);
+        MechanicsOf::<Dual64>::bias(b, &qq, &vv, &mut nb);
+        for k in 0..nq * nq {
+            assert!(close(ma[k].eps, mb[k].eps, 1e-10), "{what}: dM[{k}] {} vs {}", ma[k].eps, mb[k].eps);
+        }
+        for k in 0..nq {
+            assert!(close(na[k].eps, nb[k].eps, 1e-10), "{what}: dN[{k}] {} vs {}", na[k].eps, nb[k].eps);
+        }
+    }
+}
+
+/// The hand-written $M$ and bias (19) equal the Euler-Lagrange derivation
+/// from the energies written from the geometry, for planar arms n = 2, 3, 4,
+/// a user coupling, a constant M1, and the seed 002 robot (whose energies
+/// are the printed M and gravity: the derivation checks the printed C1).
+#[test]
+fn hand_written_terms_match_the_lagrangian_derivation() {
+    let mut rng = Rng(0x1234_5678_9ABC_DEF1);
+    for (what, robot) in robots() {
+        robot.validate().unwrap();
+        compare_mechanics(&what, &robot, &LagrangianPlant(robot.clone()), &mut rng);
+    }
+    let two = FlexJoint2::default();
+    compare_mechanics("flexjoint2", &two, &LagrangianPlant(two.clone()), &mut rng);
+}
+
+/// The printed Christoffel form of $C_1$ (seed 000, section 3.1),
+/// $C_{1,ij} = \frac12[\dot q_1^T \partial_{q_1} M_{1,ij} + (\partial_{q_{1,j}} M_1^i - \partial_{q_{1,i}} M_1^j)\dot q_1]$,
+/// with $\partial M_1$ from duals, against the hand-written Coriolis vector.
+#[test]
+fn printed_c1_is_the_christoffel_matrix_of_m1() {
+    let mut robot = planar(3);
+    if let LinkInertia::PlanarArm { gravity, .. } = &mut robot.links {
+        *gravity = 0.0;
+    }
+    robot.link_damping.clear();
+    let n = 3;
+    let mut rng = Rng(77);
+    for _ in 0..20 {
+        let (q1, qd1) = (rng.vec(n, 3.0), rng.vec(n, 2.0));
+        // dm[k][i*n+j] = d M1_ij / d q1_k
+        let dm: Vec<Vec<f64>> = (0..n)
+            .map(|k| {
+                let qq: Vec<Dual64> = (0..n).map(|i| Dual64::new(q1[i], if i == k { 1.0 } else { 0.0 })).collect();
+                let mut m = vec![Dual64::from_re(0.0); n * n];
+                robot.link_inertia(&qq, &mut m);
+                m.iter().map(|d| d.eps).collect()
+            })
+            .collect();
+        let mut cqd = vec![0.0; n];
+        for i in 0..n {
+            for j in 0..n {
+                let mut c = 0.0;
+                for k in 0..n {
+                    c += 0.5 * (dm[k][i * n + j] + dm[j][i * n + k] - dm[i][j * n + k]) * qd1[k];
+                }
+                cqd[i] += c * qd1[j];
+            }
+        }
+        let mut hand = vec![0.0; n];
+        robot.link_bias(&q1, &qd1, &mut hand);
+        for i in 0..n {
+            // sums of ~n^3 products of O(1) terms
+            assert!(close(cqd[i], hand[i], 1e-12), "(C1 qd1)[{i}]: {} vs {}", cqd[i], hand[i]);
+        }
+    }
+}
+
+/// The printed (20)-(21) of seed 000 (= (24)-(27) of seed 002):
+/// $\tau = M_2^T(N + M_1^{-1}K_e q_2) + K_e(q_2 - q_1) + F_2 + \bar M u$,
+/// $\ddot q_1 = N + M_1^{-1}(K_e q_2 - M_2 u)$, $N = -M_1^{-1}(C_1\dot q_1 + K_e q_1 + G_1 + F_1)$.
+fn printed_partial_feedback<F: FlexStructure>(f: &F, q: &[f64], qd: &[f64], u: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let n = f.n();
+    let (q1, q2) = (&q[..n], &q[n..]);
+    let mut big_n = vec![0.0; n];
+    f.link_bias(q1, &qd[..n], &mut big_n);
+    for i in 0..n {
+        big_n[i] = -(big_n[i] + f.spring(i) * q1[i]);
+    }
+    solve_link(f, q1, &mut big_n, 1);
+    let mut m1inv_kq2: Vec<f64> = (0..n).map(|i| f.spring(i) * q2[i]).collect();
+    solve_link(f, q1, &mut m1inv_kq2, 1);
+    let mut m1inv_m2: Vec<f64> = (0..n * n).map(|k| f.m2_entry(k / n, k % n)).collect();
+    solve_link(f, q1, &mut m1inv_m2, n);
+    let mut f2 = vec![0.0; n];
+    f.motor_friction(&qd[n..], &mut f2);
+    let mut tau = vec![0.0; n];
+    for i in 0..n {
+        let mut t = f.spring(i) * (q2[i] - q1[i]) + f2[i];
+        for k in 0..n {
+            t += f.m2_entry(k, i) * (big_n[k] + m1inv_kq2[k]);
+        }
+        for j in 0..n {
+            let mut mbar = f.m3_entry(i, j);
+            for k in 0..n {
+                mbar -= f.m2_entry(k, i) * m1inv_m2[k * n + j];
+            }
+            t += mbar * u[j];
+        }
+        tau[i] = t;
+    }
+    let q1dd: Vec<f64> = (0..n).map(|i| big_n[i] + m1inv_kq2[i] - (0..n).map(|j| m1inv_m2[i * n + j] * u[j]).sum::<f64>()).collect();
+    (tau, q1dd)
+}
+
+/// Under the partial-feedback torque, the forward dynamics give
+/// $\ddot q_2 = u$ and $\ddot q_1 = J u + R$ (seed 002 (3)) for n = 2, 3, 4
+/// and the seed 002 robot; the torque and $\ddot q_1$ equal the printed
+/// (20)-(21) of seed 000; and $J = -M_1^{-1}M_2$.
+#[test]
+fn partial_feedback_reproduces_the_forward_dynamics() {
+    let mut rng = Rng(0xDEAD_BEEF);
+    fn check<F: FlexStructure + Lagrangian>(what: &str, f: &F, rng: &mut Rng) {
+        let n = f.n();
+        for _ in 0..20 {
+            let (q, qd, u) = (rng.vec(2 * n, 3.0), rng.vec(2 * n, 2.0), rng.vec(n, 5.0));
+            let pf = partial_feedback::<f64, F>(f, &q, &qd).unwrap();
+            let mut tau = vec![0.0; n];
+            pf.torque(&u, &mut tau);
+            let mut qdd = vec![0.0; 2 * n];
+            assert!(forward_dynamics::<f64, F>(f, &q, &qd, &tau, &mut qdd));
+            let mut q1dd = vec![0.0; n];
+            pf.unactuated_acceleration(&u, &mut q1dd);
+            // Two solves with M (condition number <= ~1e2 here) on O(1e3)
+            // forces: 1e-10 relative.
+            for i in 0..n {
+                assert!(close(qdd[n + i], u[i], 1e-10), "{what}: q2''[{i}] {} vs u {}", qdd[n + i], u[i]);
+                assert!(close(qdd[i], q1dd[i], 1e-10), "{what}: q1''[{i}] {} vs Ju+R {}", qdd[i], q1dd[i]);
+            }
+            let (tau_p, q1dd_p) = printed_partial_feedback(f, &q, &qd, &u);
+            for i in 0..n {
+                assert!(close(tau[i], tau_p[i], 1e-10), "{what}: tau[{i}] {} vs printed (20) {}", tau[i], tau_p[i]);
+                assert!(close(q1dd[i], q1dd_p[i], 1e-10), "{what}: q1''[{i}] vs printed (21)");
+            }
+            let mut m1inv_m2: Vec<f64> = (0..n * n).map(|k| f.m2_entry(k / n, k % n)).collect();
+            solve_link(f, &q[..n], &mut m1inv_m2, n);
+            for k in 0..n * n {
+                assert!(close(pf.j[k], -m1inv_m2[k], 1e-11), "{what}: J[{k}]");
+            }
+        }
+    }
+    for n in 2..=4 {
+        check(&format!("planar n={n}"), &planar(n), &mut rng);
+    }
+    check("constant M1", &constant_links(), &mut rng);
+    check("user M2/M3", &planar_user_coupling(), &mut rng);
+    check("flexjoint2", &FlexJoint2::default(), &mut rng);
+}
+
+/// The cascade view (21) driven by u equals the robot driven by the
+/// partial-feedback torque, with $\xi = [q_1, \dot q_1, q_2, \dot q_2]$.
+#[test]
+fn cascade_view_equals_the_robot_under_partial_feedback() {
+    let mut rng = Rng(99);
+    for (what, robot) in robots() {
+        let n = robot.n_links();
+        for _ in 0..10 {
+            let (x, u) = (rng.vec(4 * n, 2.0), rng.vec(n, 3.0));
+            let pf = partial_feedback::<f64, FlexJoint>(&robot, &x[..2 * n], &x[2 * n..]).unwrap();
+            let mut tau = vec![0.0; n];
+            pf.torque(&u, &mut tau);
+            let mut xd = vec![0.0; 4 * n];
+            robot.xdot(0.0, &x, &tau, &mut xd);
+            let xi: Vec<f64> = [&x[..n], &x[2 * n..3 * n], &x[n..2 * n], &x[3 * n..]].concat();
+            let mut xid = vec![0.0; 4 * n];
+            Cascade(robot.clone()).xdot(0.0, &xi, &u, &mut xid);
+            let expected: Vec<f64> = [&xd[..n], &xd[2 * n..3 * n], &xd[n..2 * n], &xd[3 * n..]].concat();
+            for k in 0..4 * n {
+                // as in the partial-feedback test: two solves on O(1e3) forces
+                assert!(close(xid[k], expected[k], 1e-10), "{what}: xi'[{k}] {} vs {}", xid[k], expected[k]);
+            }
+        }
+    }
+}
+
+/// Power balance $\dot E = \dot q_2^T\tau - \dot q_1^T D_1\dot q_1 - \dot q_2^T D_2 \dot q_2$
+/// along the dynamics; $\dot E$ is the dual part of $E(x + \varepsilon\dot x)$
+/// (exact), so only the solve's rounding on O(1e3) terms remains.
+#[test]
+fn energy_balance_along_the_dynamics() {
+    let mut rng = Rng(4242);
+    for (what, robot) in robots() {
+        let n = robot.n_links();
+        for _ in 0..20 {
+            let (x, tau) = (rng.vec(4 * n, 2.0), rng.vec(n, 10.0));
+            let mut xd = vec![0.0; 4 * n];
+            robot.xdot(0.0, &x, &tau, &mut xd);
+            let xx: Vec<Dual64> = (0..4 * n).map(|i| Dual64::new(x[i], xd[i])).collect();
+            let e_dot = robot.energy(&xx).eps;
+            let qd = &x[2 * n..];
+            let mut power = 0.0;
+            let mut scale = 0.0;
+            for i in 0..n {
+                let (d1, d2) = (FlexJoint::damping(&robot.link_damping, i), FlexJoint::damping(&robot.motor_damping, i));
+                power += qd[n + i] * tau[i] - d1 * qd[i] * qd[i] - d2 * qd[n + i] * qd[n + i];
+                scale += (qd[n + i] * tau[i]).abs() + robot.stiffness[i] * x[i].abs() * qd[i].abs();
+            }
+            assert!((e_dot - power).abs() < 1e-11 * (1.0 + scale), "{what}: dE/dt {e_dot} vs power {power}");
+        }
+    }
+    let two = FlexJoint2::default();
+    for _ in 0..20 {
+        let (x, tau) = (rng.vec(8, 2.0), rng.vec(2, 10.0));
+        let mut xd = vec![0.0; 8];
+        two.xdot(0.0, &x, &tau, &mut xd);
+        let xx: Vec<Dual64> = (0..8).map(|i| Dual64::new(x[i], xd[i])).collect();
+        let power = x[6] * tau[0] + x[7] * tau[1];
+        // spring forces up to 200 * 4 and gravity 50: scale 1e3
+        assert!((two.energy(&xx).eps - power).abs() < 1e-11 * 1e3, "flexjoint2");
+    }
+}
+
+/// f64, Dual64 and Jet evaluate the same dynamics: equal values; the dual
+/// part is the directional derivative (against a central difference); the
+/// order-2 Taylor coefficient of the flow is $\frac12 (\partial_x F) F$ (from duals).
+#[test]
+fn f64_dual_and_jet_agree() {
+    let mut rng = Rng(31337);
+    let mut plants: Vec<(String, Box<dyn Plant>)> = robots().into_iter().map(|(w, r)| (w, Box::new(r) as Box<dyn Plant>)).collect();
+    plants.push(("flexjoint2".into(), Box::new(FlexJoint2::default())));
+    for (what, p) in &plants {
+        let (ns, nu) = (p.n_states(), p.n_inputs());
+        for _ in 0..5 {
+            let (x, u, v) = (rng.vec(ns, 2.0), rng.vec(nu, 5.0), rng.vec(ns, 1.0));
+            let mut f = vec![0.0; ns];
+            p.xdot(0.0, &x, &u, &mut f);
+            let xx: Vec<Dual64> = (0..ns).map(|i| Dual64::new(x[i], v[i])).collect();
+            let uu: Vec<Dual64> = u.iter().map(|&u| Dual64::from_re(u)).collect();
+            let mut fd = vec![Dual64::from_re(0.0); ns];
+            p.xdot(0.0, &xx, &uu, &mut fd);
+            let h = 1e-6;
+            let shifted = |s: f64| {
+                let xs: Vec<f64> = (0..ns).map(|i| x[i] + s * v[i]).collect();
+                let mut out = vec![0.0; ns];
+                p.xdot(0.0, &xs, &u, &mut out);
+                out
+            };
+            let (fp, fm) = (shifted(h), shifted(-h));
+            for i in 0..ns {
+                // num-dual divides by multiplying with the reciprocal: a rounding apart from f64 per division
+                assert!(close(fd[i].re, f[i], 1e-13), "{what}: dual value [{i}] {} vs {}", fd[i].re, f[i]);
+                let fdiff = (fp[i] - fm[i]) / (2.0 * h);
+                // O(h^2 |F'''|) ~ 1e-9 truncation plus 1e-16 |F| / h ~ 1e-7 rounding at |F| ~ 1e3
+                assert!(close(fd[i].eps, fdiff, 1e-6), "{what}: dual derivative [{i}] {} vs {fdiff}", fd[i].eps);
+            }
+            // Jets along the flow (input held constant)
+            let field = |xj: &[Jet], out: &mut [Jet]| {
+                let uj: Vec<Jet> = u.iter().map(|&u| Jet::constant(u)).collect();
+                p.xdot(0.0, xj, &uj, out);
+            };
+            let jets = flow_jets(&field, &x, 3).unwrap();
+            let xf: Vec<Dual64> = (0..ns).map(|i| Dual64::new(x[i], f[i])).collect();
+            let mut jf = vec![Dual64::from_re(0.0); ns];
+            p.xdot(0.0, &xf, &uu, &mut jf);
+            for i in 0..ns {
+                assert!(close(jets[i].coeff(1), f[i], 1e-13), "{what}: jet order 1 [{i}]");
+                // the Jacobian-vector product by a dual vs by the jet recurrence: both exact, rounding only
+                assert!(close(jets[i].coeff(2), 0.5 * jf[i].eps, 1e-11), "{what}: jet order 2 [{i}] {} vs {}", jets[i].coeff(2), 0.5 * jf[i].eps);
+            }
+        }
+    }
+}
+
+/// Through TOML and back as `Box<dyn Plant>`: same parameters, same dynamics.
+#[test]
+fn typetag_round_trip_through_toml() {
+    let mut plants: Vec<Box<dyn Plant>> = robots().into_iter().map(|(_, r)| Box::new(r) as Box<dyn Plant>).collect();
+    plants.push(Box::new(FlexJoint2::default()));
+    plants.push(Box::new(FlexJoint2 { p7: 30.0, k2: 150.0, ..Default::default() }));
+    for p in &plants {
+        let text = toml::to_string(p).unwrap();
+        let back: Box<dyn Plant> = toml::from_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        assert_eq!(toml::to_string(&back).unwrap(), text);
+        let ns = p.n_states();
+        let x: Vec<f64> = (0..ns).map(|i| 0.1 * i as f64 - 0.3).collect();
+        let u = vec![0.7; p.n_inputs()];
+        let (mut a, mut b) = (vec![0.0; ns], vec![0.0; ns]);
+        p.xdot(0.0, &x, &u, &mut a);
+        back.xdot(0.0, &x, &u, &mut b);
+        assert_eq!(a, b);
+    }
+}
+
+/// Scenario tables as a user writes them: defaults fill in, integers are accepted.
+#[test]
+fn scenario_tables_parse_with_defaults() {
+    let two: Box<dyn Plant> = toml::from_str("type = \"flexjoint2\"\np7 = 40\n").unwrap();
+    let two = two.as_any().downcast_ref::<FlexJoint2>().unwrap();
+    assert_eq!(*two, FlexJoint2 { p7: 40.0, ..Default::default() });
+    let text = r#"
+type = "flexjoint"
+stiffness = [100.0, 200.0, 150.0]
+m2 = [[0, 0.2, 0.1], [0, 0, 0.1], [0, 0, 0]]
+m3 = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+motor_damping = [0.1, 0.1, 0.1]
+[links]
+kind = "planar-arm"
+masses = [1, 1, 1]
+lengths = [0.5, 0.5, 0.5]
+gravity = 9.81
+"#;
+    let p: Box<dyn Plant> = toml::from_str(text).unwrap();
+    p.validate().unwrap();
+    assert_eq!(p.n_states(), 12);
+    assert_eq!(p.state_names()[..3], ["q1_1", "q1_2", "q1_3"]);
+    assert_eq!(p.state_names()[9], "dq2_1");
+    assert_eq!(p.input_names(), ["tau_1", "tau_2", "tau_3"]);
+    assert!(p.as_lagrangian().is_some());
+    let bad = text.replace("gravity = 9.81", "gravity = 9.81\nmass = 3");
+    assert!(toml::from_str::<Box<dyn Plant>>(&bad).is_err(), "unknown keys are refused");
+    let init = InitialSpec { q: Some(vec![0.1; 6]), qdot: None, x: None };
+    assert_eq!(p.initial_state(&init).unwrap().len(), 12);
+    assert!(p.initial_state(&InitialSpec { q: Some(vec![0.1; 5]), ..Default::default() }).unwrap_err().to_string().contains("initial.q"));
+}
+
+/// Seed 002, section 4: at rest at $q_e = [0, 0, 0, p_7/k_2]$ the torque
+/// $\tau = (0, p_7)$ ("the steady state of $\tau_2$ is equal to $p_7$") holds
+/// the robot still.
+#[test]
+fn seed_002_equilibrium_is_held_by_tau2_equal_p7() {
+    let p = FlexJoint2::default();
+    let x = [0.0, 0.0, 0.0, p.p7 / p.k2, 0.0, 0.0, 0.0, 0.0];
+    let mut xd = [1.0; 8];
+    p.xdot(0.0, &x, &[0.0, p.p7], &mut xd);
+    // spring force k2 * p7/k2 against p7: one rounding of 50
+    assert!(xd.iter().all(|v| v.abs() < 1e-13), "{xd:?}");
+}
+
+#[test]
+fn bad_parameters_are_refused_with_their_key() {
+    let err = |p: &dyn Plant| p.validate().unwrap_err().to_string();
+    assert!(FlexJoint::default().validate().is_ok());
+    assert!(FlexJoint2::default().validate().is_ok());
+    let mut p = planar(3);
+    p.stiffness[1] = -1.0;
+    assert!(err(&p).contains("plant.stiffness[1]"));
+    let mut p = planar(3);
+    p.m2[2][0] = 0.1;
+    assert!(err(&p).contains("plant.m2[2][0]"), "{}", err(&p));
+    let mut p = planar(3);
+    p.m3[1][1] = 0.01; // rotor inertia below the coupling it carries
+    assert!(err(&p).contains("plant.m3"), "{}", err(&p));
+    let mut p = planar(3);
+    p.m3[0][1] = 0.5;
+    assert!(err(&p).contains("plant.m3[1][0]"), "{}", err(&p));
+    let mut p = planar(3);
+    if let LinkInertia::PlanarArm { masses, .. } = &mut p.links {
+        masses.pop();
+    }
+    assert!(err(&p).contains("plant.links.masses"));
+    let mut p = planar(2);
+    if let LinkInertia::PlanarArm { lengths, .. } = &mut p.links {
+        lengths[0] = f64::NAN;
+    }
+    assert!(err(&p).contains("plant.links.lengths[0]"));
+    let mut p = constant_links();
+    p.links = LinkInertia::Constant { m1: vec![vec![1.0, 2.0, 0.0], vec![2.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]] };
+    assert!(err(&p).contains("plant.links.m1"), "{}", err(&p));
+    let mut p = planar(2);
+    p.motor_damping = vec![0.1, -0.1];
+    assert!(err(&p).contains("plant.motor_damping[1]"));
+    let p = FlexJoint { stiffness: vec![100.0], ..planar(1) };
+    assert!(err(&p).contains("plant.stiffness"));
+    // inconsistent sizes give NaN dynamics, never a panic
+    let mut p = planar(3);
+    p.m3.pop();
+    let mut xd = vec![0.0; 12];
+    p.xdot(0.0, &[0.1; 12], &[0.0; 3], &mut xd);
+    assert!(xd[6..].iter().all(|v| v.is_nan()));
+
+    assert!(err(&FlexJoint2 { p3: f64::NAN, ..Default::default() }).contains("plant.p3"));
+    assert!(err(&FlexJoint2 { k1: 0.0, ..Default::default() }).contains("plant.k1"));
+    assert!(err(&FlexJoint2 { p2: -2.0, ..Default::default() }).contains("plant.p2"));
+    // (min M11) p6 = 1.5 < p4^2 = 1.69: M not positive definite
+    assert!(err(&FlexJoint2 { p4: 1.3, ..Default::default() }).contains("plant.p4"));
+
+    let mut p = planar(3);
+    assert!(p.check_assumption_4().is_ok());
+    p.m2[1][2] = 0.0;
+    assert!(p.check_assumption_4().unwrap_err().to_string().contains("plant.m2[1][2]"));
+}
