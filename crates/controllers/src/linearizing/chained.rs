@@ -27,7 +27,7 @@ pub fn transform<S: Scalar>(x: &[S]) -> [S; 6] {
 /// $z = T(x)$ of (18) and $\alpha(x)$ of (19) in one pass: one cube root and one
 /// division, every negative power of $s = x_5^{1/3}$ as a product of $1/s$ (the
 /// closed loop evaluates this ~2,400 times per trajectory).
-#[inline]
+#[inline(always)]
 fn fused<S: Scalar>(x: &[S]) -> ([S; 6], S, S) {
     let s = x[4].cbrt();
     let ic = s.recip();
