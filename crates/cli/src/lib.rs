@@ -185,7 +185,7 @@ pub fn run() -> ExitCode {
         Command::Merge { shards, out, summary } => (|| {
             let n = sweep::merge(&shards, &out)?;
             if let Some(p) = summary {
-                let (s, _) = sweep::summarize_file(&out)?;
+                let s = sweep::summarize_file(&out)?;
                 output::write_json(&p, &s)?;
             }
             println!("merged {n} samples into {}", out.display());

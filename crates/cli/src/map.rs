@@ -23,11 +23,40 @@ fn outcome_color(o: &str) -> RGBColor {
     }
 }
 
-pub fn draw_map(path: &Path, sw: &Sweep, rows: &[Vec<String>], summary: &SweepSummary) -> Result<()> {
+/// The varied values and the outcome of every row, read back from the samples
+/// file (24 bytes and an outcome index per row).
+fn read_points(samples: &Path, d: usize) -> Result<(Vec<[f64; 2]>, Vec<u8>, Vec<String>)> {
+    use std::io::BufRead;
+    let f = std::fs::File::open(samples)?;
+    let mut names: Vec<String> = Vec::new();
+    let (mut pts, mut cls) = (Vec::new(), Vec::new());
+    for line in std::io::BufReader::new(f).lines().skip(1) {
+        let line = line?;
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() < 2 + d {
+            continue;
+        }
+        let v0: f64 = fields[1].parse().unwrap_or(f64::NAN);
+        let v1: f64 = if d > 1 { fields[2].parse().unwrap_or(f64::NAN) } else { 0.0 };
+        let o = fields[1 + d];
+        let k = match names.iter().position(|n| n == o) {
+            Some(k) => k,
+            None => {
+                names.push(o.to_string());
+                names.len() - 1
+            }
+        };
+        pts.push([v0, v1]);
+        cls.push(k as u8);
+    }
+    Ok((pts, cls, names))
+}
+
+pub fn draw_map(path: &Path, sw: &Sweep, samples: &Path, summary: &SweepSummary) -> Result<()> {
     crate::plot::register_fonts();
     let d = sw.spec.vary.len();
+    let (points, classes, outcome_names) = read_points(samples, d)?;
     let err = |e: &dyn std::fmt::Display| anyhow!("drawing `{}`: {e}", path.display());
-    let outcome_col = 1 + d;
     match d {
         2 => {
             let states = sw.targets_are_states();
@@ -58,17 +87,11 @@ pub fn draw_map(path: &Path, sw: &Sweep, rows: &[Vec<String>], summary: &SweepSu
                 .axis_desc_style(("sans-serif", 18))
                 .draw()
                 .map_err(|e| err(&e))?;
-            let size = if rows.len() > 40_000 { 1 } else if rows.len() > 5_000 { 2 } else { 4 };
-            let mut names: Vec<String> = rows.iter().map(|r| r[outcome_col].clone()).collect();
-            names.sort();
-            names.dedup();
-            for name in &names {
+            let size = if points.len() > 40_000 { 1 } else if points.len() > 5_000 { 2 } else { 4 };
+            for (k, name) in outcome_names.iter().enumerate() {
                 let c = outcome_color(name);
-                let pts: Vec<(f64, f64)> = rows
-                    .iter()
-                    .filter(|r| &r[outcome_col] == name)
-                    .filter_map(|r| Some((r[1].parse().ok()?, r[2].parse().ok()?)))
-                    .collect();
+                let pts: Vec<(f64, f64)> =
+                    points.iter().zip(&classes).filter(|(_, c)| **c as usize == k).map(|(p, _)| (p[0], p[1])).collect();
                 chart
                     .draw_series(pts.iter().map(|&p| Circle::new(p, size, c.filled())))
                     .map_err(|e| err(&e))?
@@ -126,21 +149,22 @@ pub fn draw_map(path: &Path, sw: &Sweep, rows: &[Vec<String>], summary: &SweepSu
         }
         1 => {
             let (lo, hi) = (sw.spec.lower[0], sw.spec.upper[0]);
-            let bins = (rows.len() / 20).clamp(1, 40);
+            let bins = (points.len() / 20).clamp(1, 40);
             let mut k = vec![0u64; bins];
             let mut n = vec![0u64; bins];
-            for r in rows {
-                let v: f64 = r[1].parse().unwrap_or(f64::NAN);
+            let converged = outcome_names.iter().position(|o| o == "converged");
+            for (p, c) in points.iter().zip(&classes) {
+                let v = p[0];
                 let b = if hi > lo { (((v - lo) / (hi - lo)) * bins as f64).floor() as usize } else { 0 }.min(bins - 1);
                 n[b] += 1;
-                if r[outcome_col] == "converged" {
+                if Some(*c as usize) == converged {
                     k[b] += 1;
                 }
             }
             let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
             root.fill(&WHITE).map_err(|e| err(&e))?;
             let mut chart = ChartBuilder::on(&root)
-                .caption(format!("{}: basin fraction against {} ({} samples)", sw.base().name, sw.spec.vary[0], rows.len()), ("sans-serif", 22))
+                .caption(format!("{}: basin fraction against {} ({} samples)", sw.base().name, sw.spec.vary[0], points.len()), ("sans-serif", 22))
                 .margin(15)
                 .x_label_area_size(45)
                 .y_label_area_size(60)

@@ -103,14 +103,40 @@ pub fn build_unchecked(mut table: toml::Table, fallback_name: &str) -> Result<Sc
             _ => {}
         }
     }
-    let file: ScenarioFile = toml::Value::Table(table.clone())
+    // [controller.model]: plant parameters the controller's internal model uses
+    // instead of the simulated plant's (robustness to model mismatch).
+    let mut ctable = table.clone();
+    let model_overrides = ctable
+        .get_mut("controller")
+        .and_then(|c| c.as_table_mut())
+        .and_then(|c| c.remove("model"));
+    let model_plant: Option<Box<dyn Plant>> = match model_overrides {
+        None => None,
+        Some(toml::Value::Table(over)) => {
+            let mut pt = table.get("plant").and_then(|p| p.as_table()).cloned().unwrap_or_default();
+            for (k, v) in over {
+                if k == "type" {
+                    bail!("`controller.model.type`: the model is the plant's type with other parameters; give only parameters");
+                }
+                pt.insert(k, v);
+            }
+            let p: Box<dyn Plant> = toml::Value::Table(pt)
+                .try_into()
+                .map_err(|e: toml::de::Error| anyhow!("controller.model: {}", one_line(&e.to_string())))?;
+            p.validate().map_err(|e| anyhow!("controller.model: {e}"))?;
+            Some(p)
+        }
+        Some(other) => bail!("`controller.model` must be a table of plant parameters, got `{other}`"),
+    };
+    let file: ScenarioFile = toml::Value::Table(ctable.clone())
         .try_into()
         .map_err(|e: toml::de::Error| anyhow!("scenario: {}", one_line(&e.to_string())))?;
     if let Some(s) = sweep {
         table.insert("sweep".into(), s);
     }
     file.plant.validate().map_err(|e| anyhow!("{e}"))?;
-    let controller = file.controller.build(file.plant.as_ref()).map_err(|e| anyhow!("{e}"))?;
+    let model = model_plant.as_deref().unwrap_or(file.plant.as_ref());
+    let controller = file.controller.build(model).map_err(|e| anyhow!("{e}"))?;
     let x0 = file.plant.initial_state(&file.initial).map_err(|e| anyhow!("{e}"))?;
     let scenario = Scenario {
         name: file.name.unwrap_or_else(|| fallback_name.to_string()),

@@ -355,9 +355,12 @@ pub struct SweepSummary {
     pub in_d: Option<u64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub in_w: Option<u64>,
-    /// Indices of samples in D or W that did not converge (replay each with `nrfl replay`), first 1000.
+    /// Indices of samples in D or W whose run failed (reached a singular surface,
+    /// diverged, left the domain, ...; replay each with `nrfl replay`), first 1000.
     pub counterexamples: Vec<u64>,
     pub n_counterexamples: u64,
+    /// Samples in D or W that neither converged nor failed by `sim.t_end` (timed out).
+    pub inconclusive: u64,
     pub mean_rhs_evals: f64,
     pub simulated_this_run: u64,
     pub wall_time_s: f64,
@@ -379,7 +382,7 @@ pub struct Refinement {
 }
 
 /// Reads rows back from a samples CSV (streaming) into a summary.
-pub fn summarize_file(path: &Path) -> Result<(SweepSummary, Vec<Vec<String>>)> {
+pub fn summarize_file(path: &Path) -> Result<SweepSummary> {
     let f = File::open(path).with_context(|| format!("cannot read `{}`", path.display()))?;
     let mut r = BufReader::new(f);
     let mut header = String::new();
@@ -397,6 +400,7 @@ pub fn summarize_file(path: &Path) -> Result<(SweepSummary, Vec<Vec<String>>)> {
         in_w: iw.map(|_| 0),
         counterexamples: vec![],
         n_counterexamples: 0,
+        inconclusive: 0,
         mean_rhs_evals: 0.0,
         simulated_this_run: 0,
         wall_time_s: 0.0,
@@ -407,7 +411,6 @@ pub fn summarize_file(path: &Path) -> Result<(SweepSummary, Vec<Vec<String>>)> {
         refinement: None,
     };
     let mut rhs = 0f64;
-    let mut kept = Vec::new();
     for line in r.lines() {
         let line = line?;
         let f: Vec<&str> = line.split(',').collect();
@@ -424,7 +427,9 @@ pub fn summarize_file(path: &Path) -> Result<(SweepSummary, Vec<Vec<String>>)> {
         if w {
             *s.in_w.as_mut().unwrap() += 1;
         }
-        if (d || w) && f[io] != "converged" {
+        if (d || w) && f[io] == "timed_out" {
+            s.inconclusive += 1;
+        } else if (d || w) && f[io] != "converged" {
             s.n_counterexamples += 1;
             if s.counterexamples.len() < 1000 {
                 s.counterexamples.push(f[0].parse().unwrap_or(0));
@@ -433,15 +438,12 @@ pub fn summarize_file(path: &Path) -> Result<(SweepSummary, Vec<Vec<String>>)> {
         if let Some(i) = irhs {
             rhs += f[i].parse::<f64>().unwrap_or(0.0);
         }
-        if kept.len() < 2_000_000 {
-            kept.push(f.iter().map(|x| x.to_string()).collect());
-        }
     }
     let k = s.outcomes.get("converged").copied().unwrap_or(0);
     s.basin_fraction = if s.n > 0 { k as f64 / s.n as f64 } else { 0.0 };
     s.basin_wilson95 = wilson_interval(k, s.n, Z95);
     s.mean_rhs_evals = if s.n > 0 { rhs / s.n as f64 } else { 0.0 };
-    Ok((s, kept))
+    Ok(s)
 }
 
 fn progress(total: u64, quiet: bool) -> indicatif::ProgressBar {
@@ -527,7 +529,7 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<SweepSummar
     writer.flush()?;
     drop(writer);
     let wall = t0.elapsed().as_secs_f64();
-    let (mut summary, rows) = summarize_file(&out)?;
+    let mut summary = summarize_file(&out)?;
     summary.simulated_this_run = simulated;
     summary.wall_time_s = wall;
     summary.traj_per_s = if wall > 0.0 { simulated as f64 / wall } else { 0.0 };
@@ -538,7 +540,7 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<SweepSummar
         crate::output::write_json(p, &summary)?;
     }
     if let Some(p) = &args.map {
-        crate::map::draw_map(p, &sw, &rows, &summary)?;
+        crate::map::draw_map(p, &sw, &out, &summary)?;
     }
     Ok(summary)
 }
