@@ -56,6 +56,9 @@ pub struct SimConfig {
     pub chatter_window: f64,
     /// Output sampling period (None: every accepted step).
     pub output_dt: Option<f64>,
+    /// Most accepted steps per run: a run whose step size collapses (a stiff or
+    /// chattering closed loop) ends as `solver_failure` at this cost, not later.
+    pub max_steps: usize,
 }
 
 impl Default for SimConfig {
@@ -74,6 +77,7 @@ impl Default for SimConfig {
             chatter_count: 4,
             chatter_window: 1e-3,
             output_dt: None,
+            max_steps: 100_000,
         }
     }
 }
@@ -105,6 +109,9 @@ impl SimConfig {
         }
         if let Some(dt) = self.output_dt {
             pos("sim.output_dt", dt)?;
+        }
+        if self.max_steps == 0 {
+            return Err(SimError::Config { key: "sim.max_steps", value: 0.0, fix: "must be at least 1" });
         }
         Ok(())
     }
@@ -313,6 +320,7 @@ fn make_stepper(cfg: &SimConfig, dim: usize) -> Box<dyn Stepper> {
     if let Some(h) = cfg.h_max {
         ac.h_max = h;
     }
+    ac.max_steps = cfg.max_steps;
     match cfg.method {
         Method::Dopri5 => Box::new(Dopri5::new(dim, ac)),
         Method::Dop853 => {
