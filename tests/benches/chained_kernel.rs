@@ -48,7 +48,7 @@ fn trajectory_dop853(bencher: divan::Bencher) {
 }
 
 /// One evaluation of the closed-loop field (the C reference's `rhs`: ~29 ns).
-#[divan::bench]
+#[divan::bench(sample_size = 1000)]
 fn closed_loop_rhs(bencher: divan::Bencher) {
     let plant = Chained::second_order();
     let law = ChainedLinearizing::all_poles_at(1.0).unwrap();
