@@ -15,6 +15,7 @@ pub const SCENARIOS: &[(&str, &str)] = &[
     ("ppr-switching", include_str!("../../../scenarios/ppr-switching.toml")),
     ("chained-in-d", include_str!("../../../scenarios/chained-in-d.toml")),
     ("chained-switching", include_str!("../../../scenarios/chained-switching.toml")),
+    ("flexjoint2-backstepping", include_str!("../../../scenarios/flexjoint2-backstepping.toml")),
 ];
 
 fn scenario_text(name: &str) -> &'static str {
@@ -78,6 +79,52 @@ fn ppr_figures(out: &Path, name: &str, first: usize, suffix: &str, heading: &str
     Ok(summary)
 }
 
+/// Figures 1-3 of seed 002: the 2-link flexible-joint robot (22) under (32)
+/// (corrected) and backstepping on the chain (31), from $q(0) = [0, \pi/4, 0, \pi/8]$.
+fn flexjoint_figures(out: &Path, name: &str) -> Result<SummaryFile> {
+    let sc = scenario::from_str(scenario_text(name), name, &[])?;
+    let (r, traj) = run(&sc)?;
+    let summary = summary_file(&sc, &r);
+    write_csv(&out.join(format!("{name}.csv")), &traj)?;
+    write_json(&out.join(format!("{name}.summary.json")), &summary)?;
+    let x0 = &sc.x0;
+    let pi = std::f64::consts::PI;
+    let start = format!(
+        "q(0) = ({:.3}, {:.4} pi, {:.3}, {:.4} pi), qdot(0) = 0; Table 1; backstepping gains ours (the paper prints none)",
+        x0[0],
+        x0[1] / pi,
+        x0[2],
+        x0[3] / pi
+    );
+    let fin = &summary.final_state;
+    let end = format!(
+        "outcome: {} at t = {:.2} s, q(T) = ({:.2e}, {:.2e}, {:.2e}, {:.6}) (q_e = (0, 0, 0, p7/k2)); max |tau| = {:.1} N m",
+        summary.outcome, summary.t_final, fin[0], fin[1], fin[2], fin[3], summary.max_abs_input
+    );
+    let figs = [
+        (
+            "link_positions",
+            "link positions",
+            "q1 (rad)",
+            vec![("q1_1", "q1,1"), ("q1_2", "q1,2")],
+        ),
+        (
+            "velocities",
+            "link and motor velocities",
+            "dq (rad/s)",
+            vec![("dq1_1", "dq1,1"), ("dq1_2", "dq1,2"), ("dq2_1", "dq2,1"), ("dq2_2", "dq2,2")],
+        ),
+        ("torques", "joint torques", "tau (N m)", vec![("tau_1", "tau1"), ("tau_2", "tau2")]),
+    ];
+    for (k, (file, what, y, cols)) in figs.iter().enumerate() {
+        let n = 1 + k;
+        let caption = format!("Seed 002, Fig. {n}: flexible-joint robot (22) under (32) and backstepping, {what}\n{start}\n{end}");
+        let p = panel(&traj, &summary, what, y, cols);
+        draw(&out.join(format!("fig{n}_{file}.png")), &caption, &[p])?;
+    }
+    Ok(summary)
+}
+
 /// Regenerates the figures of `paper` into `out`.
 pub fn figures(paper: &str, out: &Path) -> Result<Vec<SummaryFile>> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
@@ -94,7 +141,8 @@ pub fn figures(paper: &str, out: &Path) -> Result<Vec<SummaryFile>> {
             )?,
             ppr_figures(out, "ppr-switching", 4, "", "PPR robot under the switching controller (27), repaired", "")?,
         ]),
-        "000" | "002" => bail!("--paper {paper}: not available yet (seed 000/002 models are a later capability); use --paper 001"),
-        other => bail!("--paper {other}: unknown paper; choose 001"),
+        "002" => Ok(vec![flexjoint_figures(out, "flexjoint2-backstepping")?]),
+        "000" => bail!("--paper {paper}: not available yet (the seed 000 controller is a later capability); use --paper 001 or 002"),
+        other => bail!("--paper {other}: unknown paper; choose 001 or 002"),
     }
 }

@@ -67,6 +67,18 @@ fn figures_for_paper_001() {
     }
 }
 
+#[test]
+fn figures_for_paper_002() {
+    let d = tmpdir("fig002");
+    let out = nrfl().args(["figures", "--paper", "002", "--out", d.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["fig1_link_positions", "fig2_velocities", "fig3_torques"] {
+        assert!(std::fs::metadata(d.join(format!("{f}.png"))).unwrap().len() > 10_000, "{f}");
+    }
+    let summary = std::fs::read_to_string(d.join("flexjoint2-backstepping.summary.json")).unwrap();
+    assert!(summary.contains("\"outcome\": \"timed_out\"") || summary.contains("\"outcome\":\"timed_out\""), "{summary}");
+}
+
 /// Each bad input: exit code 2, one line on stderr naming what to fix, no panic.
 #[test]
 fn bad_input_gets_a_one_line_error() {

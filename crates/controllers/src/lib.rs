@@ -3,12 +3,15 @@
 //! Controller families, each with the same layout: the law (generic over the
 //! scalar where it can be), its scenario spec (typetag name in brackets), and
 //! its certificates.
+//! - [`backstepping`]: integrator backstepping after a triangulating feedback
+//!   (`backstepping`, seed 002 flexible-joint robot);
 //! - [`linearizing`]: nonregular feedback linearization (`chained-linearizing`,
 //!   `chained-high-order`);
 //! - [`switching`]: logic-based switching into the set D (`chained-switching`);
 //! - [`certificates`]: the sets D and W of seed 001;
 //! - [`via_form`]: driving a plant through its normal form (PPR robot).
 
+pub mod backstepping;
 pub mod certificates;
 pub mod linearizing;
 pub mod switching;

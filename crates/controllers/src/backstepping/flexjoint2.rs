@@ -1,0 +1,333 @@
+//! Seed 002, section 4: the 2-link flexible-joint robot (22)-(23) stabilized
+//! by a nonregular triangulating feedback and integrator backstepping.
+//!
+//! ## The triangulating feedback
+//!
+//! With $M_1^{-1} = \begin{bmatrix} d_1 & d_2\\ d_2 & d_3\end{bmatrix}$
+//! ($d_1 = 1/(p_1 + p_2\cos^2 q_{1,2})$, $d_2 = 0$, $d_3 = 1/p_3$ here), the
+//! partial feedback (24) gives $\ddot q_2 = u$ and (26)
+//! $\ddot q_1 = J(q_1,\dot q_1) + M_1^{-1}(K_e q_2 - M_2 u)$ with $J$ of (27).
+//! Asking $\ddot q_{1,1} = q_{1,2}$ (28) fixes
+//! $$u_2 = \alpha_2 = \frac{1}{d_1 m_{1,2}}\big(J_1 - q_{1,2} + [d_1, d_2]K_e q_2\big)\quad(29),
+//! \qquad u_1 = v\quad(30),$$
+//! and the torque is (32) **corrected**:
+//! $$\tau = -M_2^TM_1^{-1}(C_1\dot q_1 + K_e(q_1 - q_2) + \Gamma_1 + F_1) + K_e(q_2 - q_1) + F_2
+//! + (M_3 - M_2^TM_1^{-1}M_2)\begin{bmatrix}0\\ \alpha_2\end{bmatrix} + M_3\begin{bmatrix}1\\0\end{bmatrix}v,$$
+//! (the paper prints $M_3[0;\ 1]v$, which would drive $\ddot q_{2,2}$ instead of
+//! $\ddot q_{2,1} = v$; its explicit $\tau_1 = k_1 q_{2,1} - k_1 q_{1,1} + p_5 v$ already uses $[1;\ 0]$).
+//! [`torque`] is the explicit form (the printed $\tau_1, \tau_2$, which are
+//! correct); [`torque_generic`] builds the same torque from
+//! [`nrfl_core::mechanics::partial_feedback`].
+//!
+//! ## The chain (31)/(33), corrected
+//!
+//! In the chain coordinates $\xi = (q_{1,1}, \dot q_{1,1}, q_{1,2}, \dot q_{1,2}, q_{2,2}, \dot q_{2,2}, q_{2,1}, \dot q_{2,1})$:
+//! $$\ddot q_{1,1} = q_{1,2},\quad \ddot q_{1,2} = \rho_1 + \eta_1 q_{2,2},\quad
+//! \ddot q_{2,2} = \rho_2 + \eta_2 q_{2,1},\quad \ddot q_{2,1} = v\quad(31)$$
+//! with $\rho_1 = J_2 + \frac{d_2}{d_1}(q_{1,2} - J_1)$,
+//! $\eta_1 = k_2\big(d_3 - \frac{d_2^2}{d_1}\big) = k_2/p_3$ (the printed (31) lacks the
+//! factor $k_2$), $\rho_2 = \frac{1}{d_1 m_{1,2}}(J_1 - q_{1,2} + d_2 k_2 q_{2,2})$,
+//! $\eta_2 = k_1/m_{1,2}$; explicitly (33), which is correct as printed:
+//! $$\rho_1 = -\tfrac{1}{2p_3}(p_2\dot q_{1,1}^2\sin 2q_{1,2} + 2k_2q_{1,2} + 2p_7\cos q_{1,2}),\quad
+//! \rho_2 = -\tfrac{1}{p_4}(-p_2\dot q_{1,1}\dot q_{1,2}\sin 2q_{1,2} + k_1 q_{1,1} + q_{1,2}(p_1 + p_2\cos^2 q_{1,2})).$$
+//!
+//! ## Backstepping (our design: the paper prints no gains)
+//!
+//! The chain is first scaled to unit gains, $\tilde\xi = D\xi$ with
+//! $D = \mathrm{diag}(1, 1, 1, 1, \eta_1, \eta_1, \eta_1\eta_2, \eta_1\eta_2)$, $\tilde v = \eta_1\eta_2 v$:
+//! $\dot{\tilde\xi}_i = a_i(\tilde\xi_1..\tilde\xi_i) + \tilde\xi_{i+1}$, $\tilde\xi_9 = \tilde v$,
+//! $a = (0,0,0,\rho_1,0,\eta_1\rho_2,0,0)$ (strict feedback: $\rho_1, \rho_2$ depend on
+//! $\xi_1..\xi_4$ only). Without the scaling the closed loop in $z$ has the
+//! skew couplings $\eta_1 = 100$, $\eta_2 = 500$ (Table 1): eigenvalues near
+//! $-c \pm 500i$, a stiff, ringing loop with peak torques of ~$10^6$ N m.
+//! With gains $c_i > 0$,
+//! $$z_i = \tilde\xi_i - \alpha_{i-1},\quad \alpha_0 = 0,\qquad
+//! \alpha_i = -a_i + \dot\alpha_{i-1} - c_i z_i - z_{i-1},\qquad \tilde v = \alpha_8,$$
+//! give $\dot z_i = -c_i z_i - z_{i-1} + z_{i+1}$ ($z_0 = z_9 = 0$), so
+//! $$V = \tfrac12\textstyle\sum_{i=1}^8 z_i^2,\qquad \dot V = -\sum_i c_i z_i^2 \le -2\min_i c_i\,V:$$
+//! $z$ decays exponentially at rate $\min c_i$, and $z = 0$ is the equilibrium
+//! $q_e = [0, 0, 0, p_7/k_2]$, $\tau_e = [0, p_7]$ (the map $\xi \mapsto z$ is a global
+//! triangular diffeomorphism).
+//!
+//! The derivatives $\dot\alpha_{i-1}$ (up to the 7th time derivative of $\alpha_1$)
+//! are computed exactly by Taylor mode: the chain's flow from $\xi$ is expanded
+//! to order 7 by Picard iteration on [`Jet`]s (with $\xi_8$ held, which only
+//! touches coefficients that $v = \alpha_8$ does not use), and
+//! $\dot\alpha_{i-1}(t)$ is the derivative of the series $\alpha_{i-1}(\xi(t))$.
+
+use nrfl_core::mechanics::partial_feedback;
+use nrfl_core::{Control, Controller, Error, Jet, Mode, Plant, Scalar};
+use nrfl_models::FlexJoint2;
+use serde::{Deserialize, Serialize};
+
+/// Chain coordinates from the plant state $x = [q_{1,1}, q_{1,2}, q_{2,1}, q_{2,2}, \dot q_{1,1}, \dot q_{1,2}, \dot q_{2,1}, \dot q_{2,2}]$:
+/// $\xi = (q_{1,1}, \dot q_{1,1}, q_{1,2}, \dot q_{1,2}, q_{2,2}, \dot q_{2,2}, q_{2,1}, \dot q_{2,1})$ (31).
+pub fn chain_state<S: Scalar>(x: &[S]) -> [S; 8] {
+    [x[0], x[4], x[1], x[5], x[3], x[7], x[2], x[6]]
+}
+
+/// $\eta_1 = k_2(d_3 - d_2^2/d_1) = k_2/p_3$ and $\eta_2 = k_1/m_{1,2} = k_1/p_4$, (31) corrected.
+pub fn eta(p: &FlexJoint2) -> (f64, f64) {
+    (p.k2 / p.p3, p.k1 / p.p4)
+}
+
+/// $\eta_1$ of (31) as printed: $d_3 - d_2^2/d_1 = 1/p_3$ (off by the factor $k_2$).
+pub fn eta1_as_printed(p: &FlexJoint2) -> f64 {
+    1.0 / p.p3
+}
+
+/// $(\rho_1, \rho_2)$ of (31)/(33) at the chain state $\xi$ (they depend on $\xi_1..\xi_4$).
+pub fn rho<S: Scalar>(p: &FlexJoint2, xi: &[S]) -> (S, S) {
+    let (q11, q11d, q12, q12d) = (xi[0], xi[1], xi[2], xi[3]);
+    let (s, c) = q12.sin_cos();
+    let s2 = s * c * 2.0;
+    let rho1 = -(q11d * q11d * s2 * p.p2 + q12 * (2.0 * p.k2) + c * (2.0 * p.p7)) / (2.0 * p.p3);
+    let rho2 = -(-(q11d * q12d * s2) * p.p2 + q11 * p.k1 + q12 * (c * c * p.p2 + p.p1)) / p.p4;
+    (rho1, rho2)
+}
+
+/// The chain (31)/(33): $\dot\xi$ for input $v$.
+pub fn chain_rhs<S: Scalar>(p: &FlexJoint2, xi: &[S], v: S) -> [S; 8] {
+    let (r1, r2) = rho(p, xi);
+    let (e1, e2) = eta(p);
+    [xi[1], xi[2], xi[3], r1 + xi[4] * e1, xi[5], r2 + xi[6] * e2, xi[7], v]
+}
+
+/// $u_2 = \alpha_2(q, \dot q)$ of (29) for this robot ($d_2 = 0$):
+/// $\alpha_2 = -\big(N_{1,1} + q_{1,2}(p_1 + p_2\cos^2 q_{1,2})\big)/p_4$ with
+/// $N_{1,1} = -p_2\dot q_{1,1}\dot q_{1,2}\sin 2q_{1,2} + k_1(q_{1,1} - q_{2,1})$.
+pub fn alpha2<S: Scalar>(p: &FlexJoint2, x: &[S]) -> S {
+    let (q11, q12, q21) = (x[0], x[1], x[2]);
+    let (q11d, q12d) = (x[4], x[5]);
+    let (s, c) = q12.sin_cos();
+    let n11 = -(q11d * q12d * s * c * 2.0) * p.p2 + (q11 - q21) * p.k1;
+    -(n11 + q12 * (c * c * p.p2 + p.p1)) / p.p4
+}
+
+/// The torque (32), corrected ($M_3[1;\ 0]v$), in the explicit form printed
+/// after Table 1 (correct as printed):
+/// $\tau_1 = k_1 q_{2,1} - k_1 q_{1,1} + p_5 v$,
+/// $\tau_2 = -\frac{1}{p_4}(p_2p_6q_{1,2}\cos^2q_{1,2} - p_2p_6\dot q_{1,1}\dot q_{1,2}\sin 2q_{1,2} + k_2p_4q_{1,2}
+/// + p_6p_1q_{1,2} - k_2p_4q_{2,2} + p_6k_1q_{1,1} - p_6k_1q_{2,1} - p_4^2q_{1,2})$.
+pub fn torque<S: Scalar>(p: &FlexJoint2, x: &[S], v: S) -> [S; 2] {
+    let (q11, q12, q21, q22) = (x[0], x[1], x[2], x[3]);
+    let (q11d, q12d) = (x[4], x[5]);
+    let (s, c) = q12.sin_cos();
+    let tau1 = (q21 - q11) * p.k1 + v * p.p5;
+    let tau2 = -(q12 * c * c * (p.p2 * p.p6) - q11d * q12d * s * c * (2.0 * p.p2 * p.p6) + q12 * (p.k2 * p.p4) + q12 * (p.p6 * p.p1)
+        - q22 * (p.k2 * p.p4)
+        + q11 * (p.p6 * p.k1)
+        - q21 * (p.p6 * p.k1)
+        - q12 * (p.p4 * p.p4))
+        / p.p4;
+    [tau1, tau2]
+}
+
+/// The torque of (32) exactly as printed, with $M_3[0;\ 1]v$: errata evidence only.
+pub fn torque_32_as_printed(p: &FlexJoint2, x: &[f64], v: f64) -> [f64; 2] {
+    let t = torque(p, x, v);
+    [t[0] - p.p5 * v, t[1] + p.p6 * v]
+}
+
+/// The same torque from the generic partial-feedback form (2)-(3) of
+/// [`nrfl_core::mechanics::partial_feedback`]: $u_1 = v$ (30), $u_2$ from
+/// $\ddot q_{1,1} = (J u + R)_1 = q_{1,2}$ (28), $\tau = \tau_0 + T u$.
+pub fn torque_generic(p: &FlexJoint2, x: &[f64], v: f64) -> Result<[f64; 2], Error> {
+    let pf = partial_feedback::<f64, FlexJoint2>(p, &x[..4], &x[4..8])?;
+    // row 1 of J u + R = q12: J[0][0] v + J[0][1] u2 + R[0] = q12
+    if pf.j[1] == 0.0 {
+        return Err(Error::NotApplicable("(29) needs m_{1,2} != 0: q11'' does not depend on u2".into()));
+    }
+    let u2 = (x[1] - pf.r[0] - pf.j[0] * v) / pf.j[1];
+    let mut tau = [0.0; 2];
+    pf.torque(&[v, u2], &mut tau);
+    Ok(tau)
+}
+
+/// The backstepping law $v = \alpha_8$ for the chain (31) of the robot (22),
+/// with the torque (32) corrected.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlexJoint2Backstepping {
+    plant: FlexJoint2,
+    /// $c_1..c_8 > 0$.
+    gains: [f64; 8],
+}
+
+/// Number of Taylor coefficients: orders 0..=7 (the 7th derivative of $\alpha_1$).
+const ORDER: usize = 8;
+
+fn derivative_series(a: &Jet) -> Jet {
+    let mut d = Jet::from_coeffs(&[0.0; ORDER]);
+    for k in 0..ORDER - 1 {
+        d.set_coeff(k, a.coeff(k + 1) * (k + 1) as f64);
+    }
+    d
+}
+
+impl FlexJoint2Backstepping {
+    /// Checks the gains ($c_i > 0$, finite) and the plant ($m_{1,2} = p_4 \ne 0$, as the paper assumes).
+    pub fn new(plant: &FlexJoint2, gains: [f64; 8]) -> Result<Self, Error> {
+        for (i, &c) in gains.iter().enumerate() {
+            if !(c.is_finite() && c > 0.0) {
+                return Err(Error::invalid(format!("controller.gains[{i}]"), c, "backstepping gains must be positive and finite"));
+            }
+        }
+        if !(plant.p4.is_finite() && plant.p4 != 0.0) {
+            return Err(Error::NotApplicable(format!(
+                "backstepping needs the link-rotor coupling m12 = plant.p4 != 0 (got {}): with M2 = 0 the robot is regular-feedback linearizable and (29) divides by p4",
+                plant.p4
+            )));
+        }
+        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains })
+    }
+
+    pub fn gains(&self) -> &[f64; 8] {
+        &self.gains
+    }
+
+    /// $z_1..z_8$ and $v = \alpha_8$ at the plant state $x$.
+    pub fn z_and_v(&self, x: &[f64]) -> ([f64; 8], f64) {
+        let p = &self.plant;
+        let xi0 = chain_state(x);
+        let (e1, e2) = eta(p);
+        // Picard iteration: after k sweeps, orders <= k of the flow are exact.
+        let mut xi: [Jet; 8] = std::array::from_fn(|i| {
+            let mut c = [0.0; ORDER];
+            c[0] = xi0[i];
+            Jet::from_coeffs(&c)
+        });
+        for _ in 0..ORDER - 1 {
+            let f = chain_rhs(p, &xi, xi[7]);
+            let mut next = xi;
+            for i in 0..7 {
+                for k in 0..ORDER - 1 {
+                    next[i].set_coeff(k + 1, f[i].coeff(k) / (k + 1) as f64);
+                }
+            }
+            xi = next;
+        }
+        let (r1, r2) = rho(p, &xi);
+        let d = [1.0, 1.0, 1.0, 1.0, e1, e1, e1 * e2, e1 * e2];
+        let xs: [Jet; 8] = std::array::from_fn(|i| xi[i] * d[i]);
+        let zero = Jet::from_coeffs(&[0.0; ORDER]);
+        let a = [zero, zero, zero, r1, zero, r2 * e1, zero, zero];
+        let mut z = [zero; 8];
+        let mut alpha_prev = zero;
+        for i in 0..8 {
+            z[i] = xs[i] - alpha_prev;
+            let mut next = -a[i] + derivative_series(&alpha_prev) - z[i] * self.gains[i];
+            if i > 0 {
+                next -= z[i - 1];
+            }
+            alpha_prev = next;
+        }
+        alpha_prev = alpha_prev / (e1 * e2);
+        (std::array::from_fn(|i| z[i].coeff(0)), alpha_prev.coeff(0))
+    }
+
+    /// The backstepping coordinates $z = (z_1..z_8)$ at the plant state $x$.
+    pub fn z(&self, x: &[f64]) -> [f64; 8] {
+        self.z_and_v(x).0
+    }
+
+    /// The chain input $v = \alpha_8(\xi)$.
+    pub fn v(&self, x: &[f64]) -> f64 {
+        self.z_and_v(x).1
+    }
+
+    /// The Lyapunov function $V(x) = \frac12\sum_i z_i^2$: along the closed loop
+    /// $\dot V = -\sum_i c_i z_i^2 \le -2\min_i c_i\, V$.
+    pub fn lyapunov(&self, x: &[f64]) -> f64 {
+        0.5 * self.z(x).iter().map(|z| z * z).sum::<f64>()
+    }
+
+    /// $\dot V = -\sum_i c_i z_i^2$ at $x$ (the closed-loop derivative, for checks).
+    pub fn lyapunov_rate(&self, x: &[f64]) -> f64 {
+        -self.z(x).iter().zip(&self.gains).map(|(z, c)| c * z * z).sum::<f64>()
+    }
+
+    /// The equilibrium $q_e = [0, 0, 0, p_7/k_2]$ (and $\dot q = 0$) as a plant state.
+    pub fn equilibrium(&self) -> [f64; 8] {
+        [0.0, 0.0, 0.0, self.plant.p7 / self.plant.k2, 0.0, 0.0, 0.0, 0.0]
+    }
+}
+
+impl Control<f64> for FlexJoint2Backstepping {
+    fn control(&self, _t: f64, x: &[f64], _mode: &Mode, u: &mut [f64]) {
+        let v = self.v(x);
+        u[..2].copy_from_slice(&torque(&self.plant, x, v));
+    }
+}
+
+impl Controller for FlexJoint2Backstepping {
+    fn n_states(&self) -> usize {
+        8
+    }
+    fn n_inputs(&self) -> usize {
+        2
+    }
+    fn transformed_names(&self) -> Vec<String> {
+        let mut n: Vec<String> = (1..=8).map(|i| format!("z{i}")).collect();
+        n.push("V".into());
+        n
+    }
+    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+        let z = self.z(x);
+        out[..8].copy_from_slice(&z);
+        out[8] = 0.5 * z.iter().map(|z| z * z).sum::<f64>();
+    }
+}
+
+/// The default gain $c$ of every step. From $q(0) = [0, \pi/4, 0, \pi/8]$,
+/// $\dot q(0) = 0$ (Table 1; `tests/tests/seed002_backstepping.rs`): $c = 4$ peaks at
+/// $|\tau_1| \approx 13$, $|\tau_2| \approx 120$ N m (gravity alone needs $p_7 = 50$),
+/// with $|q_{1,1}| \le 0.27$ rad, and is within $10^{-3}$ of $q_e$ after ~5 s;
+/// $c = 3$: 10 / 154 N m; $c = 2$: the $z$-energy rotates into $z_1 = q_{1,1}$ before it
+/// decays ($|q_{1,1}|$ up to 17 rad, ~$10^4$ N m); $c \le 1.5$ leaves any sensible domain.
+pub const DEFAULT_GAIN: f64 = 4.0;
+
+/// Scenario form: `type = "backstepping"`, either `gains = [c1, ..., c8]` or
+/// one `c` for all (default [`DEFAULT_GAIN`]); only for `flexjoint2` plants.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BacksteppingSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gains: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c: Option<f64>,
+}
+
+impl BacksteppingSpec {
+    pub fn gains(&self) -> Result<[f64; 8], Error> {
+        match (&self.gains, self.c) {
+            (Some(_), Some(_)) => Err(Error::invalid("controller.c", self.c.unwrap_or_default(), "give either `gains` or `c`, not both")),
+            (Some(g), None) => {
+                let g: [f64; 8] = g
+                    .as_slice()
+                    .try_into()
+                    .map_err(|_| Error::Dimension { key: "controller.gains".into(), expected: 8, got: g.len() })?;
+                Ok(g)
+            }
+            (None, Some(c)) => {
+                if !(c.is_finite() && c > 0.0) {
+                    return Err(Error::invalid("controller.c", c, "the backstepping gain must be positive and finite"));
+                }
+                Ok([c; 8])
+            }
+            (None, None) => Ok([DEFAULT_GAIN; 8]),
+        }
+    }
+}
+
+#[typetag::serde(name = "backstepping")]
+impl nrfl_core::ControllerSpec for BacksteppingSpec {
+    fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
+        let robot = plant.as_any().downcast_ref::<FlexJoint2>().ok_or_else(|| {
+            Error::NotApplicable(
+                "the `backstepping` controller is built for the 2-link flexible-joint robot of seed 002 only (`plant.type = \"flexjoint2\"`)"
+                    .into(),
+            )
+        })?;
+        Ok(Box::new(FlexJoint2Backstepping::new(robot, self.gains()?)?))
+    }
+}
