@@ -177,6 +177,12 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     }
     fn n_states(&self) -> usize;
     fn n_inputs(&self) -> usize;
+    /// The state the closed loop is designed to reach, if it is not the origin
+    /// (seed 002's robot rests at $q_e = [0, 0, 0, p_7/k_2]$). Convergence and the
+    /// final error are measured from it.
+    fn equilibrium(&self) -> Option<Vec<f64>> {
+        None
+    }
     /// Whether the controller switches modes (outputs then carry a `mode` column).
     fn is_switching(&self) -> bool {
         false

@@ -43,7 +43,8 @@ pub struct SimConfig {
     pub h: f64,
     /// Largest step of the adaptive methods (guards are checked at step ends).
     pub h_max: Option<f64>,
-    /// Converged when $\lVert x \rVert_2 \le$ `converge_tol` (0 disables the stop).
+    /// Converged when $\lVert x - x_e \rVert_2 \le$ `converge_tol`, $x_e$ the controller's
+    /// equilibrium (the origin unless it says otherwise); 0 disables the stop.
     pub converge_tol: f64,
     /// Left the domain when $\lVert x \rVert_\infty >$ `domain_limit`.
     pub domain_limit: f64,
@@ -178,6 +179,7 @@ pub struct RunSummary {
     pub switches: usize,
     pub switch_log: Vec<Switch>,
     pub final_state: Vec<f64>,
+    /// $\lVert x - x_e \rVert_2$ at the end, $x_e$ the controller's equilibrium (usually the origin).
     pub final_norm: f64,
     pub max_abs_input: f64,
     pub n_rhs: u64,
@@ -275,6 +277,17 @@ struct RunGuards<'a> {
     n_controller: usize,
     has_singular: bool,
     cfg: &'a SimConfig,
+    /// The controller's equilibrium (empty: the origin).
+    target: &'a [f64],
+}
+
+/// $\lVert x - x_e \rVert_2$ with $x_e$ the controller's equilibrium (empty: the origin).
+fn distance(x: &[f64], target: &[f64]) -> f64 {
+    if target.is_empty() {
+        x.iter().map(|v| v * v).sum::<f64>().sqrt()
+    } else {
+        x.iter().zip(target).map(|(v, t)| (v - t) * (v - t)).sum::<f64>().sqrt()
+    }
 }
 
 const MON_SINGULAR: usize = 0;
@@ -294,7 +307,7 @@ impl Guards for RunGuards<'_> {
             1.0
         };
         out[nc + MON_CONVERGED] = if self.cfg.converge_tol > 0.0 {
-            x.iter().map(|v| v * v).sum::<f64>().sqrt() - self.cfg.converge_tol
+            distance(x, self.target) - self.cfg.converge_tol
         } else {
             1.0
         };
@@ -372,6 +385,7 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
     let mut next_output = problem.t0;
     let mut xbuf = vec![0.0; n];
     let has_singular = controller.singular(t_cur, &x_cur, &mode).is_some();
+    let target = controller.equilibrium().filter(|e| e.len() == n).unwrap_or_default();
     let mut ws = EventWorkspace::new(n, controller.n_guards(&mode) + 3);
 
     let outcome = 'run: loop {
@@ -394,7 +408,7 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
         }
 
         let sys = ClosedLoop::new(plant, controller, mode, m);
-        let guards = RunGuards { controller, mode, n_controller: controller.n_guards(&mode), has_singular, cfg };
+        let guards = RunGuards { controller, mode, n_controller: controller.n_guards(&mode), has_singular, cfg, target: &target };
         let started = if t_cur == problem.t0 && switch_log.is_empty() {
             stepper.init(&sys, t_cur, &x_cur)
         } else {
@@ -461,7 +475,7 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
         t_final: t_cur,
         switches: switch_log.len(),
         switch_log,
-        final_norm: x_cur.iter().map(|v| v * v).sum::<f64>().sqrt(),
+        final_norm: distance(&x_cur, &target),
         final_state: x_cur,
         max_abs_input,
         n_rhs: stats.n_rhs,

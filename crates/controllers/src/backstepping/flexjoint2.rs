@@ -263,6 +263,9 @@ impl Controller for FlexJoint2Backstepping {
     fn n_states(&self) -> usize {
         8
     }
+    fn equilibrium(&self) -> Option<Vec<f64>> {
+        Some(FlexJoint2Backstepping::equilibrium(self).to_vec())
+    }
     fn n_inputs(&self) -> usize {
         2
     }
