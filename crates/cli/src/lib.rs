@@ -98,6 +98,16 @@ enum Command {
         #[arg(long)]
         summary: Option<PathBuf>,
     },
+    /// Report which of the papers' structural assumptions hold for the scenario's plant
+    /// (exit 0: all hold, 1: some fail, 2: bad input).
+    Check {
+        file: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Write the report as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Regenerate a paper's figures as PNG.
     Figures {
         /// Which paper: 001 or 002.
@@ -158,6 +168,31 @@ fn run_and_write(sc: scenario::Scenario, out: Option<PathBuf>, plot: Option<Path
     Ok(())
 }
 
+/// `nrfl check`: the plant's structure checks, then whether the controller accepts the plant.
+fn check(file: &std::path::Path, set: &[String], json: Option<&std::path::Path>) -> Result<bool> {
+    let table = scenario::load_table(file, set)?;
+    let plant_table = table.get("plant").cloned().ok_or_else(|| anyhow::anyhow!("the scenario has no [plant] table"))?;
+    let plant: Box<dyn nrfl_core::Plant> =
+        plant_table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("plant: {}", e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")))?;
+    let mut checks = nrfl_models::checks::structure_checks(plant.as_ref());
+    if table.contains_key("controller") {
+        let built = scenario::build_unchecked(table.clone(), "check").map(|_| "the controller accepts this plant".to_string());
+        checks.push(nrfl_models::checks::Check {
+            assumption: "controller can be built for this plant".into(),
+            source: "scenario [controller]".into(),
+            holds: built.is_ok(),
+            detail: built.unwrap_or_else(|e| format!("{e:#}")),
+        });
+    }
+    for c in &checks {
+        println!("{:5} {:<62} [{}] {}", if c.holds { "holds" } else { "FAILS" }, c.assumption, c.source, c.detail);
+    }
+    if let Some(p) = json {
+        output::write_json(p, &checks)?;
+    }
+    Ok(checks.iter().all(|c| c.holds))
+}
+
 /// Runs the `nrfl` command line; errors print as one line and exit with code 2.
 pub fn run() -> ExitCode {
     let cli = match Cli::try_parse() {
@@ -168,7 +203,18 @@ pub fn run() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    if let Command::Check { file, set, json } = &cli.command {
+        return match check(file, set, json.as_deref()) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::from(1),
+            Err(e) => {
+                eprintln!("error: {}", format!("{e:#}").replace('\n', " "));
+                ExitCode::from(2)
+            }
+        };
+    }
     let result = match cli.command {
+        Command::Check { .. } => unreachable!("handled above"),
         Command::Simulate { file, set, out, plot, summary } => simulate(file, set, out, plot, summary),
         Command::Sweep { file, set, out, summary, map, shard, resume, force, threads, quiet } => (|| {
             let shard = shard.as_deref().map(sweep::parse_shard).transpose()?;

@@ -124,3 +124,20 @@ fn bad_input_gets_a_one_line_error() {
         assert!(err.contains(expect), "{sets:?}: `{err}` lacks `{expect}`");
     }
 }
+
+/// `nrfl check`: 0 when every assumption holds, 1 with the failing one named, 2 for bad input.
+#[test]
+fn check_reports_assumptions_with_exit_codes() {
+    let ok = nrfl().arg("check").arg(scenario("flexjoint2-backstepping.toml")).output().unwrap();
+    assert_eq!(ok.status.code(), Some(0), "{}", String::from_utf8_lossy(&ok.stdout));
+    let text = String::from_utf8_lossy(&ok.stdout);
+    assert!(text.contains("m >= n") && text.contains("positive definite") && !text.contains("FAILS"), "{text}");
+    let bad = nrfl().arg("check").arg(scenario("ppr-in-d.toml")).args(["--set", "plant.m1=-1"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&bad.stdout);
+    assert!(text.contains("FAILS parameters") && text.contains("plant.m1"), "{text}");
+    let wrong = nrfl().arg("check").arg(scenario("chained-in-d.toml")).args(["--set", "plant.orders=[1,1,1,1]"]).output().unwrap();
+    assert_eq!(wrong.status.code(), Some(1), "the (16) controller refuses a 4-chain plant");
+    let missing = nrfl().args(["check", "nope.toml"]).output().unwrap();
+    assert_eq!(missing.status.code(), Some(2));
+}

@@ -16,6 +16,7 @@
 
 pub mod cascade;
 pub mod chained;
+pub mod checks;
 pub mod energy;
 pub mod flexjoint;
 pub mod ppr;

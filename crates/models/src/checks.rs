@@ -1,0 +1,144 @@
+//! Structure checks: the papers' assumptions evaluated for a plant, at the
+//! origin and over a sampled region, with the failing entry and state named.
+//!
+//! - every plant: its parameters (`validate`);
+//! - Lagrangian plants: $M(q)$ positive definite (origin and 200 samples of
+//!   $q \in [-\pi, \pi]^{n}$); for inputs acting on the actuated coordinates only
+//!   (seed 002 class (1)), the partial-feedback form (2)-(3)
+//!   defined ($M_1$ and the actuated block invertible), and $m \ge n$
+//!   (actuated $\ge$ unactuated, seed 002 Theorem 1);
+//! - the n-link flexible-joint robot: seed 000 Assumption 4 ($M_2$ constant,
+//!   strictly upper triangular, $m_{i,i+1} \ne 0$);
+//! - chained plants: the relative degree $n$ of $h = x_1$ under
+//!   $u_1 = y_l^{1/q}$ (seed 001 (15), (28) corrected), by the Lie-derivative
+//!   engine at 50 sampled states.
+
+use nrfl_core::lie::decoupling;
+use nrfl_core::mechanics::{is_positive_definite, partial_feedback};
+use nrfl_core::{Jet, Plant, Scalar};
+use serde::Serialize;
+
+use crate::{Chained, FlexJoint};
+
+/// One assumption's verdict.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Check {
+    pub assumption: String,
+    pub source: String,
+    pub holds: bool,
+    pub detail: String,
+}
+
+fn check(assumption: &str, source: &str, result: Result<String, String>) -> Check {
+    let (holds, detail) = match result {
+        Ok(d) => (true, d),
+        Err(d) => (false, d),
+    };
+    Check { assumption: assumption.into(), source: source.into(), holds, detail }
+}
+
+/// Deterministic samples in $[-s, s]^n$ (a Weyl sequence: no RNG needed).
+fn samples(n: usize, count: usize, scale: f64) -> impl Iterator<Item = Vec<f64>> {
+    (0..count).map(move |k| {
+        (0..n)
+            .map(|i| {
+                let alpha = ((i + 2) as f64).sqrt().fract();
+                scale * (2.0 * ((k as f64 + 1.0) * alpha).fract() - 1.0)
+            })
+            .collect()
+    })
+}
+
+/// All checks that apply to `plant`.
+pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
+    let mut out = vec![check("parameters are admissible", "nrfl", plant.validate().map(|_| "all keys valid".into()).map_err(|e| e.to_string()))];
+    if let Some(l) = plant.as_lagrangian() {
+        let n = l.n_q();
+        let mut m = vec![0.0; n * n];
+        let pd = std::iter::once(vec![0.0; n]).chain(samples(n, 200, std::f64::consts::PI)).try_for_each(|q| {
+            nrfl_core::mechanics::MechanicsOf::<f64>::mass_matrix(l, &q, &mut m);
+            if is_positive_definite(&m, n, 1e-12) { Ok(()) } else { Err(format!("not positive definite at q = {q:?}")) }
+        });
+        out.push(check("mass matrix M(q) is positive definite", "Lagrangian mechanics", pd.map(|_| "at q = 0 and 200 sampled q in [-pi, pi]^n".into())));
+        let split = l.split();
+        // Seed 002's class (1): the inputs act on the actuated coordinates only (B1 = 0).
+        // Plants driven otherwise (the PPR robot's end-effector forces) are outside it.
+        let nu = l.n_u();
+        let mut b = vec![0.0; n * nu];
+        nrfl_core::mechanics::MechanicsOf::<f64>::input_map(l, &vec![0.0; n], &mut b);
+        let collocated = split.unactuated().iter().all(|&i| b[i * nu..(i + 1) * nu].iter().all(|v| *v == 0.0));
+        if !collocated {
+            return out;
+        }
+        out.push(check(
+            "at least as many actuated as unactuated coordinates (m >= n)",
+            "seed 002 Theorem 1",
+            if split.n2() >= split.n1() {
+                Ok(format!("n = {} unactuated, m = {} actuated", split.n1(), split.n2()))
+            } else {
+                Err(format!("n = {} unactuated > m = {} actuated", split.n1(), split.n2()))
+            },
+        ));
+        let pf = std::iter::once(vec![0.0; n]).chain(samples(n, 50, 1.5)).try_for_each(|q| {
+            partial_feedback::<f64, _>(l, &q, &vec![0.0; n]).map(|_| ()).map_err(|e| format!("{e} at q = {q:?}"))
+        });
+        out.push(check("partial-feedback form (2)-(3) is defined", "seed 002 (2)-(3)", pf.map(|_| "at q = 0 and 50 sampled q".into())));
+    }
+    if let Some(fj) = plant.as_any().downcast_ref::<FlexJoint>() {
+        out.push(check(
+            "M2 constant, strictly upper triangular, m_{i,i+1} != 0",
+            "seed 000 Assumption 4",
+            fj.check_assumption_4().map(|_| format!("{} links", fj.n_links())).map_err(|e| e.to_string()),
+        ));
+    }
+    if let Some(ch) = plant.as_any().downcast_ref::<Chained>() {
+        let n = ch.n_states();
+        let q = if n % 2 == 1 { n as u32 } else { n as u32 + 1 };
+        let last = ch.index(ch.n_chains() - 1, 0);
+        let feedback = move |x: &[Jet], u: &mut [Jet]| {
+            u[0] = x[last].root(q);
+            u[1] = Jet::constant(0.0);
+        };
+        let h = |x: &[Jet]| x[0];
+        let rd = samples(n, 50, 2.0).try_for_each(|mut x| {
+            x[last] = 0.5 + x[last].abs(); // off the singular surface y_l = 0
+            match decoupling(ch, &feedback, 1, &h, &x, n) {
+                Ok(d) if d.coefficient.is_finite() && d.coefficient.abs() > 1e-12 => Ok(()),
+                Ok(d) => Err(format!("L_g2 L_f^(n-1) h = {} at x = {x:?}", d.coefficient)),
+                Err(e) => Err(e.to_string()),
+            }
+        });
+        out.push(check(
+            &format!("output x1 has relative degree {n} under u1 = y_l^(1/{q})"),
+            "seed 001 (15), (28)",
+            rd.map(|_| "decoupling coefficient nonzero at 50 sampled states off y_l = 0".into()),
+        ));
+    }
+    out
+}
+
+use nrfl_core::Dims;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_plants_pass_their_checks() {
+        for p in [Box::new(Chained::second_order()) as Box<dyn Plant>, Box::new(crate::PprRobot::default()), Box::new(crate::FlexJoint2::default())] {
+            for c in structure_checks(p.as_ref()) {
+                assert!(c.holds, "{:?}: {c:?}", p);
+            }
+        }
+    }
+
+    #[test]
+    fn violations_name_the_failing_entry() {
+        let bad = crate::PprRobot { m1: -1.0, ..Default::default() };
+        let c = structure_checks(&bad);
+        assert!(!c[0].holds && c[0].detail.contains("plant.m1"));
+        // a chained plant whose last chain does not couple: orders [2, 2] fail validation
+        let c = structure_checks(&Chained { orders: vec![2, 2] });
+        assert!(!c[0].holds);
+    }
+}
