@@ -60,7 +60,7 @@ fn thread_count_and_shards_give_identical_bytes() {
 fn resume_after_kill_completes_the_file_exactly() {
     let d = tmpdir("resume");
     let full = d.join("full.csv");
-    let args = ["--set", "sweep.n=3000", "--set", "sweep.chunk=40", "--threads", "2"];
+    let args = ["--set", "sweep.n=6000", "--set", "sweep.chunk=40", "--threads", "2"];
     ok(&sweep(&full, &args));
     let part = d.join("part.csv");
     let mut c = nrfl();
