@@ -2,7 +2,9 @@
 //!
 //! - [`chained`]: the second-order chained system (16), seed 001 section 3, (17)-(25);
 //! - [`high_order`]: high-order chained systems (14), seed 001 section 4, (28)-(29),
-//!   with the coordinates computed by the Lie-derivative engine.
+//!   with the coordinates computed by the Lie-derivative engine;
+//! - [`flexjoint`]: the n-link flexible-joint robot, seed 000 section 3, (20)-(27).
 
 pub mod chained;
+pub mod flexjoint;
 pub mod high_order;

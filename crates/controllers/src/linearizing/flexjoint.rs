@@ -1,0 +1,265 @@
+//! The global nonregular linearizing controller of seed 000, section 3,
+//! (20)-(27), for the $n$-link flexible-joint robot [`FlexJoint`] under
+//! Assumption 4 ($M_2$ constant, strictly upper triangular, $m_{i,i+1} \ne 0$).
+//!
+//! **Partial feedback (20)-(21).** The torque
+//! $\tau = M_2^T\ddot q_1 + M_3 u + K_e(q_2 - q_1) + F_2$ with
+//! $\ddot q_1 = N + M_1^{-1}(K_e q_2 - M_2 u)$ (computed by
+//! [`nrfl_core::mechanics::partial_feedback`]) makes $\ddot q_2 = u$.
+//!
+//! **Backward solution (9), (23).** Write $w = \ddot q_1$ and impose (8),
+//! $w = [q_{1,2}, \dots, q_{1,n}, \eta_1]$. Row $n$ of
+//! $M_1 w + M_2 u + C_1\dot q_1 + K_e(q_1 - q_2) + G_1 + F_1 = 0$ has no $u$
+//! (row $n$ of $M_2$ vanishes) and gives
+//! $$\eta_1 = a_n + \delta_n,\qquad a_n = \frac{1}{d_{n,n}}\Big(k_n q_{2,n} - \sum_{i<n} d_{n,i}(q_{1,i+1} - \delta_i)\Big),$$
+//! and rows $1..n-1$ give $A\,[u_2, \dots, u_n]^T = \theta$,
+//! $\theta_i = k_i q_{2,i} - D_i\rho$, with $A$ the upper-right
+//! $(n-1)\times(n-1)$ block of $M_2$ (upper triangular, diagonal
+//! $m_{i,i+1}$): $[u_2..u_n] = A^{-1}\theta$. The paper's (24) and (27) print
+//! $\Gamma^{-1}\theta$ (errata). Since $D_i\rho = (M_1(w - \delta))_i$ and
+//! $M_1\delta = -(C_1\dot q_1 + K_e q_1 + G_1 + F_1)$, $\theta$ and $\eta_1$ are
+//! evaluated without inverting $M_1$.
+//!
+//! **Linearizing output (11), (22), (12).** With $u_2..u_n$ fixed, the closed
+//! loop is the field $X$ of (23) plus $u_1$ on $\ddot q_{2,1}$;
+//! $h = q_{1,1}$ has relative degree $4n$ and
+//! $z = [h, L_X h, \dots, L_X^{4n-1} h] = [q_{1,1}, \dot q_{1,1}, \dots, q_{1,n}, \dot q_{1,n}, \eta_1, \dots, \eta_{2n}]$.
+//! $z$, $L_X^{4n} h = L_X\eta_{2n}$ and $\gamma_1 = \partial\eta_{2n}/\partial\dot q_{2,1}$
+//! (the decoupling coefficient) come from the Taylor-mode engine
+//! ([`nrfl_core::lie::flow_jets`]) on jets of the field $X$, with no
+//! hand-derived $\eta_k$. Then (23), (26):
+//! $$u_1 = \frac{v - L_X\eta_{2n}}{\gamma_1},\qquad v = -\sum_{i=1}^{4n} l_i z_i,$$
+//! so $\dot z = [z_2, \dots, z_{4n}, v]$ (25). (24) and (27) print $M_3$ in
+//! front of the $v$ term where $M_3 - M_2^T M_1^{-1} M_2$ belongs (errata).
+
+use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
+use nrfl_core::jet::factorial;
+use nrfl_core::lie::{flow_jets, MAX_ORDER};
+use nrfl_core::mechanics::{partial_feedback, MechanicsOf};
+use nrfl_core::{Control, Controller, Dims, Error, Jet, Mode, Plant, Scalar};
+use nrfl_models::FlexJoint;
+use serde::{Deserialize, Serialize};
+
+/// The output derivatives and the decoupling coefficient at one state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Linearization {
+    /// $z = [h, L_X h, \dots, L_X^{4n-1} h]$ (22).
+    pub z: Vec<f64>,
+    /// $L_X^{4n} h = L_X \eta_{2n}$.
+    pub lf_r: f64,
+    /// $\gamma_1 = L_{g_1} L_X^{4n-1} h = \partial\eta_{2n}/\partial\dot q_{2,1}$.
+    pub gamma1: f64,
+}
+
+/// The controller (27) (corrected) for a [`FlexJoint`] plant.
+#[derive(Debug, Clone)]
+pub struct FlexJointLinearizing {
+    plant: FlexJoint,
+    /// $l_1..l_{4n}$ of (26).
+    pub gains: Vec<f64>,
+}
+
+impl FlexJointLinearizing {
+    /// Checks the plant, Assumption 4, the gains' length and the relative degree at a probe state.
+    pub fn new(plant: FlexJoint, gains: Vec<f64>) -> Result<Self, Error> {
+        plant.validate()?;
+        plant
+            .check_assumption_4()
+            .map_err(|e| Error::NotApplicable(format!("seed 000 Assumption 4 fails, the output q1_1 has no relative degree 4n: {e}")))?;
+        let n = plant.n_links();
+        if 4 * n > MAX_ORDER {
+            return Err(Error::NotApplicable(format!(
+                "relative degree 4n = {} exceeds the Lie-derivative engine's maximum order {MAX_ORDER} (n <= 4 links)",
+                4 * n
+            )));
+        }
+        if gains.len() != 4 * n {
+            return Err(Error::Dimension { key: "controller.poles".into(), expected: 4 * n, got: gains.len() });
+        }
+        if let Some((i, g)) = gains.iter().enumerate().find(|(_, g)| !g.is_finite()) {
+            return Err(Error::invalid(format!("controller.gains[{i}]"), g, "must be finite"));
+        }
+        let c = FlexJointLinearizing { plant, gains };
+        let probe: Vec<f64> = (0..4 * n).map(|i| 0.1 + 0.05 * i as f64).collect();
+        let l = c.linearization(&probe);
+        if !(l.gamma1.abs() > 1e-12) || !l.gamma1.is_finite() {
+            return Err(Error::NotApplicable(format!(
+                "the output q1_1 does not reach relative degree {} (decoupling coefficient {})",
+                4 * n,
+                l.gamma1
+            )));
+        }
+        Ok(c)
+    }
+
+    /// All closed-loop poles at $-\lambda$.
+    pub fn all_poles_at(plant: FlexJoint, lambda: f64) -> Result<Self, Error> {
+        let n = plant.n_links();
+        let gains = gains_all_at(lambda, 4 * n).map_err(|e| Error::invalid("controller.lambda", lambda, e.to_string()))?;
+        Self::new(plant, gains)
+    }
+
+    pub fn plant(&self) -> &FlexJoint {
+        &self.plant
+    }
+
+    fn n(&self) -> usize {
+        self.plant.n_links()
+    }
+
+    /// The backward solution (9)/(23) at $x = [q, \dot q]$: writes
+    /// $w = \ddot q_1 = [q_{1,2}, \dots, q_{1,n}, \eta_1]$ and $u_{2..n} = A^{-1}\theta$
+    /// (into `u[1..]`; `u[0]` is left alone).
+    pub fn backward<S: Scalar>(&self, x: &[S], w: &mut [S], u: &mut [S]) {
+        let n = self.n();
+        let nq = 2 * n;
+        let (q, qd) = (&x[..nq], &x[nq..2 * nq]);
+        let mut m = vec![S::zero(); nq * nq];
+        MechanicsOf::<S>::mass_matrix(&self.plant, q, &mut m);
+        let mut b = vec![S::zero(); nq];
+        MechanicsOf::<S>::bias(&self.plant, q, qd, &mut b);
+        let d = |i: usize, j: usize| m[i * nq + j];
+        for i in 0..n - 1 {
+            w[i] = q[i + 1];
+        }
+        // row n: sum_j d_nj w_j + bias_n = 0
+        let mut s = b[n - 1];
+        for j in 0..n - 1 {
+            s += d(n - 1, j) * w[j];
+        }
+        w[n - 1] = -s / d(n - 1, n - 1);
+        // rows i < n: (M2 u)_i = theta_i = -(M1 w + bias)_i; back substitution on A
+        for i in (0..n - 1).rev() {
+            let mut th = b[i];
+            for j in 0..n {
+                th += d(i, j) * w[j];
+            }
+            let mut r = -th;
+            for j in i + 2..n {
+                r -= u[j] * self.plant.m2[i][j];
+            }
+            u[i + 1] = r / self.plant.m2[i][i + 1];
+        }
+    }
+
+    /// The closed-loop field $X$ of (23) plus $u_1$ (on `q2_1`'s acceleration).
+    fn field<S: Scalar>(&self, x: &[S], u1: S, out: &mut [S]) {
+        let n = self.n();
+        let nq = 2 * n;
+        let mut w = vec![S::zero(); n];
+        let mut u = vec![S::zero(); n];
+        self.backward(x, &mut w, &mut u);
+        u[0] = u1;
+        out[..nq].copy_from_slice(&x[nq..2 * nq]);
+        out[nq..nq + n].copy_from_slice(&w);
+        out[nq + n..2 * nq].copy_from_slice(&u);
+    }
+
+    /// $z$, $L_X^{4n} h$ and $\gamma_1$ at `x` by the Taylor-mode engine.
+    pub fn linearization(&self, x: &[f64]) -> Linearization {
+        let r = 4 * self.n();
+        let run = |u1: f64| -> Option<Jet> {
+            let f = |xj: &[Jet], out: &mut [Jet]| self.field(xj, Jet::constant(u1), out);
+            flow_jets(&f, x, r).ok().map(|xs| xs[0])
+        };
+        match (run(0.0), run(1.0)) {
+            (Some(h0), Some(h1)) => Linearization {
+                z: (0..r).map(|k| h0.coeff(k) * factorial(k)).collect(),
+                lf_r: h0.coeff(r) * factorial(r),
+                gamma1: (h1.coeff(r) - h0.coeff(r)) * factorial(r),
+            },
+            _ => Linearization { z: vec![f64::NAN; r], lf_r: f64::NAN, gamma1: f64::NAN },
+        }
+    }
+
+    /// $u = [u_1, A^{-1}\theta]$ of (23) with $v = -Lz$ (26): the input of (21).
+    pub fn cascade_input(&self, x: &[f64], u: &mut [f64]) {
+        let n = self.n();
+        let mut w = vec![0.0; n];
+        self.backward(x, &mut w, u);
+        let l = self.linearization(x);
+        let v: f64 = -(0..4 * n).map(|i| self.gains[i] * l.z[i]).sum::<f64>();
+        u[0] = (v - l.lf_r) / l.gamma1;
+    }
+}
+
+impl Control<f64> for FlexJointLinearizing {
+    fn control(&self, _t: f64, x: &[f64], _mode: &Mode, tau: &mut [f64]) {
+        let n = self.n();
+        let mut u = vec![0.0; n];
+        self.cascade_input(x, &mut u);
+        match partial_feedback::<f64, FlexJoint>(&self.plant, &x[..2 * n], &x[2 * n..4 * n]) {
+            Ok(pf) => pf.torque(&u, tau),
+            Err(_) => tau.iter_mut().for_each(|t| *t = f64::NAN),
+        }
+    }
+}
+
+impl Controller for FlexJointLinearizing {
+    fn n_states(&self) -> usize {
+        self.plant.n_states()
+    }
+    fn n_inputs(&self) -> usize {
+        self.plant.n_inputs()
+    }
+    /// $z = 0$: $q_1 = 0$ at rest, the springs holding gravity,
+    /// $q_{2,i} = G_{1,i}(0)/k_i$ (the origin for a horizontal arm).
+    fn equilibrium(&self) -> Option<Vec<f64>> {
+        let n = self.n();
+        let mut b = vec![0.0; 2 * n];
+        MechanicsOf::<f64>::bias(&self.plant, &vec![0.0; 2 * n], &vec![0.0; 2 * n], &mut b);
+        if b[..n].iter().all(|&g| g == 0.0) {
+            return None;
+        }
+        let mut x = vec![0.0; 4 * n];
+        for i in 0..n {
+            x[n + i] = b[i] / self.plant.stiffness[i];
+        }
+        Some(x)
+    }
+    fn transformed_names(&self) -> Vec<String> {
+        (1..=4 * self.n()).map(|i| format!("z{i}")).collect()
+    }
+    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+        let z = self.linearization(x).z;
+        let k = out.len().min(z.len());
+        out[..k].copy_from_slice(&z[..k]);
+    }
+}
+
+/// Scenario form: `type = "flexjoint-linearizing"`, `lambda` (default 1: all
+/// $4n$ poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlexJointLinearizingSpec {
+    #[serde(default = "one")]
+    pub lambda: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub poles: Option<Vec<[f64; 2]>>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+#[typetag::serde(name = "flexjoint-linearizing")]
+impl nrfl_core::ControllerSpec for FlexJointLinearizingSpec {
+    fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
+        let fj = plant.as_any().downcast_ref::<FlexJoint>().ok_or_else(|| {
+            Error::NotApplicable("controller `flexjoint-linearizing` needs a `flexjoint` plant".into())
+        })?;
+        fj.validate()?;
+        let n = fj.n_links();
+        let gains = match &self.poles {
+            Some(p) => {
+                if p.len() != 4 * n {
+                    return Err(Error::Dimension { key: "controller.poles".into(), expected: 4 * n, got: p.len() });
+                }
+                gains_from_poles(&p.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>())
+                    .map_err(|e| Error::invalid("controller.poles", format!("{p:?}"), e.to_string()))?
+            }
+            None => gains_all_at(self.lambda, 4 * n).map_err(|e| Error::invalid("controller.lambda", self.lambda, e.to_string()))?,
+        };
+        Ok(Box::new(FlexJointLinearizing::new(fj.clone(), gains)?))
+    }
+}

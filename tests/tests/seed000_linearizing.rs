@@ -1,0 +1,215 @@
+//! Seed 000, section 3: the global nonregular linearizing controller (20)-(27)
+//! (corrected) for the n-link flexible-joint robot (19) under Assumption 4.
+
+use nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing;
+use nrfl_core::linalg::solve_in_place;
+use nrfl_core::mechanics::{partial_feedback, MechanicsOf};
+use nrfl_core::{Control, Controller, ControllerSpec, Dynamics, Error, Mode};
+use nrfl_models::FlexJoint;
+use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
+use nrfl_tests::{brunovsky_solution, Rng};
+
+/// A planar arm with rotors on the previous link: $M_2$ strictly upper
+/// triangular with $m_{i,i+1} = I_{r,i+1} \ne 0$ (Assumption 4).
+fn arm(n: usize, gravity: f64) -> FlexJoint {
+    let masses = [1.0, 0.8, 0.6, 0.5];
+    let lengths = [0.6, 0.5, 0.4, 0.3];
+    let inertias = [0.05, 0.03, 0.02, 0.01];
+    let rotors = [0.3, 0.2, 0.15, 0.1];
+    let k = [100.0, 200.0, 150.0, 120.0];
+    FlexJoint::planar_with_rotors(&masses[..n], &lengths[..n], &inertias[..n], &rotors[..n], &k[..n], gravity)
+}
+
+fn m1_and_bias(p: &FlexJoint, x: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let n = p.n_links();
+    let nq = 2 * n;
+    let mut m = vec![0.0; nq * nq];
+    MechanicsOf::<f64>::mass_matrix(p, &x[..nq], &mut m);
+    let mut b = vec![0.0; nq];
+    MechanicsOf::<f64>::bias(p, &x[..nq], &x[nq..], &mut b);
+    let m1 = (0..n * n).map(|k| m[(k / n) * nq + k % n]).collect();
+    (m1, b)
+}
+
+/// The printed formulas of (23) (with FINDINGS' corrections: $\eta_1 = a_n + \delta_n$,
+/// $A^{-1}\theta$): $\delta = N$, $a_n$, $\rho$, $\theta$, then $[u_2..u_n] = A^{-1}\theta$.
+fn formulas_23(p: &FlexJoint, x: &[f64]) -> (f64, Vec<f64>) {
+    let n = p.n_links();
+    let (m1, b) = m1_and_bias(p, x);
+    let q1 = &x[..n];
+    let q2 = &x[n..2 * n];
+    // delta = N = -M1^{-1}(C1 qd1 + Ke q1 + G1 + F1); bias top = C1 qd1 + G1 + F1 + Ke(q1 - q2)
+    let mut delta: Vec<f64> = (0..n).map(|i| -(b[i] + p.stiffness[i] * q2[i])).collect();
+    let mut a = m1.clone();
+    assert!(solve_in_place(&mut a, &mut delta));
+    let d = |i: usize, j: usize| m1[i * n + j];
+    let an = (p.stiffness[n - 1] * q2[n - 1] - (0..n - 1).map(|i| d(n - 1, i) * (q1[i + 1] - delta[i])).sum::<f64>()) / d(n - 1, n - 1);
+    let eta1 = an + delta[n - 1];
+    let rho: Vec<f64> = (0..n).map(|i| if i + 1 < n { q1[i + 1] - delta[i] } else { eta1 - delta[n - 1] }).collect();
+    let theta: Vec<f64> = (0..n - 1).map(|i| p.stiffness[i] * q2[i] - (0..n).map(|j| d(i, j) * rho[j]).sum::<f64>()).collect();
+    // A: rows 0..n-1, columns 1..n of M2 (upper triangular)
+    let mut amat: Vec<f64> = (0..(n - 1) * (n - 1)).map(|k| p.m2[k / (n - 1)][k % (n - 1) + 1]).collect();
+    let mut u = theta;
+    assert!(solve_in_place(&mut amat, &mut u));
+    (eta1, u)
+}
+
+fn random_state(r: &mut Rng, n: usize, scale: f64) -> Vec<f64> {
+    r.vec(&vec![scale; 4 * n])
+}
+
+/// The controller's backward solution (9) equals the printed (23) (corrected),
+/// and under its torque the plant (19) has $\ddot q_1 = [q_{1,2}, .., q_{1,n}, \eta_1]$
+/// (8) and $\ddot q_2 = u$ (21), with the partial feedback equal to (20) written out.
+#[test]
+fn backward_solution_matches_23_and_the_plant() {
+    for n in [2, 3, 4] {
+        let p = arm(n, 9.81);
+        let c = FlexJointLinearizing::all_poles_at(p.clone(), 1.0).unwrap();
+        let mut r = Rng::new(40 + n as u64);
+        for _ in 0..50 {
+            let x = random_state(&mut r, n, 2.0);
+            let (mut w, mut u) = (vec![0.0; n], vec![0.0; n]);
+            c.backward(&x, &mut w, &mut u);
+            u[0] = r.uniform() * 4.0 - 2.0;
+            let (eta1, u_rest) = formulas_23(&p, &x);
+            // two LU routes on O(1) matrices with entries <= ~10: 1e-10 relative
+            assert!((w[n - 1] - eta1).abs() < 1e-10 * (1.0 + eta1.abs()), "n = {n}: eta1 {} vs {eta1}", w[n - 1]);
+            for i in 0..n - 1 {
+                assert!((u[i + 1] - u_rest[i]).abs() < 1e-10 * (1.0 + u_rest[i].abs()), "n = {n}: u{}", i + 2);
+            }
+            let pf = partial_feedback::<f64, FlexJoint>(&p, &x[..2 * n], &x[2 * n..]).unwrap();
+            let mut tau = vec![0.0; n];
+            pf.torque(&u, &mut tau);
+            // (20) rearranged: tau = M2^T qdd1 + M3 u + Ke(q2 - q1) + F2 with qdd1 = w
+            let (_, b) = m1_and_bias(&p, &x);
+            for i in 0..n {
+                let t20 = (0..n).map(|j| p.m2[j][i] * w[j] + p.m3[i][j] * u[j]).sum::<f64>() + b[n + i];
+                assert!((tau[i] - t20).abs() < 1e-9 * (1.0 + t20.abs()), "n = {n}: tau{} {} vs {t20}", i + 1, tau[i]);
+            }
+            let mut xd = vec![0.0; 4 * n];
+            Dynamics::<f64>::xdot(&p, 0.0, &x, &tau, &mut xd);
+            for i in 0..n {
+                // forward dynamics solves M (condition ~1e2-1e3): 1e-8 relative
+                assert!((xd[2 * n + i] - w[i]).abs() < 1e-8 * (1.0 + w[i].abs()), "n = {n}: qdd1_{}", i + 1);
+                assert!((xd[3 * n + i] - u[i]).abs() < 1e-8 * (1.0 + u[i].abs()), "n = {n}: qdd2_{}", i + 1);
+            }
+        }
+    }
+}
+
+/// (22): the engine's $z$ starts with $[q_{1,1}, \dot q_{1,1}, \dots, q_{1,n}, \dot q_{1,n}, \eta_1]$;
+/// the relative degree is $4n$: $\partial z_k/\partial\dot q_{2,1} = 0$ for $k < 4n$ and
+/// $\gamma_1 = \partial\eta_{2n}/\partial\dot q_{2,1} = \partial z_{4n}/\partial\dot q_{2,1} \ne 0$ (23).
+#[test]
+fn relative_degree_is_4n_and_z_is_22() {
+    for n in [2, 3, 4] {
+        let p = arm(n, 9.81);
+        let c = FlexJointLinearizing::all_poles_at(p.clone(), 1.0).unwrap();
+        let mut r = Rng::new(50 + n as u64);
+        for _ in 0..10 {
+            let x = random_state(&mut r, n, 1.0);
+            let l = c.linearization(&x);
+            for i in 0..n {
+                assert!((l.z[2 * i] - x[i]).abs() < 1e-12, "z{} = q1_{}", 2 * i + 1, i + 1);
+                assert!((l.z[2 * i + 1] - x[2 * n + i]).abs() < 1e-12, "z{} = dq1_{}", 2 * i + 2, i + 1);
+            }
+            let (eta1, _) = formulas_23(&p, &x);
+            assert!((l.z[2 * n] - eta1).abs() < 1e-10 * (1.0 + eta1.abs()));
+            assert!(l.gamma1.is_finite() && l.gamma1.abs() > 1e-6, "n = {n}: gamma1 = {}", l.gamma1);
+            // central differences in dq2_1 with step 1e-5: truncation O(h^2 |z'''|) plus
+            // rounding O(eps |z| / h); relative 1e-6 of the derivative scale is well above both
+            let hstep = 1e-5;
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[3 * n] += hstep;
+            xm[3 * n] -= hstep;
+            let (lp, lm) = (c.linearization(&xp), c.linearization(&xm));
+            let scale = l.z.iter().map(|v| v.abs()).fold(1.0, f64::max);
+            for k in 0..4 * n {
+                let dz = (lp.z[k] - lm.z[k]) / (2.0 * hstep);
+                let expected = if k == 4 * n - 1 { l.gamma1 } else { 0.0 };
+                assert!((dz - expected).abs() < 1e-5 * scale.max(l.gamma1.abs()), "n = {n}: dz{}/d dq2_1 = {dz} vs {expected}", k + 1);
+            }
+        }
+    }
+}
+
+/// From random states near the rest point, the closed loop converges and
+/// $z(t)$ is the exact Brunovsky solution (25)-(26) with all poles at $-\lambda$.
+#[test]
+fn closed_loop_is_brunovsky_and_converges() {
+    for (n, lambda, gravity) in [(2, 10.0, 9.81), (2, 8.0, 0.0), (3, 10.0, 0.0), (3, 10.0, 9.81)] {
+        let p = arm(n, gravity);
+        let c = FlexJointLinearizing::all_poles_at(p.clone(), lambda).unwrap();
+        let xe = c.equilibrium().unwrap_or(vec![0.0; 4 * n]);
+        let mut r = Rng::new(60 + n as u64);
+        let dx = random_state(&mut r, n, 0.05);
+        let x0: Vec<f64> = xe.iter().zip(&dx).map(|(a, b)| a + b).collect();
+        let mut z0 = vec![0.0; 4 * n];
+        c.transformed(&x0, &mut z0);
+        let d0 = dx.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let cfg = SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: 1e-6 * d0, output_dt: Some(0.25), ..Default::default() };
+        let mut worst = 0.0f64;
+        let mut z = vec![0.0; 4 * n];
+        let s = simulate(&SimProblem { plant: &p, controller: &c, x0: &x0, t0: 0.0 }, &cfg, &mut |rec| {
+            c.transformed(rec.x, &mut z);
+            let zl = brunovsky_solution(&z0, lambda, rec.t);
+            let err = (0..4 * n).map(|i| (z[i] - zl[i]).powi(2)).sum::<f64>().sqrt();
+            // relative to the initial |z| (the solution decays: relative to |z(t)| the
+            // absolute integration error atol ~1e-13 would dominate as z -> 0)
+            let norm = z0.iter().map(|v| v * v).sum::<f64>().sqrt();
+            worst = worst.max(err / norm);
+        })
+        .unwrap();
+        println!("n = {n}, lambda = {lambda}, g = {gravity}: {:?} at t = {:.2}, final |x - xe| = {:.2e}, worst rel z error {worst:.2e}, max |tau| {:.3}", s.outcome, s.t_final, s.final_norm, s.max_abs_input);
+        assert_eq!(s.outcome, Outcome::Converged, "n = {n}: {s:?}");
+        // rtol 1e-11 over a 4n-state run; z is read through 4n-1 jet passes (~1e-12 each): 1e-6 is loose
+        assert!(worst < 1e-6, "n = {n}: worst relative z error {worst:e}");
+    }
+}
+
+/// Assumption 4 ($m_{i,i+1} \ne 0$) failing is refused with `NotApplicable`;
+/// the spec builds only for `flexjoint` plants and checks the poles' count.
+#[test]
+fn spec_refuses_assumption_4_violations_and_other_plants() {
+    let spec: Box<dyn ControllerSpec> = serde_json::from_str(r#"{"type": "flexjoint-linearizing", "lambda": 2.0}"#).unwrap();
+    assert!(spec.build(&arm(2, 9.81)).is_ok());
+    assert!(spec.build(&arm(3, 0.0)).is_ok());
+    for n in [2, 3] {
+        let mut p = arm(n, 0.0);
+        p.m2[n - 2][n - 1] = 0.0;
+        match spec.build(&p) {
+            Err(Error::NotApplicable(msg)) => assert!(msg.contains("Assumption 4"), "{msg}"),
+            other => panic!("n = {n}: expected NotApplicable, got {other:?}"),
+        }
+    }
+    assert!(matches!(spec.build(&nrfl_models::FlexJoint2::default()), Err(Error::NotApplicable(_))));
+    let bad: Box<dyn ControllerSpec> = serde_json::from_str(r#"{"type": "flexjoint-linearizing", "poles": [[-1, 0]]}"#).unwrap();
+    assert!(bad.build(&arm(2, 0.0)).is_err());
+    let neg: Box<dyn ControllerSpec> = serde_json::from_str(r#"{"type": "flexjoint-linearizing", "lambda": -1.0}"#).unwrap();
+    assert!(neg.build(&arm(2, 0.0)).is_err());
+}
+
+#[test]
+fn probe_zdot() {
+    let n = 2;
+    let p = arm(n, 0.0);
+    let c = FlexJointLinearizing::all_poles_at(p.clone(), 2.0).unwrap();
+    let mut r = Rng::new(61);
+    let x = random_state(&mut r, n, 0.05);
+    let mut tau = vec![0.0; n];
+    c.control(0.0, &x, &Mode::default(), &mut tau);
+    let mut xd = vec![0.0; 4 * n];
+    Dynamics::<f64>::xdot(&p, 0.0, &x, &tau, &mut xd);
+    let h = 1e-6;
+    let xp: Vec<f64> = x.iter().zip(&xd).map(|(a, b)| a + h * b).collect();
+    let xm: Vec<f64> = x.iter().zip(&xd).map(|(a, b)| a - h * b).collect();
+    let (l, lp, lm) = (c.linearization(&x), c.linearization(&xp), c.linearization(&xm));
+    let v: f64 = -(0..4 * n).map(|i| c.gains[i] * l.z[i]).sum::<f64>();
+    for k in 0..4 * n {
+        let dz = (lp.z[k] - lm.z[k]) / (2.0 * h);
+        let e = if k + 1 < 4 * n { l.z[k + 1] } else { v };
+        println!("k {k}: dz {dz:e} expected {e:e} z {:e}", l.z[k]);
+    }
+    println!("gamma {} lf {}", l.gamma1, l.lf_r);
+}
