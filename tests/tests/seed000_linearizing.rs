@@ -15,8 +15,8 @@ fn arm(n: usize, gravity: f64) -> FlexJoint {
     let masses = [1.0, 0.8, 0.6, 0.5];
     let lengths = [0.6, 0.5, 0.4, 0.3];
     let inertias = [0.05, 0.03, 0.02, 0.01];
-    let rotors = [0.3, 0.2, 0.15, 0.1];
-    let k = [100.0, 200.0, 150.0, 120.0];
+    let rotors = [0.3, 0.25, 0.2, 0.15];
+    let k = [100.0, 80.0, 60.0, 50.0];
     FlexJoint::planar_with_rotors(&masses[..n], &lengths[..n], &inertias[..n], &rotors[..n], &k[..n], gravity)
 }
 
@@ -134,34 +134,53 @@ fn relative_degree_is_4n_and_z_is_22() {
     }
 }
 
-/// From random states near the rest point, the closed loop converges and
-/// $z(t)$ is the exact Brunovsky solution (25)-(26) with all poles at $-\lambda$.
+/// One closed-loop run of the n-link arm from a random start near its rest point:
+/// the summary and the worst deviation of $z(t)$ from the exact Brunovsky solution,
+/// relative to $|z(0)|$.
+fn brunovsky_run(n: usize, lambda: f64, gravity: f64, seed: u64) -> (nrfl_sim::RunSummary, f64) {
+    let p = arm(n, gravity);
+    let c = FlexJointLinearizing::all_poles_at(p.clone(), lambda).unwrap();
+    let xe = c.equilibrium().unwrap_or(vec![0.0; 4 * n]);
+    let mut r = Rng::new(seed);
+    // links displaced by ~0.05 rad, motors within ~2e-3 rad of them (springs nearly
+    // unloaded), small velocities: a start that does not excite the fast spring modes
+    // far beyond the closed-loop bandwidth lambda
+    let mut dx = random_state(&mut r, n, 0.01);
+    for i in 0..n {
+        dx[i] *= 5.0;
+        dx[n + i] = dx[i] + 0.2 * dx[n + i];
+    }
+    let x0: Vec<f64> = xe.iter().zip(&dx).map(|(a, b)| a + b).collect();
+    let mut z0 = vec![0.0; 4 * n];
+    c.transformed(&x0, &mut z0);
+    let d0 = dx.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let cfg = SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: 1e-6 * d0, output_dt: Some(0.25), ..Default::default() };
+    let mut worst = 0.0f64;
+    let mut z = vec![0.0; 4 * n];
+    // relative to the initial |z| (the solution decays: relative to |z(t)| the
+    // absolute integration error atol ~1e-13 would dominate as z -> 0)
+    let norm = z0.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let s = simulate(&SimProblem { plant: &p, controller: &c, x0: &x0, t0: 0.0 }, &cfg, &mut |rec| {
+        c.transformed(rec.x, &mut z);
+        let zl = brunovsky_solution(&z0, lambda, rec.t);
+        let err = (0..4 * n).map(|i| (z[i] - zl[i]).powi(2)).sum::<f64>().sqrt();
+        worst = worst.max(err / norm);
+    })
+    .unwrap();
+    println!(
+        "n = {n}, lambda = {lambda}, g = {gravity}: {:?} at t = {:.2}, final |x - xe| = {:.2e} (start {d0:.2e}), worst rel z error {worst:.2e}, max |tau| {:.3}, {} steps",
+        s.outcome, s.t_final, s.final_norm, s.max_abs_input, s.n_steps
+    );
+    (s, worst)
+}
+
+/// From random states near the rest point (the origin, or $q_2 = K_e^{-1}G_1(0)$ under
+/// gravity), the closed loop converges and $z(t)$ is the exact Brunovsky solution
+/// (25)-(26) with all poles at $-\lambda$.
 #[test]
 fn closed_loop_is_brunovsky_and_converges() {
-    for (n, lambda, gravity) in [(2, 10.0, 9.81), (2, 8.0, 0.0), (3, 10.0, 0.0), (3, 10.0, 9.81)] {
-        let p = arm(n, gravity);
-        let c = FlexJointLinearizing::all_poles_at(p.clone(), lambda).unwrap();
-        let xe = c.equilibrium().unwrap_or(vec![0.0; 4 * n]);
-        let mut r = Rng::new(60 + n as u64);
-        let dx = random_state(&mut r, n, 0.05);
-        let x0: Vec<f64> = xe.iter().zip(&dx).map(|(a, b)| a + b).collect();
-        let mut z0 = vec![0.0; 4 * n];
-        c.transformed(&x0, &mut z0);
-        let d0 = dx.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let cfg = SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: 1e-6 * d0, output_dt: Some(0.25), ..Default::default() };
-        let mut worst = 0.0f64;
-        let mut z = vec![0.0; 4 * n];
-        let s = simulate(&SimProblem { plant: &p, controller: &c, x0: &x0, t0: 0.0 }, &cfg, &mut |rec| {
-            c.transformed(rec.x, &mut z);
-            let zl = brunovsky_solution(&z0, lambda, rec.t);
-            let err = (0..4 * n).map(|i| (z[i] - zl[i]).powi(2)).sum::<f64>().sqrt();
-            // relative to the initial |z| (the solution decays: relative to |z(t)| the
-            // absolute integration error atol ~1e-13 would dominate as z -> 0)
-            let norm = z0.iter().map(|v| v * v).sum::<f64>().sqrt();
-            worst = worst.max(err / norm);
-        })
-        .unwrap();
-        println!("n = {n}, lambda = {lambda}, g = {gravity}: {:?} at t = {:.2}, final |x - xe| = {:.2e}, worst rel z error {worst:.2e}, max |tau| {:.3}", s.outcome, s.t_final, s.final_norm, s.max_abs_input);
+    for (n, lambda, gravity, seed) in [(2, 10.0, 9.81, 61), (2, 6.0, 0.0, 62), (3, 8.0, 0.0, 63), (3, 8.0, 9.81, 64)] {
+        let (s, worst) = brunovsky_run(n, lambda, gravity, seed);
         assert_eq!(s.outcome, Outcome::Converged, "n = {n}: {s:?}");
         // rtol 1e-11 over a 4n-state run; z is read through 4n-1 jet passes (~1e-12 each): 1e-6 is loose
         assert!(worst < 1e-6, "n = {n}: worst relative z error {worst:e}");
@@ -186,30 +205,100 @@ fn spec_refuses_assumption_4_violations_and_other_plants() {
     assert!(matches!(spec.build(&nrfl_models::FlexJoint2::default()), Err(Error::NotApplicable(_))));
     let bad: Box<dyn ControllerSpec> = serde_json::from_str(r#"{"type": "flexjoint-linearizing", "poles": [[-1, 0]]}"#).unwrap();
     assert!(bad.build(&arm(2, 0.0)).is_err());
+    // defaults (lambda = 1) and unknown keys refused
+    let default: Box<dyn ControllerSpec> = serde_json::from_str(r#"{"type": "flexjoint-linearizing"}"#).unwrap();
+    assert!(default.build(&arm(2, 0.0)).is_ok());
+    assert!(serde_json::from_str::<Box<dyn ControllerSpec>>(r#"{"type": "flexjoint-linearizing", "gain": 1}"#).is_err());
     let neg: Box<dyn ControllerSpec> = serde_json::from_str(r#"{"type": "flexjoint-linearizing", "lambda": -1.0}"#).unwrap();
     assert!(neg.build(&arm(2, 0.0)).is_err());
 }
 
+/// Along the plant (19) under the controller's torque, $\dot z = [z_2, \dots, z_{4n}, v]$
+/// (25)-(26) at random states (large ones too: the linearization is global), by
+/// central differences of the engine's $z$ along $\dot x$.
 #[test]
-fn probe_zdot() {
-    let n = 2;
-    let p = arm(n, 0.0);
-    let c = FlexJointLinearizing::all_poles_at(p.clone(), 2.0).unwrap();
-    let mut r = Rng::new(61);
-    let x = random_state(&mut r, n, 0.05);
-    let mut tau = vec![0.0; n];
-    c.control(0.0, &x, &Mode::default(), &mut tau);
-    let mut xd = vec![0.0; 4 * n];
-    Dynamics::<f64>::xdot(&p, 0.0, &x, &tau, &mut xd);
-    let h = 1e-6;
-    let xp: Vec<f64> = x.iter().zip(&xd).map(|(a, b)| a + h * b).collect();
-    let xm: Vec<f64> = x.iter().zip(&xd).map(|(a, b)| a - h * b).collect();
-    let (l, lp, lm) = (c.linearization(&x), c.linearization(&xp), c.linearization(&xm));
-    let v: f64 = -(0..4 * n).map(|i| c.gains[i] * l.z[i]).sum::<f64>();
-    for k in 0..4 * n {
-        let dz = (lp.z[k] - lm.z[k]) / (2.0 * h);
-        let e = if k + 1 < 4 * n { l.z[k + 1] } else { v };
-        println!("k {k}: dz {dz:e} expected {e:e} z {:e}", l.z[k]);
+fn zdot_is_brunovsky_at_random_states() {
+    for n in [2, 3, 4] {
+        let p = arm(n, 9.81);
+        let c = FlexJointLinearizing::all_poles_at(p.clone(), 3.0).unwrap();
+        let mut r = Rng::new(70 + n as u64);
+        for _ in 0..5 {
+            let x = random_state(&mut r, n, 1.0);
+            let mut tau = vec![0.0; n];
+            c.control(0.0, &x, &Mode::default(), &mut tau);
+            let mut xd = vec![0.0; 4 * n];
+            Dynamics::<f64>::xdot(&p, 0.0, &x, &tau, &mut xd);
+            let h = 1e-6 / xd.iter().map(|v| v.abs()).fold(1.0, f64::max);
+            let xp: Vec<f64> = x.iter().zip(&xd).map(|(a, b)| a + h * b).collect();
+            let xm: Vec<f64> = x.iter().zip(&xd).map(|(a, b)| a - h * b).collect();
+            let (l, lp, lm) = (c.linearization(&x), c.linearization(&xp), c.linearization(&xm));
+            let v: f64 = -(0..4 * n).map(|i| c.gains[i] * l.z[i]).sum::<f64>();
+            for k in 0..4 * n {
+                let dz = (lp.z[k] - lm.z[k]) / (2.0 * h);
+                let e = if k + 1 < 4 * n { l.z[k + 1] } else { v };
+                // central difference with a step of 1e-6 in x: truncation ~1e-12 of the third
+                // derivative, bounded by 1e-5 of the local scale; rounding: the engine's z_k carries
+                // ~1e-12 relative error (4n jet passes), amplified by 1/h
+                let scale = l.z[k].abs().max(e.abs()).max(1.0);
+                let rounding = 1e-12 * lp.z[k].abs().max(lm.z[k].abs()) / h;
+                assert!((dz - e).abs() < 1e-5 * scale + rounding, "n = {n}: dz{}/dt = {dz:e} vs {e:e}", k + 1);
+            }
+        }
     }
-    println!("gamma {} lf {}", l.gamma1, l.lf_r);
+}
+
+/// Erratum E000-L1: as printed, (23)'s $X$ has $\ddot q_{1,n} = a_n - \delta_n$; the plant
+/// under the partial feedback (20) has $\ddot q_{1,n} = a_n + \delta_n$.
+/// Checked correct: (24)/(27) put $M_3$ in front of the $v$ term where (20)-(23) give
+/// $(M_3 - M_2^T M_1^{-1} M_2)[v/\gamma_1; 0]$; the two agree because the first column
+/// of $M_2$ vanishes, so both give $\ddot q_{2,1} = u_1$, $\ddot q_{2,i} = u_i$ for $i > 1$.
+#[test]
+fn printed_23_x_disagrees_with_the_plant_and_24_v_term_agrees() {
+    for n in [2, 3] {
+        let p = arm(n, 9.81);
+        let c = FlexJointLinearizing::all_poles_at(p.clone(), 2.0).unwrap();
+        let mut r = Rng::new(80 + n as u64);
+        let (mut worst_eta, mut worst_v) = (f64::INFINITY, 0.0f64);
+        for _ in 0..50 {
+            let x = random_state(&mut r, n, 1.0);
+            let (mut w, mut u) = (vec![0.0; n], vec![0.0; n]);
+            c.backward(&x, &mut w, &mut u);
+            let (eta1, _) = formulas_23(&p, &x);
+            // delta_n = eta1 - a_n; the printed a_n - delta_n = eta1 - 2 delta_n
+            let (m1, b) = m1_and_bias(&p, &x);
+            let mut delta: Vec<f64> = (0..n).map(|i| -(b[i] + p.stiffness[i] * x[n + i])).collect();
+            let mut a = m1.clone();
+            assert!(solve_in_place(&mut a, &mut delta));
+            let printed = eta1 - 2.0 * delta[n - 1];
+            let mut xd = vec![0.0; 4 * n];
+            let pf = partial_feedback::<f64, FlexJoint>(&p, &x[..2 * n], &x[2 * n..]).unwrap();
+            let mut tau = vec![0.0; n];
+            pf.torque(&u, &mut tau);
+            Dynamics::<f64>::xdot(&p, 0.0, &x, &tau, &mut xd);
+            worst_eta = worst_eta.min((printed - xd[3 * n - 1]).abs() / (1.0 + xd[3 * n - 1].abs()));
+            // the v term: printed M3 e1 v versus (M3 - M2^T M1^-1 M2) e1 v, with v = 1
+            let mut tau_p = tau.clone();
+            for i in 0..n {
+                tau_p[i] += p.m3[i][0];
+            }
+            let mut u1 = u.clone();
+            u1[0] += 1.0;
+            let mut tau_c = vec![0.0; n];
+            pf.torque(&u1, &mut tau_c);
+            let (mut xp, mut xc) = (vec![0.0; 4 * n], vec![0.0; 4 * n]);
+            Dynamics::<f64>::xdot(&p, 0.0, &x, &tau_p, &mut xp);
+            Dynamics::<f64>::xdot(&p, 0.0, &x, &tau_c, &mut xc);
+            for i in 0..n {
+                // the corrected term is exact up to the forward dynamics' solve: 1e-8
+                assert!((xc[3 * n + i] - u1[i]).abs() < 1e-8 * (1.0 + u1[i].abs()));
+            }
+            let dev = (0..n).map(|i| (xp[3 * n + i] - u1[i]).abs() / (1.0 + u1[i].abs())).fold(0.0, f64::max);
+            worst_v = worst_v.max(dev);
+        }
+        println!("n = {n}: printed (23) X misses qdd1_n by >= {worst_eta:.3e} (relative); printed (24) v-term off by <= {worst_v:.3e}");
+        // a margin far above the 1e-8 agreement of the corrected form
+        assert!(worst_eta > 1e-3, "n = {n}: {worst_eta}");
+        // the printed M3 term is exact up to the forward dynamics' solve: 1e-8
+        assert!(worst_v < 1e-8, "n = {n}: {worst_v}");
+    }
 }

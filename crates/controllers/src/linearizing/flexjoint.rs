@@ -30,7 +30,8 @@
 //! hand-derived $\eta_k$. Then (23), (26):
 //! $$u_1 = \frac{v - L_X\eta_{2n}}{\gamma_1},\qquad v = -\sum_{i=1}^{4n} l_i z_i,$$
 //! so $\dot z = [z_2, \dots, z_{4n}, v]$ (25). (24) and (27) print $M_3$ in
-//! front of the $v$ term where $M_3 - M_2^T M_1^{-1} M_2$ belongs (errata).
+//! front of the $v$ term where (20) gives $M_3 - M_2^T M_1^{-1} M_2$: the same,
+//! since the first column of $M_2$ vanishes ($M_2 e_1 = 0$).
 
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
 use nrfl_core::jet::factorial;
@@ -82,7 +83,7 @@ impl FlexJointLinearizing {
         let c = FlexJointLinearizing { plant, gains };
         let probe: Vec<f64> = (0..4 * n).map(|i| 0.1 + 0.05 * i as f64).collect();
         let l = c.linearization(&probe);
-        if !(l.gamma1.abs() > 1e-12) || !l.gamma1.is_finite() {
+        if !l.gamma1.is_finite() || l.gamma1.abs() <= 1e-12 {
             return Err(Error::NotApplicable(format!(
                 "the output q1_1 does not reach relative degree {} (decoupling coefficient {})",
                 4 * n,
@@ -119,9 +120,7 @@ impl FlexJointLinearizing {
         let mut b = vec![S::zero(); nq];
         MechanicsOf::<S>::bias(&self.plant, q, qd, &mut b);
         let d = |i: usize, j: usize| m[i * nq + j];
-        for i in 0..n - 1 {
-            w[i] = q[i + 1];
-        }
+        w[..n - 1].copy_from_slice(&q[1..n]);
         // row n: sum_j d_nj w_j + bias_n = 0
         let mut s = b[n - 1];
         for j in 0..n - 1 {
@@ -261,5 +260,38 @@ impl nrfl_core::ControllerSpec for FlexJointLinearizingSpec {
             None => gains_all_at(self.lambda, 4 * n).map_err(|e| Error::invalid("controller.lambda", self.lambda, e.to_string()))?,
         };
         Ok(Box::new(FlexJointLinearizing::new(fj.clone(), gains)?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nrfl_core::{ControllerSpec, Dynamics};
+
+    #[test]
+    fn spec_defaults_and_pole_count() {
+        let s = FlexJointLinearizingSpec { lambda: 1.0, poles: None };
+        let plant = FlexJoint::default();
+        let c = s.build(&plant).unwrap();
+        assert_eq!((c.n_states(), c.n_inputs(), c.transformed_names().len()), (8, 2, 8));
+        let poles: Vec<[f64; 2]> = (0..8).map(|i| [-1.0 - i as f64 * 0.1, 0.0]).collect();
+        assert!(FlexJointLinearizingSpec { lambda: 1.0, poles: Some(poles) }.build(&plant).is_ok());
+        let short = FlexJointLinearizingSpec { lambda: 1.0, poles: Some(vec![[-1.0, 0.0]; 7]) };
+        assert!(matches!(short.build(&plant), Err(Error::Dimension { .. })));
+    }
+
+    /// The default plant has gravity: the rest point holds the springs deflected.
+    #[test]
+    fn equilibrium_balances_gravity() {
+        let c = FlexJointLinearizing::all_poles_at(FlexJoint::default(), 2.0).unwrap();
+        let xe = c.equilibrium().unwrap();
+        let mut tau = [0.0; 2];
+        c.control(0.0, &xe, &Mode::default(), &mut tau);
+        let mut xd = vec![0.0; 8];
+        Dynamics::<f64>::xdot(&c.plant, 0.0, &xe, &tau, &mut xd);
+        // z(xe) = 0 and the torque holds the arm still: residuals at rounding level
+        let z = c.linearization(&xe).z;
+        assert!(z.iter().all(|v| v.abs() < 1e-9), "{z:?}");
+        assert!(xd.iter().all(|v| v.abs() < 1e-9), "{xd:?}");
     }
 }
