@@ -16,6 +16,7 @@ pub const SCENARIOS: &[(&str, &str)] = &[
     ("chained-in-d", include_str!("../../../scenarios/chained-in-d.toml")),
     ("chained-switching", include_str!("../../../scenarios/chained-switching.toml")),
     ("flexjoint2-backstepping", include_str!("../../../scenarios/flexjoint2-backstepping.toml")),
+    ("flexjoint3-linearizing", include_str!("../../../scenarios/flexjoint3-linearizing.toml")),
 ];
 
 fn scenario_text(name: &str) -> &'static str {
@@ -125,6 +126,28 @@ fn flexjoint_figures(out: &Path, name: &str) -> Result<SummaryFile> {
     Ok(summary)
 }
 
+/// Seed 000 (it prints no simulation): the global nonregular linearizing
+/// controller (27) on the 3-link flexible-joint robot of `flexjoint3-linearizing.toml`.
+fn seed000_figure(out: &Path) -> Result<SummaryFile> {
+    let name = "flexjoint3-linearizing";
+    let sc = scenario::from_str(scenario_text(name), name, &[])?;
+    let (r, traj) = run(&sc)?;
+    let summary = summary_file(&sc, &r);
+    write_csv(&out.join(format!("{name}.csv")), &traj)?;
+    write_json(&out.join(format!("{name}.summary.json")), &summary)?;
+    let caption = format!(
+        "Seed 000: 3-link flexible-joint robot under the global linearizing controller (27)\nlinearizing output q1,1 (relative degree 12), v = -Lz, scenario {name}.toml\noutcome: {} at t = {:.2} s, |x - x_e| = {:.1e}; max |tau| = {:.2} N m",
+        summary.outcome, summary.t_final, summary.final_norm, summary.max_abs_input
+    );
+    let panels = [
+        panel(&traj, &summary, "link positions", "q1 (rad)", &[("q1_1", "q1,1"), ("q1_2", "q1,2"), ("q1_3", "q1,3")]),
+        panel(&traj, &summary, "motor positions", "q2 (rad)", &[("q2_1", "q2,1"), ("q2_2", "q2,2"), ("q2_3", "q2,3")]),
+        panel(&traj, &summary, "joint torques", "tau (N m)", &[("tau_1", "tau1"), ("tau_2", "tau2"), ("tau_3", "tau3")]),
+    ];
+    draw(&out.join("fig_seed000_linearizing.png"), &caption, &panels)?;
+    Ok(summary)
+}
+
 /// Regenerates the figures of `paper` into `out`.
 pub fn figures(paper: &str, out: &Path) -> Result<Vec<SummaryFile>> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
@@ -142,7 +165,7 @@ pub fn figures(paper: &str, out: &Path) -> Result<Vec<SummaryFile>> {
             ppr_figures(out, "ppr-switching", 4, "", "PPR robot under the switching controller (27), repaired", "")?,
         ]),
         "002" => Ok(vec![flexjoint_figures(out, "flexjoint2-backstepping")?]),
-        "000" => bail!("--paper {paper}: not available yet (the seed 000 controller is a later capability); use --paper 001 or 002"),
-        other => bail!("--paper {other}: unknown paper; choose 001 or 002"),
+        "000" => Ok(vec![seed000_figure(out)?]),
+        other => bail!("--paper {other}: unknown paper; choose 000, 001 or 002"),
     }
 }

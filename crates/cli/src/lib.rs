@@ -110,7 +110,7 @@ enum Command {
     },
     /// Regenerate a paper's figures as PNG.
     Figures {
-        /// Which paper: 001 or 002.
+        /// Which paper: 000, 001 or 002.
         #[arg(long)]
         paper: String,
         /// Output folder.

@@ -141,3 +141,12 @@ fn check_reports_assumptions_with_exit_codes() {
     let missing = nrfl().args(["check", "nope.toml"]).output().unwrap();
     assert_eq!(missing.status.code(), Some(2));
 }
+
+#[test]
+fn figures_for_paper_000() {
+    let d = tmpdir("fig000");
+    let out = nrfl().args(["figures", "--paper", "000", "--out", d.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("converged"));
+    assert!(std::fs::metadata(d.join("fig_seed000_linearizing.png")).unwrap().len() > 10_000);
+}
