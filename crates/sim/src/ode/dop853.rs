@@ -420,48 +420,9 @@ impl Dop853 {
         Ok(())
     }
 
-    /// Hairer's `hinit` with order 8: guess $h$ such that an explicit Euler
-    /// step has local error ≈ 0.01 in the weighted norm, using one extra rhs
-    /// call to estimate the second derivative. Sums (not means) as in `dop853.f`.
+    /// Hairer's `hinit` with order 8 (see [`super::hairer_initial_step`]).
     fn initial_step(&mut self, sys: &dyn OdeSystem) -> f64 {
-        const ORDER: i32 = 8;
-        let (rtol, atol) = (self.cfg.rtol, self.cfg.atol);
-        let scale = |x: f64| atol + rtol * x.abs();
-        let (mut dnf, mut dny) = (0.0, 0.0);
-        for (&x, &f) in self.x.iter().zip(&self.k1) {
-            let sk = scale(x);
-            dnf += (f / sk) * (f / sk);
-            dny += (x / sk) * (x / sk);
-        }
-        let mut h = if dnf <= 1e-10 || dny <= 1e-10 {
-            1e-6
-        } else {
-            (dny / dnf).sqrt() * 0.01
-        };
-        h = h.min(self.cfg.h_max);
-        // Explicit Euler step, then f at its end (into y and k2, free right now).
-        lincomb(&mut self.y, &self.x, h, [(1.0, &self.k1)]);
-        self.stats.n_rhs += 1;
-        sys.rhs(self.t + h, &self.y, &mut self.k2);
-        let mut der2 = 0.0;
-        for ((&x, &f0), &f1) in self.x.iter().zip(&self.k1).zip(&self.k2) {
-            let d = (f1 - f0) / scale(x);
-            der2 += d * d;
-        }
-        let der2 = der2.sqrt() / h;
-        let der12 = der2.abs().max(dnf.sqrt());
-        let h1 = if der12 <= 1e-15 {
-            (h * 1e-3).max(1e-6)
-        } else {
-            (0.01 / der12).powf(1.0 / f64::from(ORDER))
-        };
-        let h = (100.0 * h).min(h1).min(self.cfg.h_max);
-        // NaN-safe: `min` drops NaN operands, but guard the degenerate cases anyway.
-        if h > 0.0 && h.is_finite() {
-            h
-        } else {
-            1e-6f64.min(self.cfg.h_max)
-        }
+        super::hairer_initial_step(sys, self.t, &self.x, &self.k1, 8, &self.cfg, &mut self.y, &mut self.k2, &mut self.stats)
     }
 
     /// One attempted step of size `h` from `(t, x)`: fills k2..k12 and `x_new`

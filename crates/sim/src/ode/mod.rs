@@ -262,6 +262,50 @@ pub trait Stepper {
 /// `out = x + h * Σ_j a_j k_j` for `M` stage vectors; `M` is a constant so the
 /// inner loop unrolls, and the re-slicing to `n` lets the bounds checks go.
 #[inline(always)]
+/// Hairer's `hinit` (shared by DOPRI5 and DOP853, `order` 5 or 8): guess $h$
+/// such that an explicit Euler step from $(t, x)$ with slope $f_0$ has local
+/// error ≈ 0.01 in the weighted norm, using one extra rhs call (into `f1`, with
+/// `y` as scratch) to estimate the second derivative. Sums, not means, as in
+/// `dopri5.f` / `dop853.f`.
+#[allow(clippy::too_many_arguments)]
+fn hairer_initial_step(
+    sys: &dyn OdeSystem,
+    t: f64,
+    x: &[f64],
+    f0: &[f64],
+    order: i32,
+    cfg: &AdaptiveConfig,
+    y: &mut [f64],
+    f1: &mut [f64],
+    stats: &mut Stats,
+) -> f64 {
+    let (rtol, atol) = (cfg.rtol, cfg.atol);
+    let scale = |x: f64| atol + rtol * x.abs();
+    let (mut dnf, mut dny) = (0.0, 0.0);
+    for (&x, &f) in x.iter().zip(f0) {
+        let sk = scale(x);
+        dnf += (f / sk) * (f / sk);
+        dny += (x / sk) * (x / sk);
+    }
+    let mut h = if dnf <= 1e-10 || dny <= 1e-10 { 1e-6 } else { (dny / dnf).sqrt() * 0.01 };
+    h = h.min(cfg.h_max);
+    // Explicit Euler step, then f at its end.
+    lincomb(y, x, h, [(1.0, f0)]);
+    stats.n_rhs += 1;
+    sys.rhs(t + h, y, f1);
+    let mut der2 = 0.0;
+    for ((&x, &f0), &f1) in x.iter().zip(f0).zip(f1.iter()) {
+        let d = (f1 - f0) / scale(x);
+        der2 += d * d;
+    }
+    let der2 = der2.sqrt() / h;
+    let der12 = der2.abs().max(dnf.sqrt());
+    let h1 = if der12 <= 1e-15 { (h * 1e-3).max(1e-6) } else { (0.01 / der12).powf(1.0 / f64::from(order)) };
+    let h = (100.0 * h).min(h1).min(cfg.h_max);
+    // NaN-safe: `min` drops NaN operands, but guard the degenerate cases anyway.
+    if h > 0.0 && h.is_finite() { h } else { 1e-6f64.min(cfg.h_max) }
+}
+
 fn lincomb<const M: usize>(out: &mut [f64], x: &[f64], h: f64, terms: [(f64, &[f64]); M]) {
     let n = out.len();
     let x = &x[..n];
