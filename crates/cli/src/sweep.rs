@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::{anyhow, bail, Context, Result};
 use nrfl_sim::run::{check_problem, simulate, Outcome, SimError};
 use nrfl_sim::sampling::{Sampler, UnitCube};
-use nrfl_sim::sweep::{run_ordered, wilson_interval, Z95};
+use nrfl_sim::sweep::{run_ordered, run_ordered_batches, wilson_interval, Z95};
 use serde::{Deserialize, Serialize};
 
 use crate::scenario::{self, Scenario};
@@ -71,6 +71,24 @@ pub struct Row {
     pub rhs_evals: u64,
     pub in_d: Option<bool>,
     pub in_w: Option<bool>,
+}
+
+impl Row {
+    /// A sample that could not be run (its scenario or start is invalid).
+    fn invalid(index: u64, values: Vec<f64>) -> Row {
+        Row {
+            index,
+            values,
+            outcome: "invalid".into(),
+            t_final: 0.0,
+            max_abs_input: 0.0,
+            switches: 0,
+            final_norm: f64::NAN,
+            rhs_evals: 0,
+            in_d: None,
+            in_w: None,
+        }
+    }
 }
 
 /// FNV-1a, 64 bit: a stable hash of the resolved scenario text.
@@ -192,33 +210,44 @@ impl Sweep {
     /// Runs sample `i` to its outcome.
     pub fn run_sample(&self, i: u64) -> Row {
         let values = self.values(i);
-        let mut row = Row {
-            index: i,
-            values: values.clone(),
-            outcome: String::new(),
-            t_final: 0.0,
-            max_abs_input: 0.0,
-            switches: 0,
-            final_norm: f64::NAN,
-            rhs_evals: 0,
-            in_d: None,
-            in_w: None,
-        };
         let owned = match self.scenario(i) {
             Ok(s) => s,
-            Err(_) => {
-                row.outcome = "invalid".into();
-                return row;
-            }
+            Err(_) => return Row::invalid(i, values),
         };
         let s = owned.as_ref().unwrap_or(&self.base);
         let x0 = self.x0(s, &values);
-        if let Some(m) = s.controller.certify(&x0) {
+        let problem = nrfl_sim::SimProblem { plant: s.plant.as_ref(), controller: s.controller.as_ref(), x0: &x0, t0: 0.0 };
+        let result = check_problem(&problem, &s.sim).and_then(|_| simulate(&problem, &s.sim, &mut |_| {}));
+        Self::row(i, values, s, &x0, result)
+    }
+
+    /// Runs the samples `range` to their outcomes: batched across SIMD lanes
+    /// when only initial states vary and the closed loop is batchable
+    /// ([`nrfl_sim::batch`]), else one by one. The rows are the same either way.
+    pub fn run_batch(&self, range: std::ops::Range<u64>) -> Vec<Row> {
+        let s = &self.base;
+        let states_only = self.targets.iter().all(|t| matches!(t, Target::State(_)));
+        if !states_only || !nrfl_sim::batch::batchable(s.plant.as_ref(), s.controller.as_ref(), &s.sim) {
+            return range.map(|i| self.run_sample(i)).collect();
+        }
+        let values: Vec<Vec<f64>> = range.clone().map(|i| self.values(i)).collect();
+        let x0s: Vec<Vec<f64>> = values.iter().map(|v| self.x0(s, v)).collect();
+        let results = nrfl_sim::batch::simulate_many(s.plant.as_ref(), s.controller.as_ref(), &x0s, 0.0, &s.sim);
+        range
+            .zip(values)
+            .zip(x0s.iter().zip(results))
+            .map(|((i, v), (x0, r))| Self::row(i, v, s, x0, r))
+            .collect()
+    }
+
+    /// A sample's row from its run.
+    fn row(i: u64, values: Vec<f64>, s: &Scenario, x0: &[f64], result: Result<nrfl_sim::RunSummary, SimError>) -> Row {
+        let mut row = Row::invalid(i, values);
+        if let Some(m) = s.controller.certify(x0) {
             row.in_d = Some(m.in_d);
             row.in_w = Some(m.in_w);
         }
-        let problem = nrfl_sim::SimProblem { plant: s.plant.as_ref(), controller: s.controller.as_ref(), x0: &x0, t0: 0.0 };
-        match check_problem(&problem, &s.sim).and_then(|_| simulate(&problem, &s.sim, &mut |_| {})) {
+        match result {
             Ok(r) => {
                 row.outcome = r.outcome.name().into();
                 row.t_final = r.t_final;
@@ -514,7 +543,8 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<SweepSummar
         refinement = Some(info);
     } else {
         let pb = progress(range.end - start, args.quiet);
-        run_ordered(start..range.end, sw.spec.chunk, &pool, |i| sw.run_sample(i), |_, row| -> Result<()> {
+        // 64 samples per parallel task: enough to keep the batched lanes full.
+        run_ordered_batches(start..range.end, sw.spec.chunk, 64, &pool, |r| sw.run_batch(r), |_, row| -> Result<()> {
             writeln!(writer, "{}", sw.line(&row))?;
             simulated += 1;
             if simulated % sw.spec.chunk.max(1) == 0 || start + simulated == range.end {

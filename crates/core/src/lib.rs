@@ -8,6 +8,7 @@
 pub mod error;
 pub mod hurwitz;
 pub mod jet;
+pub mod lanes;
 pub mod lie;
 pub mod linalg;
 pub mod mechanics;
@@ -17,6 +18,7 @@ pub mod system;
 
 pub use error::Error;
 pub use jet::Jet;
+pub use lanes::{Batch, Lanes, LANES};
 pub use scalar::{Dual64, Scalar};
 pub use system::{
     Control, Controller, ControllerSpec, Crossing, Dims, Dynamics, InitialSpec, Mode, NormalForm, Plant,

@@ -10,6 +10,7 @@ use std::any::Any;
 use std::fmt::Debug;
 
 use crate::error::Error;
+use crate::lanes::Batch;
 use crate::scalar::{Dual64, Jet, Scalar};
 
 
@@ -65,6 +66,13 @@ pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + Plant
     }
     /// The plant's mechanical structure ($M$, $N$, $B$, the actuation split), if it is a mechanical system.
     fn as_lagrangian(&self) -> Option<&dyn crate::mechanics::Lagrangian> {
+        None
+    }
+    /// The dynamics on [`Batch`] lanes, for the sweep's batched integrator. A
+    /// plant written as one generic `impl<S: Scalar> Dynamics<S>` offers it with
+    /// `Some(self)`, provided the code never branches on [`Scalar::re`] nor
+    /// reads `t` (lanes are at different times; `t` is passed as NaN).
+    fn on_lanes(&self) -> Option<&dyn Dynamics<Batch>> {
         None
     }
     /// Builds the state vector from a scenario's `[initial]` table: `q`/`qdot`
@@ -175,6 +183,14 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     fn on_jets(&self) -> Option<&dyn Control<Jet>> {
         None
     }
+    /// The same feedback on [`Batch`] lanes, so a sweep can integrate several
+    /// samples at once. Offer it (`Some(self)`) only if the feedback is generic
+    /// code that never branches on [`Scalar::re`] nor reads `t` (the lanes hold
+    /// different states at different times; `t` is passed as NaN) and has no
+    /// switching guards: then each lane reproduces the `f64` run bit for bit.
+    fn on_lanes(&self) -> Option<&dyn Control<Batch>> {
+        None
+    }
     fn n_states(&self) -> usize;
     fn n_inputs(&self) -> usize;
     /// The state the closed loop is designed to reach, if it is not the origin
@@ -208,6 +224,11 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     /// surface in `mode` (seed 001: $z_3 = x_5^{1/3}$), scaled so that
     /// $|s| \le$ the simulator's `singular_tol` means "reached".
     fn singular(&self, _t: f64, _x: &[f64], _mode: &Mode) -> Option<Singular> {
+        None
+    }
+    /// [`Controller::singular`]'s value on [`Batch`] lanes, equal to it lane by
+    /// lane bit for bit, for batched runs (`None`: evaluated lane by lane).
+    fn singular_lanes(&self, _x: &[Batch], _mode: &Mode) -> Option<Batch> {
         None
     }
     /// Where `x` stands with respect to the controller's certificate sets

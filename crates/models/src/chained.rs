@@ -90,6 +90,10 @@ impl Plant for Chained {
     fn input_names(&self) -> Vec<String> {
         vec!["u1".into(), "u2".into()]
     }
+    /// (14)/(16) are branch-free polynomial code: batchable.
+    fn on_lanes(&self) -> Option<&dyn Dynamics<nrfl_core::Batch>> {
+        Some(self)
+    }
     fn validate(&self) -> Result<(), Error> {
         if self.orders.len() < 3 {
             return Err(Error::invalid(

@@ -4,6 +4,7 @@
 //! location), [`run`] (the hybrid run loop and its outcomes), [`sampling`]
 //! (random-access samplers) and [`sweep`] (ordered parallel Monte Carlo).
 
+pub mod batch;
 pub mod ode;
 pub mod run;
 pub mod sampling;

@@ -208,7 +208,7 @@ pub struct SimProblem<'a> {
 /// It remembers the input of its last evaluation (simulator-owned run state, not
 /// model state): the FSAL stage of an accepted step is evaluated at the step's
 /// end point, so recording the peak input there costs no second evaluation.
-struct ClosedLoop<'a> {
+pub(crate) struct ClosedLoop<'a> {
     plant: &'a dyn Plant,
     controller: &'a dyn Controller,
     mode: Mode,
@@ -219,10 +219,10 @@ struct ClosedLoop<'a> {
 }
 
 /// States beyond this are not cached (the cache is only an optimization).
-const MAX_STATES: usize = 16;
+pub(crate) const MAX_STATES: usize = 16;
 
 impl<'a> ClosedLoop<'a> {
-    fn new(plant: &'a dyn Plant, controller: &'a dyn Controller, mode: Mode, n_inputs: usize) -> Self {
+    pub(crate) fn new(plant: &'a dyn Plant, controller: &'a dyn Controller, mode: Mode, n_inputs: usize) -> Self {
         ClosedLoop {
             plant,
             controller,
@@ -271,18 +271,18 @@ impl OdeSystem for ClosedLoop<'_> {
 
 /// Guard layout: the controller's guards in the current mode, then the
 /// singular-surface, convergence and domain monitors.
-struct RunGuards<'a> {
-    controller: &'a dyn Controller,
-    mode: Mode,
-    n_controller: usize,
-    has_singular: bool,
-    cfg: &'a SimConfig,
+pub(crate) struct RunGuards<'a> {
+    pub(crate) controller: &'a dyn Controller,
+    pub(crate) mode: Mode,
+    pub(crate) n_controller: usize,
+    pub(crate) has_singular: bool,
+    pub(crate) cfg: &'a SimConfig,
     /// The controller's equilibrium (empty: the origin).
-    target: &'a [f64],
+    pub(crate) target: &'a [f64],
 }
 
 /// $\lVert x - x_e \rVert_2$ with $x_e$ the controller's equilibrium (empty: the origin).
-fn distance(x: &[f64], target: &[f64]) -> f64 {
+pub(crate) fn distance(x: &[f64], target: &[f64]) -> f64 {
     if target.is_empty() {
         x.iter().map(|v| v * v).sum::<f64>().sqrt()
     } else {
@@ -290,9 +290,23 @@ fn distance(x: &[f64], target: &[f64]) -> f64 {
     }
 }
 
-const MON_SINGULAR: usize = 0;
-const MON_CONVERGED: usize = 1;
+pub(crate) const MON_SINGULAR: usize = 0;
+pub(crate) const MON_CONVERGED: usize = 1;
 const MON_DOMAIN: usize = 2;
+
+impl RunGuards<'_> {
+    /// The three monitors (singular surface, convergence, domain) into `out[..3]`,
+    /// given the controller's singular value at `x` (`None`: it has none).
+    pub(crate) fn eval_monitors(&self, x: &[f64], singular: Option<f64>, out: &mut [f64]) {
+        out[MON_SINGULAR] = singular.map_or(1.0, |s| s.abs() - self.cfg.singular_tol);
+        out[MON_CONVERGED] = if self.cfg.converge_tol > 0.0 {
+            distance(x, self.target) - self.cfg.converge_tol
+        } else {
+            1.0
+        };
+        out[MON_DOMAIN] = self.cfg.domain_limit - x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    }
+}
 
 impl Guards for RunGuards<'_> {
     fn n_guards(&self) -> usize {
@@ -301,17 +315,8 @@ impl Guards for RunGuards<'_> {
     fn eval(&self, t: f64, x: &[f64], out: &mut [f64]) {
         let nc = self.n_controller;
         self.controller.guards(t, x, &self.mode, &mut out[..nc]);
-        out[nc + MON_SINGULAR] = if self.has_singular {
-            self.controller.singular(t, x, &self.mode).map_or(1.0, |s| s.value.abs() - self.cfg.singular_tol)
-        } else {
-            1.0
-        };
-        out[nc + MON_CONVERGED] = if self.cfg.converge_tol > 0.0 {
-            distance(x, self.target) - self.cfg.converge_tol
-        } else {
-            1.0
-        };
-        out[nc + MON_DOMAIN] = self.cfg.domain_limit - x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let singular = if self.has_singular { self.controller.singular(t, x, &self.mode).map(|s| s.value) } else { None };
+        self.eval_monitors(x, singular, &mut out[nc..]);
     }
     fn direction(&self, i: usize) -> Direction {
         if i < self.n_controller {
@@ -326,7 +331,8 @@ impl Guards for RunGuards<'_> {
     }
 }
 
-fn make_stepper(cfg: &SimConfig, dim: usize) -> Box<dyn Stepper> {
+/// The steppers' settings from the `[sim]` table.
+pub(crate) fn adaptive_config(cfg: &SimConfig) -> AdaptiveConfig {
     let mut ac = AdaptiveConfig::default();
     ac.rtol = cfg.rtol;
     ac.atol = cfg.atol;
@@ -334,6 +340,11 @@ fn make_stepper(cfg: &SimConfig, dim: usize) -> Box<dyn Stepper> {
         ac.h_max = h;
     }
     ac.max_steps = cfg.max_steps;
+    ac
+}
+
+fn make_stepper(cfg: &SimConfig, dim: usize) -> Box<dyn Stepper> {
+    let ac = adaptive_config(cfg);
     match cfg.method {
         Method::Dopri5 => Box::new(Dopri5::new(dim, ac)),
         Method::Dop853 => {
@@ -484,7 +495,7 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
     })
 }
 
-fn failure_outcome(e: StepFailure) -> Outcome {
+pub(crate) fn failure_outcome(e: StepFailure) -> Outcome {
     match e {
         StepFailure::NonFinite { .. } => Outcome::NonFinite,
         other => Outcome::SolverFailure { reason: other.to_string() },
@@ -504,7 +515,7 @@ fn log_switch(log: &mut Vec<Switch>, c: &dyn Controller, t: f64, from: &Mode, to
     None
 }
 
-fn emit(sys: &ClosedLoop, observer: &mut dyn FnMut(&Record), t: f64, x: &[f64], max_u: &mut f64) {
+pub(crate) fn emit(sys: &ClosedLoop, observer: &mut dyn FnMut(&Record), t: f64, x: &[f64], max_u: &mut f64) {
     let mut u = [0.0; MAX_INPUTS];
     sys.input(t, x, &mut u);
     let u = &u[..sys.n_inputs];

@@ -7,19 +7,48 @@ use std::ops::Range;
 /// Runs `f(i)` for every `i` in `indices` on `pool`, `chunk` samples at a time,
 /// and hands the results to `sink` strictly in index order. Memory holds one
 /// chunk of results; `sink` errors stop the sweep after the current chunk.
-pub fn run_ordered<R, E, F, S>(indices: Range<u64>, chunk: u64, pool: &rayon::ThreadPool, f: F, mut sink: S) -> Result<(), E>
+pub fn run_ordered<R, E, F, S>(indices: Range<u64>, chunk: u64, pool: &rayon::ThreadPool, f: F, sink: S) -> Result<(), E>
 where
     R: Send,
     F: Fn(u64) -> R + Sync + Send,
     S: FnMut(u64, R) -> Result<(), E>,
 {
+    run_ordered_batches(indices, chunk, 1, pool, |r: Range<u64>| r.map(&f).collect(), sink)
+}
+
+/// Like [`run_ordered`], but `f` runs a whole batch of consecutive indices (at
+/// most `batch`) and returns their results in order: a batched integrator
+/// takes several samples at once. Batches of a chunk run in parallel.
+pub fn run_ordered_batches<R, E, F, S>(
+    indices: Range<u64>,
+    chunk: u64,
+    batch: u64,
+    pool: &rayon::ThreadPool,
+    f: F,
+    mut sink: S,
+) -> Result<(), E>
+where
+    R: Send,
+    F: Fn(Range<u64>) -> Vec<R> + Sync + Send,
+    S: FnMut(u64, R) -> Result<(), E>,
+{
     use rayon::prelude::*;
     let chunk = chunk.max(1);
+    let batch = batch.clamp(1, chunk);
     let mut start = indices.start;
     while start < indices.end {
         let end = (start + chunk).min(indices.end);
-        let results: Vec<R> = pool.install(|| (start..end).into_par_iter().map(&f).collect());
-        for (k, r) in results.into_iter().enumerate() {
+        let n_batches = (end - start).div_ceil(batch);
+        let results: Vec<Vec<R>> = pool.install(|| {
+            (0..n_batches)
+                .into_par_iter()
+                .map(|b| {
+                    let lo = start + b * batch;
+                    f(lo..(lo + batch).min(end))
+                })
+                .collect()
+        });
+        for (k, r) in results.into_iter().flatten().enumerate() {
             sink(start + k as u64, r)?;
         }
         start = end;

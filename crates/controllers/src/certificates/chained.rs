@@ -19,6 +19,7 @@
 
 use nrfl_core::hurwitz::gains_all_at;
 use nrfl_core::poly::{Poly, SturmChain};
+use nrfl_core::{Batch, Scalar};
 
 use crate::linearizing::chained::transform;
 
@@ -114,12 +115,35 @@ impl Certificate {
 /// converging closed loop all $z_i$ decay alike ($e^{-\lambda t} t^5$), so this
 /// stays away from zero; it tends to zero only when $z_3$ itself crosses zero.
 pub fn singular_distance(x: &[f64]) -> f64 {
+    let (z3, norm) = singular_parts(x);
+    singular_ratio(z3, norm)
+}
+
+/// [`singular_distance`] on lanes, equal to it lane by lane bit for bit (the
+/// batched sweep evaluates it once per round for all its lanes).
+pub fn singular_distance_lanes(x: &[Batch]) -> Batch {
+    let (z3, norm) = singular_parts(x);
+    let mut out = z3;
+    for (o, (z, n)) in out.0.iter_mut().zip(z3.0.into_iter().zip(norm.0)) {
+        *o = singular_ratio(z, n);
+    }
+    out
+}
+
+/// $z_3$ and $\lVert z \rVert$, branch-free and generic.
+#[inline(always)]
+fn singular_parts<S: Scalar>(x: &[S]) -> (S, S) {
     let z = transform(x);
-    let norm = z.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let norm = z.iter().fold(S::zero(), |acc, v| acc + *v * *v).sqrt();
+    (z[2], norm)
+}
+
+#[inline(always)]
+fn singular_ratio(z3: f64, norm: f64) -> f64 {
     if !norm.is_finite() {
         return 0.0;
     }
-    if norm == 0.0 { 1.0 } else { z[2] / norm }
+    if norm == 0.0 { 1.0 } else { z3 / norm }
 }
 
 /// The set D exactly as printed in seed 001 section 3 (five inequalities),

@@ -153,6 +153,10 @@ impl Controller for ChainedLinearizing {
     fn on_jets(&self) -> Option<&dyn Control<Jet>> {
         Some(self)
     }
+    /// (25) is branch-free and time-invariant: batchable.
+    fn on_lanes(&self) -> Option<&dyn Control<nrfl_core::Batch>> {
+        Some(self)
+    }
     fn n_states(&self) -> usize {
         6
     }
@@ -161,6 +165,9 @@ impl Controller for ChainedLinearizing {
     }
     fn singular(&self, _t: f64, x: &[f64], _mode: &Mode) -> Option<Singular> {
         Some(Singular { value: cert::singular_distance(x), surface: "x5 = 0" })
+    }
+    fn singular_lanes(&self, x: &[nrfl_core::Batch], _mode: &Mode) -> Option<nrfl_core::Batch> {
+        Some(cert::singular_distance_lanes(x))
     }
     fn certify(&self, x: &[f64]) -> Option<nrfl_core::Membership> {
         self.certificate().map(|c| c.membership(x))

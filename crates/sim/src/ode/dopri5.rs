@@ -6,41 +6,41 @@ use super::{
 };
 
 // Nodes c_i.
-const C2: f64 = 1.0 / 5.0;
-const C3: f64 = 3.0 / 10.0;
-const C4: f64 = 4.0 / 5.0;
-const C5: f64 = 8.0 / 9.0;
+pub(crate) const C2: f64 = 1.0 / 5.0;
+pub(crate) const C3: f64 = 3.0 / 10.0;
+pub(crate) const C4: f64 = 4.0 / 5.0;
+pub(crate) const C5: f64 = 8.0 / 9.0;
 
 // Coupling coefficients a_ij.
-const A21: f64 = 1.0 / 5.0;
-const A31: f64 = 3.0 / 40.0;
-const A32: f64 = 9.0 / 40.0;
-const A41: f64 = 44.0 / 45.0;
-const A42: f64 = -56.0 / 15.0;
-const A43: f64 = 32.0 / 9.0;
-const A51: f64 = 19372.0 / 6561.0;
-const A52: f64 = -25360.0 / 2187.0;
-const A53: f64 = 64448.0 / 6561.0;
-const A54: f64 = -212.0 / 729.0;
-const A61: f64 = 9017.0 / 3168.0;
-const A62: f64 = -355.0 / 33.0;
-const A63: f64 = 46732.0 / 5247.0;
-const A64: f64 = 49.0 / 176.0;
-const A65: f64 = -5103.0 / 18656.0;
+pub(crate) const A21: f64 = 1.0 / 5.0;
+pub(crate) const A31: f64 = 3.0 / 40.0;
+pub(crate) const A32: f64 = 9.0 / 40.0;
+pub(crate) const A41: f64 = 44.0 / 45.0;
+pub(crate) const A42: f64 = -56.0 / 15.0;
+pub(crate) const A43: f64 = 32.0 / 9.0;
+pub(crate) const A51: f64 = 19372.0 / 6561.0;
+pub(crate) const A52: f64 = -25360.0 / 2187.0;
+pub(crate) const A53: f64 = 64448.0 / 6561.0;
+pub(crate) const A54: f64 = -212.0 / 729.0;
+pub(crate) const A61: f64 = 9017.0 / 3168.0;
+pub(crate) const A62: f64 = -355.0 / 33.0;
+pub(crate) const A63: f64 = 46732.0 / 5247.0;
+pub(crate) const A64: f64 = 49.0 / 176.0;
+pub(crate) const A65: f64 = -5103.0 / 18656.0;
 // 5th-order weights b_i (= a_7i, which is what makes the method FSAL; b_2 = 0).
-const B1: f64 = 35.0 / 384.0;
-const B3: f64 = 500.0 / 1113.0;
-const B4: f64 = 125.0 / 192.0;
-const B5: f64 = -2187.0 / 6784.0;
-const B6: f64 = 11.0 / 84.0;
+pub(crate) const B1: f64 = 35.0 / 384.0;
+pub(crate) const B3: f64 = 500.0 / 1113.0;
+pub(crate) const B4: f64 = 125.0 / 192.0;
+pub(crate) const B5: f64 = -2187.0 / 6784.0;
+pub(crate) const B6: f64 = 11.0 / 84.0;
 
 // Error weights e_i = b_i - b̂_i (difference to the embedded 4th-order solution).
-const E1: f64 = 71.0 / 57600.0;
-const E3: f64 = -71.0 / 16695.0;
-const E4: f64 = 71.0 / 1920.0;
-const E5: f64 = -17253.0 / 339200.0;
-const E6: f64 = 22.0 / 525.0;
-const E7: f64 = -1.0 / 40.0;
+pub(crate) const E1: f64 = 71.0 / 57600.0;
+pub(crate) const E3: f64 = -71.0 / 16695.0;
+pub(crate) const E4: f64 = 71.0 / 1920.0;
+pub(crate) const E5: f64 = -17253.0 / 339200.0;
+pub(crate) const E6: f64 = 22.0 / 525.0;
+pub(crate) const E7: f64 = -1.0 / 40.0;
 
 // Dense-output coefficients of Hairer's `contd5` (Shampine's 4th-order extension).
 const D1: f64 = -12715105075.0 / 11282082432.0;
@@ -51,7 +51,7 @@ const D6: f64 = -1453857185.0 / 822651844.0;
 const D7: f64 = 69997945.0 / 29380423.0;
 
 /// Initial and minimum `err_prev` of the PI controller (as in dopri5.f).
-const ERR_PREV_INIT: f64 = 1e-4;
+pub(crate) const ERR_PREV_INIT: f64 = 1e-4;
 
 /// Dormand–Prince 5(4) with FSAL, local extrapolation and dense output.
 ///
@@ -67,32 +67,32 @@ const ERR_PREV_INIT: f64 = 1e-4;
 /// Cost: 6 rhs evaluations per attempted step (the 7th is reused as the first
 /// of the next step).
 pub struct Dopri5 {
-    cfg: AdaptiveConfig,
-    dim: usize,
-    ready: bool,
-    t: f64,
-    t_prev: f64,
+    pub(crate) cfg: AdaptiveConfig,
+    pub(crate) dim: usize,
+    pub(crate) ready: bool,
+    pub(crate) t: f64,
+    pub(crate) t_prev: f64,
     /// Step proposal for the next attempt.
-    h: f64,
+    pub(crate) h: f64,
     /// Length of the last accepted step (the dense-output interval).
-    h_done: f64,
+    pub(crate) h_done: f64,
     /// Error of the last accepted step, for the PI term (`facold` in dopri5.f).
-    err_prev: f64,
-    steps_since_init: usize,
-    stats: Stats,
-    x: Vec<f64>,
-    x_prev: Vec<f64>,
-    x_new: Vec<f64>,
-    y: Vec<f64>,
+    pub(crate) err_prev: f64,
+    pub(crate) steps_since_init: usize,
+    pub(crate) stats: Stats,
+    pub(crate) x: Vec<f64>,
+    pub(crate) x_prev: Vec<f64>,
+    pub(crate) x_new: Vec<f64>,
+    pub(crate) y: Vec<f64>,
     // After an accepted step `k1 = f(t, x)` (FSAL, ready for the next step) and
     // `k7` holds the *old* k1 = f(t_prev, x_prev); k2..k6 are the stages of that step.
-    k1: Vec<f64>,
-    k2: Vec<f64>,
-    k3: Vec<f64>,
-    k4: Vec<f64>,
-    k5: Vec<f64>,
-    k6: Vec<f64>,
-    k7: Vec<f64>,
+    pub(crate) k1: Vec<f64>,
+    pub(crate) k2: Vec<f64>,
+    pub(crate) k3: Vec<f64>,
+    pub(crate) k4: Vec<f64>,
+    pub(crate) k5: Vec<f64>,
+    pub(crate) k6: Vec<f64>,
+    pub(crate) k7: Vec<f64>,
 }
 
 impl Dopri5 {

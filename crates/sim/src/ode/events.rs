@@ -21,7 +21,7 @@ impl Direction {
     /// nonzero: a guard sitting exactly on zero at the start of an interval
     /// (typically right after a restart at its own event) does not re-trigger.
     #[inline]
-    fn crossed(self, before: f64, after: f64) -> bool {
+    pub(crate) fn crossed(self, before: f64, after: f64) -> bool {
         let rising = before < 0.0 && after >= 0.0;
         let falling = before > 0.0 && after <= 0.0;
         match self {
@@ -82,8 +82,8 @@ impl<F: Fn(f64, &[f64], &mut [f64]), const N: usize> Guards for FnGuards<F, N> {
 pub struct EventWorkspace {
     /// Event time tolerance relative to $\max(1, |t|)$ (default $10^{-12}$).
     pub time_tol: f64,
-    g_start: Vec<f64>,
-    g_end: Vec<f64>,
+    pub(crate) g_start: Vec<f64>,
+    pub(crate) g_end: Vec<f64>,
     g_probe: Vec<f64>,
     x_probe: Vec<f64>,
     x_event: Vec<f64>,
@@ -116,7 +116,7 @@ impl EventWorkspace {
     }
 
     /// Resizes if needed (allocates only when the sizes grow).
-    fn fit(&mut self, dim: usize, n_guards: usize) {
+    pub(crate) fn fit(&mut self, dim: usize, n_guards: usize) {
         for g in [
             &mut self.g_start,
             &mut self.g_end,
@@ -204,7 +204,7 @@ pub fn advance(
     Advance::Reached { t: stepper.t() }
 }
 
-fn earliest_event(
+pub(crate) fn earliest_event(
     stepper: &dyn Stepper,
     guards: &dyn Guards,
     ws: &mut EventWorkspace,

@@ -22,8 +22,8 @@
 //! ```
 
 mod dop853;
-mod dopri5;
-mod events;
+pub(crate) mod dopri5;
+pub(crate) mod events;
 mod rk4;
 
 #[cfg(test)]
@@ -211,7 +211,7 @@ impl AdaptiveConfig {
 
     /// Smallest admissible controller step at time `t` (never zero, so a
     /// shrinking step always terminates).
-    fn h_floor(&self, t: f64) -> f64 {
+    pub(crate) fn h_floor(&self, t: f64) -> f64 {
         (self.h_min * t.abs().max(1.0))
             .max(4.0 * f64::EPSILON * t.abs())
             .max(f64::MIN_POSITIVE)

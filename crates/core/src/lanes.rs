@@ -1,0 +1,181 @@
+//! [`Lanes`]: `L` independent `f64` values evaluated together, so one
+//! generic right-hand side integrates `L` trajectories at once (the sweep's
+//! batched path, `nrfl_sim::batch`).
+//!
+//! Every operation is lane-wise and performs, in each lane, exactly the `f64`
+//! operation the scalar code performs (same functions, same order; Rust never
+//! contracts `a * b + c` into an FMA), so a lane reproduces the scalar run bit
+//! for bit. The plain array loops let LLVM use packed SSE2/AVX instructions for
+//! `+ - * /` and `sqrt`; the cube root runs lane by lane, which still hides its
+//! latency behind the other lanes' work.
+//!
+//! Written by hand rather than with a SIMD crate (`wide`, `std::simd`): those
+//! provide their own `cbrt`/`powf` approximations, which would break the
+//! bit-for-bit agreement with the scalar path that the sweep relies on
+//! (samples.csv must not depend on how samples are grouped into lanes).
+
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+
+use crate::scalar::{Scalar, fast_cbrt};
+
+/// The lane count of the batched simulator: 4 doubles fill one AVX register
+/// (two SSE2 registers) and keep 4 independent dependency chains in flight.
+pub const LANES: usize = 4;
+
+/// The batched scalar of the simulator.
+pub type Batch = Lanes<LANES>;
+
+/// `L` lanes of `f64`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(32))]
+pub struct Lanes<const L: usize>(pub [f64; L]);
+
+impl<const L: usize> Lanes<L> {
+    #[inline(always)]
+    pub fn splat(v: f64) -> Self {
+        Lanes([v; L])
+    }
+    #[inline(always)]
+    fn map(self, f: impl Fn(f64) -> f64) -> Self {
+        let mut o = self.0;
+        for v in &mut o {
+            *v = f(*v);
+        }
+        Lanes(o)
+    }
+    #[inline(always)]
+    fn zip(self, b: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        let mut o = self.0;
+        for (v, w) in o.iter_mut().zip(b.0) {
+            *v = f(*v, w);
+        }
+        Lanes(o)
+    }
+}
+
+macro_rules! lane_binop {
+    ($tr:ident, $f:ident, $tra:ident, $fa:ident, $op:tt) => {
+        impl<const L: usize> $tr for Lanes<L> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, b: Self) -> Self {
+                self.zip(b, |x, y| x $op y)
+            }
+        }
+        impl<const L: usize> $tr<f64> for Lanes<L> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, b: f64) -> Self {
+                self.map(|x| x $op b)
+            }
+        }
+        impl<const L: usize> $tra for Lanes<L> {
+            #[inline(always)]
+            fn $fa(&mut self, b: Self) {
+                *self = *self $op b;
+            }
+        }
+    };
+}
+
+lane_binop!(Add, add, AddAssign, add_assign, +);
+lane_binop!(Sub, sub, SubAssign, sub_assign, -);
+lane_binop!(Mul, mul, MulAssign, mul_assign, *);
+lane_binop!(Div, div, DivAssign, div_assign, /);
+
+impl<const L: usize> Neg for Lanes<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        self.map(|x| -x)
+    }
+}
+
+impl<const L: usize> Scalar for Lanes<L> {
+    #[inline(always)]
+    fn cst(v: f64) -> Self {
+        Self::splat(v)
+    }
+    /// Lane 0. Code that branches on `re()` cannot be batched: a controller or
+    /// plant offers itself on lanes only if it does not (see `Plant::on_lanes`).
+    #[inline(always)]
+    fn re(&self) -> f64 {
+        self.0[0]
+    }
+    #[inline(always)]
+    fn powi(self, n: i32) -> Self {
+        self.map(|x| x.powi(n))
+    }
+    #[inline(always)]
+    fn powf(self, p: f64) -> Self {
+        self.map(|x| x.powf(p))
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        self.map(f64::sqrt)
+    }
+    #[inline(always)]
+    fn cbrt(self) -> Self {
+        self.map(fast_cbrt)
+    }
+    #[inline(always)]
+    fn sin(self) -> Self {
+        self.map(f64::sin)
+    }
+    #[inline(always)]
+    fn cos(self) -> Self {
+        self.map(f64::cos)
+    }
+    #[inline(always)]
+    fn tan(self) -> Self {
+        self.map(f64::tan)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        self.map(f64::exp)
+    }
+    #[inline(always)]
+    fn ln(self) -> Self {
+        self.map(f64::ln)
+    }
+    #[inline(always)]
+    fn recip(self) -> Self {
+        self.map(|x| 1.0 / x)
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let (mut s, mut c) = (self.0, self.0);
+        for (k, &x) in self.0.iter().enumerate() {
+            (s[k], c[k]) = f64::sin_cos(x);
+        }
+        (Lanes(s), Lanes(c))
+    }
+    /// Lane-wise (the default branches on `re()`).
+    #[inline(always)]
+    fn root(self, n: u32) -> Self {
+        self.map(|x| Scalar::root(x, n))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A generic expression evaluated on lanes equals, bit for bit, the same
+    /// expression on each lane's `f64` (the property the batched sweep needs).
+    #[test]
+    fn lanes_reproduce_scalar_bits() {
+        fn g<S: Scalar>(x: S, y: S) -> S {
+            let c = x.cbrt();
+            let ic = c.recip();
+            (y * ic * ic - x * 3.0) / (y.powi(3) + 2.0) + x.root(5) * y.sin() - (y * 0.5).exp().sqrt()
+                + x.pow_ratio(2, 3)
+        }
+        let xs = [-2.7, 0.31, 1e-300, 5.5];
+        let ys = [1.5, -0.2, 3.0, -4.4];
+        let out = g(Lanes(xs), Lanes(ys));
+        for k in 0..4 {
+            assert_eq!(out.0[k].to_bits(), g(xs[k], ys[k]).to_bits(), "lane {k}");
+        }
+    }
+}

@@ -1,0 +1,504 @@
+//! The batched run: [`LANES`] samples of a sweep integrated together by one
+//! DOPRI5 whose every vector operation and right-hand side acts on
+//! [`Batch`] lanes, each lane with its own time, step size, accept/reject
+//! decision and monitors.
+//!
+//! The scalar run ([`simulate`]) spends its time in chains of dependent
+//! divisions and cube roots (latency, not throughput); four independent
+//! trajectories fill those pipeline gaps and let `+ - * /` run packed. A lane
+//! that finishes (converged, left the domain, singular, timed out, failed) is
+//! refilled at once with the next pending sample, so the lanes stay busy.
+//!
+//! **Bit-for-bit equal to [`simulate`].** Each lane performs, operation for
+//! operation, what the scalar [`Dopri5`] and run loop perform: the start
+//! (first right-hand side, Hairer's initial step, the input at $t_0$) is the
+//! scalar code itself; the stages, error norm and step control repeat the
+//! scalar formulas in the same order; an event is located by loading the lane's
+//! step into a scalar [`Dopri5`] and calling the same Illinois search. So a
+//! sample's [`RunSummary`] does not depend on which samples share its batch,
+//! and a sweep's CSV is the same with or without batching
+//! (`batch_equals_scalar_bit_for_bit` in the tests).
+//!
+//! Eligible: DOPRI5, no output sampling, a plant and controller that offer
+//! themselves on lanes ([`nrfl_core::Plant::on_lanes`],
+//! [`nrfl_core::Controller::on_lanes`]), a non-switching controller. Anything
+//! else (and any sample whose start differs, e.g. in its mode) runs through
+//! [`simulate`].
+
+use nrfl_core::{Batch, Control, Controller, Dynamics, Lanes, Mode, Plant, LANES};
+
+use crate::ode::dopri5::{
+    Dopri5, A21, A31, A32, A41, A42, A43, A51, A52, A53, A54, A61, A62, A63, A64, A65, B1, B3, B4, B5, B6, E1, E3, E4,
+    E5, E6, E7, ERR_PREV_INIT,
+};
+use crate::ode::events::earliest_event;
+use crate::ode::{AdaptiveConfig, Direction, EventWorkspace, Guards, Stats, StepFailure, Stepper};
+use crate::run::{
+    adaptive_config, check_problem, distance, emit, failure_outcome, simulate, ClosedLoop, Method, Outcome, RunGuards,
+    RunSummary, SimConfig, SimError, SimProblem, MAX_INPUTS, MAX_STATES, MON_CONVERGED, MON_SINGULAR,
+};
+
+/// Whether [`simulate_many`] batches this plant and controller under `cfg`
+/// (otherwise it runs each sample through [`simulate`]).
+pub fn batchable(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig) -> bool {
+    cfg.method == Method::Dopri5
+        && cfg.output_dt.is_none()
+        && plant.on_lanes().is_some()
+        && controller.on_lanes().is_some()
+        && !controller.is_switching()
+        && plant.n_states() <= MAX_STATES
+        && plant.n_inputs() <= MAX_INPUTS
+}
+
+/// Runs every initial state in `x0s` from `t0` to its outcome, as
+/// [`check_problem`] followed by [`simulate`] would (same results, bit for
+/// bit), batching [`LANES`] samples at a time when [`batchable`].
+pub fn simulate_many(
+    plant: &dyn Plant,
+    controller: &dyn Controller,
+    x0s: &[Vec<f64>],
+    t0: f64,
+    cfg: &SimConfig,
+) -> Vec<Result<RunSummary, SimError>> {
+    let scalar = |x0: &[f64]| {
+        let p = SimProblem { plant, controller, x0, t0 };
+        check_problem(&p, cfg).and_then(|_| simulate(&p, cfg, &mut |_| {}))
+    };
+    let (Some(lane_plant), Some(lane_control)) = (plant.on_lanes(), controller.on_lanes()) else {
+        return x0s.iter().map(|x| scalar(x)).collect();
+    };
+    if !batchable(plant, controller, cfg) || cfg.validate().is_err() {
+        return x0s.iter().map(|x| scalar(x)).collect();
+    }
+    let mut results: Vec<Option<Result<RunSummary, SimError>>> = (0..x0s.len()).map(|_| None).collect();
+    let mut batch = LaneRun::new(plant, controller, lane_plant, lane_control, cfg);
+    let mut pending = 0..x0s.len();
+    loop {
+        // Refill idle lanes; samples that cannot start in a lane finish here.
+        for l in 0..LANES {
+            while batch.sample[l].is_none() {
+                let Some(i) = pending.next() else { break };
+                match batch.start(l, i, &x0s[i], t0) {
+                    Start::Lane => {}
+                    Start::Done(r) => results[i] = Some(r),
+                    Start::Scalar => results[i] = Some(scalar(&x0s[i])),
+                }
+            }
+        }
+        if batch.sample.iter().all(Option::is_none) {
+            break;
+        }
+        for (i, r) in batch.round() {
+            results[i] = Some(Ok(r));
+        }
+    }
+    results.into_iter().map(|r| r.expect("every sample is run exactly once")).collect()
+}
+
+enum Start {
+    /// Running in its lane.
+    Lane,
+    /// Finished before the first step (bad input, or a failed start).
+    Done(Result<RunSummary, SimError>),
+    /// Not batchable (its start mode differs from the batch's): run alone.
+    Scalar,
+}
+
+/// One lane's scalar bookkeeping (everything `Dopri5::step` and the run loop keep).
+#[derive(Clone, Copy, Default)]
+struct LaneState {
+    t: f64,
+    t_prev: f64,
+    /// Step proposal.
+    h: f64,
+    h_done: f64,
+    err_prev: f64,
+    steps_since_init: usize,
+    stats: Stats,
+    /// Within the current step: a rejected attempt happened / it was non-finite.
+    rejected: bool,
+    last_nonfinite: bool,
+    /// The attempt of this round: its length and end, and whether it was cut to `t_end`.
+    h_try: f64,
+    t_new: f64,
+    truncated: bool,
+    max_u: f64,
+    has_singular: bool,
+    g_start: [f64; 3],
+}
+
+struct LaneRun<'a> {
+    plant: &'a dyn Plant,
+    controller: &'a dyn Controller,
+    lane_plant: &'a dyn Dynamics<Batch>,
+    lane_control: &'a dyn Control<Batch>,
+    cfg: &'a SimConfig,
+    ac: AdaptiveConfig,
+    n: usize,
+    m: usize,
+    /// The mode every lane runs in (the first sample's start mode).
+    mode: Option<Mode>,
+    target: Vec<f64>,
+    /// Sample index in each lane (`None`: idle).
+    sample: [Option<usize>; LANES],
+    lane: [LaneState; LANES],
+    x: Vec<Batch>,
+    x_prev: Vec<Batch>,
+    x_new: Vec<Batch>,
+    y: Vec<Batch>,
+    k: [Vec<Batch>; 7],
+    /// Input of the last stage (at the step end): the peak-input record.
+    u_end: [Batch; MAX_INPUTS],
+    /// A scalar stepper for starts and event location.
+    scalar: Dopri5,
+    ws: EventWorkspace,
+}
+
+impl<'a> LaneRun<'a> {
+    fn new(
+        plant: &'a dyn Plant,
+        controller: &'a dyn Controller,
+        lane_plant: &'a dyn Dynamics<Batch>,
+        lane_control: &'a dyn Control<Batch>,
+        cfg: &'a SimConfig,
+    ) -> Self {
+        let n = plant.n_states();
+        let ac = adaptive_config(cfg);
+        let zeros = || vec![Batch::splat(0.0); n];
+        LaneRun {
+            plant,
+            controller,
+            lane_plant,
+            lane_control,
+            cfg,
+            ac,
+            n,
+            m: plant.n_inputs(),
+            mode: None,
+            target: controller.equilibrium().filter(|e| e.len() == n).unwrap_or_default(),
+            sample: [None; LANES],
+            lane: [LaneState::default(); LANES],
+            x: zeros(),
+            x_prev: zeros(),
+            x_new: zeros(),
+            y: zeros(),
+            k: std::array::from_fn(|_| zeros()),
+            u_end: [Batch::splat(0.0); MAX_INPUTS],
+            scalar: Dopri5::new(n, ac),
+            ws: EventWorkspace::new(n, 3),
+        }
+    }
+
+    /// Starts sample `i` in lane `l` exactly as [`simulate`] starts it.
+    fn start(&mut self, l: usize, i: usize, x0: &[f64], t0: f64) -> Start {
+        let p = SimProblem { plant: self.plant, controller: self.controller, x0, t0 };
+        if let Err(e) = check_problem(&p, self.cfg) {
+            return Start::Done(Err(e));
+        }
+        let mode = self.controller.initial_mode(t0, x0);
+        if self.controller.n_guards(&mode) != 0 || self.mode.is_some_and(|m| m != mode) {
+            return Start::Scalar;
+        }
+        self.mode = Some(mode);
+        let has_singular = self.controller.singular(t0, x0, &mode).is_some();
+        let sys = ClosedLoop::new(self.plant, self.controller, mode, self.m);
+        // A fresh stepper's counters (Stats survive `init`).
+        self.scalar.stats = Stats::default();
+        if let Err(e) = self.scalar.init(&sys, t0, x0) {
+            let stats = self.scalar.stats();
+            return Start::Done(Ok(self.summary(failure_outcome(e), t0, x0.to_vec(), 0.0, stats)));
+        }
+        let mut max_u = 0.0f64;
+        emit(&sys, &mut |_| {}, t0, x0, &mut max_u);
+        let mut g_start = [0.0; 3];
+        RunGuards { controller: self.controller, mode, n_controller: 0, has_singular, cfg: self.cfg, target: &self.target }
+            .eval(t0, x0, &mut g_start);
+        let s = &self.scalar;
+        for j in 0..self.n {
+            self.x[j].0[l] = s.x[j];
+            self.k[0][j].0[l] = s.k1[j];
+        }
+        self.lane[l] = LaneState {
+            t: s.t,
+            t_prev: s.t_prev,
+            h: s.h,
+            h_done: 0.0,
+            err_prev: s.err_prev,
+            steps_since_init: 0,
+            stats: s.stats,
+            rejected: false,
+            last_nonfinite: false,
+            h_try: 0.0,
+            t_new: s.t,
+            truncated: false,
+            max_u,
+            has_singular,
+            g_start,
+        };
+        self.sample[l] = Some(i);
+        Start::Lane
+    }
+
+    fn summary(&self, outcome: Outcome, t: f64, x: Vec<f64>, max_u: f64, stats: Stats) -> RunSummary {
+        RunSummary {
+            outcome,
+            t_final: t,
+            switches: 0,
+            switch_log: Vec::new(),
+            final_norm: distance(&x, &self.target),
+            final_state: x,
+            max_abs_input: max_u,
+            n_rhs: stats.n_rhs,
+            n_steps: stats.n_accepted,
+            n_rejected: stats.n_rejected,
+        }
+    }
+
+    fn lane_x(&self, v: &[Batch], l: usize) -> [f64; MAX_STATES] {
+        let mut out = [0.0; MAX_STATES];
+        for (o, b) in out.iter_mut().zip(v) {
+            *o = b.0[l];
+        }
+        out
+    }
+
+    /// The lane rhs: the controller and the plant on all lanes at once.
+    #[inline(always)]
+    fn rhs(&self, x: &[Batch], dx: &mut [Batch], u: &mut [Batch; MAX_INPUTS]) {
+        let mode = self.mode.unwrap_or_default();
+        // Lanes are at different times; batchable models do not read t.
+        self.lane_control.control(f64::NAN, x, &mode, &mut u[..self.m]);
+        self.lane_plant.xdot(f64::NAN, x, &u[..self.m], dx);
+    }
+
+    /// One attempt in every busy lane, then each lane's accept/reject, monitors
+    /// and end of run. Returns the samples that finished.
+    fn round(&mut self) -> Vec<(usize, RunSummary)> {
+        let mut done = Vec::new();
+        let (cfg, t_end) = (self.ac, self.cfg.t_end);
+        // Failure checks and the attempt's length, as at the top of Dopri5::step's loop.
+        let mut h = [0.0; LANES];
+        for l in 0..LANES {
+            if self.sample[l].is_none() {
+                continue;
+            }
+            let st = &mut self.lane[l];
+            let failure = if st.steps_since_init >= cfg.max_steps {
+                Some(StepFailure::TooManySteps { t: st.t })
+            } else if st.h.is_nan() || st.h < cfg.h_floor(st.t) {
+                Some(if st.last_nonfinite {
+                    StepFailure::NonFinite { t: st.t }
+                } else {
+                    StepFailure::StepSizeUnderflow { t: st.t, h: st.h }
+                })
+            } else {
+                None
+            };
+            if let Some(f) = failure {
+                let (t, stats, max_u) = (st.t, st.stats, st.max_u);
+                let x = self.lane_x(&self.x, l)[..self.n].to_vec();
+                let i = self.sample[l].take().expect("busy lane");
+                done.push((i, self.summary(failure_outcome(f), t, x, max_u, stats)));
+                continue;
+            }
+            st.truncated = st.t + 1.01 * st.h >= t_end;
+            (st.h_try, st.t_new) = if st.truncated { (t_end - st.t, t_end) } else { (st.h, st.t + st.h) };
+            h[l] = st.h_try;
+        }
+        if self.sample.iter().all(Option::is_none) {
+            return done;
+        }
+        let err = self.attempt(Lanes(h));
+        let exponent = 0.2 - 0.75 * cfg.beta;
+        let mut accepted = [false; LANES];
+        for l in 0..LANES {
+            if self.sample[l].is_none() {
+                continue;
+            }
+            let st = &mut self.lane[l];
+            st.stats.n_rhs += 6;
+            st.steps_since_init += 1;
+            let (err, h) = (err[l], st.h_try);
+            if err <= 1.0 {
+                let mut fac = cfg.safety * err.powf(-exponent);
+                if cfg.beta != 0.0 {
+                    fac *= st.err_prev.powf(cfg.beta);
+                }
+                fac = fac.clamp(cfg.fac_min, cfg.fac_max);
+                st.err_prev = err.max(ERR_PREV_INIT);
+                if st.rejected {
+                    fac = fac.min(1.0);
+                }
+                let mut h_next = h * fac;
+                if st.truncated {
+                    h_next = h_next.max(st.h);
+                }
+                st.h = h_next.min(cfg.h_max);
+                st.h_done = h;
+                st.t_prev = st.t;
+                st.t = st.t_new;
+                st.stats.n_accepted += 1;
+                st.rejected = false;
+                st.last_nonfinite = false;
+                for j in 0..self.n {
+                    self.x_prev[j].0[l] = self.x[j].0[l];
+                    self.x[j].0[l] = self.x_new[j].0[l];
+                    // FSAL: f at the new point becomes k1; the old k1 moves to k7.
+                    let (a, b) = (self.k[0][j].0[l], self.k[6][j].0[l]);
+                    self.k[0][j].0[l] = b;
+                    self.k[6][j].0[l] = a;
+                }
+                accepted[l] = true;
+            } else {
+                st.stats.n_rejected += 1;
+                st.rejected = true;
+                st.last_nonfinite = !err.is_finite();
+                let fac = if err.is_finite() { (cfg.safety * err.powf(-exponent)).max(cfg.fac_min) } else { cfg.fac_min };
+                st.h = h * fac;
+            }
+        }
+        if accepted.iter().any(|&a| a) {
+            // The singular-surface monitor for all lanes at once, where the controller offers it.
+            let mode = self.mode.unwrap_or_default();
+            let singular = self.controller.singular_lanes(&self.x, &mode);
+            for l in (0..LANES).filter(|&l| accepted[l]) {
+                if let Some(r) = self.after_step(l, singular.map(|s| s.0[l])) {
+                    let i = self.sample[l].take().expect("busy lane");
+                    done.push((i, r));
+                }
+            }
+        }
+        done
+    }
+
+    /// The stages of one DOPRI5 step with per-lane lengths `h` (idle lanes have
+    /// h = 0); returns each lane's weighted error norm, as `Dopri5::attempt`.
+    #[inline(always)]
+    fn attempt(&mut self, h: Batch) -> [f64; LANES] {
+        let n = self.n;
+        let mut u = [Batch::splat(0.0); MAX_INPUTS];
+        let mut k = std::mem::take(&mut self.k);
+        let (mut y, x) = (std::mem::take(&mut self.y), &self.x);
+        lincomb(&mut y, x, h, [(A21, &k[0])]);
+        self.rhs(&y, &mut k[1], &mut u);
+        lincomb(&mut y, x, h, [(A31, &k[0]), (A32, &k[1])]);
+        self.rhs(&y, &mut k[2], &mut u);
+        lincomb(&mut y, x, h, [(A41, &k[0]), (A42, &k[1]), (A43, &k[2])]);
+        self.rhs(&y, &mut k[3], &mut u);
+        lincomb(&mut y, x, h, [(A51, &k[0]), (A52, &k[1]), (A53, &k[2]), (A54, &k[3])]);
+        self.rhs(&y, &mut k[4], &mut u);
+        lincomb(&mut y, x, h, [(A61, &k[0]), (A62, &k[1]), (A63, &k[2]), (A64, &k[3]), (A65, &k[4])]);
+        self.rhs(&y, &mut k[5], &mut u);
+        let mut x_new = std::mem::take(&mut self.x_new);
+        lincomb(&mut x_new, x, h, [(B1, &k[0]), (B3, &k[2]), (B4, &k[3]), (B5, &k[4]), (B6, &k[5])]);
+        self.rhs(&x_new, &mut k[6], &mut u);
+        self.u_end = u;
+
+        let (rtol, atol) = (self.ac.rtol, self.ac.atol);
+        let mut sum = Batch::splat(0.0);
+        let mut finite = [true; LANES];
+        let x = &self.x[..n];
+        let xn = &x_new[..n];
+        for i in 0..n {
+            let e = h
+                * (k[0][i] * E1 + k[2][i] * E3 + k[3][i] * E4 + k[4][i] * E5 + k[5][i] * E6 + k[6][i] * E7);
+            let mut sk = [0.0; LANES];
+            for l in 0..LANES {
+                sk[l] = atol + rtol * x[i].0[l].abs().max(xn[i].0[l].abs());
+                finite[l] &= xn[i].0[l].is_finite();
+            }
+            let q = e / Lanes(sk);
+            sum += q * q;
+        }
+        self.k = k;
+        self.y = y;
+        self.x_new = x_new;
+        let mut err = [0.0; LANES];
+        for l in 0..LANES {
+            let e = (sum.0[l] / n.max(1) as f64).sqrt();
+            err[l] = if finite[l] && e.is_finite() { e } else { f64::INFINITY };
+        }
+        err
+    }
+
+    /// After an accepted step in lane `l`: the monitors of the run loop
+    /// (singular surface, convergence, domain), the peak input, the end of the
+    /// horizon. Returns the lane's summary if its run ended.
+    /// `singular`: the controller's singular value at this lane's state, when
+    /// computed for all lanes ([`Controller::singular_lanes`]).
+    fn after_step(&mut self, l: usize, singular: Option<f64>) -> Option<RunSummary> {
+        let n = self.n;
+        let mode = self.mode.unwrap_or_default();
+        let st = self.lane[l];
+        let x = self.lane_x(&self.x, l);
+        let guards =
+            RunGuards { controller: self.controller, mode, n_controller: 0, has_singular: st.has_singular, cfg: self.cfg, target: &self.target };
+        let mut g_end = [0.0; 3];
+        match singular {
+            Some(s) => guards.eval_monitors(&x[..n], st.has_singular.then_some(s), &mut g_end),
+            None => guards.eval(st.t, &x[..n], &mut g_end),
+        }
+        let crossed = (0..3).any(|g| Direction::Falling.crossed(st.g_start[g], g_end[g]));
+        if crossed {
+            // Locate the event on this lane's dense output with the scalar code.
+            let s = &mut self.scalar;
+            s.t = st.t;
+            s.t_prev = st.t_prev;
+            s.h_done = st.h_done;
+            for j in 0..n {
+                s.x[j] = self.x[j].0[l];
+                s.x_prev[j] = self.x_prev[j].0[l];
+                s.k1[j] = self.k[0][j].0[l];
+                s.k3[j] = self.k[2][j].0[l];
+                s.k4[j] = self.k[3][j].0[l];
+                s.k5[j] = self.k[4][j].0[l];
+                s.k6[j] = self.k[5][j].0[l];
+                s.k7[j] = self.k[6][j].0[l];
+            }
+            self.ws.fit(n, 3);
+            self.ws.g_start.copy_from_slice(&st.g_start);
+            self.ws.g_end.copy_from_slice(&g_end);
+            if let Some((index, t)) = earliest_event(&self.scalar, &guards, &mut self.ws, st.t_prev, st.t) {
+                let x_event = self.ws.event_state().to_vec();
+                let sys = ClosedLoop::new(self.plant, self.controller, mode, self.m);
+                let mut max_u = st.max_u;
+                emit(&sys, &mut |_| {}, t, &x_event, &mut max_u);
+                let outcome = match index {
+                    MON_SINGULAR => Outcome::Singular {
+                        surface: self.controller.singular(t, &x_event, &mode).map_or("?", |s| s.surface).to_string(),
+                    },
+                    MON_CONVERGED => Outcome::Converged,
+                    _ => Outcome::LeftDomain,
+                };
+                return Some(self.summary(outcome, t, x_event, max_u, st.stats));
+            }
+        }
+        let st = &mut self.lane[l];
+        for u in &self.u_end[..self.m] {
+            st.max_u = st.max_u.max(u.0[l].abs());
+        }
+        st.g_start = g_end;
+        if st.t < self.cfg.t_end {
+            return None;
+        }
+        let (t, max_u, stats) = (st.t, st.max_u, st.stats);
+        Some(self.summary(Outcome::TimedOut, t, x[..n].to_vec(), max_u, stats))
+    }
+}
+
+/// `out = x + h * Σ_j a_j k_j` lane-wise, the same operations in the same
+/// order as the scalar `lincomb` of the steppers.
+#[inline(always)]
+fn lincomb<const M: usize>(out: &mut [Batch], x: &[Batch], h: Batch, terms: [(f64, &Vec<Batch>); M]) {
+    let n = out.len();
+    let x = &x[..n];
+    let a = terms.map(|(a, _)| a);
+    let k = terms.map(|(_, k)| &k[..n]);
+    for i in 0..n {
+        let mut s = Batch::splat(0.0);
+        for j in 0..M {
+            s += k[j][i] * a[j];
+        }
+        out[i] = x[i] + h * s;
+    }
+}

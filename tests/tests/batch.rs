@@ -1,0 +1,95 @@
+//! The batched sweep path (`nrfl_sim::batch`) against the scalar run: every
+//! sample's summary must be the same bit for bit, whatever the outcome and
+//! however samples fall into lanes, so a sweep's CSV cannot depend on batching.
+
+use nrfl_controllers::linearizing::chained::ChainedLinearizing;
+use nrfl_core::{Controller, Plant, LANES};
+use nrfl_models::Chained;
+use nrfl_sim::batch::{batchable, simulate_many};
+use nrfl_sim::run::check_problem;
+use nrfl_sim::{simulate, SimConfig, SimProblem};
+use nrfl_tests::Rng;
+
+/// The scalar reference: what `nrfl sweep` ran per sample before batching.
+fn scalar(plant: &dyn Plant, c: &dyn Controller, x0: &[f64], cfg: &SimConfig) -> String {
+    let p = SimProblem { plant, controller: c, x0, t0: 0.0 };
+    // Debug prints every f64 with the shortest round-trip digits (and -0.0, NaN
+    // distinctly), so equal strings mean equal bits.
+    format!("{:?}", check_problem(&p, cfg).and_then(|_| simulate(&p, cfg, &mut |_| {})))
+}
+
+fn assert_batch_equals_scalar(x0s: &[Vec<f64>], cfg: &SimConfig, what: &str) -> Vec<String> {
+    let plant = Chained::second_order();
+    let c = ChainedLinearizing::all_poles_at(1.0).unwrap();
+    assert!(batchable(&plant, &c, cfg), "{what}: the chained closed loop must take the batched path");
+    let batched = simulate_many(&plant, &c, x0s, 0.0, cfg);
+    assert_eq!(batched.len(), x0s.len());
+    let mut outcomes = Vec::new();
+    for (k, (x0, b)) in x0s.iter().zip(&batched).enumerate() {
+        let s = scalar(&plant, &c, x0, cfg);
+        assert_eq!(format!("{b:?}"), s, "{what}: sample {k} from {x0:?}");
+        outcomes.push(match b {
+            Ok(r) => r.outcome.name().to_string(),
+            Err(_) => "error".into(),
+        });
+    }
+    outcomes
+}
+
+/// The benchmark box (inside W), whole horizon: every run times out at t = 20.
+#[test]
+fn batch_equals_scalar_on_the_benchmark_box() {
+    let mut rng = Rng::new(7);
+    // 4 * LANES + 3: lanes refill mid-batch and the last round runs part-empty.
+    let x0s: Vec<Vec<f64>> = (0..4 * LANES + 3)
+        .map(|_| {
+            let d = rng.vec(&[0.05; 6]);
+            [5.5, -2.2, -2.2, 0.0, 1.0, 0.0].iter().zip(d).map(|(a, b)| a + b).collect()
+        })
+        .collect();
+    let cfg = SimConfig { t_end: 20.0, converge_tol: 0.0, ..SimConfig::default() };
+    let outcomes = assert_batch_equals_scalar(&x0s, &cfg, "benchmark box");
+    assert!(outcomes.iter().all(|o| o == "timed_out"), "{outcomes:?}");
+}
+
+/// Every way a batched run can end, mixed in one batch so lanes end at
+/// different rounds: converged, singular surface (x5 -> 0 outside W), left the
+/// domain, step budget exhausted, bad input refused before the run.
+#[test]
+fn batch_equals_scalar_for_every_outcome() {
+    let mut rng = Rng::new(11);
+    let mut x0s: Vec<Vec<f64>> = (0..24).map(|_| rng.vec(&[3.0, 3.0, 3.0, 3.0, 2.0, 3.0])).collect();
+    x0s.push(vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0]); // on the singular surface: refused
+    x0s.push(vec![1.0, f64::NAN, 0.0, 0.0, 1.0, 0.0]); // not finite: refused
+    x0s.push(vec![1.0, 0.0, 0.0]); // wrong length: refused
+    for k in 0..6 {
+        // Inside W (the benchmark box): these converge.
+        x0s.insert(3 * k, vec![5.5, -2.2, -2.2, 0.01 * k as f64, 1.0, 0.0]);
+    }
+    let cfg = SimConfig { t_end: 30.0, converge_tol: 1e-3, domain_limit: 50.0, ..SimConfig::default() };
+    let outcomes = assert_batch_equals_scalar(&x0s, &cfg, "mixed outcomes");
+    for must in ["converged", "singular", "left_domain", "error"] {
+        assert!(outcomes.iter().any(|o| o == must), "no `{must}` among {outcomes:?}: the test lost its coverage");
+    }
+    // A step budget that ends runs as solver failures, at different rounds.
+    let tight = SimConfig { max_steps: 150, ..cfg.clone() };
+    let outcomes = assert_batch_equals_scalar(&x0s, &tight, "step budget");
+    assert!(outcomes.iter().any(|o| o == "solver_failure"), "{outcomes:?}");
+}
+
+/// The lane grouping does not matter: the same samples in a different order
+/// (so in different lanes, next to different neighbours) give the same results.
+#[test]
+fn batch_results_do_not_depend_on_lane_neighbours() {
+    let mut rng = Rng::new(3);
+    let x0s: Vec<Vec<f64>> = (0..2 * LANES + 1).map(|_| rng.vec(&[2.0, 2.0, 2.0, 2.0, 1.5, 2.0])).collect();
+    let cfg = SimConfig { t_end: 15.0, converge_tol: 1e-4, ..SimConfig::default() };
+    let plant = Chained::second_order();
+    let c = ChainedLinearizing::all_poles_at(1.0).unwrap();
+    let forward = simulate_many(&plant, &c, &x0s, 0.0, &cfg);
+    let reversed: Vec<Vec<f64>> = x0s.iter().rev().cloned().collect();
+    let backward = simulate_many(&plant, &c, &reversed, 0.0, &cfg);
+    for (k, f) in forward.iter().enumerate() {
+        assert_eq!(format!("{f:?}"), format!("{:?}", backward[x0s.len() - 1 - k]), "sample {k}");
+    }
+}
