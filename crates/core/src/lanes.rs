@@ -20,7 +20,7 @@ use crate::scalar::{Scalar, fast_cbrt};
 
 /// The lane count of the batched simulator: 4 doubles fill one AVX register
 /// (two SSE2 registers) and keep 4 independent dependency chains in flight.
-pub const LANES: usize = 4;
+pub const LANES: usize = 8;
 
 /// The batched scalar of the simulator.
 pub type Batch = Lanes<LANES>;

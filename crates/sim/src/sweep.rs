@@ -5,8 +5,9 @@
 use std::ops::Range;
 
 /// Runs `f(i)` for every `i` in `indices` on `pool`, `chunk` samples at a time,
-/// and hands the results to `sink` strictly in index order. Memory holds one
-/// chunk of results; `sink` errors stop the sweep after the current chunk.
+/// and hands the results to `sink` strictly in index order. Memory holds two
+/// chunks of results (one being written while the next is computed); a `sink`
+/// error stops the sweep once the chunk in flight is done.
 pub fn run_ordered<R, E, F, S>(indices: Range<u64>, chunk: u64, pool: &rayon::ThreadPool, f: F, sink: S) -> Result<(), E>
 where
     R: Send,
@@ -35,11 +36,9 @@ where
     use rayon::prelude::*;
     let chunk = chunk.max(1);
     let batch = batch.clamp(1, chunk);
-    let mut start = indices.start;
-    while start < indices.end {
-        let end = (start + chunk).min(indices.end);
+    let run_chunk = |start: u64, end: u64| -> Vec<Vec<R>> {
         let n_batches = (end - start).div_ceil(batch);
-        let results: Vec<Vec<R>> = pool.install(|| {
+        pool.install(|| {
             (0..n_batches)
                 .into_par_iter()
                 .map(|b| {
@@ -47,13 +46,32 @@ where
                     f(lo..(lo + batch).min(end))
                 })
                 .collect()
+        })
+    };
+    // Pipelined: while the pool computes chunk k + 1, this thread hands chunk k
+    // to the sink (formatting and writing rows), so the workers never wait on I/O.
+    let mut start = indices.start;
+    let mut ready: Option<(u64, Vec<Vec<R>>)> = None;
+    loop {
+        let end = (start + chunk).min(indices.end);
+        let (next, sunk) = std::thread::scope(|scope| {
+            let worker = (start < end).then(|| scope.spawn(|| run_chunk(start, end)));
+            let sunk = match ready.take() {
+                Some((at, results)) => {
+                    results.into_iter().flatten().enumerate().try_for_each(|(k, r)| sink(at + k as u64, r))
+                }
+                None => Ok(()),
+            };
+            let next = worker.map(|w| w.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+            (next, sunk)
         });
-        for (k, r) in results.into_iter().flatten().enumerate() {
-            sink(start + k as u64, r)?;
+        sunk?;
+        match next {
+            Some(results) => ready = Some((start, results)),
+            None => return Ok(()),
         }
         start = end;
     }
-    Ok(())
 }
 
 /// The Wilson score interval for a binomial proportion $k/n$ at normal quantile
