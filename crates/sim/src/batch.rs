@@ -25,7 +25,7 @@
 //! else (and any sample whose start differs, e.g. in its mode) runs through
 //! [`simulate`].
 
-use nrfl_core::{Batch, Control, Controller, Dynamics, Lanes, Mode, Plant, LANES};
+use nrfl_core::{Batch, Control, Controller, Dynamics, Lanes, Mode, Plant, Scalar, LANES};
 
 use crate::ode::dopri5::{
     Dopri5, A21, A31, A32, A41, A42, A43, A51, A52, A53, A54, A61, A62, A63, A64, A65, B1, B3, B4, B5, B6, E1, E3, E4,
@@ -35,7 +35,7 @@ use crate::ode::events::earliest_event;
 use crate::ode::{AdaptiveConfig, Direction, EventWorkspace, Guards, Stats, StepFailure, Stepper};
 use crate::run::{
     adaptive_config, check_problem, distance, emit, failure_outcome, simulate, ClosedLoop, Method, Outcome, RunGuards,
-    RunSummary, SimConfig, SimError, SimProblem, MAX_INPUTS, MAX_STATES, MON_CONVERGED, MON_SINGULAR,
+    RunSummary, SimConfig, SimError, SimProblem, MAX_INPUTS, MAX_STATES, MON_CONVERGED, MON_DOMAIN, MON_SINGULAR,
 };
 
 /// Whether [`simulate_many`] batches this plant and controller under `cfg`
@@ -360,9 +360,9 @@ impl<'a> LaneRun<'a> {
         if accepted.iter().any(|&a| a) {
             // The singular-surface monitor for all lanes at once, where the controller offers it.
             let mode = self.mode.unwrap_or_default();
-            let singular = self.controller.singular_lanes(&self.x, &mode);
+            let monitors = self.controller.singular_lanes(&self.x, &mode).map(|s| self.monitors(s));
             for l in (0..LANES).filter(|&l| accepted[l]) {
-                if let Some(r) = self.after_step(l, singular.map(|s| s.0[l])) {
+                if let Some(r) = self.after_step(l, monitors.map(|g| g[l])) {
                     let i = self.sample[l].take().expect("busy lane");
                     done.push((i, r));
                 }
@@ -424,9 +424,37 @@ impl<'a> LaneRun<'a> {
     /// After an accepted step in lane `l`: the monitors of the run loop
     /// (singular surface, convergence, domain), the peak input, the end of the
     /// horizon. Returns the lane's summary if its run ended.
-    /// `singular`: the controller's singular value at this lane's state, when
-    /// computed for all lanes ([`Controller::singular_lanes`]).
-    fn after_step(&mut self, l: usize, singular: Option<f64>) -> Option<RunSummary> {
+    /// The run loop's three monitors ([`RunGuards::eval_monitors`]: singular
+    /// surface, convergence, domain) at every lane's state, given the
+    /// controller's singular values there: the same operations lane-wise.
+    fn monitors(&self, singular: Batch) -> [[f64; 3]; LANES] {
+        let (cfg, target) = (self.cfg, &self.target);
+        let mut dist2 = Batch::splat(0.0);
+        let mut max_abs = [0.0f64; LANES];
+        for (i, xi) in self.x.iter().enumerate() {
+            let d = if target.is_empty() { *xi } else { *xi - target[i] };
+            dist2 += d * d;
+            for (m, v) in max_abs.iter_mut().zip(xi.0) {
+                *m = m.max(v.abs());
+            }
+        }
+        let dist = dist2.sqrt();
+        std::array::from_fn(|l| {
+            let mut g = [1.0; 3];
+            if self.lane[l].has_singular {
+                g[MON_SINGULAR] = singular.0[l].abs() - cfg.singular_tol;
+            }
+            if cfg.converge_tol > 0.0 {
+                g[MON_CONVERGED] = dist.0[l] - cfg.converge_tol;
+            }
+            g[MON_DOMAIN] = cfg.domain_limit - max_abs[l];
+            g
+        })
+    }
+
+    /// `monitors`: this lane's monitor values, when computed for all lanes
+    /// (the controller offers [`Controller::singular_lanes`]).
+    fn after_step(&mut self, l: usize, monitors: Option<[f64; 3]>) -> Option<RunSummary> {
         let n = self.n;
         let mode = self.mode.unwrap_or_default();
         let st = self.lane[l];
@@ -434,8 +462,8 @@ impl<'a> LaneRun<'a> {
         let guards =
             RunGuards { controller: self.controller, mode, n_controller: 0, has_singular: st.has_singular, cfg: self.cfg, target: &self.target };
         let mut g_end = [0.0; 3];
-        match singular {
-            Some(s) => guards.eval_monitors(&x[..n], st.has_singular.then_some(s), &mut g_end),
+        match monitors {
+            Some(g) => g_end = g,
             None => guards.eval(st.t, &x[..n], &mut g_end),
         }
         let crossed = (0..3).any(|g| Direction::Falling.crossed(st.g_start[g], g_end[g]));

@@ -292,7 +292,7 @@ pub(crate) fn distance(x: &[f64], target: &[f64]) -> f64 {
 
 pub(crate) const MON_SINGULAR: usize = 0;
 pub(crate) const MON_CONVERGED: usize = 1;
-const MON_DOMAIN: usize = 2;
+pub(crate) const MON_DOMAIN: usize = 2;
 
 impl RunGuards<'_> {
     /// The three monitors (singular surface, convergence, domain) into `out[..3]`,
