@@ -77,6 +77,10 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Integrate one sample at a time instead of in SIMD lanes (same results,
+        /// bit for bit; for comparing speed).
+        #[arg(long)]
+        no_batch: bool,
     },
     /// Merge shard CSVs of one sweep into the single-run file.
     Merge {
@@ -216,9 +220,9 @@ pub fn run() -> ExitCode {
     let result = match cli.command {
         Command::Check { .. } => unreachable!("handled above"),
         Command::Simulate { file, set, out, plot, summary } => simulate(file, set, out, plot, summary),
-        Command::Sweep { file, set, out, summary, map, shard, resume, force, threads, quiet } => (|| {
+        Command::Sweep { file, set, out, summary, map, shard, resume, force, threads, quiet, no_batch } => (|| {
             let shard = shard.as_deref().map(sweep::parse_shard).transpose()?;
-            let s = sweep::sweep(&file, &set, sweep::SweepArgs { out, summary, map, shard, resume, force, threads, quiet })?;
+            let s = sweep::sweep(&file, &set, sweep::SweepArgs { out, summary, map, shard, resume, force, threads, quiet, no_batch })?;
             println!(
                 "{} samples: basin {:.4} [{:.4}, {:.4}], {} counterexamples, {:.0} traj/s on {} threads, outcomes {:?}",
                 s.n, s.basin_fraction, s.basin_wilson95.0, s.basin_wilson95.1, s.n_counterexamples, s.traj_per_s, s.threads, s.outcomes

@@ -371,6 +371,8 @@ pub struct SweepArgs {
     pub force: bool,
     pub threads: Option<usize>,
     pub quiet: bool,
+    /// One sample at a time (no SIMD lanes): the same rows, for speed comparisons.
+    pub no_batch: bool,
 }
 
 /// What `summary.json` holds.
@@ -544,7 +546,8 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<SweepSummar
     } else {
         let pb = progress(range.end - start, args.quiet);
         // 64 samples per parallel task: enough to keep the batched lanes full.
-        run_ordered_batches(start..range.end, sw.spec.chunk, 64, &pool, |r| sw.run_batch(r), |_, row| -> Result<()> {
+        let run = |r: std::ops::Range<u64>| if args.no_batch { r.map(|i| sw.run_sample(i)).collect() } else { sw.run_batch(r) };
+        run_ordered_batches(start..range.end, sw.spec.chunk, 64, &pool, run, |_, row| -> Result<()> {
             writeln!(writer, "{}", sw.line(&row))?;
             simulated += 1;
             if simulated % sw.spec.chunk.max(1) == 0 || start + simulated == range.end {

@@ -43,6 +43,10 @@ fn thread_count_and_shards_give_identical_bytes() {
     let a = std::fs::read(&one).unwrap();
     assert_eq!(a, std::fs::read(&two).unwrap(), "threads 1 vs 2");
     assert_eq!(a.iter().filter(|&&b| b == b'\n').count(), 241);
+    // Lanes or one sample at a time: the same bytes (chunk 7 splits lane groups oddly).
+    let scalar = d.join("scalar.csv");
+    ok(&sweep(&scalar, &["--set", "sweep.n=240", "--set", "sweep.chunk=7", "--threads", "2", "--no-batch"]));
+    assert_eq!(a, std::fs::read(&scalar).unwrap(), "batched vs --no-batch");
     let mut shards = Vec::new();
     for k in 1..=3 {
         let p = d.join(format!("s{k}.csv"));

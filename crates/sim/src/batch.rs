@@ -458,13 +458,12 @@ impl<'a> LaneRun<'a> {
         let n = self.n;
         let mode = self.mode.unwrap_or_default();
         let st = self.lane[l];
-        let x = self.lane_x(&self.x, l);
         let guards =
             RunGuards { controller: self.controller, mode, n_controller: 0, has_singular: st.has_singular, cfg: self.cfg, target: &self.target };
         let mut g_end = [0.0; 3];
         match monitors {
             Some(g) => g_end = g,
-            None => guards.eval(st.t, &x[..n], &mut g_end),
+            None => guards.eval(st.t, &self.lane_x(&self.x, l)[..n], &mut g_end),
         }
         let crossed = (0..3).any(|g| Direction::Falling.crossed(st.g_start[g], g_end[g]));
         if crossed {
@@ -510,7 +509,8 @@ impl<'a> LaneRun<'a> {
             return None;
         }
         let (t, max_u, stats) = (st.t, st.max_u, st.stats);
-        Some(self.summary(Outcome::TimedOut, t, x[..n].to_vec(), max_u, stats))
+        let x = self.lane_x(&self.x, l)[..n].to_vec();
+        Some(self.summary(Outcome::TimedOut, t, x, max_u, stats))
     }
 }
 
