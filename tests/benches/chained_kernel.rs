@@ -8,7 +8,7 @@
 //! (`python3 ../shared/bench/run_c_reference.py`): the machine is noisy.
 
 use nrfl_controllers::linearizing::chained::ChainedLinearizing;
-use nrfl_core::{Control, Dynamics, Mode};
+use nrfl_core::{Control, Dynamics, Mode, LANES};
 use nrfl_models::Chained;
 use nrfl_sim::{simulate, Method, SimConfig, SimProblem};
 use nrfl_tests::Rng;
@@ -61,6 +61,41 @@ fn closed_loop_rhs(bencher: divan::Bencher) {
         law.control(0.0, x, &Mode::default(), &mut u);
         let mut dx = [0.0; 6];
         plant.xdot(0.0, x, &u, &mut dx);
+        divan::black_box(dx)
+    });
+}
+
+/// A batch of trajectories through the batched DOPRI5 (`nrfl_sim::batch`), per
+/// trajectory: compare with `trajectory_dopri5` (the same runs one at a time).
+#[divan::bench(args = [64])]
+fn trajectories_batched_dopri5(bencher: divan::Bencher, n: usize) {
+    let plant = Chained::second_order();
+    let law = ChainedLinearizing::all_poles_at(1.0).unwrap();
+    let cfg = SimConfig::default();
+    let x0 = starts(n);
+    bencher.counter(divan::counter::ItemsCount::new(n)).bench_local(|| {
+        let r = nrfl_sim::batch::simulate_many(&plant, &law, &x0, 0.0, &cfg);
+        divan::black_box(r.len())
+    });
+}
+
+/// The closed-loop field on all [`LANES`] lanes at once (per call: divide by
+/// LANES for the cost per trajectory and evaluation).
+#[divan::bench(sample_size = 1000)]
+fn closed_loop_rhs_lanes(bencher: divan::Bencher) {
+    use nrfl_core::{Batch, Lanes};
+    let plant = Chained::second_order();
+    let law = ChainedLinearizing::all_poles_at(1.0).unwrap();
+    let x0 = starts(64);
+    let mut k = 0;
+    bencher.counter(divan::counter::ItemsCount::new(LANES)).bench_local(|| {
+        k = (k + LANES) % (x0.len() - LANES);
+        let x: [Batch; 6] = std::array::from_fn(|i| Lanes(std::array::from_fn(|l| x0[k + l][i])));
+        let x = divan::black_box(x);
+        let mut u = [Batch::splat(0.0); 2];
+        law.control(f64::NAN, &x, &Mode::default(), &mut u);
+        let mut dx = [Batch::splat(0.0); 6];
+        plant.xdot(f64::NAN, &x, &u, &mut dx);
         divan::black_box(dx)
     });
 }

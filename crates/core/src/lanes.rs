@@ -116,7 +116,7 @@ impl<const L: usize> Scalar for Lanes<L> {
     }
     #[inline(always)]
     fn cbrt(self) -> Self {
-        self.map(fast_cbrt)
+        cbrt_lanes(self)
     }
     #[inline(always)]
     fn sin(self) -> Self {
@@ -157,6 +157,61 @@ impl<const L: usize> Scalar for Lanes<L> {
     }
 }
 
+/// [`fast_cbrt`] on every lane, written so the lanes vectorize: the bit-level
+/// estimate, polynomial and Newton step run branch-free on all lanes (the same
+/// operations as the scalar function, so the same bits), and only lanes that
+/// hold zero, a subnormal, an infinity or NaN are redone by the scalar code.
+#[inline(always)]
+fn cbrt_lanes<const L: usize>(x: Lanes<L>) -> Lanes<L> {
+    const B1: u32 = 715_094_163;
+    const P0: f64 = 1.875_951_824_271_770_096_43;
+    const P1: f64 = -1.884_979_795_433_771_698_75;
+    const P2: f64 = 1.621_429_720_105_354_466_140;
+    const P3: f64 = -0.758_397_934_778_766_047_437;
+    const P4: f64 = 0.145_996_192_886_612_446_982;
+    let x = x.0;
+    let mut special = false;
+    let mut t = [0.0; L];
+    for (t, &x) in t.iter_mut().zip(&x) {
+        let ui = x.to_bits();
+        let hx = (ui >> 32) as u32 & 0x7fff_ffff;
+        special |= !(0x0010_0000..0x7ff0_0000).contains(&hx);
+        *t = f64::from_bits((ui & (1 << 63)) | (((hx / 3 + B1) as u64) << 32));
+    }
+    // Separate simple loops (float, integer, float) so each one vectorizes.
+    let mut r = [0.0; L];
+    for k in 0..L {
+        r[k] = (t[k] * t[k]) * (t[k] / x[k]);
+    }
+    for k in 0..L {
+        t[k] *= (P0 + r[k] * (P1 + r[k] * P2)) + ((r[k] * r[k]) * r[k]) * (P3 + r[k] * P4);
+    }
+    let mut bits = [0u64; L];
+    for k in 0..L {
+        bits[k] = (t[k].to_bits() + 0x8000_0000) & 0xffff_ffff_c000_0000;
+    }
+    for k in 0..L {
+        t[k] = f64::from_bits(bits[k]);
+    }
+    let mut out = [0.0; L];
+    for k in 0..L {
+        let s = t[k] * t[k];
+        let r = x[k] / s;
+        let w = t[k] + t[k];
+        let r = (r - t[k]) / (w + r);
+        out[k] = t[k] + t[k] * r;
+    }
+    if special {
+        for (o, &x) in out.iter_mut().zip(&x) {
+            let hx = (x.to_bits() >> 32) as u32 & 0x7fff_ffff;
+            if !(0x0010_0000..0x7ff0_0000).contains(&hx) {
+                *o = fast_cbrt(x);
+            }
+        }
+    }
+    Lanes(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -176,6 +231,28 @@ mod tests {
         let out = g(Lanes(xs), Lanes(ys));
         for k in 0..4 {
             assert_eq!(out.0[k].to_bits(), g(xs[k], ys[k]).to_bits(), "lane {k}");
+        }
+    }
+
+    /// The vectorized cube root equals the scalar one bit for bit, including the
+    /// lanes it hands back to the scalar code (zeros, subnormals, inf, NaN) mixed
+    /// with ordinary lanes.
+    #[test]
+    fn lane_cbrt_is_the_scalar_cbrt() {
+        let mut v = 1e-310_f64;
+        let mut xs = Vec::new();
+        while v < 1e300 {
+            xs.extend([v, -v * 1.7, v * 0.3]);
+            v *= 3.1;
+        }
+        xs.extend([0.0, -0.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MIN_POSITIVE, 5e-324, 27.0, -8.0]);
+        for chunk in xs.chunks(8) {
+            let mut lane = [1.0; 8];
+            lane[..chunk.len()].copy_from_slice(chunk);
+            let out = Lanes(lane).cbrt();
+            for (o, x) in out.0.iter().zip(lane) {
+                assert!(o.to_bits() == fast_cbrt(x).to_bits() || (o.is_nan() && x.is_nan()), "cbrt({x}) = {o}");
+            }
         }
     }
 }
