@@ -89,3 +89,26 @@ impl<S: Scalar, C: CascadeOf<S>> Dynamics<S> for Cascade<C> {
         tail[m..2 * m].copy_from_slice(&u[..m]);
     }
 }
+
+/// Seed 002, Assumption 1: a positive definite $P(x, \dot x)$ with
+/// $H = P H_0$, $G = P G_0$, $H_0$ upper triangular with $h_{i,i} \ne 0$ (8)
+/// and $G_0$ strictly upper triangular with $g_{i,i+1} \ne 0$ (9). Rewritten as (11),
+/// $$P^{-1}(\bar x)\,(\ddot x - f(\bar x)) = H_0(\bar x)\,y + G_0(\bar x)\,u,$$
+/// which is all Theorem 1's construction reads: $f$, $P^{-1}$, $H_0$, $G_0$.
+///
+/// The default is $P = I$ ($H_0 = H$, $G_0 = G$), for cascades whose $H$, $G$
+/// are triangular already. Whether the structure holds is the controller's
+/// to check (`nrfl_controllers::backstepping::triangular` refuses a plant
+/// where it fails, or where $P H_0 \ne H$).
+pub trait Assumption1Of<S: Scalar>: CascadeOf<S> {
+    /// Writes $P^{-1}$ ($n \times n$), $H_0$ and $G_0$ ($n \times m$), row-major.
+    fn factor(&self, x: &[S], xd: &[S], p_inv: &mut [S], h0: &mut [S], g0: &mut [S]) {
+        let n = self.n_x();
+        p_inv.fill(S::zero());
+        for i in 0..n {
+            p_inv[i * n + i] = S::one();
+        }
+        self.coupling(x, xd, h0);
+        self.input_gain(x, xd, g0);
+    }
+}

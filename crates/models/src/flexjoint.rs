@@ -37,7 +37,7 @@ use nrfl_core::mechanics::{is_positive_definite, lagrangian_xdot, Lagrangian, Me
 use nrfl_core::{Dims, Dynamics, Error, InitialSpec, Plant, Scalar};
 use serde::{Deserialize, Serialize};
 
-use crate::cascade::{CascadeDims, CascadeOf};
+use crate::cascade::{Assumption1Of, CascadeDims, CascadeOf};
 use crate::energy::EnergiesOf;
 
 /// Pivots of the Cholesky test of $M$ below this fraction of its largest
@@ -235,6 +235,21 @@ fn flex_cascade_gain<S: Scalar, F: FlexStructure>(f: &F, x: &[S], out: &mut [S])
         }
     }
     solve_link(f, x, out, n);
+}
+
+/// Seed 002 Assumption 1 for (19)/(25): $P = M_1^{-1}$ (positive definite),
+/// $H_0 = K_e$ (diagonal, $h_{i,i} = k_i \ne 0$), $G_0 = -M_2$ (strictly upper
+/// triangular; $g_{i,i+1} = -m_{i,i+1}$ must not vanish, which the controller checks).
+/// Exact, without the solve by $M_1$ that $H$ and $G$ need.
+fn flex_factor<S: Scalar, F: FlexStructure>(f: &F, x: &[S], p_inv: &mut [S], h0: &mut [S], g0: &mut [S]) {
+    let n = f.n();
+    f.link_inertia(x, p_inv);
+    for i in 0..n {
+        for j in 0..n {
+            h0[i * n + j] = S::cst(if i == j { f.spring(i) } else { 0.0 });
+            g0[i * n + j] = S::cst(-f.m2_entry(i, j));
+        }
+    }
 }
 
 fn state_names(n: usize) -> Vec<String> {
@@ -546,6 +561,18 @@ impl CascadeDims for FlexJoint {
     }
 }
 
+impl<S: Scalar> Assumption1Of<S> for FlexJoint {
+    fn factor(&self, x: &[S], _xd: &[S], p_inv: &mut [S], h0: &mut [S], g0: &mut [S]) {
+        if self.consistent() {
+            flex_factor(self, x, p_inv, h0, g0)
+        } else {
+            for o in [p_inv, h0, g0] {
+                o.fill(S::cst(f64::NAN));
+            }
+        }
+    }
+}
+
 impl<S: Scalar> CascadeOf<S> for FlexJoint {
     fn drift(&self, x: &[S], xd: &[S], out: &mut [S]) {
         if self.consistent() { flex_cascade_drift(self, x, xd, out) } else { out.fill(S::cst(f64::NAN)) }
@@ -777,6 +804,12 @@ impl CascadeDims for FlexJoint2 {
     }
     fn n_y(&self) -> usize {
         2
+    }
+}
+
+impl<S: Scalar> Assumption1Of<S> for FlexJoint2 {
+    fn factor(&self, x: &[S], _xd: &[S], p_inv: &mut [S], h0: &mut [S], g0: &mut [S]) {
+        flex_factor(self, x, p_inv, h0, g0)
     }
 }
 

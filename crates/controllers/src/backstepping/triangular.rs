@@ -1,0 +1,805 @@
+//! Seed 002, Theorem 1, generic: the nonregular triangulating feedback
+//! (10), (17)-(19) for the class (6)-(7) under Assumption 1 with $m \ge n$,
+//! the chain (20) it produces, and integrator backstepping on that chain.
+//!
+//! ## The class
+//!
+//! $$\ddot x = f(\bar x) + H(\bar x)\,y + G(\bar x)\,u \quad (6),\qquad \ddot y = u \quad (7),
+//! \qquad \bar x = (x, \dot x),\ x \in \mathbb R^n,\ y, u \in \mathbb R^m,\ m \ge n,$$
+//! with (Assumption 1) $H = P H_0$, $G = P G_0$, $P > 0$, $H_0$ upper triangular
+//! with $h_{i,i} \ne 0$ (8) and $G_0$ strictly upper triangular with
+//! $g_{i,i+1} \ne 0$ (9). A plant gives $f$, $P^{-1}$, $H_0$, $G_0$ through
+//! [`Assumption1Of`] (the flexible-joint robots: $P^{-1} = M_1$, $H_0 = K_e$,
+//! $G_0 = -M_2$); [`check_assumption_1`] verifies the structure at sample states.
+//! With $d_i$ the rows of $P^{-1}$, (6) reads (11):
+//! $d_i(\ddot x - f) = \sum_{j \ge i} h_{i,j} y_j + \sum_{j \ge i+1} g_{i,j} u_j$.
+//!
+//! ## The feedback ([`triangulate`])
+//!
+//! 1. $m > n$: (10), with the index of the printed second-to-last line corrected
+//!    (it is $u_{m-1} = \alpha_{m-1}$, not $\alpha_{n+2}$):
+//!    $u_j = \alpha_j = y_{j+1} + \psi_j(y_{n+1}, \dots, y_j)$, $j = n+1..m-1$,
+//!    $u_m = \alpha_m = x_1 + \psi_m(y_{n+1}, \dots, y_m)$.
+//! 2. The prescribed $x$-accelerations (14), $\sigma_i = x_{i+1} + \varphi_i(\varsigma, x_1..x_i)$,
+//!    $i < n$, $\varsigma = (y_{n+1}, \dot y_{n+1}, \dots, y_m, \dot y_m)$, and, from row $n$ of (11)
+//!    (13)/(15): $\ddot x_n = l\,y_n + \kappa$,
+//!    $$l = \frac{h_{n,n}}{d_{n,n}},\qquad
+//!    \kappa = f_n + d_{n,n}^{-1}\Big[\sum_{j=n+1}^m (h_{n,j}y_j + g_{n,j}\alpha_j) - \sum_{j=1}^{n-1} d_{n,j}(\sigma_j - f_j)\Big].$$
+//! 3. Rows $n-1, \dots, 1$ of (11) solved backwards for $u_n, \dots, u_2$ (17):
+//!    $u_{i+1} = c_{i+1} + e_{i+1}y_i$,
+//!    $$c_{i+1} = g_{i,i+1}^{-1}\Big[d_i(\sigma - f) - \sum_{j=i+1}^m h_{i,j}y_j - \sum_{j=i+2}^m g_{i,j}u_j\Big],\qquad
+//!    e_{i+1} = -\frac{h_{i,i}}{g_{i,i+1}}$$
+//!    (the printed (16) ends its second sum at $n$; it is $m$: with $m > n$ the
+//!    inputs $\alpha_{n+1..m}$ enter every row).
+//! 4. $u_1 = v$ (18).
+//!
+//! The closed loop is the chain (20), levels (top to bottom)
+//! $y_{n+1}, \dots, y_m, x_1, \dots, x_n, y_n, \dots, y_1$ ([`chain_order`]):
+//! each level's acceleration is $a_k\,(\text{next level}) + b_k$ with
+//! $a = 1, b = \psi$ on the $y_{n+1..m}$ levels, $a = 1, b = \varphi$ on $x_{1..n-1}$,
+//! $a = l, b = \kappa$ on $x_n$, $a = e_k, b = c_k$ on $y_k$ ($k = n..2$), and $\ddot y_1 = v$.
+//! $a_k$, $b_k$ depend only on the levels above and the own velocity, so (20)
+//! is in strict-feedback form in $\xi = (\text{pos}_1, \text{vel}_1, \dots, \text{pos}_N, \text{vel}_N)$, $N = n + m$.
+//!
+//! ## Backstepping (our design: the paper prints no gains)
+//!
+//! As in [`super::flexjoint2`], the chain is scaled first: level $k$ by
+//! $s_k$, $s_1 = 1$, $s_{k+1} = s_k\bar a_k$, $\bar a_k$ the coupling at the
+//! closed-loop equilibrium, so the scaled couplings $\tilde a_k = a_k/\bar a_k$
+//! are 1 where the couplings are constant (the flexible-joint robots) and
+//! near 1 around the equilibrium otherwise (unscaled, the skew terms
+//! $a_k z_k z_{k+1}$ make the loop ring at $\sim\sqrt{a_k}$, see there). In the
+//! first-order form $\dot{\tilde\xi}_j = F_j + G_j\tilde\xi_{j+1}$ ($\tilde\xi_{2N+1} = v$; $F = 0, G = 1$
+//! on positions, $F = s_k b_k$, $G = \tilde a_k$ on velocities, $G_{2N} = s_N$):
+//! $$z_j = \tilde\xi_j - \alpha_{j-1},\quad
+//! \alpha_j = G_j^{-1}\big(-c_j z_j - F_j + \dot\alpha_{j-1} - G_{j-1}z_{j-1}\big),\quad v = \alpha_{2N},$$
+//! give $\dot z_j = -c_j z_j - G_{j-1}z_{j-1} + G_j z_{j+1}$, so
+//! $$V = \tfrac12\textstyle\sum_j z_j^2,\qquad \dot V = -\sum_j c_j z_j^2 \le -2\min_j c_j\,V.$$
+//! The map $\xi \mapsto z$ is triangular with unit diagonal (a global
+//! diffeomorphism where the couplings do not vanish), and $z = 0$ is the rest
+//! point found top-down from $a_k\,\text{pos}_{k+1} + b_k = 0$.
+//! The $\dot\alpha_{j-1}$ (up to order $2N - 1$ of $\alpha_1$) are exact, by
+//! Taylor mode: the chain's flow from $\xi$ with $v = 0$ is expanded by Picard
+//! iteration on [`Jet`]s (the input reaches $\alpha_j$'s series only beyond
+//! the order $2N - j$ that $v$ uses).
+
+use std::fmt::Debug;
+
+use nrfl_core::jet::JET_CAPACITY;
+use nrfl_core::mechanics::{is_positive_definite, partial_feedback};
+use nrfl_core::{Control, Controller, Error, Jet, Mode, Plant, Scalar, Singular};
+use nrfl_models::cascade::{Assumption1Of, Cascade, CascadeDims};
+use nrfl_models::{FlexJoint, FlexJoint2};
+use serde::{Deserialize, Serialize};
+
+/// A level of the chain (20): an unactuated $x_i$ or an actuated $y_j$ (0-based indices).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Coord {
+    X(usize),
+    Y(usize),
+}
+
+/// The levels of (20) top to bottom: $y_{n+1}, \dots, y_m, x_1, \dots, x_n, y_n, \dots, y_1$.
+pub fn chain_order(n: usize, m: usize) -> Vec<Coord> {
+    (n..m).map(Coord::Y).chain((0..n).map(Coord::X)).chain((0..n).rev().map(Coord::Y)).collect()
+}
+
+/// The design functions $\psi_j$ of (10) and $\varphi_i$ of (14) (Remark 4).
+/// Both default to zero ([`ZeroDesign`]). Indices are the paper's (1-based).
+pub trait DesignFunctions: Debug + Clone + Send + Sync + 'static {
+    /// $\psi_j(y_{n+1}, \dots, y_j)$, $j = n+1..m$; `ys` $= [y_{n+1}, \dots, y_j]$.
+    fn psi<S: Scalar>(&self, _j: usize, _ys: &[S]) -> S {
+        S::zero()
+    }
+    /// $\varphi_i(\varsigma, x_1, \dots, x_i)$, $i = 1..n-1$; `varsigma` $= [y_{n+1}, \dot y_{n+1}, \dots, y_m, \dot y_m]$.
+    fn phi<S: Scalar>(&self, _i: usize, _varsigma: &[S], _xs: &[S]) -> S {
+        S::zero()
+    }
+}
+
+/// $\psi = 0$, $\varphi = 0$: the chain (20) with pure integrator couplings above $x_n$.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ZeroDesign;
+
+impl DesignFunctions for ZeroDesign {}
+
+/// Everything Theorem 1's construction produces at one state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Triangulation<S> {
+    /// The feedback (19): $u = \alpha(\bar x, y, \dot y) + \beta v$, $\beta = e_1$.
+    pub u: Vec<S>,
+    /// The prescribed $\ddot x$: $\sigma_i = x_{i+1} + \varphi_i$ ($i < n$), $\sigma_n = l y_n + \kappa$.
+    pub sigma: Vec<S>,
+    /// $l = h_{n,n}/d_{n,n}$ of (15).
+    pub l: S,
+    /// $\kappa$ of (15).
+    pub kappa: S,
+    /// $e_k$ of (17), `e[k - 2]` for $k = 2..n$.
+    pub e: Vec<S>,
+    /// $c_k$ of (17), `c[k - 2]` for $k = 2..n$.
+    pub c: Vec<S>,
+    /// The couplings $a_k$ of (20), level $k$ to level $k + 1$ ([`chain_order`]), $N - 1$ of them.
+    pub coupling: Vec<S>,
+    /// The offsets $b_k$ of (20), $N$ of them (the last is $v$).
+    pub offset: Vec<S>,
+}
+
+/// The cascade state $w = [x, \dot x, y, \dot y]$ split into its parts.
+fn parts<S>(w: &[S], n: usize, m: usize) -> (&[S], &[S], &[S], &[S]) {
+    let (x, r) = w.split_at(n);
+    let (xd, r) = r.split_at(n);
+    let (y, yd) = r.split_at(m);
+    (x, xd, y, &yd[..m])
+}
+
+/// Theorem 1's feedback (10), (17)-(19) and the chain (20) at the cascade state
+/// $w = [x, \dot x, y, \dot y]$ for chain input $v$. Works on any scalar (the
+/// backstepping runs it on [`Jet`]s). Needs $m \ge n \ge 1$ (checked by
+/// [`check_assumption_1`]); where $d_{n,n}$ or a $g_{i,i+1}$ vanishes the result is non-finite.
+pub fn triangulate<S: Scalar, C: Assumption1Of<S> + ?Sized, D: DesignFunctions>(c: &C, design: &D, w: &[S], v: S) -> Triangulation<S> {
+    let (n, m) = (c.n_x(), c.n_y());
+    let (x, xd, y, yd) = parts(w, n, m);
+    let mut f = vec![S::zero(); n];
+    let mut d = vec![S::zero(); n * n];
+    let mut h = vec![S::zero(); n * m];
+    let mut g = vec![S::zero(); n * m];
+    c.drift(x, xd, &mut f);
+    c.factor(x, xd, &mut d, &mut h, &mut g);
+    let mut u = vec![S::zero(); m];
+    // (10): the extra inputs close the y_{n+1..m} chain onto x_1
+    for j in n..m {
+        let psi = design.psi(j + 1, &y[n..=j]);
+        u[j] = if j + 1 < m { y[j + 1] + psi } else { x[0] + psi };
+    }
+    let varsigma: Vec<S> = (n..m).flat_map(|j| [y[j], yd[j]]).collect();
+    // (14)
+    let mut sigma = vec![S::zero(); n];
+    let mut phi = vec![S::zero(); n];
+    for i in 0..n - 1 {
+        phi[i] = design.phi(i + 1, &varsigma, &x[..=i]);
+        sigma[i] = x[i + 1] + phi[i];
+    }
+    // (13)/(15): row n of (11)
+    let r = n - 1;
+    let mut acc = S::zero();
+    for j in n..m {
+        acc += h[r * m + j] * y[j] + g[r * m + j] * u[j];
+    }
+    for j in 0..r {
+        acc -= d[r * n + j] * (sigma[j] - f[j]);
+    }
+    let dnn = d[r * n + r];
+    let l = h[r * m + r] / dnn;
+    let kappa = f[r] + acc / dnn;
+    sigma[r] = l * y[r] + kappa;
+    // (17): rows n-1..1 of (11) give u_n..u_2
+    let mut e = vec![S::zero(); n.saturating_sub(1)];
+    let mut cc = vec![S::zero(); n.saturating_sub(1)];
+    for i in (0..n - 1).rev() {
+        let mut s = S::zero();
+        for k in 0..n {
+            s += d[i * n + k] * (sigma[k] - f[k]);
+        }
+        for j in i + 1..m {
+            s -= h[i * m + j] * y[j];
+        }
+        for j in i + 2..m {
+            s -= g[i * m + j] * u[j];
+        }
+        let gi = g[i * m + i + 1];
+        cc[i] = s / gi;
+        e[i] = -(h[i * m + i] / gi);
+        u[i + 1] = cc[i] + e[i] * y[i];
+    }
+    // (18)
+    u[0] = v;
+    let order = chain_order(n, m);
+    let big_n = order.len();
+    let mut coupling = Vec::with_capacity(big_n - 1);
+    let mut offset = Vec::with_capacity(big_n);
+    for &lev in &order[..big_n - 1] {
+        let (a, b) = match lev {
+            Coord::Y(j) if j >= n => (S::one(), design.psi(j + 1, &y[n..=j])),
+            Coord::X(i) if i + 1 < n => (S::one(), phi[i]),
+            Coord::X(_) => (l, kappa),
+            Coord::Y(k) => (e[k - 1], cc[k - 1]),
+        };
+        coupling.push(a);
+        offset.push(b);
+    }
+    offset.push(v);
+    Triangulation { u, sigma, l, kappa, e, c: cc, coupling, offset }
+}
+
+/// Chain state $\xi$ (positions and velocities of the levels of (20), interleaved)
+/// from the cascade state $w = [x, \dot x, y, \dot y]$.
+pub fn chain_from_cascade<S: Copy>(w: &[S], n: usize, m: usize) -> Vec<S> {
+    let (x, xd, y, yd) = parts(w, n, m);
+    chain_order(n, m)
+        .iter()
+        .flat_map(|c| match *c {
+            Coord::X(i) => [x[i], xd[i]],
+            Coord::Y(j) => [y[j], yd[j]],
+        })
+        .collect()
+}
+
+/// The inverse of [`chain_from_cascade`].
+pub fn cascade_from_chain<S: Copy>(xi: &[S], n: usize, m: usize, w: &mut [S]) {
+    for (k, c) in chain_order(n, m).iter().enumerate() {
+        let (p, v) = match *c {
+            Coord::X(i) => (i, n + i),
+            Coord::Y(j) => (2 * n + j, 2 * n + m + j),
+        };
+        w[p] = xi[2 * k];
+        w[v] = xi[2 * k + 1];
+    }
+}
+
+/// Relative size below which an entry counts as zero in the structure checks:
+/// the factors are computed in floating point (e.g. $M_1 \cdot M_1^{-1}K_e$), so exact
+/// zeros come out at ~1e-16 relative; 1e-9 is far above that and far below any physical ratio.
+const STRUCT_TOL: f64 = 1e-9;
+
+/// Deterministic sample cascade states: the origin and pseudo-random points in $[-1, 1]$.
+fn sample_states(dim: usize) -> Vec<Vec<f64>> {
+    let mut seed = 0x2545F4914F6CDD1Du64;
+    let mut out = vec![vec![0.0; dim]];
+    for _ in 0..8 {
+        out.push(
+            (0..dim)
+                .map(|_| {
+                    seed ^= seed << 13;
+                    seed ^= seed >> 7;
+                    seed ^= seed << 17;
+                    (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+                })
+                .collect(),
+        );
+    }
+    out
+}
+
+/// Checks that the cascade is in the class of Theorem 1: $m \ge n \ge 1$, and at
+/// sample states $P^{-1}$ symmetric positive definite, $H_0$ upper triangular with
+/// $h_{i,i} \ne 0$ (8), $G_0$ strictly upper triangular with $g_{i,i+1} \ne 0$ (9),
+/// and $P H_0 = H$, $P G_0 = G$. The message names the failing entry.
+pub fn check_assumption_1<C: Assumption1Of<f64> + ?Sized>(c: &C) -> Result<(), Error> {
+    let (n, m) = (c.n_x(), c.n_y());
+    if n == 0 {
+        return Err(Error::NotApplicable("seed 002 Theorem 1 needs at least one unactuated coordinate (n >= 1)".into()));
+    }
+    if m < n {
+        return Err(Error::NotApplicable(format!(
+            "seed 002 Theorem 1 needs at least as many actuated as unactuated coordinates (m >= n); this plant has n = {n} unactuated and m = {m} actuated"
+        )));
+    }
+    for w in sample_states(2 * n) {
+        let (x, xd) = w.split_at(n);
+        let mut d = vec![0.0; n * n];
+        let mut h0 = vec![0.0; n * m];
+        let mut g0 = vec![0.0; n * m];
+        let mut hh = vec![0.0; n * m];
+        let mut gg = vec![0.0; n * m];
+        c.factor(x, xd, &mut d, &mut h0, &mut g0);
+        c.coupling(x, xd, &mut hh);
+        c.input_gain(x, xd, &mut gg);
+        let at = || format!("at x = {x:?}, xdot = {xd:?}");
+        if d.iter().chain(&h0).chain(&g0).chain(&hh).chain(&gg).any(|v| !v.is_finite()) {
+            return Err(Error::NotApplicable(format!("the cascade form (P^-1, H0, G0, H, G) is not finite {}", at())));
+        }
+        let dscale = d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let symmetric = (0..n).all(|i| (0..i).all(|j| (d[i * n + j] - d[j * n + i]).abs() <= STRUCT_TOL * dscale));
+        if !symmetric || !is_positive_definite(&d, n, 1e-12) {
+            return Err(Error::NotApplicable(format!(
+                "Assumption 1 (seed 002) needs P positive definite; P^-1 = {d:?} is not symmetric positive definite {}",
+                at()
+            )));
+        }
+        let hs = h0.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let gs = g0.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for i in 0..n {
+            for j in 0..m {
+                if j < i && h0[i * m + j].abs() > STRUCT_TOL * hs {
+                    return Err(Error::NotApplicable(format!(
+                        "Assumption 1 (8) needs H0 = P^-1 H upper triangular; H0[{i}][{j}] = {:e} {}",
+                        h0[i * m + j],
+                        at()
+                    )));
+                }
+                if j <= i && g0[i * m + j].abs() > STRUCT_TOL * gs.max(hs) {
+                    return Err(Error::NotApplicable(format!(
+                        "Assumption 1 (9) needs G0 = P^-1 G strictly upper triangular; G0[{i}][{j}] = {:e} {}",
+                        g0[i * m + j],
+                        at()
+                    )));
+                }
+            }
+            if !(h0[i * m + i].abs() > STRUCT_TOL * hs) {
+                return Err(Error::NotApplicable(format!(
+                    "Assumption 1 (8) needs h_{{{0},{0}}} != 0 (H0[{1}][{1}] = {2:e} {3}): row {0} of (11) cannot pass y_{0} down the chain",
+                    i + 1,
+                    i,
+                    h0[i * m + i],
+                    at()
+                )));
+            }
+            if i + 1 < n && !(g0[i * m + i + 1].abs() > STRUCT_TOL * gs.max(hs)) {
+                return Err(Error::NotApplicable(format!(
+                    "Assumption 1 (9) needs g_{{{0},{1}}} != 0 (G0[{2}][{0}] = {3:e} {4}): the triangulation (17) divides by it (for a flexible-joint robot: the link-rotor coupling m_{{{0},{1}}} of M2 must not vanish)",
+                    i + 1,
+                    i + 2,
+                    i,
+                    g0[i * m + i + 1],
+                    at()
+                )));
+            }
+        }
+        // P H0 = H and P G0 = G, i.e. P^-1 H = H0, P^-1 G = G0
+        for (name, full, fac, s) in [("H", &hh, &h0, hs), ("G", &gg, &g0, gs.max(hs))] {
+            for i in 0..n {
+                for j in 0..m {
+                    let lhs: f64 = (0..n).map(|k| d[i * n + k] * full[k * m + j]).sum();
+                    if (lhs - fac[i * m + j]).abs() > 1e-8 * (s + dscale * full.iter().fold(0.0f64, |a, v| a.max(v.abs()))) {
+                        return Err(Error::NotApplicable(format!(
+                            "the factor of Assumption 1 does not reproduce the cascade: (P^-1 {name})[{i}][{j}] = {lhs:e} but {name}0[{i}][{j}] = {:e} {}",
+                            fac[i * m + j],
+                            at()
+                        )));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A plant the triangulating backstepping can drive: it has the seed 002 form
+/// (6)-(7) ([`Seed002Plant::Form`]) and says how its state maps to the
+/// cascade state $w = [x, \dot x, y, \dot y]$ and how a cascade input $u$ is applied.
+pub trait Seed002Plant: Debug + Clone + Send + Sync + 'static {
+    type Form: Assumption1Of<f64> + Assumption1Of<Jet> + ?Sized;
+    fn form(&self) -> &Self::Form;
+    fn n_plant_states(&self) -> usize;
+    fn n_plant_inputs(&self) -> usize;
+    /// $w = [x, \dot x, y, \dot y]$ from the plant state.
+    fn to_cascade(&self, state: &[f64], w: &mut [f64]);
+    /// The plant state from $w$.
+    fn from_cascade(&self, w: &[f64], state: &mut [f64]);
+    /// The plant input that produces $\ddot y = u$ at `state`; `false` where there is none.
+    fn plant_input(&self, state: &[f64], u: &[f64], out: &mut [f64]) -> bool;
+}
+
+/// A flexible-joint robot: state $[q_1, q_2, \dot q_1, \dot q_2]$, $x = q_1$ (links), $y = q_2$ (rotors),
+/// the torque from the partial feedback (24) = seed 002 (2) by the generic route.
+macro_rules! flexjoint_seed002 {
+    ($t:ty, $n:expr) => {
+        impl Seed002Plant for $t {
+            type Form = $t;
+            fn form(&self) -> &$t {
+                self
+            }
+            fn n_plant_states(&self) -> usize {
+                4 * ($n)(self)
+            }
+            fn n_plant_inputs(&self) -> usize {
+                ($n)(self)
+            }
+            fn to_cascade(&self, s: &[f64], w: &mut [f64]) {
+                let n = ($n)(self);
+                w[..n].copy_from_slice(&s[..n]);
+                w[n..2 * n].copy_from_slice(&s[2 * n..3 * n]);
+                w[2 * n..3 * n].copy_from_slice(&s[n..2 * n]);
+                w[3 * n..4 * n].copy_from_slice(&s[3 * n..4 * n]);
+            }
+            fn from_cascade(&self, w: &[f64], s: &mut [f64]) {
+                let n = ($n)(self);
+                s[..n].copy_from_slice(&w[..n]);
+                s[2 * n..3 * n].copy_from_slice(&w[n..2 * n]);
+                s[n..2 * n].copy_from_slice(&w[2 * n..3 * n]);
+                s[3 * n..4 * n].copy_from_slice(&w[3 * n..4 * n]);
+            }
+            fn plant_input(&self, s: &[f64], u: &[f64], out: &mut [f64]) -> bool {
+                let nq = 2 * ($n)(self);
+                match partial_feedback::<f64, _>(self, &s[..nq], &s[nq..2 * nq]) {
+                    Ok(pf) => {
+                        pf.torque(u, out);
+                        true
+                    }
+                    Err(_) => false,
+                }
+            }
+        }
+    };
+}
+
+flexjoint_seed002!(FlexJoint2, |_: &FlexJoint2| 2usize);
+flexjoint_seed002!(FlexJoint, |p: &FlexJoint| p.n_links());
+
+/// The cascade family itself: state $w$, input $u$.
+impl<C> Seed002Plant for Cascade<C>
+where
+    C: Assumption1Of<f64> + Assumption1Of<Jet> + Debug + Clone + Send + Sync + 'static,
+{
+    type Form = C;
+    fn form(&self) -> &C {
+        &self.0
+    }
+    fn n_plant_states(&self) -> usize {
+        2 * (self.0.n_x() + self.0.n_y())
+    }
+    fn n_plant_inputs(&self) -> usize {
+        self.0.n_y()
+    }
+    fn to_cascade(&self, s: &[f64], w: &mut [f64]) {
+        w.copy_from_slice(&s[..w.len()]);
+    }
+    fn from_cascade(&self, w: &[f64], s: &mut [f64]) {
+        s[..w.len()].copy_from_slice(w);
+    }
+    fn plant_input(&self, _s: &[f64], u: &[f64], out: &mut [f64]) -> bool {
+        out[..u.len()].copy_from_slice(u);
+        true
+    }
+}
+
+/// Integrator backstepping on the chain (20) of a seed 002 plant, applied
+/// through the triangulating feedback (19) (and the plant's own partial
+/// feedback (2), for mechanical plants).
+#[derive(Debug, Clone)]
+pub struct TriangularBackstepping<P: Seed002Plant, D: DesignFunctions = ZeroDesign> {
+    plant: P,
+    design: D,
+    gains: Vec<f64>,
+    scaled: bool,
+    n: usize,
+    m: usize,
+    /// $s_k$ per level (1 when unscaled).
+    scale: Vec<f64>,
+    /// $\bar a_k$: the couplings at the equilibrium.
+    nominal: Vec<f64>,
+    eq_cascade: Vec<f64>,
+    eq_plant: Vec<f64>,
+}
+
+/// The default gain of every step: with it the seed 002 robot's transient peaks at
+/// $|\tau_1| \approx 13$, $|\tau_2| \approx 120$ N m from the section 4 start (the same law as
+/// [`super::flexjoint2::DEFAULT_GAIN`]; `tests/tests/seed002_triangular.rs` reports the peaks).
+pub const DEFAULT_GAIN: f64 = 4.0;
+
+fn derivative_series(a: &Jet, order: usize) -> Jet {
+    let mut d = Jet::from_coeffs(&vec![0.0; order]);
+    for k in 0..order - 1 {
+        d.set_coeff(k, a.coeff(k + 1) * (k + 1) as f64);
+    }
+    d
+}
+
+impl<P: Seed002Plant> TriangularBackstepping<P, ZeroDesign> {
+    /// With $\psi = \varphi = 0$.
+    pub fn new(plant: P, gains: Vec<f64>, scaled: bool) -> Result<Self, Error> {
+        Self::with_design(plant, ZeroDesign, gains, scaled)
+    }
+}
+
+impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
+    /// Checks the plant's structure ([`check_assumption_1`]), the gains ($2(n + m)$,
+    /// positive, finite), that the Taylor order fits a [`Jet`], and that the chain's
+    /// couplings do not vanish at the equilibrium.
+    pub fn with_design(plant: P, design: D, gains: Vec<f64>, scaled: bool) -> Result<Self, Error> {
+        let form = plant.form();
+        check_assumption_1(form)?;
+        let (n, m) = (form.n_x(), form.n_y());
+        let ns = 2 * (n + m);
+        if ns > JET_CAPACITY {
+            return Err(Error::NotApplicable(format!(
+                "the backstepping law differentiates its first virtual control {} times, more than a Jet holds ({}): at most n + m = {} coordinates",
+                ns - 1,
+                JET_CAPACITY - 1,
+                JET_CAPACITY / 2
+            )));
+        }
+        if gains.len() != ns {
+            return Err(Error::Dimension { key: "controller.gains".into(), expected: ns, got: gains.len() });
+        }
+        for (i, &c) in gains.iter().enumerate() {
+            if !(c.is_finite() && c > 0.0) {
+                return Err(Error::invalid(format!("controller.gains[{i}]"), c, "backstepping gains must be positive and finite"));
+            }
+        }
+        let big_n = n + m;
+        // the rest point, top-down: pos_{k+1} = -b_k / a_k with everything at rest
+        let mut xi = vec![0.0; ns];
+        let mut w = vec![0.0; ns];
+        for k in 0..big_n - 1 {
+            cascade_from_chain(&xi, n, m, &mut w);
+            let t = triangulate(form, &design, &w, 0.0);
+            xi[2 * (k + 1)] = -t.offset[k] / t.coupling[k];
+        }
+        cascade_from_chain(&xi, n, m, &mut w);
+        let t = triangulate(form, &design, &w, 0.0);
+        let nominal: Vec<f64> = t.coupling.clone();
+        if let Some(k) = nominal.iter().position(|a| !(a.is_finite() && *a != 0.0)) {
+            return Err(Error::NotApplicable(format!(
+                "the chain (20) is singular at its rest point: coupling {k} (level {:?} to {:?}) is {}",
+                chain_order(n, m)[k],
+                chain_order(n, m)[k + 1],
+                nominal[k]
+            )));
+        }
+        if xi.iter().any(|v| !v.is_finite()) {
+            return Err(Error::NotApplicable(format!("the chain (20) has no finite rest point (got {xi:?})")));
+        }
+        let mut scale = vec![1.0; big_n];
+        if scaled {
+            for k in 1..big_n {
+                scale[k] = scale[k - 1] * nominal[k - 1];
+            }
+        }
+        let mut eq_plant = vec![0.0; plant.n_plant_states()];
+        plant.from_cascade(&w, &mut eq_plant);
+        Ok(TriangularBackstepping { plant, design, gains, scaled, n, m, scale, nominal, eq_cascade: w, eq_plant })
+    }
+
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+    pub fn gains(&self) -> &[f64] {
+        &self.gains
+    }
+    pub fn is_scaled(&self) -> bool {
+        self.scaled
+    }
+    /// $(n, m)$.
+    pub fn dims(&self) -> (usize, usize) {
+        (self.n, self.m)
+    }
+    /// The scale $s_k$ of each chain level (all 1 when unscaled).
+    pub fn scales(&self) -> &[f64] {
+        &self.scale
+    }
+    /// The couplings $\bar a_k$ of (20) at the equilibrium.
+    pub fn nominal_couplings(&self) -> &[f64] {
+        &self.nominal
+    }
+    /// The closed-loop equilibrium ($z = 0$) as a plant state.
+    pub fn equilibrium_state(&self) -> &[f64] {
+        &self.eq_plant
+    }
+    /// The same as a cascade state $[x, \dot x, y, \dot y]$.
+    pub fn equilibrium_cascade(&self) -> &[f64] {
+        &self.eq_cascade
+    }
+
+    /// The cascade state of a plant state.
+    pub fn cascade_state(&self, state: &[f64]) -> Vec<f64> {
+        let mut w = vec![0.0; 2 * (self.n + self.m)];
+        self.plant.to_cascade(state, &mut w);
+        w
+    }
+
+    /// The chain coordinates $\xi$ of (20) (unscaled) at a plant state.
+    pub fn chain_state(&self, state: &[f64]) -> Vec<f64> {
+        chain_from_cascade(&self.cascade_state(state), self.n, self.m)
+    }
+
+    /// Theorem 1's feedback and chain at a plant state, for chain input $v$.
+    pub fn triangulation(&self, state: &[f64], v: f64) -> Triangulation<f64> {
+        triangulate(self.plant.form(), &self.design, &self.cascade_state(state), v)
+    }
+
+    /// The right-hand side of the chain (20), $\dot\xi$, at a plant state for input $v$.
+    pub fn chain_rhs(&self, state: &[f64], v: f64) -> Vec<f64> {
+        let xi = self.chain_state(state);
+        let t = self.triangulation(state, v);
+        let big_n = self.n + self.m;
+        let mut out = vec![0.0; 2 * big_n];
+        for k in 0..big_n {
+            out[2 * k] = xi[2 * k + 1];
+            out[2 * k + 1] = if k + 1 < big_n { t.coupling[k] * xi[2 * k + 2] + t.offset[k] } else { v };
+        }
+        out
+    }
+
+    /// $\dot\xi$ of (20) on jets with $v = 0$ (the last velocity held).
+    fn chain_field_jets(&self, xi: &[Jet], w: &mut [Jet]) -> (Vec<Jet>, Triangulation<Jet>) {
+        let big_n = self.n + self.m;
+        cascade_from_chain(xi, self.n, self.m, w);
+        let t = triangulate(self.plant.form(), &self.design, w, Jet::constant(0.0));
+        let mut out = vec![Jet::constant(0.0); 2 * big_n];
+        for k in 0..big_n {
+            out[2 * k] = xi[2 * k + 1];
+            if k + 1 < big_n {
+                out[2 * k + 1] = t.coupling[k] * xi[2 * k + 2] + t.offset[k];
+            }
+        }
+        (out, t)
+    }
+
+    /// $z_1..z_{2N}$ and $v = \alpha_{2N}$ at a plant state.
+    pub fn z_and_v(&self, state: &[f64]) -> (Vec<f64>, f64) {
+        let big_n = self.n + self.m;
+        let ns = 2 * big_n;
+        let order = ns;
+        let xi0 = self.chain_state(state);
+        let zero = Jet::from_coeffs(&vec![0.0; order]);
+        let mut xi: Vec<Jet> = xi0
+            .iter()
+            .map(|&v| {
+                let mut j = zero;
+                j.set_coeff(0, v);
+                j
+            })
+            .collect();
+        let mut w = vec![zero; ns];
+        // Picard: after k sweeps the orders <= k of the flow are exact
+        for _ in 0..order - 1 {
+            let (f, _) = self.chain_field_jets(&xi, &mut w);
+            let mut next = xi.clone();
+            for i in 0..ns - 1 {
+                for k in 0..order - 1 {
+                    next[i].set_coeff(k + 1, f[i].coeff(k) / (k + 1) as f64);
+                }
+            }
+            xi = next;
+        }
+        let (_, t) = self.chain_field_jets(&xi, &mut w);
+        // the scaled first-order chain: xi~_j' = F_j + G_j xi~_{j+1}
+        let mut xs = Vec::with_capacity(ns);
+        let mut ff = Vec::with_capacity(ns);
+        let mut gg = Vec::with_capacity(ns);
+        for k in 0..big_n {
+            let s = self.scale[k];
+            xs.push(xi[2 * k] * s);
+            xs.push(xi[2 * k + 1] * s);
+            ff.push(Jet::constant(0.0));
+            gg.push(Jet::constant(1.0));
+            if k + 1 < big_n {
+                ff.push(t.offset[k] * s);
+                gg.push(if self.scaled { t.coupling[k] / self.nominal[k] } else { t.coupling[k] });
+            } else {
+                ff.push(Jet::constant(0.0));
+                gg.push(Jet::constant(s));
+            }
+        }
+        let mut z = vec![zero; ns];
+        let mut alpha = zero;
+        for j in 0..ns {
+            z[j] = xs[j] - alpha;
+            let mut next = -ff[j] + derivative_series(&alpha, order) - z[j] * self.gains[j];
+            if j > 0 {
+                next -= gg[j - 1] * z[j - 1];
+            }
+            alpha = next / gg[j];
+        }
+        (z.iter().map(|z| z.coeff(0)).collect(), alpha.coeff(0))
+    }
+
+    /// The backstepping coordinates $z$ at a plant state.
+    pub fn z(&self, state: &[f64]) -> Vec<f64> {
+        self.z_and_v(state).0
+    }
+
+    /// The chain input $v = \alpha_{2N}$.
+    pub fn v(&self, state: &[f64]) -> f64 {
+        self.z_and_v(state).1
+    }
+
+    /// The Lyapunov function $V = \frac12\sum_j z_j^2$; along the closed loop
+    /// $\dot V = -\sum_j c_j z_j^2 \le -2\min_j c_j\,V$.
+    pub fn lyapunov(&self, state: &[f64]) -> f64 {
+        0.5 * self.z(state).iter().map(|z| z * z).sum::<f64>()
+    }
+
+    /// $\dot V = -\sum_j c_j z_j^2$ at a plant state (the design's claim, for checks).
+    pub fn lyapunov_rate(&self, state: &[f64]) -> f64 {
+        -self.z(state).iter().zip(&self.gains).map(|(z, c)| c * z * z).sum::<f64>()
+    }
+
+    /// The cascade input $u$ of (19) and the plant input it takes, at a plant state.
+    pub fn inputs(&self, state: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let v = self.v(state);
+        let u = self.triangulation(state, v).u;
+        let mut tau = vec![f64::NAN; self.plant.n_plant_inputs()];
+        if !self.plant.plant_input(state, &u, &mut tau) {
+            tau.fill(f64::NAN);
+        }
+        (u, tau)
+    }
+}
+
+impl<P: Seed002Plant, D: DesignFunctions> Control<f64> for TriangularBackstepping<P, D> {
+    fn control(&self, _t: f64, x: &[f64], _mode: &Mode, u: &mut [f64]) {
+        let (_, tau) = self.inputs(x);
+        u[..tau.len()].copy_from_slice(&tau);
+    }
+}
+
+impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<P, D> {
+    fn n_states(&self) -> usize {
+        self.plant.n_plant_states()
+    }
+    fn n_inputs(&self) -> usize {
+        self.plant.n_plant_inputs()
+    }
+    fn equilibrium(&self) -> Option<Vec<f64>> {
+        Some(self.eq_plant.clone())
+    }
+    /// Where a coupling $a_k$ of (20) ($l$ or an $e_k$) vanishes the law divides
+    /// by zero: the distance is $\min_k |a_k / \bar a_k|$ (1 for constant couplings).
+    fn singular(&self, _t: f64, x: &[f64], _mode: &Mode) -> Option<Singular> {
+        let t = self.triangulation(x, 0.0);
+        let d = t.coupling.iter().zip(&self.nominal).map(|(a, n)| (a / n).abs()).fold(f64::INFINITY, f64::min);
+        Some(Singular { value: if d.is_nan() { 0.0 } else { d }, surface: "a coupling l or e_k of the chain (20) is 0" })
+    }
+    fn transformed_names(&self) -> Vec<String> {
+        let mut v: Vec<String> = (1..=2 * (self.n + self.m)).map(|i| format!("z{i}")).collect();
+        v.push("V".into());
+        v
+    }
+    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+        let z = self.z(x);
+        out[..z.len()].copy_from_slice(&z);
+        out[z.len()] = 0.5 * z.iter().map(|z| z * z).sum::<f64>();
+    }
+}
+
+/// Scenario form: `type = "triangular-backstepping"`, either `gains` ($2(n + m)$
+/// values, one per step, top of the chain first) or one `c` for all (default
+/// [`DEFAULT_GAIN`]); `scaled` (default true) scales the chain to unit couplings
+/// at the equilibrium. Plants: `flexjoint2` and `flexjoint` (any $n$ with
+/// $m_{i,i+1} \ne 0$, $2n \le 8$); other seed 002 cascades through the library
+/// ([`TriangularBackstepping::new`] on a [`Cascade`]).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TriangularBacksteppingSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gains: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scaled: Option<bool>,
+}
+
+impl TriangularBacksteppingSpec {
+    /// The gains for a chain of `steps` first-order steps.
+    pub fn gains(&self, steps: usize) -> Result<Vec<f64>, Error> {
+        match (&self.gains, self.c) {
+            (Some(_), Some(c)) => Err(Error::invalid("controller.c", c, "give either `gains` or `c`, not both")),
+            (Some(g), None) => {
+                if g.len() != steps {
+                    return Err(Error::Dimension { key: "controller.gains".into(), expected: steps, got: g.len() });
+                }
+                Ok(g.clone())
+            }
+            (None, Some(c)) => {
+                if !(c.is_finite() && c > 0.0) {
+                    return Err(Error::invalid("controller.c", c, "the backstepping gain must be positive and finite"));
+                }
+                Ok(vec![c; steps])
+            }
+            (None, None) => Ok(vec![DEFAULT_GAIN; steps]),
+        }
+    }
+
+    fn build_for<P: Seed002Plant>(&self, p: &P) -> Result<Box<dyn Controller>, Error> {
+        let (n, m) = (p.form().n_x(), p.form().n_y());
+        Ok(Box::new(TriangularBackstepping::new(p.clone(), self.gains(2 * (n + m))?, self.scaled.unwrap_or(true))?))
+    }
+}
+
+#[typetag::serde(name = "triangular-backstepping")]
+impl nrfl_core::ControllerSpec for TriangularBacksteppingSpec {
+    fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
+        plant.validate()?;
+        if let Some(p) = plant.as_any().downcast_ref::<FlexJoint2>() {
+            return self.build_for(p);
+        }
+        if let Some(p) = plant.as_any().downcast_ref::<FlexJoint>() {
+            return self.build_for(p);
+        }
+        Err(Error::NotApplicable(
+            "the `triangular-backstepping` controller needs a plant in the seed 002 form (6)-(7): `flexjoint2` or `flexjoint` (other cascades through nrfl_controllers::backstepping::triangular on nrfl_models::cascade::Cascade)".into(),
+        ))
+    }
+}
