@@ -467,6 +467,15 @@ pub struct TriangularBackstepping<P: Seed002Plant, D: DesignFunctions = ZeroDesi
 /// [`super::flexjoint2::DEFAULT_GAIN`]; `tests/tests/seed002_triangular.rs` reports the peaks).
 pub const DEFAULT_GAIN: f64 = 4.0;
 
+/// The default uniform gain for a chain of `steps` first-order steps: [`DEFAULT_GAIN`]
+/// up to 8 steps (n + m = 4); 8 beyond. Measured (`seed002_triangular.rs::peak_torques_by_gain`):
+/// on the 3-link arm (12 steps) from q11 offset by 0.01 rad, c = 4 swings the state up to
+/// 250 away from the rest point with 2.7e3 N m peaks, c = 8 stays within 3.2 with 28 N m.
+/// Longer chains amplify transients more (the map to z has coefficients ~(2c)^(2N-1)).
+pub fn default_gain(steps: usize) -> f64 {
+    if steps <= 8 { DEFAULT_GAIN } else { 8.0 }
+}
+
 fn derivative_series(a: &Jet, order: usize) -> Jet {
     let mut d = Jet::from_coeffs(&vec![0.0; order]);
     for k in 0..order - 1 {
@@ -746,7 +755,7 @@ impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<
 
 /// Scenario form: `type = "triangular-backstepping"`, either `gains` ($2(n + m)$
 /// values, one per step, top of the chain first) or one `c` for all (default
-/// [`DEFAULT_GAIN`]); `scaled` (default true) scales the chain to unit couplings
+/// [`default_gain`]); `scaled` (default true) scales the chain to unit couplings
 /// at the equilibrium. Plants: `flexjoint2` and `flexjoint` (any $n$ with
 /// $m_{i,i+1} \ne 0$, $2n \le 8$); other seed 002 cascades through the library
 /// ([`TriangularBackstepping::new`] on a [`Cascade`]).
@@ -778,7 +787,7 @@ impl TriangularBacksteppingSpec {
                 }
                 Ok(vec![c; steps])
             }
-            (None, None) => Ok(vec![DEFAULT_GAIN; steps]),
+            (None, None) => Ok(vec![default_gain(steps); steps]),
         }
     }
 
