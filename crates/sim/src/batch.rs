@@ -340,14 +340,6 @@ impl<'a> LaneRun<'a> {
                 st.stats.n_accepted += 1;
                 st.rejected = false;
                 st.last_nonfinite = false;
-                for j in 0..self.n {
-                    self.x_prev[j].0[l] = self.x[j].0[l];
-                    self.x[j].0[l] = self.x_new[j].0[l];
-                    // FSAL: f at the new point becomes k1; the old k1 moves to k7.
-                    let (a, b) = (self.k[0][j].0[l], self.k[6][j].0[l]);
-                    self.k[0][j].0[l] = b;
-                    self.k[6][j].0[l] = a;
-                }
                 accepted[l] = true;
             } else {
                 st.stats.n_rejected += 1;
@@ -358,6 +350,23 @@ impl<'a> LaneRun<'a> {
             }
         }
         if accepted.iter().any(|&a| a) {
+            // Accepted lanes move on: x_prev <- x <- x_new, and (FSAL) f at the
+            // new point becomes k1 while the old k1 moves to k7 for the dense
+            // output. Lane-wise selects, so the copies vectorize.
+            let (k1, k7) = self.k.split_at_mut(6);
+            let (k1, k7) = (&mut k1[0], &mut k7[0]);
+            for j in 0..self.n {
+                let (x, x_new, x_prev) = (&mut self.x[j].0, &self.x_new[j].0, &mut self.x_prev[j].0);
+                let (f1, f7) = (&mut k1[j].0, &mut k7[j].0);
+                for l in 0..LANES {
+                    let acc = accepted[l];
+                    let (xo, fo) = (x[l], f1[l]);
+                    x_prev[l] = if acc { xo } else { x_prev[l] };
+                    x[l] = if acc { x_new[l] } else { xo };
+                    f1[l] = if acc { f7[l] } else { fo };
+                    f7[l] = if acc { fo } else { f7[l] };
+                }
+            }
             // The singular-surface monitor for all lanes at once, where the controller offers it.
             let mode = self.mode.unwrap_or_default();
             let monitors = self.controller.singular_lanes(&self.x, &mode).map(|s| self.monitors(s));
@@ -457,7 +466,7 @@ impl<'a> LaneRun<'a> {
     fn after_step(&mut self, l: usize, monitors: Option<[f64; 3]>) -> Option<RunSummary> {
         let n = self.n;
         let mode = self.mode.unwrap_or_default();
-        let st = self.lane[l];
+        let st = &self.lane[l];
         let guards =
             RunGuards { controller: self.controller, mode, n_controller: 0, has_singular: st.has_singular, cfg: self.cfg, target: &self.target };
         let mut g_end = [0.0; 3];
