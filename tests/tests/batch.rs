@@ -1,14 +1,18 @@
 //! The batched sweep path (`nrfl_sim::batch`) against the scalar run: every
 //! sample's summary must be the same bit for bit, whatever the outcome and
 //! however samples fall into lanes, so a sweep's CSV cannot depend on batching.
+//! Every test runs for both batched methods, DOPRI5 and DOP853.
 
 use nrfl_controllers::linearizing::chained::ChainedLinearizing;
 use nrfl_core::{Controller, Plant, LANES};
 use nrfl_models::Chained;
 use nrfl_sim::batch::{batchable, simulate_many};
 use nrfl_sim::run::check_problem;
-use nrfl_sim::{simulate, SimConfig, SimProblem};
+use nrfl_sim::{simulate, Method, SimConfig, SimProblem};
 use nrfl_tests::Rng;
+
+/// The methods with a batched path.
+const METHODS: [Method; 2] = [Method::Dopri5, Method::Dop853];
 
 /// The scalar reference: what `nrfl sweep` ran per sample before batching.
 fn scalar(plant: &dyn Plant, c: &dyn Controller, x0: &[f64], cfg: &SimConfig) -> String {
@@ -47,9 +51,11 @@ fn batch_equals_scalar_on_the_benchmark_box() {
             [5.5, -2.2, -2.2, 0.0, 1.0, 0.0].iter().zip(d).map(|(a, b)| a + b).collect()
         })
         .collect();
-    let cfg = SimConfig { t_end: 20.0, converge_tol: 0.0, ..SimConfig::default() };
-    let outcomes = assert_batch_equals_scalar(&x0s, &cfg, "benchmark box");
-    assert!(outcomes.iter().all(|o| o == "timed_out"), "{outcomes:?}");
+    for method in METHODS {
+        let cfg = SimConfig { t_end: 20.0, converge_tol: 0.0, method, ..SimConfig::default() };
+        let outcomes = assert_batch_equals_scalar(&x0s, &cfg, &format!("{method:?}: benchmark box"));
+        assert!(outcomes.iter().all(|o| o == "timed_out"), "{method:?}: {outcomes:?}");
+    }
 }
 
 /// Every way a batched run can end, mixed in one batch so lanes end at
@@ -66,15 +72,20 @@ fn batch_equals_scalar_for_every_outcome() {
         // Inside W (the benchmark box): these converge.
         x0s.insert(3 * k, vec![5.5, -2.2, -2.2, 0.01 * k as f64, 1.0, 0.0]);
     }
-    let cfg = SimConfig { t_end: 30.0, converge_tol: 1e-3, domain_limit: 50.0, ..SimConfig::default() };
-    let outcomes = assert_batch_equals_scalar(&x0s, &cfg, "mixed outcomes");
-    for must in ["converged", "singular", "left_domain", "error"] {
-        assert!(outcomes.iter().any(|o| o == must), "no `{must}` among {outcomes:?}: the test lost its coverage");
+    for method in METHODS {
+        let cfg = SimConfig { t_end: 30.0, converge_tol: 1e-3, domain_limit: 50.0, method, ..SimConfig::default() };
+        let outcomes = assert_batch_equals_scalar(&x0s, &cfg, &format!("{method:?}: mixed outcomes"));
+        for must in ["converged", "singular", "left_domain", "error"] {
+            assert!(
+                outcomes.iter().any(|o| o == must),
+                "{method:?}: no `{must}` among {outcomes:?}: the test lost its coverage"
+            );
+        }
+        // A step budget that ends runs as solver failures, at different rounds.
+        let tight = SimConfig { max_steps: 150, ..cfg.clone() };
+        let outcomes = assert_batch_equals_scalar(&x0s, &tight, &format!("{method:?}: step budget"));
+        assert!(outcomes.iter().any(|o| o == "solver_failure"), "{method:?}: {outcomes:?}");
     }
-    // A step budget that ends runs as solver failures, at different rounds.
-    let tight = SimConfig { max_steps: 150, ..cfg.clone() };
-    let outcomes = assert_batch_equals_scalar(&x0s, &tight, "step budget");
-    assert!(outcomes.iter().any(|o| o == "solver_failure"), "{outcomes:?}");
 }
 
 /// The lane grouping does not matter: the same samples in a different order
@@ -83,13 +94,16 @@ fn batch_equals_scalar_for_every_outcome() {
 fn batch_results_do_not_depend_on_lane_neighbours() {
     let mut rng = Rng::new(3);
     let x0s: Vec<Vec<f64>> = (0..2 * LANES + 1).map(|_| rng.vec(&[2.0, 2.0, 2.0, 2.0, 1.5, 2.0])).collect();
-    let cfg = SimConfig { t_end: 15.0, converge_tol: 1e-4, ..SimConfig::default() };
     let plant = Chained::second_order();
     let c = ChainedLinearizing::all_poles_at(1.0).unwrap();
-    let forward = simulate_many(&plant, &c, &x0s, 0.0, &cfg);
     let reversed: Vec<Vec<f64>> = x0s.iter().rev().cloned().collect();
-    let backward = simulate_many(&plant, &c, &reversed, 0.0, &cfg);
-    for (k, f) in forward.iter().enumerate() {
-        assert_eq!(format!("{f:?}"), format!("{:?}", backward[x0s.len() - 1 - k]), "sample {k}");
+    for method in METHODS {
+        let cfg = SimConfig { t_end: 15.0, converge_tol: 1e-4, method, ..SimConfig::default() };
+        assert!(batchable(&plant, &c, &cfg), "{method:?}");
+        let forward = simulate_many(&plant, &c, &x0s, 0.0, &cfg);
+        let backward = simulate_many(&plant, &c, &reversed, 0.0, &cfg);
+        for (k, f) in forward.iter().enumerate() {
+            assert_eq!(format!("{f:?}"), format!("{:?}", backward[x0s.len() - 1 - k]), "{method:?}: sample {k}");
+        }
     }
 }

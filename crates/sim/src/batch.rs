@@ -27,10 +27,6 @@
 
 use nrfl_core::{Batch, Control, Controller, Dynamics, Lanes, Mode, Plant, Scalar, LANES};
 
-use crate::ode::dopri5::{
-    Dopri5, A21, A31, A32, A41, A42, A43, A51, A52, A53, A54, A61, A62, A63, A64, A65, B1, B3, B4, B5, B6, E1, E3, E4,
-    E5, E6, E7, ERR_PREV_INIT,
-};
 use crate::ode::events::earliest_event;
 use crate::ode::{AdaptiveConfig, Direction, EventWorkspace, Guards, Stats, StepFailure, Stepper};
 use crate::run::{
@@ -38,10 +34,13 @@ use crate::run::{
     RunSummary, SimConfig, SimError, SimProblem, MAX_INPUTS, MAX_STATES, MON_CONVERGED, MON_DOMAIN, MON_SINGULAR,
 };
 
+mod dop853;
+mod dopri5;
+
 /// Whether [`simulate_many`] batches this plant and controller under `cfg`
 /// (otherwise it runs each sample through [`simulate`]).
 pub fn batchable(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig) -> bool {
-    cfg.method == Method::Dopri5
+    matches!(cfg.method, Method::Dopri5 | Method::Dop853)
         && cfg.output_dt.is_none()
         && plant.on_lanes().is_some()
         && controller.on_lanes().is_some()
@@ -70,8 +69,28 @@ pub fn simulate_many(
     if !batchable(plant, controller, cfg) || cfg.validate().is_err() {
         return x0s.iter().map(|x| scalar(x)).collect();
     }
+    match cfg.method {
+        Method::Dop853 => run_lanes::<dop853::Dop853Lanes>(plant, controller, lane_plant, lane_control, x0s, t0, cfg),
+        _ => run_lanes::<dopri5::Dopri5Lanes>(plant, controller, lane_plant, lane_control, x0s, t0, cfg),
+    }
+}
+
+/// The batched loop of [`simulate_many`] for method `M`.
+fn run_lanes<M: LaneMethod>(
+    plant: &dyn Plant,
+    controller: &dyn Controller,
+    lane_plant: &dyn Dynamics<Batch>,
+    lane_control: &dyn Control<Batch>,
+    x0s: &[Vec<f64>],
+    t0: f64,
+    cfg: &SimConfig,
+) -> Vec<Result<RunSummary, SimError>> {
+    let scalar = |x0: &[f64]| {
+        let p = SimProblem { plant, controller, x0, t0 };
+        check_problem(&p, cfg).and_then(|_| simulate(&p, cfg, &mut |_| {}))
+    };
     let mut results: Vec<Option<Result<RunSummary, SimError>>> = (0..x0s.len()).map(|_| None).collect();
-    let mut batch = LaneRun::new(plant, controller, lane_plant, lane_control, cfg);
+    let mut batch = LaneRun::<M>::new(plant, controller, lane_plant, lane_control, cfg);
     let mut pending = 0..x0s.len();
     loop {
         // Refill idle lanes; samples that cannot start in a lane finish here.
@@ -93,6 +112,76 @@ pub fn simulate_many(
         }
     }
     results.into_iter().map(|r| r.expect("every sample is run exactly once")).collect()
+}
+
+/// The lane right-hand side: the controller and the plant on all lanes at once.
+struct LaneRhs<'a> {
+    plant: &'a dyn Dynamics<Batch>,
+    control: &'a dyn Control<Batch>,
+    mode: Mode,
+    m: usize,
+}
+
+impl LaneRhs<'_> {
+    #[inline(always)]
+    fn eval(&self, x: &[Batch], dx: &mut [Batch], u: &mut [Batch; MAX_INPUTS]) {
+        // Lanes are at different times; batchable models do not read t.
+        self.control.control(f64::NAN, x, &self.mode, &mut u[..self.m]);
+        self.plant.xdot(f64::NAN, x, &u[..self.m], dx);
+    }
+}
+
+/// A scalar stepper's state right after a successful `init`.
+struct ScalarStart<'s> {
+    t: f64,
+    t_prev: f64,
+    h: f64,
+    err_prev: f64,
+    stats: Stats,
+    x: &'s [f64],
+    k1: &'s [f64],
+}
+
+/// What [`LaneRun`] needs of a method: its stages on lanes (repeating the
+/// scalar stepper's `attempt` operation for operation), its step-factor
+/// formula, its FSAL pair, and the scalar stepper it mirrors (for starts and
+/// for event location on a lane's dense output).
+trait LaneMethod {
+    type Scalar: Stepper;
+    /// The floor of the error memory (`facold`).
+    const ERR_PREV_INIT: f64;
+    /// Lane stage buffers for dimension `n`.
+    fn new(n: usize) -> Self;
+    /// The scalar stepper configured as `make_stepper` configures it.
+    fn scalar(n: usize, ac: AdaptiveConfig) -> Self::Scalar;
+    fn scalar_stats(s: &mut Self::Scalar) -> &mut Stats;
+    fn scalar_start(s: &Self::Scalar) -> ScalarStart<'_>;
+    /// `f` at the lanes' current points (the first stage).
+    fn k1(&mut self) -> &mut [Batch];
+    /// One attempt with per-lane lengths `h` (idle lanes: h = 0): fills the
+    /// stages and `x_new`, leaves the input of the stage at the step end in
+    /// `u_end`; returns each lane's error norm as the scalar `step` sees it
+    /// (non-finite: +inf) and the rhs calls the scalar step counts for it.
+    #[allow(clippy::too_many_arguments)]
+    fn attempt(
+        &mut self,
+        f: &LaneRhs,
+        ac: &AdaptiveConfig,
+        x: &[Batch],
+        x_new: &mut [Batch],
+        y: &mut [Batch],
+        h: Batch,
+        u_end: &mut [Batch; MAX_INPUTS],
+    ) -> ([f64; LANES], [u64; LANES]);
+    /// The exponent of the step factor, `err^(-exponent)`.
+    fn exponent(beta: f64) -> f64;
+    /// The step factor after an accepted attempt, before clamping.
+    fn accept_factor(ac: &AdaptiveConfig, err: f64, err_prev: f64, exponent: f64) -> f64;
+    /// (k1, the stage at the step end): swapped in accepted lanes (FSAL).
+    fn fsal(&mut self) -> (&mut [Batch], &mut [Batch]);
+    /// Loads lane `l`'s last accepted step (and its counters) into the scalar
+    /// stepper, so its `prepare_dense`, `dense` and `stats` are the scalar run's.
+    fn load(&self, s: &mut Self::Scalar, l: usize, st: &LaneState, x: &[Batch], x_prev: &[Batch]);
 }
 
 enum Start {
@@ -127,7 +216,7 @@ struct LaneState {
     g_start: [f64; 3],
 }
 
-struct LaneRun<'a> {
+struct LaneRun<'a, M: LaneMethod> {
     plant: &'a dyn Plant,
     controller: &'a dyn Controller,
     lane_plant: &'a dyn Dynamics<Batch>,
@@ -146,15 +235,16 @@ struct LaneRun<'a> {
     x_prev: Vec<Batch>,
     x_new: Vec<Batch>,
     y: Vec<Batch>,
-    k: [Vec<Batch>; 7],
+    /// The method's stages.
+    method: M,
     /// Input of the last stage (at the step end): the peak-input record.
     u_end: [Batch; MAX_INPUTS],
     /// A scalar stepper for starts and event location.
-    scalar: Dopri5,
+    scalar: M::Scalar,
     ws: EventWorkspace,
 }
 
-impl<'a> LaneRun<'a> {
+impl<'a, M: LaneMethod> LaneRun<'a, M> {
     fn new(
         plant: &'a dyn Plant,
         controller: &'a dyn Controller,
@@ -182,9 +272,9 @@ impl<'a> LaneRun<'a> {
             x_prev: zeros(),
             x_new: zeros(),
             y: zeros(),
-            k: std::array::from_fn(|_| zeros()),
+            method: M::new(n),
             u_end: [Batch::splat(0.0); MAX_INPUTS],
-            scalar: Dopri5::new(n, ac),
+            scalar: M::scalar(n, ac),
             ws: EventWorkspace::new(n, 3),
         }
     }
@@ -203,7 +293,7 @@ impl<'a> LaneRun<'a> {
         let has_singular = self.controller.singular(t0, x0, &mode).is_some();
         let sys = ClosedLoop::new(self.plant, self.controller, mode, self.m);
         // A fresh stepper's counters (Stats survive `init`).
-        self.scalar.stats = Stats::default();
+        *M::scalar_stats(&mut self.scalar) = Stats::default();
         if let Err(e) = self.scalar.init(&sys, t0, x0) {
             let stats = self.scalar.stats();
             return Start::Done(Ok(self.summary(failure_outcome(e), t0, x0.to_vec(), 0.0, stats)));
@@ -213,10 +303,11 @@ impl<'a> LaneRun<'a> {
         let mut g_start = [0.0; 3];
         RunGuards { controller: self.controller, mode, n_controller: 0, has_singular, cfg: self.cfg, target: &self.target }
             .eval(t0, x0, &mut g_start);
-        let s = &self.scalar;
+        let s = M::scalar_start(&self.scalar);
+        let k1 = self.method.k1();
         for j in 0..self.n {
             self.x[j].0[l] = s.x[j];
-            self.k[0][j].0[l] = s.k1[j];
+            k1[j].0[l] = s.k1[j];
         }
         self.lane[l] = LaneState {
             t: s.t,
@@ -262,13 +353,8 @@ impl<'a> LaneRun<'a> {
         out
     }
 
-    /// The lane rhs: the controller and the plant on all lanes at once.
-    #[inline(always)]
-    fn rhs(&self, x: &[Batch], dx: &mut [Batch], u: &mut [Batch; MAX_INPUTS]) {
-        let mode = self.mode.unwrap_or_default();
-        // Lanes are at different times; batchable models do not read t.
-        self.lane_control.control(f64::NAN, x, &mode, &mut u[..self.m]);
-        self.lane_plant.xdot(f64::NAN, x, &u[..self.m], dx);
+    fn lane_rhs(&self) -> LaneRhs<'a> {
+        LaneRhs { plant: self.lane_plant, control: self.lane_control, mode: self.mode.unwrap_or_default(), m: self.m }
     }
 
     /// One attempt in every busy lane, then each lane's accept/reject, monitors
@@ -276,7 +362,7 @@ impl<'a> LaneRun<'a> {
     fn round(&mut self) -> Vec<(usize, RunSummary)> {
         let mut done = Vec::new();
         let (cfg, t_end) = (self.ac, self.cfg.t_end);
-        // Failure checks and the attempt's length, as at the top of Dopri5::step's loop.
+        // Failure checks and the attempt's length, as at the top of the scalar step's loop.
         let mut h = [0.0; LANES];
         for l in 0..LANES {
             if self.sample[l].is_none() {
@@ -308,24 +394,23 @@ impl<'a> LaneRun<'a> {
         if self.sample.iter().all(Option::is_none) {
             return done;
         }
-        let err = self.attempt(Lanes(h));
-        let exponent = 0.2 - 0.75 * cfg.beta;
+        let f = self.lane_rhs();
+        let (err, n_rhs) =
+            self.method.attempt(&f, &self.ac, &self.x, &mut self.x_new, &mut self.y, Lanes(h), &mut self.u_end);
+        let exponent = M::exponent(cfg.beta);
         let mut accepted = [false; LANES];
         for l in 0..LANES {
             if self.sample[l].is_none() {
                 continue;
             }
             let st = &mut self.lane[l];
-            st.stats.n_rhs += 6;
+            st.stats.n_rhs += n_rhs[l];
             st.steps_since_init += 1;
             let (err, h) = (err[l], st.h_try);
             if err <= 1.0 {
-                let mut fac = cfg.safety * err.powf(-exponent);
-                if cfg.beta != 0.0 {
-                    fac *= st.err_prev.powf(cfg.beta);
-                }
+                let mut fac = M::accept_factor(&cfg, err, st.err_prev, exponent);
                 fac = fac.clamp(cfg.fac_min, cfg.fac_max);
-                st.err_prev = err.max(ERR_PREV_INIT);
+                st.err_prev = err.max(M::ERR_PREV_INIT);
                 if st.rejected {
                     fac = fac.min(1.0);
                 }
@@ -351,10 +436,9 @@ impl<'a> LaneRun<'a> {
         }
         if accepted.iter().any(|&a| a) {
             // Accepted lanes move on: x_prev <- x <- x_new, and (FSAL) f at the
-            // new point becomes k1 while the old k1 moves to k7 for the dense
-            // output. Lane-wise selects, so the copies vectorize.
-            let (k1, k7) = self.k.split_at_mut(6);
-            let (k1, k7) = (&mut k1[0], &mut k7[0]);
+            // new point becomes k1 while the old k1 moves to the last stage
+            // for the dense output. Lane-wise selects, so the copies vectorize.
+            let (k1, k7) = self.method.fsal();
             for j in 0..self.n {
                 let (x, x_new, x_prev) = (&mut self.x[j].0, &self.x_new[j].0, &mut self.x_prev[j].0);
                 let (f1, f7) = (&mut k1[j].0, &mut k7[j].0);
@@ -378,56 +462,6 @@ impl<'a> LaneRun<'a> {
             }
         }
         done
-    }
-
-    /// The stages of one DOPRI5 step with per-lane lengths `h` (idle lanes have
-    /// h = 0); returns each lane's weighted error norm, as `Dopri5::attempt`.
-    #[inline(always)]
-    fn attempt(&mut self, h: Batch) -> [f64; LANES] {
-        let n = self.n;
-        let mut u = [Batch::splat(0.0); MAX_INPUTS];
-        let mut k = std::mem::take(&mut self.k);
-        let (mut y, x) = (std::mem::take(&mut self.y), &self.x);
-        lincomb(&mut y, x, h, [(A21, &k[0])]);
-        self.rhs(&y, &mut k[1], &mut u);
-        lincomb(&mut y, x, h, [(A31, &k[0]), (A32, &k[1])]);
-        self.rhs(&y, &mut k[2], &mut u);
-        lincomb(&mut y, x, h, [(A41, &k[0]), (A42, &k[1]), (A43, &k[2])]);
-        self.rhs(&y, &mut k[3], &mut u);
-        lincomb(&mut y, x, h, [(A51, &k[0]), (A52, &k[1]), (A53, &k[2]), (A54, &k[3])]);
-        self.rhs(&y, &mut k[4], &mut u);
-        lincomb(&mut y, x, h, [(A61, &k[0]), (A62, &k[1]), (A63, &k[2]), (A64, &k[3]), (A65, &k[4])]);
-        self.rhs(&y, &mut k[5], &mut u);
-        let mut x_new = std::mem::take(&mut self.x_new);
-        lincomb(&mut x_new, x, h, [(B1, &k[0]), (B3, &k[2]), (B4, &k[3]), (B5, &k[4]), (B6, &k[5])]);
-        self.rhs(&x_new, &mut k[6], &mut u);
-        self.u_end = u;
-
-        let (rtol, atol) = (self.ac.rtol, self.ac.atol);
-        let mut sum = Batch::splat(0.0);
-        let mut finite = [true; LANES];
-        let x = &self.x[..n];
-        let xn = &x_new[..n];
-        for i in 0..n {
-            let e = h
-                * (k[0][i] * E1 + k[2][i] * E3 + k[3][i] * E4 + k[4][i] * E5 + k[5][i] * E6 + k[6][i] * E7);
-            let mut sk = [0.0; LANES];
-            for l in 0..LANES {
-                sk[l] = atol + rtol * x[i].0[l].abs().max(xn[i].0[l].abs());
-                finite[l] &= xn[i].0[l].is_finite();
-            }
-            let q = e / Lanes(sk);
-            sum += q * q;
-        }
-        self.k = k;
-        self.y = y;
-        self.x_new = x_new;
-        let mut err = [0.0; LANES];
-        for l in 0..LANES {
-            let e = (sum.0[l] / n.max(1) as f64).sqrt();
-            err[l] = if finite[l] && e.is_finite() { e } else { f64::INFINITY };
-        }
-        err
     }
 
     /// After an accepted step in lane `l`: the monitors of the run loop
@@ -476,27 +510,20 @@ impl<'a> LaneRun<'a> {
         }
         let crossed = (0..3).any(|g| Direction::Falling.crossed(st.g_start[g], g_end[g]));
         if crossed {
-            // Locate the event on this lane's dense output with the scalar code.
-            let s = &mut self.scalar;
-            s.t = st.t;
-            s.t_prev = st.t_prev;
-            s.h_done = st.h_done;
-            for j in 0..n {
-                s.x[j] = self.x[j].0[l];
-                s.x_prev[j] = self.x_prev[j].0[l];
-                s.k1[j] = self.k[0][j].0[l];
-                s.k3[j] = self.k[2][j].0[l];
-                s.k4[j] = self.k[3][j].0[l];
-                s.k5[j] = self.k[4][j].0[l];
-                s.k6[j] = self.k[5][j].0[l];
-                s.k7[j] = self.k[6][j].0[l];
+            // Locate the event on this lane's dense output with the scalar code,
+            // as `advance` does: the dense output made ready, then the search.
+            self.method.load(&mut self.scalar, l, st, &self.x, &self.x_prev);
+            let sys = ClosedLoop::new(self.plant, self.controller, mode, self.m);
+            if let Err(e) = self.scalar.prepare_dense(&sys) {
+                let x = self.lane_x(&self.x, l)[..n].to_vec();
+                return Some(self.summary(failure_outcome(e), st.t, x, st.max_u, self.scalar.stats()));
             }
+            let stats = self.scalar.stats();
             self.ws.fit(n, 3);
             self.ws.g_start.copy_from_slice(&st.g_start);
             self.ws.g_end.copy_from_slice(&g_end);
             if let Some((index, t)) = earliest_event(&self.scalar, &guards, &mut self.ws, st.t_prev, st.t) {
                 let x_event = self.ws.event_state().to_vec();
-                let sys = ClosedLoop::new(self.plant, self.controller, mode, self.m);
                 let mut max_u = st.max_u;
                 emit(&sys, &mut |_| {}, t, &x_event, &mut max_u);
                 let outcome = match index {
@@ -506,8 +533,10 @@ impl<'a> LaneRun<'a> {
                     MON_CONVERGED => Outcome::Converged,
                     _ => Outcome::LeftDomain,
                 };
-                return Some(self.summary(outcome, t, x_event, max_u, st.stats));
+                return Some(self.summary(outcome, t, x_event, max_u, stats));
             }
+            // (No event after all: the run goes on, with the dense stages counted.)
+            self.lane[l].stats = stats;
         }
         let st = &mut self.lane[l];
         for u in &self.u_end[..self.m] {
@@ -526,7 +555,7 @@ impl<'a> LaneRun<'a> {
 /// `out = x + h * Σ_j a_j k_j` lane-wise, the same operations in the same
 /// order as the scalar `lincomb` of the steppers.
 #[inline(always)]
-fn lincomb<const M: usize>(out: &mut [Batch], x: &[Batch], h: Batch, terms: [(f64, &Vec<Batch>); M]) {
+fn lincomb<const M: usize>(out: &mut [Batch], x: &[Batch], h: Batch, terms: [(f64, &[Batch]); M]) {
     let n = out.len();
     let x = &x[..n];
     let a = terms.map(|(a, _)| a);

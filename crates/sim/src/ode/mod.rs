@@ -21,7 +21,7 @@
 //! while s.t() < 1.0 { s.step(&sys, 1.0)?; }
 //! ```
 
-mod dop853;
+pub(crate) mod dop853;
 pub(crate) mod dopri5;
 pub(crate) mod events;
 mod rk4;
