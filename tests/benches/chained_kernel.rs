@@ -65,18 +65,29 @@ fn closed_loop_rhs(bencher: divan::Bencher) {
     });
 }
 
-/// A batch of trajectories through the batched DOPRI5 (`nrfl_sim::batch`), per
-/// trajectory: compare with `trajectory_dopri5` (the same runs one at a time).
-#[divan::bench(args = [64])]
-fn trajectories_batched_dopri5(bencher: divan::Bencher, n: usize) {
+/// A batch of trajectories through the batched path (`nrfl_sim::batch`), per
+/// trajectory: compare with `trajectory_dopri5` / `trajectory_dop853` (the
+/// same runs one at a time).
+fn trajectories_batched(method: Method, bencher: divan::Bencher, n: usize) {
     let plant = Chained::second_order();
     let law = ChainedLinearizing::all_poles_at(1.0).unwrap();
-    let cfg = SimConfig::default();
+    let cfg = SimConfig { method, ..Default::default() };
+    assert!(nrfl_sim::batch::batchable(&plant, &law, &cfg));
     let x0 = starts(n);
     bencher.counter(divan::counter::ItemsCount::new(n)).bench_local(|| {
         let r = nrfl_sim::batch::simulate_many(&plant, &law, &x0, 0.0, &cfg);
         divan::black_box(r.len())
     });
+}
+
+#[divan::bench(args = [64])]
+fn trajectories_batched_dopri5(bencher: divan::Bencher, n: usize) {
+    trajectories_batched(Method::Dopri5, bencher, n);
+}
+
+#[divan::bench(args = [64])]
+fn trajectories_batched_dop853(bencher: divan::Bencher, n: usize) {
+    trajectories_batched(Method::Dop853, bencher, n);
 }
 
 /// The closed-loop field on all [`LANES`] lanes at once (per call: divide by

@@ -47,6 +47,16 @@ fn thread_count_and_shards_give_identical_bytes() {
     let scalar = d.join("scalar.csv");
     ok(&sweep(&scalar, &["--set", "sweep.n=240", "--set", "sweep.chunk=7", "--threads", "2", "--no-batch"]));
     assert_eq!(a, std::fs::read(&scalar).unwrap(), "batched vs --no-batch");
+    // The same for DOP853, which has its own batched path.
+    let dop = ["--set", "sweep.n=240", "--set", "sweep.chunk=7", "--threads", "2", "--set", "sim.method=dop853"];
+    let dop_batched = d.join("dop853.csv");
+    ok(&sweep(&dop_batched, &dop));
+    let dop_scalar = d.join("dop853-scalar.csv");
+    ok(&sweep(&dop_scalar, &dop.iter().copied().chain(["--no-batch"]).collect::<Vec<_>>()));
+    let b = std::fs::read(&dop_batched).unwrap();
+    assert_eq!(b.iter().filter(|&&c| c == b'\n').count(), 241);
+    assert_ne!(a, b, "sim.method=dop853 took no effect");
+    assert_eq!(b, std::fs::read(&dop_scalar).unwrap(), "dop853: batched vs --no-batch");
     let mut shards = Vec::new();
     for k in 1..=3 {
         let p = d.join(format!("s{k}.csv"));
