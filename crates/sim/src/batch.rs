@@ -1,26 +1,32 @@
 //! The batched run: [`LANES`] samples of a sweep integrated together by one
-//! DOPRI5 whose every vector operation and right-hand side acts on
+//! DOPRI5 or DOP853 whose every vector operation and right-hand side acts on
 //! [`Batch`] lanes, each lane with its own time, step size, accept/reject
 //! decision and monitors.
 //!
 //! The scalar run ([`simulate`]) spends its time in chains of dependent
-//! divisions and cube roots (latency, not throughput); four independent
+//! divisions and cube roots (latency, not throughput); independent
 //! trajectories fill those pipeline gaps and let `+ - * /` run packed. A lane
 //! that finishes (converged, left the domain, singular, timed out, failed) is
 //! refilled at once with the next pending sample, so the lanes stay busy.
 //!
 //! **Bit-for-bit equal to [`simulate`].** Each lane performs, operation for
-//! operation, what the scalar [`Dopri5`] and run loop perform: the start
-//! (first right-hand side, Hairer's initial step, the input at $t_0$) is the
-//! scalar code itself; the stages, error norm and step control repeat the
-//! scalar formulas in the same order; an event is located by loading the lane's
-//! step into a scalar [`Dopri5`] and calling the same Illinois search. So a
-//! sample's [`RunSummary`] does not depend on which samples share its batch,
-//! and a sweep's CSV is the same with or without batching
-//! (`batch_equals_scalar_bit_for_bit` in the tests).
+//! operation, what the scalar stepper ([`Dopri5`](crate::ode::Dopri5) or
+//! [`Dop853`](crate::ode::Dop853)) and the run loop perform: the start (first
+//! right-hand side, Hairer's initial step, the input at $t_0$) is the scalar
+//! code itself; the stages, error norm and step control repeat the scalar
+//! formulas in the same order (`dopri5.rs`, `dop853.rs` here); an event is
+//! located by loading the lane's step into the scalar stepper and calling the
+//! same `prepare_dense` (DOP853's three lazy dense stages) and Illinois search.
+//! So a sample's [`RunSummary`] does not depend on which samples share its
+//! batch, and a sweep's CSV is the same with or without batching
+//! (`tests/tests/batch.rs`, for both methods and every outcome).
 //!
-//! Eligible: DOPRI5, no output sampling, a plant and controller that offer
-//! themselves on lanes ([`nrfl_core::Plant::on_lanes`],
+//! The lane machinery (`LaneRun`: refills, failure checks, accept/reject,
+//! monitors, events) is shared; a method is a `LaneMethod` (its stages, step
+//! factor, FSAL pair and scalar stepper).
+//!
+//! Eligible: DOPRI5 or DOP853, no output sampling, a plant and controller that
+//! offer themselves on lanes ([`nrfl_core::Plant::on_lanes`],
 //! [`nrfl_core::Controller::on_lanes`]), a non-switching controller. Anything
 //! else (and any sample whose start differs, e.g. in its mode) runs through
 //! [`simulate`].
