@@ -1,5 +1,7 @@
 //! Shared helpers of the workspace-level integration tests (the papers reproduced).
 
+pub mod ddjet;
+
 /// Deterministic uniform samples in [-1, 1) (xorshift64*): tests need no RNG crate.
 pub struct Rng(u64);
 
