@@ -7,6 +7,9 @@ use nrfl_core::mechanics::{partial_feedback, MechanicsOf};
 use nrfl_core::{Control, Controller, ControllerSpec, Dynamics, Error, Mode};
 use nrfl_models::FlexJoint;
 use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
+use nrfl_core::Scalar;
+use nrfl_core::hurwitz::gains_from_poles;
+use nrfl_tests::ddjet::{dd_factorial, dd_flow_jets, ChainSolution, Dd, DdJet};
 use nrfl_tests::{brunovsky_solution, Rng};
 
 /// A planar arm with rotors on the previous link: $M_2$ strictly upper
@@ -300,5 +303,136 @@ fn printed_23_x_disagrees_with_the_plant_and_24_v_term_agrees() {
         assert!(worst_eta > 1e-3, "n = {n}: {worst_eta}");
         // the printed M3 term is exact up to the forward dynamics' solve: 1e-8
         assert!(worst_v < 1e-8, "n = {n}: {worst_v}");
+    }
+}
+
+/// $z$, $L_X^{4n} h$ and $\gamma_1$ of the engine (f64 jets) against the same
+/// Taylor-mode recursion in double-double arithmetic (~32 digits, `nrfl_tests::ddjet`),
+/// running the very same generic model code (`FlexJointLinearizing::backward` on
+/// `DdJet`). Returns the worst relative errors (z relative to |z|).
+fn engine_vs_double_double(c: &FlexJointLinearizing, x: &[f64]) -> (f64, f64, f64) {
+    let n = c.plant().n_links();
+    let (nq, r) = (2 * n, 4 * n);
+    let flow = |u1: f64| {
+        let f = |xj: &[DdJet], out: &mut [DdJet]| {
+            let (mut w, mut u) = (vec![DdJet::cst(0.0); n], vec![DdJet::cst(0.0); n]);
+            c.backward(xj, &mut w, &mut u);
+            u[0] = DdJet::cst(u1);
+            out[..nq].copy_from_slice(&xj[nq..]);
+            out[nq..nq + n].copy_from_slice(&w);
+            out[nq + n..].copy_from_slice(&u);
+        };
+        let x0: Vec<Dd> = x.iter().map(|&v| Dd::new(v)).collect();
+        dd_flow_jets(&f, &x0, r)[0]
+    };
+    let (h0, h1) = (flow(0.0), flow(1.0));
+    let z: Vec<f64> = (0..r).map(|k| h0.c[k].mul(dd_factorial(k)).to_f64()).collect();
+    let lf = h0.c[r].mul(dd_factorial(r)).to_f64();
+    let g = h1.c[r].sub(h0.c[r]).mul(dd_factorial(r)).to_f64();
+    let l = c.linearization(x);
+    let zn = z.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let ez = (0..r).map(|i| (l.z[i] - z[i]).powi(2)).sum::<f64>().sqrt() / zn;
+    (ez, ((l.lf_r - lf) / lf).abs(), ((l.gamma1 - g) / g).abs())
+}
+
+/// The engine's 16th-order jets are accurate for n = 4 at the states a well-tuned run
+/// visits: against double-double, z and $L_X^{4n}h$ agree to 1e-11 relative and $\gamma_1$
+/// to 1e-8 (measured 1e-10 for n = 4) at random states of size 1 (n = 2, 3, 4). What degrades is the state size: at the
+/// velocities of 1e3-1e5 rad/s that the peaking transient of all poles at -6 produces
+/// (docs/errata.md, seed 000, "n = 4"), the same comparison gave z errors up to 2e-5
+/// (measured along that run; rounding grows with the powers of the velocities that
+/// cancel in $\eta_k$), while at size 1 the measured worst z error is ~1e-14.
+#[test]
+fn engine_jets_match_double_double() {
+    for n in [2, 3, 4] {
+        let p = arm(n, 9.81);
+        let c = FlexJointLinearizing::all_poles_at(p.clone(), 1.0).unwrap();
+        let mut r = Rng::new(90 + n as u64);
+        let mut worst = (0.0f64, 0.0f64, 0.0f64);
+        for _ in 0..4 {
+            let x = random_state(&mut r, n, 1.0);
+            let (ez, el, eg) = engine_vs_double_double(&c, &x);
+            worst = (worst.0.max(ez), worst.1.max(el), worst.2.max(eg));
+        }
+        println!("n = {n}: engine vs double-double, worst relative error: z {:.1e}, L^4n h {:.1e}, gamma1 {:.1e}", worst.0, worst.1, worst.2);
+        // z, L^4n h: 4n passes of O(n^4) jet products in f64, measured <= 2.5e-13; 1e-11.
+        // gamma1 is the difference of the order-4n coefficients of two flows (u1 = 1 and 0),
+        // which cancel: measured 2.4e-13, 1.2e-12, 1.0e-10 for n = 2, 3, 4; 1e-8 (u1 then
+        // carries 1e-8 relative error, 100x below the run tests' 1e-6)
+        assert!(worst.0 < 1e-11 && worst.1 < 1e-11 && worst.2 < 1e-8, "n = {n}: {worst:?}");
+    }
+}
+
+/// The closed-loop poles for the 4-link arm (gravity 0): the spectrum of the field $X$
+/// of (23) linearized at rest, $\pm 5.32 \pm 19.37i$, $\pm 1.62 \pm 0.91i$, $\pm 0.72 \pm 1.98i$,
+/// $\pm 39.13i$, $0, 0$ (a Hamiltonian spectrum: the undamped springs under the backward
+/// solution), mirrored into the left half-plane, the slow pairs moved to $|\mathrm{Re}| \ge 2$,
+/// the spring pair $\pm 39.13i$ damped to $-8 \pm 38.3i$ and the double zero placed at $-3$.
+/// Keeping the fast poles at the spring frequencies is what avoids the peaking of all
+/// poles at $-6$ (errata, seed 000, n = 4): $z_k(0) \sim \omega^{k-1}|x(0)|$ with
+/// $\omega$ up to 39 rad/s, and a chain with slow poles turns that into $|x| \sim 10^3$-$10^5$.
+pub const N4_POLES: [(f64, f64); 16] = [
+    (-5.3, 19.4), (-5.3, -19.4), (-5.3, 19.4), (-5.3, -19.4),
+    (-2.5, 1.0), (-2.5, -1.0), (-2.5, 1.0), (-2.5, -1.0),
+    (-2.0, 2.0), (-2.0, -2.0), (-2.0, 2.0), (-2.0, -2.0),
+    (-3.0, 0.0), (-3.0, 0.0), (-8.0, 38.3), (-8.0, -38.3),
+];
+
+/// One closed-loop run of the n-link arm (gravity 0) under the gains of `poles` from a
+/// random start as in [`brunovsky_run`]; $z(t)$ against the exact solution of the linear
+/// chain (the matrix exponential in double-double, [`ChainSolution`]).
+/// Returns the summary, the worst relative z error and the largest |x|.
+fn chain_run(n: usize, poles: &[(f64, f64)], seed: u64) -> (nrfl_sim::RunSummary, f64, f64) {
+    let p = arm(n, 0.0);
+    let gains = gains_from_poles(poles).unwrap();
+    let c = FlexJointLinearizing::new(p.clone(), gains.clone()).unwrap();
+    let mut r = Rng::new(seed);
+    let mut x0 = random_state(&mut r, n, 0.01);
+    for i in 0..n {
+        x0[i] *= 5.0;
+        x0[n + i] = x0[i] + 0.2 * x0[n + i];
+    }
+    let mut z0 = vec![0.0; 4 * n];
+    c.transformed(&x0, &mut z0);
+    let d0 = x0.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let cfg = SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: 1e-6 * d0, output_dt: Some(0.25), ..Default::default() };
+    let norm = z0.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let mut exact = ChainSolution::new(&z0, &gains);
+    let (mut worst, mut xmax) = (0.0f64, 0.0f64);
+    let mut z = vec![0.0; 4 * n];
+    let s = simulate(&SimProblem { plant: &p, controller: &c, x0: &x0, t0: 0.0 }, &cfg, &mut |rec| {
+        c.transformed(rec.x, &mut z);
+        let zl = exact.at(rec.t);
+        let err = (0..4 * n).map(|i| (z[i] - zl[i]).powi(2)).sum::<f64>().sqrt();
+        worst = worst.max(err / norm);
+        xmax = xmax.max(rec.x.iter().fold(0.0, |a: f64, v| a.max(v.abs())));
+    })
+    .unwrap();
+    println!(
+        "n = {n}, poles {:?}...: {:?} at t = {:.2}, final |x| = {:.2e} (start {d0:.2e}), max |x| {xmax:.2e}, worst rel z error {worst:.2e}, max |tau| {:.3}, {} steps",
+        &poles[..2], s.outcome, s.t_final, s.final_norm, s.max_abs_input, s.n_steps
+    );
+    (s, worst, xmax)
+}
+
+/// n = 4 (relative degree 16, the engine's maximum order): from random starts the closed
+/// loop with [`N4_POLES`] converges and $z(t)$ is the exact solution of the linear chain
+/// (25)-(26) to 1e-6 relative to |z(0)|, without the peaking of slow poles (|x| stays
+/// below 10, torques below 15 N m; all poles at -6 gave |x| up to 3e5 and 9e6 N m from
+/// the same starts).
+#[test]
+fn closed_loop_n4_is_the_linear_chain_and_converges() {
+    let runs: Vec<_> = std::thread::scope(|sc| {
+        let h: Vec<_> = [1u64, 2, 3].iter().map(|&seed| sc.spawn(move || chain_run(4, &N4_POLES, seed))).collect();
+        h.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (s, worst, xmax) in runs {
+        assert_eq!(s.outcome, Outcome::Converged, "{s:?}");
+        // measured 2.6e-11-1.3e-10 (rtol 1e-11 over 2600-5200 steps, z read through 16 jet
+        // passes); 1e-6 is the requirement
+        assert!(worst < 1e-6, "worst relative z error {worst:e}");
+        // starts of size ~0.1; measured max |x| 0.66-8.6 (a velocity), max |tau| 3.5-14.7 N m:
+        // a factor ~3 above the measured worst, far below the 1e3-3e5 of the peaking runs
+        assert!(xmax < 30.0 && s.max_abs_input < 50.0, "max |x| {xmax}, max |tau| {}", s.max_abs_input);
     }
 }
