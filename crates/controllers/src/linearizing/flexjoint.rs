@@ -228,6 +228,13 @@ impl Controller for FlexJointLinearizing {
 
 /// Scenario form: `type = "flexjoint-linearizing"`, `lambda` (default 1: all
 /// $4n$ poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`).
+///
+/// All poles at one $-\lambda$ suits n = 2, 3; for n = 4 it produces a huge
+/// transient ($z_k(0) \sim \omega^{k-1}|x(0)|$ with spring modes $\omega$ up to
+/// ~40 rad/s, turned into slow motion by the chain: $|x| \sim 10^3$-$10^5$ from
+/// starts of size 0.1): give `poles` near the spectrum of $X$ linearized at rest,
+/// mirrored into the left half-plane (docs/errata.md, seed 000, n = 4;
+/// `scenarios/flexjoint4-linearizing.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FlexJointLinearizingSpec {
