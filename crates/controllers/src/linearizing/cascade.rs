@@ -1,0 +1,256 @@
+//! Seed 000, Theorem 1 with Remark 1: the nonregular static feedback
+//! linearization of the second-order cascade (4),
+//! $$\ddot x = f(x, \dot x) + p(x, \dot x)\,y + g(x, \dot x)\,u,\qquad \ddot y = u,
+//! \qquad x, y, u \in \mathbb R^n,$$
+//! for any plant in the class: Assumptions 1-2 ($p$ upper triangular and
+//! nonsingular, $g$ strictly upper triangular of rank $n - 1$) or the relaxed
+//! Assumption 3 (a positive definite $M(x, \dot x)$ with $Mp$ upper and $Mg$
+//! strictly upper triangular). The plant supplies $f$, $M$, $Mp$, $Mg$
+//! through [`Seed002Plant`] (seed 002's Assumption 1 is the same structure;
+//! Assumptions 1-2 are $M = I$).
+//!
+//! **Backward solution (7)-(9).** Ask $\ddot x_i = x_{i+1}$ for $i < n$ and let
+//! $\ddot x_n = \eta_1$ free: with $a = [x_2, \dots, x_n, \eta_1]$, the rows of
+//! $M(a - f) = (Mp)\,y + (Mg)\,u$ are, row $n$ (no $u$: row $n$ of $Mg$ is zero),
+//! $$\eta_1 = f_n + \frac{1}{M_{nn}}\Big((Mp\,y)_n - \sum_{j<n} M_{nj}(a_j - f_j)\Big),$$
+//! and rows $i = n-1, \dots, 1$, solved backwards for $u_{i+1} = \alpha_{i+1}$ (9):
+//! $$\alpha_{i+1} = \frac{1}{(Mg)_{i,i+1}}\Big((M(a - f))_i - (Mp\,y)_i - \sum_{j > i+1}(Mg)_{ij}\alpha_j\Big).$$
+//! With $M = I$ this is (9) itself; $u_1$ stays free.
+//!
+//! **Linearizing output (10)-(12).** Under $u = (u_1, \alpha_2, \dots, \alpha_n)$
+//! the closed loop is a field $X$ plus $u_1$ on $\ddot y_1$; $h = x_1$ has
+//! relative degree $4n$, $z = [h, L_X h, \dots, L_X^{4n-1}h]$ (11) and
+//! $u_1 = (v - L_X^{4n}h)/\gamma_1$ (12) with $\gamma_1 = L_{g_1}L_X^{4n-1}h$,
+//! all from the Taylor-mode engine ([`nrfl_core::lie::flow_jets`]), and
+//! $v = -\sum_i l_i z_i$: $\dot z = [z_2, \dots, z_{4n}, v]$.
+//!
+//! The flexible-joint controller (27) is this construction on the robot's
+//! cascade form (21) ($M = M_1$, $Mp = K_e$, $Mg = -M_2$): the tests check that
+//! [`CascadeLinearizing`] on [`nrfl_models::FlexJoint`] gives the torque of
+//! [`super::flexjoint::FlexJointLinearizing`] (the paper's closed forms (22)-(27),
+//! corrected).
+
+use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
+use nrfl_core::jet::factorial;
+use nrfl_core::lie::{flow_jets, MAX_ORDER};
+use nrfl_core::{Control, Controller, Error, Jet, Mode, Scalar};
+use nrfl_models::cascade::{Assumption1Of, CascadeDims, CascadeOf};
+
+use crate::backstepping::triangular::Seed002Plant;
+
+pub use super::flexjoint::Linearization;
+
+/// Seed 000's linearizing controller for a cascade plant in the class of Theorem 1 / Remark 1.
+#[derive(Debug, Clone)]
+pub struct CascadeLinearizing<P: Seed002Plant> {
+    plant: P,
+    n: usize,
+    /// $l_1..l_{4n}$ of $v = -Lz$.
+    pub gains: Vec<f64>,
+}
+
+/// Relative size under which a structurally zero entry counts as zero.
+const STRUCTURE_TOL: f64 = 1e-12;
+
+impl<P: Seed002Plant> CascadeLinearizing<P> {
+    /// Checks $m = n$, the structure of Assumption 3 (Assumptions 1-2 when $M = I$)
+    /// at the origin and at sample states, the gains, and the relative degree $4n$.
+    pub fn new(plant: P, gains: Vec<f64>) -> Result<Self, Error> {
+        let form = plant.form();
+        let (n, m) = (form.n_x(), form.n_y());
+        if m != n {
+            return Err(Error::NotApplicable(format!("seed 000's class (4) has as many inputs as links (m = n); this cascade has n = {n}, m = {m}")));
+        }
+        if n < 1 || 4 * n > MAX_ORDER {
+            return Err(Error::NotApplicable(format!(
+                "relative degree 4n = {} exceeds the Lie-derivative engine's maximum order {MAX_ORDER} (n <= 4)",
+                4 * n
+            )));
+        }
+        if gains.len() != 4 * n {
+            return Err(Error::Dimension { key: "controller.poles".into(), expected: 4 * n, got: gains.len() });
+        }
+        if let Some((i, g)) = gains.iter().enumerate().find(|(_, g)| !g.is_finite()) {
+            return Err(Error::invalid(format!("controller.gains[{i}]"), g, "must be finite"));
+        }
+        let c = CascadeLinearizing { plant, n, gains };
+        for k in 0..4 {
+            // the origin, then three spread states
+            let w: Vec<f64> = (0..4 * n).map(|i| if k == 0 { 0.0 } else { 0.3 * ((i * 7 + k * 3) % 5) as f64 / 4.0 - 0.15 }).collect();
+            c.check_structure(&w)?;
+        }
+        let probe: Vec<f64> = (0..4 * n).map(|i| 0.1 + 0.05 * i as f64).collect();
+        let l = c.linearization(&probe);
+        if !l.gamma1.is_finite() || l.gamma1.abs() <= 1e-12 {
+            return Err(Error::NotApplicable(format!(
+                "the output x_1 does not reach relative degree {} (decoupling coefficient {})",
+                4 * n,
+                l.gamma1
+            )));
+        }
+        Ok(c)
+    }
+
+    /// All $4n$ closed-loop poles at $-\lambda$.
+    pub fn all_poles_at(plant: P, lambda: f64) -> Result<Self, Error> {
+        let n = plant.form().n_x();
+        let gains = gains_all_at(lambda, 4 * n).map_err(|e| Error::invalid("controller.lambda", lambda, e.to_string()))?;
+        Self::new(plant, gains)
+    }
+
+    /// Closed-loop poles given as `(re, im)` (conjugates listed once each way).
+    pub fn with_poles(plant: P, poles: &[(f64, f64)]) -> Result<Self, Error> {
+        let gains = gains_from_poles(poles).map_err(|e| Error::invalid("controller.poles", format!("{poles:?}"), e.to_string()))?;
+        Self::new(plant, gains)
+    }
+
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+
+    /// Assumption 3 at cascade state `w`: $Mg$ strictly upper triangular with
+    /// $(Mg)_{i,i+1} \ne 0$, $Mp$ upper triangular with $(Mp)_{ii} \ne 0$, $M_{nn} \ne 0$.
+    fn check_structure(&self, w: &[f64]) -> Result<(), Error> {
+        let n = self.n;
+        let (mut minv, mut h0, mut g0) = (vec![0.0; n * n], vec![0.0; n * n], vec![0.0; n * n]);
+        Assumption1Of::<f64>::factor(self.plant.form(), &w[..n], &w[n..2 * n], &mut minv, &mut h0, &mut g0);
+        let scale = |a: &[f64]| a.iter().fold(0.0f64, |s, v| s.max(v.abs())).max(1e-300);
+        let (sh, sg) = (scale(&h0), scale(&g0));
+        let at = format!("at the cascade state {w:?}");
+        for i in 0..n {
+            for j in 0..n {
+                let (h, g) = (h0[i * n + j], g0[i * n + j]);
+                if j < i && h.abs() > STRUCTURE_TOL * sh {
+                    return Err(Error::NotApplicable(format!("seed 000 Assumption 1/3: (Mp)[{}][{}] = {h:e} below the diagonal {at}", i + 1, j + 1)));
+                }
+                if j <= i && g.abs() > STRUCTURE_TOL * sg {
+                    return Err(Error::NotApplicable(format!("seed 000 Assumption 2/3: (Mg)[{}][{}] = {g:e} on or below the diagonal {at}", i + 1, j + 1)));
+                }
+            }
+            if h0[i * n + i].abs() <= STRUCTURE_TOL * sh {
+                return Err(Error::NotApplicable(format!("seed 000 Assumption 1/3: (Mp)[{0}][{0}] = 0 {at}", i + 1)));
+            }
+            if i + 1 < n && g0[i * n + i + 1].abs() <= STRUCTURE_TOL * sg {
+                return Err(Error::NotApplicable(format!("seed 000 Assumption 2/3: (Mg)[{}][{}] = 0 (rank n - 1 fails) {at}", i + 1, i + 2)));
+            }
+        }
+        if !(minv[n * n - 1].abs() > 0.0) {
+            return Err(Error::NotApplicable(format!("seed 000 Assumption 3: M[n][n] = 0 {at}")));
+        }
+        Ok(())
+    }
+
+    /// The backward solution (9) at cascade state $w = [x, \dot x, y, \dot y]$:
+    /// writes $\ddot x = a = [x_2, \dots, x_n, \eta_1]$ and $u_{2..n} = \alpha_{2..n}$
+    /// (into `u[1..]`; `u[0]` is left alone).
+    pub fn backward<S: Scalar>(&self, w: &[S], a: &mut [S], u: &mut [S])
+    where
+        P::Form: Assumption1Of<S>,
+    {
+        let n = self.n;
+        let (x, xd, y) = (&w[..n], &w[n..2 * n], &w[2 * n..3 * n]);
+        let form = self.plant.form();
+        let mut f = vec![S::zero(); n];
+        form.drift(x, xd, &mut f);
+        let (mut minv, mut h0, mut g0) = (vec![S::zero(); n * n], vec![S::zero(); n * n], vec![S::zero(); n * n]);
+        form.factor(x, xd, &mut minv, &mut h0, &mut g0);
+        let hy = |i: usize| (0..n).fold(S::zero(), |s, j| s + h0[i * n + j] * y[j]);
+        a[..n - 1].copy_from_slice(&x[1..n]);
+        // row n
+        let mut r = hy(n - 1);
+        for j in 0..n - 1 {
+            r -= minv[(n - 1) * n + j] * (a[j] - f[j]);
+        }
+        a[n - 1] = f[n - 1] + r / minv[(n - 1) * n + n - 1];
+        // rows n-1 .. 1, backwards
+        for i in (0..n - 1).rev() {
+            let mut r = -hy(i);
+            for j in 0..n {
+                r += minv[i * n + j] * (a[j] - f[j]);
+            }
+            for j in i + 2..n {
+                r -= g0[i * n + j] * u[j];
+            }
+            u[i + 1] = r / g0[i * n + i + 1];
+        }
+    }
+
+    /// The closed-loop field $X$ plus $u_1$ on $\ddot y_1$, on the cascade state.
+    fn field<S: Scalar>(&self, w: &[S], u1: S, out: &mut [S])
+    where
+        P::Form: Assumption1Of<S>,
+    {
+        let n = self.n;
+        let mut a = vec![S::zero(); n];
+        let mut u = vec![S::zero(); n];
+        self.backward(w, &mut a, &mut u);
+        u[0] = u1;
+        out[..n].copy_from_slice(&w[n..2 * n]);
+        out[n..2 * n].copy_from_slice(&a);
+        out[2 * n..3 * n].copy_from_slice(&w[3 * n..4 * n]);
+        out[3 * n..4 * n].copy_from_slice(&u);
+    }
+
+    /// $z$ (11), $L_X^{4n}h$ and $\gamma_1$ at cascade state `w`, by the Taylor-mode engine.
+    pub fn linearization(&self, w: &[f64]) -> Linearization {
+        let r = 4 * self.n;
+        let run = |u1: f64| -> Option<Jet> {
+            let f = |wj: &[Jet], out: &mut [Jet]| self.field(wj, Jet::constant(u1), out);
+            flow_jets(&f, w, r).ok().map(|ws| ws[0])
+        };
+        match (run(0.0), run(1.0)) {
+            (Some(h0), Some(h1)) => Linearization {
+                z: (0..r).map(|k| h0.coeff(k) * factorial(k)).collect(),
+                lf_r: h0.coeff(r) * factorial(r),
+                gamma1: (h1.coeff(r) - h0.coeff(r)) * factorial(r),
+            },
+            _ => Linearization { z: vec![f64::NAN; r], lf_r: f64::NAN, gamma1: f64::NAN },
+        }
+    }
+
+    /// The cascade input $u = (u_1, \alpha_2, \dots, \alpha_n)$ at cascade state `w`, $v = -Lz$.
+    pub fn cascade_input(&self, w: &[f64], u: &mut [f64]) {
+        let n = self.n;
+        let mut a = vec![0.0; n];
+        self.backward(w, &mut a, u);
+        let l = self.linearization(w);
+        let v: f64 = -(0..4 * n).map(|i| self.gains[i] * l.z[i]).sum::<f64>();
+        u[0] = (v - l.lf_r) / l.gamma1;
+    }
+
+    /// $z$ (11) at a plant state.
+    pub fn z(&self, state: &[f64]) -> Vec<f64> {
+        let mut w = vec![0.0; 4 * self.n];
+        self.plant.to_cascade(state, &mut w);
+        self.linearization(&w).z
+    }
+}
+
+impl<P: Seed002Plant> Control<f64> for CascadeLinearizing<P> {
+    fn control(&self, _t: f64, state: &[f64], _mode: &Mode, out: &mut [f64]) {
+        let n = self.n;
+        let mut w = vec![0.0; 4 * n];
+        self.plant.to_cascade(state, &mut w);
+        let mut u = vec![0.0; n];
+        self.cascade_input(&w, &mut u);
+        if !self.plant.plant_input(state, &u, out) {
+            out.iter_mut().for_each(|o| *o = f64::NAN);
+        }
+    }
+}
+
+impl<P: Seed002Plant> Controller for CascadeLinearizing<P> {
+    fn n_states(&self) -> usize {
+        self.plant.n_plant_states()
+    }
+    fn n_inputs(&self) -> usize {
+        self.plant.n_plant_inputs()
+    }
+    fn transformed_names(&self) -> Vec<String> {
+        (1..=4 * self.n).map(|i| format!("z{i}")).collect()
+    }
+    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+        let z = self.z(x);
+        out[..z.len()].copy_from_slice(&z);
+    }
+}

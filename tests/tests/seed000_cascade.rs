@@ -1,0 +1,165 @@
+//! Seed 000 Theorem 1 / Remark 1, the generic construction
+//! (`nrfl_controllers::linearizing::cascade`): on a user cascade (4) it
+//! linearizes (z(t) is the Brunovsky chain's solution), on the flexible-joint
+//! robot it reproduces the robot's own controller (27), and plants outside the
+//! class are refused.
+
+use nrfl_controllers::linearizing::cascade::CascadeLinearizing;
+use nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing;
+use nrfl_core::{Control, Controller, Dims, Dynamics, Mode, Plant, Scalar};
+use nrfl_models::cascade::{Assumption1Of, Cascade, CascadeDims, CascadeOf};
+use nrfl_models::FlexJoint;
+use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
+use nrfl_tests::{brunovsky_solution, Rng};
+use serde::{Deserialize, Serialize};
+
+/// A 2-link cascade in the class of Assumptions 1-2 ($M = I$): $p$ upper
+/// triangular and nonsingular, $g$ strictly upper triangular with $g_{12} \ne 0$.
+/// `p21` and `g12` break the structure on purpose.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Toy {
+    p21: f64,
+    g12: f64,
+}
+
+const GOOD: Toy = Toy { p21: 0.0, g12: 1.0 };
+
+impl CascadeDims for Toy {
+    fn n_x(&self) -> usize {
+        2
+    }
+    fn n_y(&self) -> usize {
+        2
+    }
+}
+
+impl<S: Scalar> CascadeOf<S> for Toy {
+    fn drift(&self, x: &[S], xd: &[S], out: &mut [S]) {
+        out[0] = -(x[0].sin() * 0.5) - xd[0] * 0.2;
+        out[1] = -(x[1].sin() * 0.3) - xd[1] * 0.1 + xd[0] * xd[0] * 0.05;
+    }
+    fn coupling(&self, x: &[S], _xd: &[S], out: &mut [S]) {
+        out[0] = x[0].cos() * 0.1 + 1.0;
+        out[1] = x[1].sin() * 0.2;
+        out[2] = S::cst(self.p21);
+        out[3] = x[1].cos() * 0.3 + 2.0;
+    }
+    fn input_gain(&self, x: &[S], _xd: &[S], out: &mut [S]) {
+        out[0] = S::zero();
+        out[1] = -(x[0].cos() * 0.2 + 1.0) * self.g12;
+        out[2] = S::zero();
+        out[3] = S::zero();
+    }
+}
+
+impl<S: Scalar> Assumption1Of<S> for Toy {}
+
+impl Dims for Toy {
+    fn n_states(&self) -> usize {
+        8
+    }
+    fn n_inputs(&self) -> usize {
+        2
+    }
+}
+
+impl<S: Scalar> Dynamics<S> for Toy {
+    fn xdot(&self, t: f64, x: &[S], u: &[S], out: &mut [S]) {
+        Cascade(self.clone()).xdot(t, x, u, out);
+    }
+}
+
+#[typetag::serde(name = "test-seed000-toy")]
+impl Plant for Toy {
+    fn state_names(&self) -> Vec<String> {
+        ["x1", "x2", "dx1", "dx2", "y1", "y2", "dy1", "dy2"].map(String::from).to_vec()
+    }
+    fn input_names(&self) -> Vec<String> {
+        vec!["u1".into(), "u2".into()]
+    }
+}
+
+fn arm(n: usize, gravity: f64) -> FlexJoint {
+    let masses = [1.0, 0.8, 0.6, 0.5];
+    let lengths = [0.6, 0.5, 0.4, 0.3];
+    let inertias = [0.05, 0.03, 0.02, 0.01];
+    let rotors = [0.3, 0.25, 0.2, 0.15];
+    let k = [100.0, 80.0, 60.0, 50.0];
+    FlexJoint::planar_with_rotors(&masses[..n], &lengths[..n], &inertias[..n], &rotors[..n], &k[..n], gravity)
+}
+
+/// (27) is the generic construction on the robot's cascade form (21): the
+/// generic controller (drift, M1, Ke, -M2 from the cascade factor; backward
+/// rows in M1-weighted form) and the robot's own (mass matrix and bias, its
+/// (23)) give the same torque.
+#[test]
+fn flexjoint_controller_27_follows_from_the_generic_construction() {
+    for n in [2, 3] {
+        let p = arm(n, 9.81);
+        let generic = CascadeLinearizing::all_poles_at(p.clone(), 6.0).unwrap();
+        let own = FlexJointLinearizing::all_poles_at(p.clone(), 6.0).unwrap();
+        let mut r = Rng::new(90 + n as u64);
+        let mut worst = 0.0f64;
+        for _ in 0..40 {
+            let x = r.vec(&vec![0.5; 4 * n]);
+            let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+            generic.control(0.0, &x, &Mode::default(), &mut a);
+            own.control(0.0, &x, &Mode::default(), &mut b);
+            let scale = b.iter().fold(1.0f64, |s, v| s.max(v.abs()));
+            for (ta, tb) in a.iter().zip(&b) {
+                worst = worst.max((ta - tb).abs() / scale);
+            }
+            // z of both: the same 4n derivatives of q1_1
+            let (za, zb) = (generic.z(&x), own.linearization(&x).z);
+            for (k, (p, q)) in za.iter().zip(&zb).enumerate() {
+                assert!((p - q).abs() <= 1e-9 * (1.0 + q.abs()), "n = {n}: z{} {p} vs {q}", k + 1);
+            }
+        }
+        // The torque is u1 = (v - L^4n h)/gamma_1 through the partial feedback: a
+        // quotient of order-4n jet coefficients computed along two rounding paths
+        // (measured: 2.5e-13 for n = 2, 1.4e-11 for n = 3); 1e-9 leaves ~70x margin.
+        assert!(worst < 1e-9, "n = {n}: generic vs (27) torque differ by {worst:e} of the scale");
+    }
+}
+
+/// On the toy cascade the closed loop is the Brunovsky chain: from random
+/// starts, z(t) follows the exact solution of the linear closed loop (all
+/// poles at -lambda) and the run converges.
+#[test]
+fn toy_cascade_is_linearized_and_converges() {
+    let lambda = 2.0;
+    let c = CascadeLinearizing::all_poles_at(Cascade(GOOD), lambda).unwrap();
+    let plant = GOOD;
+    let mut r = Rng::new(5);
+    for run in 0..3 {
+        let x0 = r.vec(&[0.1; 8]);
+        let z0 = c.z(&x0);
+        let z0n = z0.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let cfg = SimConfig { t_end: 25.0, rtol: 1e-11, atol: 1e-13, converge_tol: 1e-8, ..SimConfig::default() };
+        let mut worst = 0.0f64;
+        let mut obs = |rec: &nrfl_sim::Record| {
+            let z = c.z(rec.x);
+            let exact = brunovsky_solution(&z0, lambda, rec.t);
+            for (a, b) in z.iter().zip(&exact) {
+                worst = worst.max((a - b).abs() / z0n);
+            }
+        };
+        let s = simulate(&SimProblem { plant: &plant, controller: &c, x0: &x0, t0: 0.0 }, &cfg, &mut obs).unwrap();
+        assert_eq!(s.outcome, Outcome::Converged, "run {run}: {s:?}");
+        // rtol 1e-11 on an 8-state loop (measured: 1.2e-10 - 3.3e-10); 1e-6 is the
+        // issue's bar.
+        assert!(worst < 1e-6, "run {run}: z(t) leaves the Brunovsky solution by {worst:e} relative");
+        assert!(c.n_inputs() == 2 && c.n_states() == 8);
+    }
+}
+
+/// Outside the class: p not upper triangular, g_{12} = 0 (rank n - 1 fails).
+#[test]
+fn cascades_outside_the_class_are_refused() {
+    let e = CascadeLinearizing::all_poles_at(Cascade(Toy { p21: 0.4, g12: 1.0 }), 1.0).unwrap_err().to_string();
+    assert!(e.contains("Assumption 1") && e.contains("(Mp)[2][1]"), "{e}");
+    let e = CascadeLinearizing::all_poles_at(Cascade(Toy { p21: 0.0, g12: 0.0 }), 1.0).unwrap_err().to_string();
+    assert!(e.contains("Assumption 2") && e.contains("(Mg)[1][2]"), "{e}");
+    let e = CascadeLinearizing::new(Cascade(GOOD), vec![1.0; 5]).unwrap_err().to_string();
+    assert!(e.contains("8"), "{e}");
+}
