@@ -56,3 +56,15 @@ pub fn brunovsky_solution(z0: &[f64], lambda: f64, t: f64) -> Vec<f64> {
     }
     out
 }
+
+/// The planar test arm of the flexible-joint tests (seeds 000 and 002), n <= 5
+/// links: rotors on the previous link, so $M_2$ is strictly upper triangular with
+/// $m_{i,i+1} = I_{r,i+1} \ne 0$ (seed 000 Assumption 4) and $M_1$ is full.
+pub fn planar_arm(n: usize, gravity: f64) -> nrfl_models::FlexJoint {
+    let masses = [1.0, 0.8, 0.6, 0.5, 0.4];
+    let lengths = [0.6, 0.5, 0.4, 0.3, 0.3];
+    let inertias = [0.05, 0.03, 0.02, 0.01, 0.01];
+    let rotors = [0.3, 0.25, 0.2, 0.15, 0.1];
+    let k = [100.0, 80.0, 60.0, 50.0, 40.0];
+    nrfl_models::FlexJoint::planar_with_rotors(&masses[..n], &lengths[..n], &inertias[..n], &rotors[..n], &k[..n], gravity)
+}

@@ -80,12 +80,7 @@ impl Plant for Toy {
 }
 
 fn arm(n: usize, gravity: f64) -> FlexJoint {
-    let masses = [1.0, 0.8, 0.6, 0.5];
-    let lengths = [0.6, 0.5, 0.4, 0.3];
-    let inertias = [0.05, 0.03, 0.02, 0.01];
-    let rotors = [0.3, 0.25, 0.2, 0.15];
-    let k = [100.0, 80.0, 60.0, 50.0];
-    FlexJoint::planar_with_rotors(&masses[..n], &lengths[..n], &inertias[..n], &rotors[..n], &k[..n], gravity)
+    nrfl_tests::planar_arm(n, gravity)
 }
 
 /// (27) is the generic construction on the robot's cascade form (21): the

@@ -12,15 +12,8 @@ use nrfl_core::hurwitz::gains_from_poles;
 use nrfl_tests::ddjet::{dd_factorial, dd_flow_jets, ChainSolution, Dd, DdJet};
 use nrfl_tests::{brunovsky_solution, Rng};
 
-/// A planar arm with rotors on the previous link: $M_2$ strictly upper
-/// triangular with $m_{i,i+1} = I_{r,i+1} \ne 0$ (Assumption 4).
 fn arm(n: usize, gravity: f64) -> FlexJoint {
-    let masses = [1.0, 0.8, 0.6, 0.5];
-    let lengths = [0.6, 0.5, 0.4, 0.3];
-    let inertias = [0.05, 0.03, 0.02, 0.01];
-    let rotors = [0.3, 0.25, 0.2, 0.15];
-    let k = [100.0, 80.0, 60.0, 50.0];
-    FlexJoint::planar_with_rotors(&masses[..n], &lengths[..n], &inertias[..n], &rotors[..n], &k[..n], gravity)
+    nrfl_tests::planar_arm(n, gravity)
 }
 
 fn m1_and_bias(p: &FlexJoint, x: &[f64]) -> (Vec<f64>, Vec<f64>) {

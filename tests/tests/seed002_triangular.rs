@@ -20,15 +20,8 @@ use serde::{Deserialize, Serialize};
 // ---------------------------------------------------------------------------
 // plants
 
-/// A planar arm with rotors on the previous link (as in the seed 000 tests):
-/// $M_1$ full (so $d_2 \ne 0$ in section 4's notation), $M_2$ strictly upper triangular.
 fn arm(n: usize, gravity: f64) -> FlexJoint {
-    let masses = [1.0, 0.8, 0.6, 0.5, 0.4];
-    let lengths = [0.6, 0.5, 0.4, 0.3, 0.3];
-    let inertias = [0.05, 0.03, 0.02, 0.01, 0.01];
-    let rotors = [0.3, 0.25, 0.2, 0.15, 0.1];
-    let k = [100.0, 80.0, 60.0, 50.0, 40.0];
-    FlexJoint::planar_with_rotors(&masses[..n], &lengths[..n], &inertias[..n], &rotors[..n], &k[..n], gravity)
+    nrfl_tests::planar_arm(n, gravity)
 }
 
 /// A made-up cascade (6)-(7) with $n = 2$ and $m$ columns, in the class of

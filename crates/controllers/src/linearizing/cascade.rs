@@ -31,14 +31,13 @@
 //! corrected).
 
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
-use nrfl_core::jet::factorial;
-use nrfl_core::lie::{flow_jets, MAX_ORDER};
-use nrfl_core::{Control, Controller, Error, Jet, Mode, Scalar};
+use nrfl_core::lie::MAX_ORDER;
+use nrfl_core::{Control, Controller, Error, Mode, Scalar};
 use nrfl_models::cascade::{Assumption1Of, CascadeDims, CascadeOf};
 
 use crate::backstepping::triangular::Seed002Plant;
 
-pub use super::flexjoint::Linearization;
+pub use super::Linearization;
 
 /// Seed 000's linearizing controller for a cascade plant in the class of Theorem 1 / Remark 1.
 #[derive(Debug, Clone)]
@@ -193,19 +192,7 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
 
     /// $z$ (11), $L_X^{4n}h$ and $\gamma_1$ at cascade state `w`, by the Taylor-mode engine.
     pub fn linearization(&self, w: &[f64]) -> Linearization {
-        let r = 4 * self.n;
-        let run = |u1: f64| -> Option<Jet> {
-            let f = |wj: &[Jet], out: &mut [Jet]| self.field(wj, Jet::constant(u1), out);
-            flow_jets(&f, w, r).ok().map(|ws| ws[0])
-        };
-        match (run(0.0), run(1.0)) {
-            (Some(h0), Some(h1)) => Linearization {
-                z: (0..r).map(|k| h0.coeff(k) * factorial(k)).collect(),
-                lf_r: h0.coeff(r) * factorial(r),
-                gamma1: (h1.coeff(r) - h0.coeff(r)) * factorial(r),
-            },
-            _ => Linearization { z: vec![f64::NAN; r], lf_r: f64::NAN, gamma1: f64::NAN },
-        }
+        super::linearization_of(|wj, u1, out| self.field(wj, u1, out), w, 4 * self.n)
     }
 
     /// The cascade input $u = (u_1, \alpha_2, \dots, \alpha_n)$ at cascade state `w`, $v = -Lz$.

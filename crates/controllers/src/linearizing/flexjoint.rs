@@ -34,23 +34,13 @@
 //! since the first column of $M_2$ vanishes ($M_2 e_1 = 0$).
 
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
-use nrfl_core::jet::factorial;
-use nrfl_core::lie::{flow_jets, MAX_ORDER};
+use nrfl_core::lie::MAX_ORDER;
 use nrfl_core::mechanics::{partial_feedback, MechanicsOf};
-use nrfl_core::{Control, Controller, Dims, Error, Jet, Mode, Plant, Scalar};
+use nrfl_core::{Control, Controller, Dims, Error, Mode, Plant, Scalar};
 use nrfl_models::FlexJoint;
 use serde::{Deserialize, Serialize};
 
-/// The output derivatives and the decoupling coefficient at one state.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Linearization {
-    /// $z = [h, L_X h, \dots, L_X^{4n-1} h]$ (22).
-    pub z: Vec<f64>,
-    /// $L_X^{4n} h = L_X \eta_{2n}$.
-    pub lf_r: f64,
-    /// $\gamma_1 = L_{g_1} L_X^{4n-1} h = \partial\eta_{2n}/\partial\dot q_{2,1}$.
-    pub gamma1: f64,
-}
+pub use super::Linearization;
 
 /// The controller (27) (corrected) for a [`FlexJoint`] plant.
 #[derive(Debug, Clone)]
@@ -156,19 +146,7 @@ impl FlexJointLinearizing {
 
     /// $z$, $L_X^{4n} h$ and $\gamma_1$ at `x` by the Taylor-mode engine.
     pub fn linearization(&self, x: &[f64]) -> Linearization {
-        let r = 4 * self.n();
-        let run = |u1: f64| -> Option<Jet> {
-            let f = |xj: &[Jet], out: &mut [Jet]| self.field(xj, Jet::constant(u1), out);
-            flow_jets(&f, x, r).ok().map(|xs| xs[0])
-        };
-        match (run(0.0), run(1.0)) {
-            (Some(h0), Some(h1)) => Linearization {
-                z: (0..r).map(|k| h0.coeff(k) * factorial(k)).collect(),
-                lf_r: h0.coeff(r) * factorial(r),
-                gamma1: (h1.coeff(r) - h0.coeff(r)) * factorial(r),
-            },
-            _ => Linearization { z: vec![f64::NAN; r], lf_r: f64::NAN, gamma1: f64::NAN },
-        }
+        super::linearization_of(|wj, u1, out| self.field(wj, u1, out), x, 4 * self.n())
     }
 
     /// $u = [u_1, A^{-1}\theta]$ of (23) with $v = -Lz$ (26): the input of (21).
