@@ -163,12 +163,7 @@ impl<const L: usize> Scalar for Lanes<L> {
 /// hold zero, a subnormal, an infinity or NaN are redone by the scalar code.
 #[inline(always)]
 fn cbrt_lanes<const L: usize>(x: Lanes<L>) -> Lanes<L> {
-    const B1: u32 = 715_094_163;
-    const P0: f64 = 1.875_951_824_271_770_096_43;
-    const P1: f64 = -1.884_979_795_433_771_698_75;
-    const P2: f64 = 1.621_429_720_105_354_466_140;
-    const P3: f64 = -0.758_397_934_778_766_047_437;
-    const P4: f64 = 0.145_996_192_886_612_446_982;
+    use crate::scalar::cbrt_consts::{B1, P0, P1, P2, P3, P4};
     let x = x.0;
     let mut special = false;
     let mut t = [0.0; L];

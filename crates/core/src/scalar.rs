@@ -141,6 +141,18 @@ impl Scalar for f64 {
     }
 }
 
+/// fdlibm's constants of [`fast_cbrt`] (shared with the lane-wise cube root).
+#[allow(clippy::excessive_precision)] // fdlibm's digits, kept as published
+pub(crate) mod cbrt_consts {
+    pub const B1: u32 = 715_094_163; // (1023 - 1023/3 - 0.03306235651) * 2^20
+    pub const B2: u32 = 696_219_795; // (1023 - 1023/3 - 54/3 - 0.03306235651) * 2^20
+    pub const P0: f64 = 1.875_951_824_271_770_096_43;
+    pub const P1: f64 = -1.884_979_795_433_771_698_75;
+    pub const P2: f64 = 1.621_429_720_105_354_466_140;
+    pub const P3: f64 = -0.758_397_934_778_766_047_437;
+    pub const P4: f64 = 0.145_996_192_886_612_446_982;
+}
+
 /// Real cube root, fdlibm/musl's algorithm (error < 0.667 ulp): a bit-level
 /// estimate, a polynomial to 23 bits, one Newton step to 53 bits.
 ///
@@ -149,13 +161,7 @@ impl Scalar for f64 {
 /// (25) (one cube root per right-hand side): this is ~3x faster.
 #[inline]
 pub fn fast_cbrt(x: f64) -> f64 {
-    const B1: u32 = 715_094_163; // (1023 - 1023/3 - 0.03306235651) * 2^20
-    const B2: u32 = 696_219_795; // (1023 - 1023/3 - 54/3 - 0.03306235651) * 2^20
-    const P0: f64 = 1.875_951_824_271_770_096_43;
-    const P1: f64 = -1.884_979_795_433_771_698_75;
-    const P2: f64 = 1.621_429_720_105_354_466_140;
-    const P3: f64 = -0.758_397_934_778_766_047_437;
-    const P4: f64 = 0.145_996_192_886_612_446_982;
+    use cbrt_consts::*;
     let mut ui = x.to_bits();
     let mut hx = (ui >> 32) as u32 & 0x7fff_ffff;
     if hx >= 0x7ff0_0000 {

@@ -133,7 +133,7 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
                 return Err(Error::NotApplicable(format!("seed 000 Assumption 2/3: (Mg)[{}][{}] = 0 (rank n - 1 fails) {at}", i + 1, i + 2)));
             }
         }
-        if !(minv[n * n - 1].abs() > 0.0) {
+        if minv[n * n - 1] == 0.0 || minv[n * n - 1].is_nan() {
             return Err(Error::NotApplicable(format!("seed 000 Assumption 3: M[n][n] = 0 {at}")));
         }
         Ok(())
