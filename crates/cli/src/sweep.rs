@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::{anyhow, bail, Context, Result};
 use nrfl_sim::run::{check_problem, simulate, Outcome, SimError};
 use nrfl_sim::sampling::{Sampler, UnitCube};
-use nrfl_sim::sweep::{run_ordered, run_ordered_batches, wilson_interval, Z95};
+use nrfl_sim::sweep::{run_ordered_batches, wilson_interval, Z95};
 use serde::{Deserialize, Serialize};
 
 use crate::scenario::{self, Scenario};
@@ -225,18 +225,24 @@ impl Sweep {
     /// when only initial states vary and the closed loop is batchable
     /// ([`nrfl_sim::batch`]), else one by one. The rows are the same either way.
     pub fn run_batch(&self, range: std::ops::Range<u64>) -> Vec<Row> {
+        self.run_indices(&range.collect::<Vec<_>>())
+    }
+
+    /// [`Sweep::run_batch`] for any list of sample indices (refinement visits scattered ones).
+    pub fn run_indices(&self, indices: &[u64]) -> Vec<Row> {
         let s = &self.base;
         let states_only = self.targets.iter().all(|t| matches!(t, Target::State(_)));
         if !states_only || !nrfl_sim::batch::batchable(s.plant.as_ref(), s.controller.as_ref(), &s.sim) {
-            return range.map(|i| self.run_sample(i)).collect();
+            return indices.iter().map(|&i| self.run_sample(i)).collect();
         }
-        let values: Vec<Vec<f64>> = range.clone().map(|i| self.values(i)).collect();
+        let values: Vec<Vec<f64>> = indices.iter().map(|&i| self.values(i)).collect();
         let x0s: Vec<Vec<f64>> = values.iter().map(|v| self.x0(s, v)).collect();
         let results = nrfl_sim::batch::simulate_many(s.plant.as_ref(), s.controller.as_ref(), &x0s, 0.0, &s.sim);
-        range
+        indices
+            .iter()
             .zip(values)
             .zip(x0s.iter().zip(results))
-            .map(|((i, v), (x0, r))| Self::row(i, v, s, x0, r))
+            .map(|((&i, v), (x0, r))| Self::row(i, v, s, x0, r))
             .collect()
     }
 
@@ -537,7 +543,7 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<SweepSummar
     let mut simulated = 0u64;
     let mut refinement = None;
     if let Some(levels) = sw.spec.refine {
-        let (rows, info) = refine(&sw, levels, &pool, args.quiet)?;
+        let (rows, info) = refine(&sw, levels, &pool, args.quiet, args.no_batch)?;
         for r in rows.values() {
             writeln!(writer, "{}", sw.line(r))?;
         }
@@ -584,7 +590,7 @@ fn class(r: &Row) -> bool {
 
 /// Quadtree refinement on the fine grid: simulate the coarse lattice, then
 /// halve every cell whose corners disagree (converged or not), `levels` times.
-fn refine(sw: &Sweep, levels: u32, pool: &rayon::ThreadPool, quiet: bool) -> Result<(BTreeMap<u64, Row>, Refinement)> {
+fn refine(sw: &Sweep, levels: u32, pool: &rayon::ThreadPool, quiet: bool, no_batch: bool) -> Result<(BTreeMap<u64, Row>, Refinement)> {
     let m = (sw.spec.n as f64).sqrt().round() as u64;
     let idx = |a: u64, b: u64| a + b * m;
     let mut rows: BTreeMap<u64, Row> = BTreeMap::new();
@@ -592,7 +598,11 @@ fn refine(sw: &Sweep, levels: u32, pool: &rayon::ThreadPool, quiet: bool) -> Res
         let todo: Vec<u64> = points.into_iter().filter(|p| !rows.contains_key(p)).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
         let pb = progress(todo.len() as u64, quiet);
         let mut done = Vec::with_capacity(todo.len());
-        run_ordered::<_, (), _, _>(0..todo.len() as u64, sw.spec.chunk, pool, |k| sw.run_sample(todo[k as usize]), |_, r| {
+        let batch = |r: std::ops::Range<u64>| {
+            let ids = &todo[r.start as usize..r.end as usize];
+            if no_batch { ids.iter().map(|&i| sw.run_sample(i)).collect() } else { sw.run_indices(ids) }
+        };
+        run_ordered_batches::<_, (), _, _>(0..todo.len() as u64, sw.spec.chunk, 64, pool, batch, |_, r| {
             done.push(r);
             pb.inc(1);
             Ok(())
