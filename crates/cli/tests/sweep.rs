@@ -193,6 +193,10 @@ upper = [40.0, 0.0]
     for l in std::fs::read_to_string(&refined).unwrap().lines().skip(1) {
         assert_eq!(full_rows[l.split(',').next().unwrap()], l);
     }
+    // the scattered refinement samples run in lanes too: the same bytes one at a time
+    let scalar = d.join("ref-scalar.csv");
+    ok(&nrfl().arg("sweep").arg(&scen).args(["--quiet", "--no-batch", "--set", "sweep.refine=3", "--out"]).arg(&scalar).output().unwrap());
+    assert_eq!(std::fs::read(&refined).unwrap(), std::fs::read(&scalar).unwrap(), "refined: batched vs --no-batch");
 }
 
 #[test]
