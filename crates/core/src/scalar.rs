@@ -3,10 +3,12 @@
 //! Physics is written once, generic over [`Scalar`], and evaluated with
 //! - `f64` for simulation,
 //! - [`Dual64`] (forward dual, from `num-dual`) for Jacobians and structure checks,
-//! - [`Jet`] (truncated Taylor series) for repeated Lie derivatives.
+//! - [`Jet`] (truncated Taylor series) for repeated Lie derivatives,
+//! - [`crate::Lanes`] (several `f64` at once) for batched sweeps: opt-in
+//!   (`Plant::on_lanes`, `Controller::on_lanes`), not required of every model.
 //!
-//! Adding a scalar is a deliberate, workspace-wide change: the umbrella traits
-//! `Plant` and `Controller` list exactly these three.
+//! Adding a required scalar is a deliberate, workspace-wide change: the umbrella
+//! traits `Plant` and `Controller` list exactly the first three.
 
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
