@@ -158,3 +158,47 @@ fn cascades_outside_the_class_are_refused() {
     let e = CascadeLinearizing::new(Cascade(GOOD), vec![1.0; 5]).unwrap_err().to_string();
     assert!(e.contains("8"), "{e}");
 }
+
+/// The scenario form on both robots: the rest point is the paper's (seed 002:
+/// q_e = [0, 0, 0, p7/k2]; seed 000's robot: the same as its own controller's,
+/// springs holding gravity), the torque there holds the robot still, and seed
+/// 002's robot converges from seed 002's start under seed 000's controller.
+#[test]
+fn cascade_linearizing_spec_drives_both_robots_to_their_rest_points() {
+    use nrfl_controllers::linearizing::cascade::CascadeLinearizingSpec;
+    use nrfl_core::ControllerSpec;
+    use nrfl_models::FlexJoint2;
+    let spec = CascadeLinearizingSpec { lambda: 4.0, poles: None };
+
+    let robot = FlexJoint2::default();
+    let c = spec.build(&robot).unwrap();
+    let xe = c.equilibrium().unwrap();
+    let expected = [0.0, 0.0, 0.0, robot.p7 / robot.k2, 0.0, 0.0, 0.0, 0.0];
+    for (a, b) in xe.iter().zip(expected) {
+        assert!((a - b).abs() < 1e-14, "{xe:?} vs {expected:?}");
+    }
+    let mut tau = [0.0; 2];
+    c.control(0.0, &xe, &Mode::default(), &mut tau);
+    let mut xd = [0.0; 8];
+    robot.xdot(0.0, &xe, &tau, &mut xd);
+    // at rest the torque only holds spring 2 against gravity: tau = [0, p7], xdot = 0
+    assert!((tau[0]).abs() < 1e-9 && (tau[1] - robot.p7).abs() < 1e-9, "{tau:?}");
+    assert!(xd.iter().all(|v| v.abs() < 1e-9), "{xd:?}");
+    let x0 = [0.0, std::f64::consts::FRAC_PI_4, 0.0, std::f64::consts::FRAC_PI_8, 0.0, 0.0, 0.0, 0.0];
+    let cfg = SimConfig { t_end: 30.0, rtol: 1e-10, atol: 1e-12, converge_tol: 1e-6, ..SimConfig::default() };
+    let s = simulate(&SimProblem { plant: &robot, controller: c.as_ref(), x0: &x0, t0: 0.0 }, &cfg, &mut |_| {}).unwrap();
+    assert_eq!(s.outcome, Outcome::Converged, "{s:?}");
+    // lambda = 4: converged at 8.1 s with a peak of 114 N m (cf. seed 002's backstepping: 120 N m)
+    assert!(s.max_abs_input < 200.0, "peak torque {}", s.max_abs_input);
+
+    let arm2 = arm(2, 9.81);
+    let generic = spec.build(&arm2).unwrap();
+    let own = FlexJointLinearizing::all_poles_at(arm2.clone(), 4.0).unwrap();
+    let (a, b) = (generic.equilibrium().unwrap(), own.equilibrium().unwrap());
+    for (p, q) in a.iter().zip(&b) {
+        assert!((p - q).abs() < 1e-12 * (1.0 + q.abs()), "{a:?} vs {b:?}");
+    }
+    // a plant outside the class is refused by name
+    let e = spec.build(&nrfl_models::Chained::second_order()).unwrap_err().to_string();
+    assert!(e.contains("cascade-linearizing"), "{e}");
+}

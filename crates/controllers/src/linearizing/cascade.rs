@@ -230,6 +230,34 @@ impl<P: Seed002Plant> Controller for CascadeLinearizing<P> {
     fn n_states(&self) -> usize {
         self.plant.n_plant_states()
     }
+    /// The rest point with $z = 0$: $x = \dot x = \dot y = 0$, $u = 0$ and
+    /// $f(0, 0) + p(0, 0)\,y = 0$, solved as $(Mp)\,y = -M f$ by back substitution
+    /// ($Mp$ upper triangular). `None` when it is the origin (no gravity, no offset).
+    fn equilibrium(&self) -> Option<Vec<f64>> {
+        let n = self.n;
+        let zero = vec![0.0; n];
+        let form = self.plant.form();
+        let mut f = vec![0.0; n];
+        CascadeOf::<f64>::drift(form, &zero, &zero, &mut f);
+        let (mut minv, mut h0, mut g0) = (vec![0.0; n * n], vec![0.0; n * n], vec![0.0; n * n]);
+        Assumption1Of::<f64>::factor(form, &zero, &zero, &mut minv, &mut h0, &mut g0);
+        let mut y = vec![0.0; n];
+        for i in (0..n).rev() {
+            let mut r = -(0..n).map(|j| minv[i * n + j] * f[j]).sum::<f64>();
+            for j in i + 1..n {
+                r -= h0[i * n + j] * y[j];
+            }
+            y[i] = r / h0[i * n + i];
+        }
+        if y.iter().all(|&v| v == 0.0) || !y.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let mut w = vec![0.0; 4 * n];
+        w[2 * n..3 * n].copy_from_slice(&y);
+        let mut state = vec![0.0; self.plant.n_plant_states()];
+        self.plant.from_cascade(&w, &mut state);
+        Some(state)
+    }
     fn n_inputs(&self) -> usize {
         self.plant.n_plant_inputs()
     }
@@ -239,5 +267,55 @@ impl<P: Seed002Plant> Controller for CascadeLinearizing<P> {
     fn transformed(&self, x: &[f64], out: &mut [f64]) {
         let z = self.z(x);
         out[..z.len()].copy_from_slice(&z);
+    }
+}
+
+/// Scenario form: `type = "cascade-linearizing"`, `lambda` (default 1: all $4n$
+/// poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`): seed 000's generic
+/// construction on the flexible-joint robots `flexjoint` (n links) and
+/// `flexjoint2` (seed 002's robot, which is in seed 000's class too). User
+/// cascades use [`CascadeLinearizing`] through the library.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CascadeLinearizingSpec {
+    #[serde(default = "one")]
+    pub lambda: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub poles: Option<Vec<[f64; 2]>>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl CascadeLinearizingSpec {
+    fn build_for<P: Seed002Plant>(&self, p: &P) -> Result<Box<dyn nrfl_core::Controller>, Error> {
+        let n = p.form().n_x();
+        let c = match &self.poles {
+            Some(poles) => {
+                if poles.len() != 4 * n {
+                    return Err(Error::Dimension { key: "controller.poles".into(), expected: 4 * n, got: poles.len() });
+                }
+                CascadeLinearizing::with_poles(p.clone(), &poles.iter().map(|q| (q[0], q[1])).collect::<Vec<_>>())?
+            }
+            None => CascadeLinearizing::all_poles_at(p.clone(), self.lambda)?,
+        };
+        Ok(Box::new(c))
+    }
+}
+
+#[typetag::serde(name = "cascade-linearizing")]
+impl nrfl_core::ControllerSpec for CascadeLinearizingSpec {
+    fn build(&self, plant: &dyn nrfl_core::Plant) -> Result<Box<dyn nrfl_core::Controller>, Error> {
+        plant.validate()?;
+        if let Some(p) = plant.as_any().downcast_ref::<nrfl_models::FlexJoint2>() {
+            return self.build_for(p);
+        }
+        if let Some(p) = plant.as_any().downcast_ref::<nrfl_models::FlexJoint>() {
+            return self.build_for(p);
+        }
+        Err(Error::NotApplicable(
+            "the `cascade-linearizing` controller needs a plant in seed 000's class (4): `flexjoint` or `flexjoint2` (other cascades through nrfl_controllers::linearizing::cascade on nrfl_models::cascade::Cascade)".into(),
+        ))
     }
 }
