@@ -68,3 +68,13 @@ pub fn planar_arm(n: usize, gravity: f64) -> nrfl_models::FlexJoint {
     let k = [100.0, 80.0, 60.0, 50.0, 40.0];
     nrfl_models::FlexJoint::planar_with_rotors(&masses[..n], &lengths[..n], &inertias[..n], &rotors[..n], &k[..n], gravity)
 }
+
+/// $\dot V(x)$ along the field `f` by a central difference over straight-line
+/// steps $x \pm h f(x)$ (the flow to $O(h^2)$): a second route to a Lyapunov
+/// function's analytic rate.
+pub fn rate_along(f: impl Fn(&[f64]) -> Vec<f64>, v: impl Fn(&[f64]) -> f64, x: &[f64], h: f64) -> f64 {
+    let dx = f(x);
+    let xp: Vec<f64> = x.iter().zip(&dx).map(|(a, d)| a + h * d).collect();
+    let xm: Vec<f64> = x.iter().zip(&dx).map(|(a, d)| a - h * d).collect();
+    (v(&xp) - v(&xm)) / (2.0 * h)
+}

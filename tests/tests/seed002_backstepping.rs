@@ -193,11 +193,7 @@ fn lyapunov_derivative_matches_the_design() {
             nrfl_core::Dynamics::<f64>::xdot(&plant, 0.0, x, &u, &mut out);
             out
         };
-        let h = 1e-5;
-        let dx = f(&x);
-        let xp: Vec<f64> = x.iter().zip(&dx).map(|(a, d)| a + h * d).collect();
-        let xm: Vec<f64> = x.iter().zip(&dx).map(|(a, d)| a - h * d).collect();
-        let fd = (c.lyapunov(&xp) - c.lyapunov(&xm)) / (2.0 * h);
+        let fd = nrfl_tests::rate_along(|x: &[f64]| f(x).to_vec(), |x: &[f64]| c.lyapunov(x), &x, 1e-5);
         let want = c.lyapunov_rate(&x);
         // the straight-line step is the flow to O(h^2); V ~ 1e4, so rounding ~1e-12 * 1e4 / 1e-5 ~ 1e-3
         assert!((fd - want).abs() < 1e-4 * want.abs() + 1e-2, "{fd} vs {want}");

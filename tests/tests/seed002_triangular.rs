@@ -560,11 +560,7 @@ fn lyapunov_derivative_matches_the_design_with_varying_couplings() {
             toy.xdot(0.0, x, &u, &mut out);
             out
         };
-        let h = 1e-5;
-        let dx = f(&s);
-        let xp: Vec<f64> = s.iter().zip(&dx).map(|(a, d)| a + h * d).collect();
-        let xm: Vec<f64> = s.iter().zip(&dx).map(|(a, d)| a - h * d).collect();
-        let fd = (c.lyapunov(&xp) - c.lyapunov(&xm)) / (2.0 * h);
+        let fd = nrfl_tests::rate_along(|x: &[f64]| f(x).to_vec(), |x: &[f64]| c.lyapunov(x), &s, 1e-5);
         let want = c.lyapunov_rate(&s);
         // straight-line steps follow the flow to O(h^2); V up to ~1e3 here, rounding ~1e-16 * 1e3 / 1e-5
         assert!((fd - want).abs() < 1e-5 * want.abs() + 1e-6, "{fd} vs {want}");

@@ -31,7 +31,6 @@
 //! corrected).
 
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
-use nrfl_core::lie::MAX_ORDER;
 use nrfl_core::{Control, Controller, Error, Mode, Scalar};
 use nrfl_models::cascade::{Assumption1Of, CascadeDims, CascadeOf};
 
@@ -60,18 +59,10 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
         if m != n {
             return Err(Error::NotApplicable(format!("seed 000's class (4) has as many inputs as links (m = n); this cascade has n = {n}, m = {m}")));
         }
-        if n < 1 || 4 * n > MAX_ORDER {
-            return Err(Error::NotApplicable(format!(
-                "relative degree 4n = {} exceeds the Lie-derivative engine's maximum order {MAX_ORDER} (n <= 4)",
-                4 * n
-            )));
+        if n < 1 {
+            return Err(Error::NotApplicable("a cascade needs at least one link".into()));
         }
-        if gains.len() != 4 * n {
-            return Err(Error::Dimension { key: "controller.poles".into(), expected: 4 * n, got: gains.len() });
-        }
-        if let Some((i, g)) = gains.iter().enumerate().find(|(_, g)| !g.is_finite()) {
-            return Err(Error::invalid(format!("controller.gains[{i}]"), g, "must be finite"));
-        }
+        super::check_gains(&gains, 4 * n)?;
         let c = CascadeLinearizing { plant, n, gains };
         for k in 0..4 {
             // the origin, then three spread states
@@ -278,28 +269,16 @@ impl<P: Seed002Plant> Controller for CascadeLinearizing<P> {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CascadeLinearizingSpec {
-    #[serde(default = "one")]
+    #[serde(default = "super::default_lambda")]
     pub lambda: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub poles: Option<Vec<[f64; 2]>>,
 }
 
-fn one() -> f64 {
-    1.0
-}
-
 impl CascadeLinearizingSpec {
     fn build_for<P: Seed002Plant>(&self, p: &P) -> Result<Box<dyn nrfl_core::Controller>, Error> {
-        let n = p.form().n_x();
-        let c = match &self.poles {
-            Some(poles) => {
-                if poles.len() != 4 * n {
-                    return Err(Error::Dimension { key: "controller.poles".into(), expected: 4 * n, got: poles.len() });
-                }
-                CascadeLinearizing::with_poles(p.clone(), &poles.iter().map(|q| (q[0], q[1])).collect::<Vec<_>>())?
-            }
-            None => CascadeLinearizing::all_poles_at(p.clone(), self.lambda)?,
-        };
+        let gains = super::spec_gains(self.lambda, self.poles.as_deref(), 4 * p.form().n_x())?;
+        let c = CascadeLinearizing::new(p.clone(), gains)?;
         Ok(Box::new(c))
     }
 }

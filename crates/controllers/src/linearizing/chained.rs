@@ -184,15 +184,11 @@ impl Controller for ChainedLinearizing {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ChainedLinearizingSpec {
-    #[serde(default = "one")]
+    #[serde(default = "super::default_lambda")]
     pub lambda: f64,
     /// Closed-loop poles as `[re, im]` pairs; overrides `lambda`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub poles: Option<Vec<[f64; 2]>>,
-}
-
-fn one() -> f64 {
-    1.0
 }
 
 impl ChainedLinearizingSpec {

@@ -33,8 +33,7 @@
 //! front of the $v$ term where (20) gives $M_3 - M_2^T M_1^{-1} M_2$: the same,
 //! since the first column of $M_2$ vanishes ($M_2 e_1 = 0$).
 
-use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
-use nrfl_core::lie::MAX_ORDER;
+use nrfl_core::hurwitz::gains_all_at;
 use nrfl_core::mechanics::{partial_feedback, MechanicsOf};
 use nrfl_core::{Control, Controller, Dims, Error, Mode, Plant, Scalar};
 use nrfl_models::FlexJoint;
@@ -58,18 +57,7 @@ impl FlexJointLinearizing {
             .check_assumption_4()
             .map_err(|e| Error::NotApplicable(format!("seed 000 Assumption 4 fails, the output q1_1 has no relative degree 4n: {e}")))?;
         let n = plant.n_links();
-        if 4 * n > MAX_ORDER {
-            return Err(Error::NotApplicable(format!(
-                "relative degree 4n = {} exceeds the Lie-derivative engine's maximum order {MAX_ORDER} (n <= 4 links)",
-                4 * n
-            )));
-        }
-        if gains.len() != 4 * n {
-            return Err(Error::Dimension { key: "controller.poles".into(), expected: 4 * n, got: gains.len() });
-        }
-        if let Some((i, g)) = gains.iter().enumerate().find(|(_, g)| !g.is_finite()) {
-            return Err(Error::invalid(format!("controller.gains[{i}]"), g, "must be finite"));
-        }
+        super::check_gains(&gains, 4 * n)?;
         let c = FlexJointLinearizing { plant, gains };
         let probe: Vec<f64> = (0..4 * n).map(|i| 0.1 + 0.05 * i as f64).collect();
         let l = c.linearization(&probe);
@@ -216,14 +204,10 @@ impl Controller for FlexJointLinearizing {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FlexJointLinearizingSpec {
-    #[serde(default = "one")]
+    #[serde(default = "super::default_lambda")]
     pub lambda: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub poles: Option<Vec<[f64; 2]>>,
-}
-
-fn one() -> f64 {
-    1.0
 }
 
 #[typetag::serde(name = "flexjoint-linearizing")]
@@ -234,16 +218,7 @@ impl nrfl_core::ControllerSpec for FlexJointLinearizingSpec {
         })?;
         fj.validate()?;
         let n = fj.n_links();
-        let gains = match &self.poles {
-            Some(p) => {
-                if p.len() != 4 * n {
-                    return Err(Error::Dimension { key: "controller.poles".into(), expected: 4 * n, got: p.len() });
-                }
-                gains_from_poles(&p.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>())
-                    .map_err(|e| Error::invalid("controller.poles", format!("{p:?}"), e.to_string()))?
-            }
-            None => gains_all_at(self.lambda, 4 * n).map_err(|e| Error::invalid("controller.lambda", self.lambda, e.to_string()))?,
-        };
+        let gains = super::spec_gains(self.lambda, self.poles.as_deref(), 4 * n)?;
         Ok(Box::new(FlexJointLinearizing::new(fj.clone(), gains)?))
     }
 }

@@ -117,16 +117,12 @@ impl Controller for HighOrderChained {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HighOrderChainedSpec {
-    #[serde(default = "one")]
+    #[serde(default = "super::default_lambda")]
     pub lambda: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub poles: Option<Vec<[f64; 2]>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub root: Option<u32>,
-}
-
-fn one() -> f64 {
-    1.0
 }
 
 #[typetag::serde(name = "chained-high-order")]

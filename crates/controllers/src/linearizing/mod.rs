@@ -11,9 +11,46 @@ pub mod chained;
 pub mod flexjoint;
 pub mod high_order;
 
+use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
 use nrfl_core::jet::factorial;
-use nrfl_core::lie::flow_jets;
-use nrfl_core::Jet;
+use nrfl_core::lie::{flow_jets, MAX_ORDER};
+use nrfl_core::{Error, Jet};
+
+/// The scenario default `lambda = 1` (all poles at -1) of the linearizing specs.
+pub(crate) fn default_lambda() -> f64 {
+    1.0
+}
+
+/// The gains of $v = -Lz$ for relative degree `r` from a spec's `poles`
+/// (`[re, im]` pairs, exactly `r` of them) or else all poles at $-$`lambda`.
+pub(crate) fn spec_gains(lambda: f64, poles: Option<&[[f64; 2]]>, r: usize) -> Result<Vec<f64>, Error> {
+    match poles {
+        Some(p) => {
+            if p.len() != r {
+                return Err(Error::Dimension { key: "controller.poles".into(), expected: r, got: p.len() });
+            }
+            gains_from_poles(&p.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>())
+                .map_err(|e| Error::invalid("controller.poles", format!("{p:?}"), e.to_string()))
+        }
+        None => gains_all_at(lambda, r).map_err(|e| Error::invalid("controller.lambda", lambda, e.to_string())),
+    }
+}
+
+/// Checks that relative degree `r` fits the Lie engine and that `gains` are `r` finite numbers.
+pub(crate) fn check_gains(gains: &[f64], r: usize) -> Result<(), Error> {
+    if r > MAX_ORDER {
+        return Err(Error::NotApplicable(format!(
+            "relative degree {r} exceeds the Lie-derivative engine's maximum order {MAX_ORDER} (n <= 4 links)"
+        )));
+    }
+    if gains.len() != r {
+        return Err(Error::Dimension { key: "controller.poles".into(), expected: r, got: gains.len() });
+    }
+    match gains.iter().enumerate().find(|(_, g)| !g.is_finite()) {
+        Some((i, g)) => Err(Error::invalid(format!("controller.gains[{i}]"), g, "must be finite")),
+        None => Ok(()),
+    }
+}
 
 /// The output derivatives and the decoupling coefficient at one state.
 #[derive(Debug, Clone, PartialEq)]
