@@ -574,3 +574,16 @@ fn lincomb<const M: usize>(out: &mut [Batch], x: &[Batch], h: Batch, terms: [(f6
         out[i] = x[i] + h * s;
     }
 }
+
+/// The error weights $s_i = \mathrm{atol} + \mathrm{rtol}\max(|x_i|, |\hat x_i|)$ of
+/// one component on every lane, as the scalar steppers compute them; clears
+/// `finite` in lanes whose new value is not finite.
+#[inline(always)]
+fn error_scale(x: Batch, x_new: Batch, atol: f64, rtol: f64, finite: &mut [bool; LANES]) -> Batch {
+    let mut sk = [0.0; LANES];
+    for l in 0..LANES {
+        sk[l] = atol + rtol * x.0[l].abs().max(x_new.0[l].abs());
+        finite[l] &= x_new.0[l].is_finite();
+    }
+    Lanes(sk)
+}

@@ -5,9 +5,9 @@
 //! [`Dop853::prepare_dense`] only for a step in which a monitor crossed.
 #![allow(clippy::excessive_precision)]
 
-use nrfl_core::{Batch, Lanes, LANES};
+use nrfl_core::{Batch, LANES};
 
-use super::{lincomb, LaneMethod, LaneRhs, LaneState, ScalarStart};
+use super::{error_scale, lincomb, LaneMethod, LaneRhs, LaneState, ScalarStart};
 use crate::ode::dop853::{
     Dop853, A101, A104, A105, A106, A107, A108, A109, A111, A1110, A114, A115, A116, A117, A118, A119, A121, A1210,
     A1211, A124, A125, A126, A127, A128, A129, A21, A31, A32, A41, A43, A51, A53, A54, A61, A64, A65, A71, A74, A75,
@@ -141,12 +141,7 @@ impl LaneMethod for Dop853Lanes {
                 + k[10][i] * B11
                 + k[11][i] * B12;
             xn[i] = x[i] + h * bk;
-            let mut sk = [0.0; LANES];
-            for l in 0..LANES {
-                sk[l] = atol + rtol * x[i].0[l].abs().max(xn[i].0[l].abs());
-                finite[l] &= xn[i].0[l].is_finite();
-            }
-            let sk = Lanes(sk);
+            let sk = error_scale(x[i], xn[i], atol, rtol, &mut finite);
             let e3 = bk - k[0][i] * BHH1 - k[8][i] * BHH2 - k[11][i] * BHH3;
             let e5 = k[0][i] * ER1
                 + k[5][i] * ER6

@@ -1,9 +1,9 @@
 //! DOPRI5 on lanes: the stages, error norm and step factor of
 //! [`Dopri5::step`](crate::ode::Dopri5), operation for operation.
 
-use nrfl_core::{Batch, Lanes, LANES};
+use nrfl_core::{Batch, LANES};
 
-use super::{lincomb, LaneMethod, LaneRhs, LaneState, ScalarStart};
+use super::{error_scale, lincomb, LaneMethod, LaneRhs, LaneState, ScalarStart};
 use crate::ode::dopri5::{
     Dopri5, A21, A31, A32, A41, A42, A43, A51, A52, A53, A54, A61, A62, A63, A64, A65, B1, B3, B4, B5, B6, E1, E3, E4,
     E5, E6, E7,
@@ -77,12 +77,7 @@ impl LaneMethod for Dopri5Lanes {
         for i in 0..n {
             let e = h
                 * (k[0][i] * E1 + k[2][i] * E3 + k[3][i] * E4 + k[4][i] * E5 + k[5][i] * E6 + k[6][i] * E7);
-            let mut sk = [0.0; LANES];
-            for l in 0..LANES {
-                sk[l] = atol + rtol * x[i].0[l].abs().max(xn[i].0[l].abs());
-                finite[l] &= xn[i].0[l].is_finite();
-            }
-            let q = e / Lanes(sk);
+            let q = e / error_scale(x[i], xn[i], atol, rtol, &mut finite);
             sum += q * q;
         }
         let mut err = [0.0; LANES];
