@@ -65,10 +65,7 @@ pub fn simulate_many(
     t0: f64,
     cfg: &SimConfig,
 ) -> Vec<Result<RunSummary, SimError>> {
-    let scalar = |x0: &[f64]| {
-        let p = SimProblem { plant, controller, x0, t0 };
-        check_problem(&p, cfg).and_then(|_| simulate(&p, cfg, &mut |_| {}))
-    };
+    let scalar = |x0: &[f64]| simulate_one(plant, controller, x0, t0, cfg);
     let (Some(lane_plant), Some(lane_control)) = (plant.on_lanes(), controller.on_lanes()) else {
         return x0s.iter().map(|x| scalar(x)).collect();
     };
@@ -81,6 +78,12 @@ pub fn simulate_many(
     }
 }
 
+/// One sample through the scalar run, as `nrfl sweep` runs it unbatched.
+fn simulate_one(plant: &dyn Plant, controller: &dyn Controller, x0: &[f64], t0: f64, cfg: &SimConfig) -> Result<RunSummary, SimError> {
+    let p = SimProblem { plant, controller, x0, t0 };
+    check_problem(&p, cfg).and_then(|_| simulate(&p, cfg, &mut |_| {}))
+}
+
 /// The batched loop of [`simulate_many`] for method `M`.
 fn run_lanes<M: LaneMethod>(
     plant: &dyn Plant,
@@ -91,10 +94,7 @@ fn run_lanes<M: LaneMethod>(
     t0: f64,
     cfg: &SimConfig,
 ) -> Vec<Result<RunSummary, SimError>> {
-    let scalar = |x0: &[f64]| {
-        let p = SimProblem { plant, controller, x0, t0 };
-        check_problem(&p, cfg).and_then(|_| simulate(&p, cfg, &mut |_| {}))
-    };
+    let scalar = |x0: &[f64]| simulate_one(plant, controller, x0, t0, cfg);
     let mut results: Vec<Option<Result<RunSummary, SimError>>> = (0..x0s.len()).map(|_| None).collect();
     let mut batch = LaneRun::<M>::new(plant, controller, lane_plant, lane_control, cfg);
     let mut pending = 0..x0s.len();
