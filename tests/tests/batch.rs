@@ -52,9 +52,9 @@ fn batch_equals_scalar_on_the_benchmark_box() {
         })
         .collect();
     for method in METHODS {
-        let cfg = SimConfig { t_end: 20.0, converge_tol: 0.0, method, ..SimConfig::default() };
+        let cfg = SimConfig { t_end: 20.0, converge_tol: Some(0.0), method, ..SimConfig::default() };
         let outcomes = assert_batch_equals_scalar(&x0s, &cfg, &format!("{method:?}: benchmark box"));
-        assert!(outcomes.iter().all(|o| o == "timed_out"), "{method:?}: {outcomes:?}");
+        assert!(outcomes.iter().all(|o| o == "horizon"), "{method:?}: {outcomes:?}");
     }
 }
 
@@ -73,7 +73,7 @@ fn batch_equals_scalar_for_every_outcome() {
         x0s.insert(3 * k, vec![5.5, -2.2, -2.2, 0.01 * k as f64, 1.0, 0.0]);
     }
     for method in METHODS {
-        let cfg = SimConfig { t_end: 30.0, converge_tol: 1e-3, domain_limit: 50.0, method, ..SimConfig::default() };
+        let cfg = SimConfig { t_end: 30.0, converge_tol: Some(1e-3), domain_limit: 50.0, method, ..SimConfig::default() };
         let outcomes = assert_batch_equals_scalar(&x0s, &cfg, &format!("{method:?}: mixed outcomes"));
         for must in ["converged", "singular", "left_domain", "error"] {
             assert!(
@@ -81,10 +81,10 @@ fn batch_equals_scalar_for_every_outcome() {
                 "{method:?}: no `{must}` among {outcomes:?}: the test lost its coverage"
             );
         }
-        // A step budget that ends runs as solver failures, at different rounds.
+        // A step budget that ends runs (`step_limit`), at different rounds.
         let tight = SimConfig { max_steps: 150, ..cfg.clone() };
         let outcomes = assert_batch_equals_scalar(&x0s, &tight, &format!("{method:?}: step budget"));
-        assert!(outcomes.iter().any(|o| o == "solver_failure"), "{method:?}: {outcomes:?}");
+        assert!(outcomes.iter().any(|o| o == "step_limit"), "{method:?}: {outcomes:?}");
     }
 }
 
@@ -98,7 +98,7 @@ fn batch_results_do_not_depend_on_lane_neighbours() {
     let c = ChainedLinearizing::all_poles_at(1.0).unwrap();
     let reversed: Vec<Vec<f64>> = x0s.iter().rev().cloned().collect();
     for method in METHODS {
-        let cfg = SimConfig { t_end: 15.0, converge_tol: 1e-4, method, ..SimConfig::default() };
+        let cfg = SimConfig { t_end: 15.0, converge_tol: Some(1e-4), method, ..SimConfig::default() };
         assert!(batchable(&plant, &c, &cfg), "{method:?}");
         let forward = simulate_many(&plant, &c, &x0s, 0.0, &cfg);
         let backward = simulate_many(&plant, &c, &reversed, 0.0, &cfg);

@@ -130,7 +130,7 @@ fn toy_cascade_is_linearized_and_converges() {
         let x0 = r.vec(&[0.1; 8]);
         let z0 = c.z(&x0);
         let z0n = z0.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let cfg = SimConfig { t_end: 25.0, rtol: 1e-11, atol: 1e-13, converge_tol: 1e-8, ..SimConfig::default() };
+        let cfg = SimConfig { t_end: 25.0, rtol: 1e-11, atol: 1e-13, converge_tol: Some(1e-8), ..SimConfig::default() };
         let mut worst = 0.0f64;
         let mut obs = |rec: &nrfl_sim::Record| {
             let z = c.z(rec.x);
@@ -185,7 +185,7 @@ fn cascade_linearizing_spec_drives_both_robots_to_their_rest_points() {
     assert!((tau[0]).abs() < 1e-9 && (tau[1] - robot.p7).abs() < 1e-9, "{tau:?}");
     assert!(xd.iter().all(|v| v.abs() < 1e-9), "{xd:?}");
     let x0 = [0.0, std::f64::consts::FRAC_PI_4, 0.0, std::f64::consts::FRAC_PI_8, 0.0, 0.0, 0.0, 0.0];
-    let cfg = SimConfig { t_end: 30.0, rtol: 1e-10, atol: 1e-12, converge_tol: 1e-6, ..SimConfig::default() };
+    let cfg = SimConfig { t_end: 30.0, rtol: 1e-10, atol: 1e-12, converge_tol: Some(1e-6), ..SimConfig::default() };
     let s = simulate(&SimProblem { plant: &robot, controller: c.as_ref(), x0: &x0, t0: 0.0 }, &cfg, &mut |_| {}).unwrap();
     assert_eq!(s.outcome, Outcome::Converged, "{s:?}");
     // lambda = 4: converged at 8.1 s with a peak of 114 N m (cf. seed 002's backstepping: 120 N m)

@@ -148,16 +148,16 @@ fn brunovsky_run(n: usize, lambda: f64, gravity: f64, seed: u64) -> (nrfl_sim::R
     }
     let x0: Vec<f64> = xe.iter().zip(&dx).map(|(a, b)| a + b).collect();
     let mut z0 = vec![0.0; 4 * n];
-    c.transformed(&x0, &mut z0);
+    nrfl_core::Coordinates::transform(&c, &x0, &mut z0);
     let d0 = dx.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let cfg = SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: 1e-6 * d0, output_dt: Some(0.25), ..Default::default() };
+    let cfg = SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: Some(1e-6 * d0), output_dt: Some(0.25), ..Default::default() };
     let mut worst = 0.0f64;
     let mut z = vec![0.0; 4 * n];
     // relative to the initial |z| (the solution decays: relative to |z(t)| the
     // absolute integration error atol ~1e-13 would dominate as z -> 0)
     let norm = z0.iter().map(|v| v * v).sum::<f64>().sqrt();
     let s = simulate(&SimProblem { plant: &p, controller: &c, x0: &x0, t0: 0.0 }, &cfg, &mut |rec| {
-        c.transformed(rec.x, &mut z);
+        nrfl_core::Coordinates::transform(&c, rec.x, &mut z);
         let zl = brunovsky_solution(&z0, lambda, rec.t);
         let err = (0..4 * n).map(|i| (z[i] - zl[i]).powi(2)).sum::<f64>().sqrt();
         worst = worst.max(err / norm);
@@ -386,15 +386,15 @@ fn chain_run(n: usize, poles: &[(f64, f64)], seed: u64) -> (nrfl_sim::RunSummary
         x0[n + i] = x0[i] + 0.2 * x0[n + i];
     }
     let mut z0 = vec![0.0; 4 * n];
-    c.transformed(&x0, &mut z0);
+    nrfl_core::Coordinates::transform(&c, &x0, &mut z0);
     let d0 = x0.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let cfg = SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: 1e-6 * d0, output_dt: Some(0.25), ..Default::default() };
+    let cfg = SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: Some(1e-6 * d0), output_dt: Some(0.25), ..Default::default() };
     let norm = z0.iter().map(|v| v * v).sum::<f64>().sqrt();
     let mut exact = ChainSolution::new(&z0, &gains);
     let (mut worst, mut xmax) = (0.0f64, 0.0f64);
     let mut z = vec![0.0; 4 * n];
     let s = simulate(&SimProblem { plant: &p, controller: &c, x0: &x0, t0: 0.0 }, &cfg, &mut |rec| {
-        c.transformed(rec.x, &mut z);
+        nrfl_core::Coordinates::transform(&c, rec.x, &mut z);
         let zl = exact.at(rec.t);
         let err = (0..4 * n).map(|i| (z[i] - zl[i]).powi(2)).sum::<f64>().sqrt();
         worst = worst.max(err / norm);

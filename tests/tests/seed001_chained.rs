@@ -245,7 +245,7 @@ fn closed_loop_in_x_matches_linear_z_solution() {
         let cfg = SimConfig { rtol: 1e-11, atol: 1e-16, output_dt: Some(0.25), ..Default::default() };
         let mut rec = Vec::new();
         let s = run_25(&x0, 1.0, &cfg, &mut rec);
-        assert_eq!(s.outcome, Outcome::TimedOut);
+        assert_eq!(s.outcome, Outcome::Horizon);
         let z0 = transform(&x0);
         let mut worst = 0.0f64;
         for (t, x) in &rec {
@@ -269,7 +269,7 @@ fn w_agrees_with_long_simulations() {
     let (mut inside, mut outside) = (0, 0);
     // converge_tol: below ~1e-6 the components x5 ~ |x|^3 fall under atol and z3 = x5^{1/3}
     // is numerical noise, so a converged run is stopped before that.
-    let cfg = SimConfig { t_end: 40.0, rtol: 1e-9, atol: 1e-12, converge_tol: 1e-6, ..Default::default() };
+    let cfg = SimConfig { t_end: 40.0, rtol: 1e-9, atol: 1e-12, converge_tol: Some(1e-6), ..Default::default() };
     while inside < 15 || outside < 15 {
         let mut x = r.vec(&[6.0, 3.0, 2.0, 2.0, 2.0, 2.0]);
         x[4] = x[4].signum() * (0.3 + x[4].abs());

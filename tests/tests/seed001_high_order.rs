@@ -4,7 +4,7 @@
 use nrfl_controllers::linearizing::chained::ChainedLinearizing;
 use nrfl_controllers::linearizing::high_order::HighOrderChained;
 use nrfl_core::hurwitz::gains_all_at;
-use nrfl_core::{Control, Controller, Mode};
+use nrfl_core::{Control, Mode};
 use nrfl_models::Chained;
 use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
 use nrfl_tests::{brunovsky_solution, Rng};
@@ -47,20 +47,20 @@ fn closed_loop_of_29_is_linear_in_z_beyond_system_16() {
         x0[0] += -(n as f64) * s0 / lambda;
         x0[n - 1] += s0.powi(q);
         let mut z0 = vec![0.0; n];
-        c.transformed(&x0, &mut z0);
+        nrfl_core::Coordinates::transform(&c, &x0, &mut z0);
         assert!((0..=400).all(|k| brunovsky_solution(&z0, lambda, k as f64 * 0.05)[1] > 0.0), "phi crosses zero");
         let cfg = SimConfig { t_end: 10.0, rtol: 1e-11, atol: 1e-14, output_dt: Some(0.5), ..Default::default() };
         let mut worst = 0.0f64;
         let mut z = vec![0.0; n];
         let s = simulate(&SimProblem { plant: &plant, controller: &c, x0: &x0, t0: 0.0 }, &cfg, &mut |rec| {
-            c.transformed(rec.x, &mut z);
+            nrfl_core::Coordinates::transform(&c, rec.x, &mut z);
             let zl = brunovsky_solution(&z0, lambda, rec.t);
             let err = (0..n).map(|i| (z[i] - zl[i]).powi(2)).sum::<f64>().sqrt();
             let norm = zl.iter().map(|v| v * v).sum::<f64>().sqrt();
             worst = worst.max(err / norm);
         })
         .unwrap();
-        assert_eq!(s.outcome, Outcome::TimedOut, "{orders:?}: {s:?}");
+        assert_eq!(s.outcome, Outcome::Horizon, "{orders:?}: {s:?}");
         assert!(worst < 1e-6, "{orders:?}: worst relative z error {worst:e}");
         assert!(s.final_norm < 0.05 * x0.iter().map(|v| v * v).sum::<f64>().sqrt());
     }

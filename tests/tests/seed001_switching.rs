@@ -12,7 +12,7 @@ use nrfl_tests::Rng;
 
 fn cfg() -> SimConfig {
     // converge_tol 1e-4: well past the transient, before x5 ~ |x|^3 drowns in atol
-    SimConfig { t_end: 200.0, rtol: 1e-9, atol: 1e-12, converge_tol: 1e-4, ..Default::default() }
+    SimConfig { t_end: 200.0, rtol: 1e-9, atol: 1e-12, converge_tol: Some(1e-4), ..Default::default() }
 }
 
 fn run(plant: &dyn Plant, c: &dyn Controller, x0: &[f64], record: &mut Vec<(f64, Vec<f64>, Vec<f64>, u32)>) -> nrfl_sim::RunSummary {

@@ -27,7 +27,7 @@ struct Run {
 fn run(c: &FlexJoint2Backstepping, t_end: f64) -> Run {
     let plant = FlexJoint2::default();
     // the equilibrium is not the origin (q22 = p7/k2): no norm-based stop, the tests check the end state
-    let cfg = SimConfig { t_end, rtol: 1e-10, atol: 1e-12, converge_tol: 0.0, output_dt: Some(0.01), ..Default::default() };
+    let cfg = SimConfig { t_end, rtol: 1e-10, atol: 1e-12, converge_tol: Some(0.0), output_dt: Some(0.01), ..Default::default() };
     let p = SimProblem { plant: &plant, controller: c, x0: &X0, t0: 0.0 };
     let (mut t, mut x, mut u) = (Vec::new(), Vec::new(), Vec::new());
     let summary = simulate(&p, &cfg, &mut |r| {
@@ -50,7 +50,7 @@ fn converges_to_the_equilibrium_on_the_full_model() {
     let plant = FlexJoint2::default();
     let c = FlexJoint2Backstepping::new(&plant, [DEFAULT_GAIN; 8]).unwrap();
     let r = run(&c, 30.0);
-    assert_eq!(r.summary.outcome, Outcome::TimedOut, "{:?}", r.summary.outcome);
+    assert_eq!(r.summary.outcome, Outcome::Horizon, "{:?}", r.summary.outcome);
     let xe = c.equilibrium();
     let err = dist(&r.summary.final_state, &xe);
     // first time the state stays within 1e-3 of x_e

@@ -190,7 +190,7 @@ struct Run {
 
 fn run(plant: &dyn Plant, c: &dyn Controller, x0: &[f64], t_end: f64, rtol: f64) -> Run {
     // the equilibrium may not be the origin: no norm-based stop, the tests check the end state
-    let cfg = SimConfig { t_end, rtol, atol: rtol * 1e-2, converge_tol: 0.0, output_dt: Some(0.01), ..Default::default() };
+    let cfg = SimConfig { t_end, rtol, atol: rtol * 1e-2, converge_tol: Some(0.0), output_dt: Some(0.01), ..Default::default() };
     let p = SimProblem { plant, controller: c, x0, t0: 0.0 };
     let (mut t, mut x, mut u) = (Vec::new(), Vec::new(), Vec::new());
     let summary = simulate(&p, &cfg, &mut |r| {
@@ -213,7 +213,7 @@ fn converges_with_monotone_v<P: Seed002Plant>(
     envelope_tol: Option<f64>,
 ) -> (f64, Vec<f64>) {
     let r = run(plant, c, x0, t_end, rtol);
-    assert_eq!(r.summary.outcome, Outcome::TimedOut, "{:?} from {x0:?}", r.summary.outcome);
+    assert_eq!(r.summary.outcome, Outcome::Horizon, "{:?} from {x0:?}", r.summary.outcome);
     let xe = c.equilibrium_state();
     let err = dist(&r.summary.final_state, xe);
     let v: Vec<f64> = r.x.iter().map(|x| c.lyapunov(x)).collect();
@@ -599,7 +599,7 @@ fn plants_outside_the_class_are_refused_with_a_clear_error() {
     assert!(m.contains("g_{1,2}"), "{m}");
     // not a seed 002 plant at all
     let m = err_of(dflt.build(&PprRobot::default()));
-    assert!(m.contains("flexjoint2"), "{m}");
+    assert!(m.contains("cascade form"), "{m}");
     // too long a chain for the Taylor order (n = 5: 20 steps)
     let m = err_of(dflt.build(&arm(5, 0.0)));
     assert!(m.contains("Jet"), "{m}");
@@ -615,9 +615,9 @@ fn plants_outside_the_class_are_refused_with_a_clear_error() {
     assert!(serde_json::from_str::<Box<dyn ControllerSpec>>(r#"{"type": "triangular-backstepping", "k": 1}"#).is_err());
     // and the good ones build, with 2(n + m) steps
     let c = dflt.build(&FlexJoint2::default()).unwrap();
-    assert_eq!((c.n_states(), c.n_inputs(), c.transformed_names().len()), (8, 2, 9));
+    assert_eq!((c.n_states(), c.n_inputs(), c.coordinates().map_or(0, |k| k.names().len())), (8, 2, 9));
     let c = spec(r#"{"type": "triangular-backstepping", "c": 3, "scaled": false}"#).build(&arm(3, 9.81)).unwrap();
-    assert_eq!((c.n_states(), c.n_inputs(), c.transformed_names().len()), (12, 3, 13));
+    assert_eq!((c.n_states(), c.n_inputs(), c.coordinates().map_or(0, |k| k.names().len())), (12, 3, 13));
 }
 
 /// Peak torques of a few uniform gains on the section 4 robot and the 3-link arm

@@ -25,12 +25,14 @@ fn scenario_text(name: &str) -> &'static str {
 
 fn status(s: &SummaryFile) -> String {
     let cert = match &s.certificate {
-        Some(c) => format!(
-            "x0 {} D, {} W{}",
-            if c.in_d { "in" } else { "not in" },
-            if c.in_w { "in" } else { "not in" },
-            c.singular_time.map(|t| format!(" (linear z3(t) = 0 at t = {t:.3} s)")).unwrap_or_default()
-        ),
+        Some(c) => {
+            let sets: Vec<String> = c
+                .iter()
+                .filter_map(|(k, v)| k.strip_prefix("in_").map(|n| format!("{} {}", if v.as_bool() == Some(true) { "in" } else { "not in" }, n.to_uppercase())))
+                .collect();
+            let t = c.get("singular_time").and_then(|v| v.as_f64());
+            format!("x0 {}{}", sets.join(", "), t.map(|t| format!(" (linear z3(t) = 0 at t = {t:.3} s)")).unwrap_or_default())
+        }
         None => String::new(),
     };
     let outcome = match &s.singular_surface {

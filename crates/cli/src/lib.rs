@@ -90,6 +90,9 @@ enum Command {
         out: PathBuf,
         #[arg(long)]
         summary: Option<PathBuf>,
+        /// Overwrite an existing --out file.
+        #[arg(long)]
+        force: bool,
     },
     /// Rerun one sample of a sweep as a simulation, with its trajectory.
     Replay {
@@ -179,7 +182,12 @@ fn check(file: &std::path::Path, set: &[String], json: Option<&std::path::Path>)
     let plant: Box<dyn nrfl_core::Plant> =
         plant_table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("plant: {}", e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")))?;
     let mut checks = nrfl_models::checks::structure_checks(plant.as_ref());
-    if table.contains_key("controller") {
+    // the first line is `validate`: on invalid parameters nothing else is evaluated
+    let valid = checks.first().is_some_and(|c| c.holds);
+    if valid {
+        checks.extend(nrfl_controllers::checks::cascade_checks(plant.as_ref()));
+    }
+    if valid && table.contains_key("controller") {
         let built = scenario::build_unchecked(table.clone(), "check").map(|_| "the controller accepts this plant".to_string());
         checks.push(nrfl_models::checks::Check {
             assumption: "controller can be built for this plant".into(),
@@ -232,10 +240,10 @@ pub fn run() -> ExitCode {
             }
             Ok(())
         })(),
-        Command::Merge { shards, out, summary } => (|| {
-            let n = sweep::merge(&shards, &out)?;
+        Command::Merge { shards, out, summary, force } => (|| {
+            let n = sweep::merge(&shards, &out, force)?;
             if let Some(p) = summary {
-                let s = sweep::summarize_file(&out)?;
+                let s = nrfl_sim::montecarlo::summarize_file(&out).map_err(|e| anyhow::anyhow!("{e}"))?;
                 output::write_json(&p, &s)?;
             }
             println!("merged {n} samples into {}", out.display());

@@ -6,16 +6,16 @@
 use std::path::Path;
 
 use anyhow::{anyhow, bail, Result};
-use nrfl_sim::sweep::{wilson_interval, Z95};
+use nrfl_sim::montecarlo::{wilson_interval, Summary as SweepSummary, Z95};
 use plotters::prelude::*;
 
-use crate::sweep::{Sweep, SweepSummary};
+use crate::sweep::Sweep;
 
 fn outcome_color(o: &str) -> RGBColor {
     match o {
         "converged" => RGBColor(44, 160, 44),
         "singular" => RGBColor(214, 39, 40),
-        "timed_out" => RGBColor(255, 187, 120),
+        "horizon" | "step_limit" => RGBColor(255, 187, 120),
         "left_domain" => RGBColor(148, 103, 189),
         "non_finite" | "solver_failure" => RGBColor(60, 60, 60),
         "switch_limit" | "chattering" => RGBColor(23, 190, 207),
@@ -101,22 +101,28 @@ pub fn draw_map(path: &Path, sw: &Sweep, samples: &Path, summary: &SweepSummary)
             // D and W boundaries, decided analytically on a fine grid of the slice
             if let (Some(i), Some(j)) = (states[0], states[1]) {
                 let base = sw.base();
-                if base.controller.certify(&base.x0).is_some() {
+                if let Some(cert) = base.controller.certificate() {
                     let g = 300usize;
-                    let mut in_d = vec![false; g * g];
-                    let mut in_w = vec![false; g * g];
+                    let names = cert.sets();
+                    let k = names.len();
+                    let mut inside = vec![vec![false; g * g]; k];
+                    let mut buf = vec![false; k];
                     let mut x = base.x0.clone();
                     for b in 0..g {
                         for a in 0..g {
                             x[i] = lo[0] + (hi[0] - lo[0]) * a as f64 / (g - 1) as f64;
                             x[j] = lo[1] + (hi[1] - lo[1]) * b as f64 / (g - 1) as f64;
-                            if let Some(m) = base.controller.certify(&x) {
-                                in_d[a + g * b] = m.in_d;
-                                in_w[a + g * b] = m.in_w;
+                            cert.contains(&x, &mut buf);
+                            for s in 0..k {
+                                inside[s][a + g * b] = buf[s];
                             }
                         }
                     }
-                    for (set, color, label) in [(&in_w, RGBColor(0, 0, 0), "boundary of W"), (&in_d, RGBColor(30, 60, 220), "boundary of D")] {
+                    // the last (largest) set first, in black; then blue, orange, ...
+                    let palette = [RGBColor(0, 0, 0), RGBColor(30, 60, 220), RGBColor(230, 120, 20), RGBColor(200, 0, 160)];
+                    let labels: Vec<String> = names.iter().map(|n| format!("boundary of {n}")).collect();
+                    for (c, s) in (0..k).rev().enumerate() {
+                        let (set, color, label) = (&inside[s], palette[c % palette.len()], labels[s].as_str());
                         let mut pts = Vec::new();
                         for b in 0..g {
                             for a in 0..g {

@@ -5,7 +5,8 @@ use std::io::Write;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use nrfl_core::Membership;
+use std::collections::BTreeMap;
+
 use nrfl_sim::{simulate, RunSummary};
 use serde::Serialize;
 
@@ -50,9 +51,11 @@ pub struct SummaryFile {
     pub final_state: Vec<f64>,
     pub final_norm: f64,
     pub max_abs_input: f64,
-    /// D and W membership of the initial state, where the controller has them.
+    /// Membership of the initial state in the controller's certified sets
+    /// (`in_d`, `in_w` for seed 001's (25)), and when the theory says the run
+    /// reaches the singular surface (`singular_time`).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub certificate: Option<Membership>,
+    pub certificate: Option<BTreeMap<String, serde_json::Value>>,
     pub rhs_evaluations: u64,
     pub steps: u64,
     pub rejected_steps: u64,
@@ -65,9 +68,10 @@ pub fn run(s: &Scenario) -> Result<(RunSummary, Trajectory)> {
     let mut header = vec!["t".to_string()];
     header.extend(plant.state_names());
     header.extend(plant.input_names());
-    let tnames = c.transformed_names();
+    let coords = c.coordinates();
+    let tnames = coords.map(|k| k.names()).unwrap_or_default();
     header.extend(tnames.iter().cloned());
-    let switching = c.is_switching();
+    let switching = c.switching().is_some();
     let mut rows = Vec::new();
     let mut modes = Vec::new();
     let mut tbuf = vec![0.0; tnames.len()];
@@ -76,11 +80,13 @@ pub fn run(s: &Scenario) -> Result<(RunSummary, Trajectory)> {
         row.push(r.t);
         row.extend_from_slice(r.x);
         row.extend_from_slice(r.u);
-        c.transformed(r.x, &mut tbuf);
+        if let Some(k) = coords {
+            k.transform(r.x, &mut tbuf);
+        }
         row.extend_from_slice(&tbuf);
         rows.push(row);
         if switching {
-            modes.push(c.mode_name(r.mode));
+            modes.push(nrfl_core::mode_name(c, r.mode));
         }
     })?;
     if switching {
@@ -99,8 +105,14 @@ pub fn run(s: &Scenario) -> Result<(RunSummary, Trajectory)> {
 
 pub fn summary_file(s: &Scenario, r: &RunSummary) -> SummaryFile {
     let c = s.controller.as_ref();
-    let mut t0 = vec![0.0; c.transformed_names().len()];
-    c.transformed(&s.x0, &mut t0);
+    let t0 = match c.coordinates() {
+        Some(k) => {
+            let mut t0 = vec![0.0; k.names().len()];
+            k.transform(&s.x0, &mut t0);
+            t0
+        }
+        None => Vec::new(),
+    };
     SummaryFile {
         scenario: s.name.clone(),
         outcome: r.outcome.name().into(),
@@ -116,11 +128,23 @@ pub fn summary_file(s: &Scenario, r: &RunSummary) -> SummaryFile {
         final_state: r.final_state.clone(),
         final_norm: r.final_norm,
         max_abs_input: r.max_abs_input,
-        certificate: c.certify(&s.x0),
+        certificate: certificate(c, &s.x0),
         rhs_evaluations: r.n_rhs,
         steps: r.n_steps,
         rejected_steps: r.n_rejected,
     }
+}
+
+/// The start's membership in each certified set, and the certified singular time.
+fn certificate(c: &dyn nrfl_core::Controller, x0: &[f64]) -> Option<BTreeMap<String, serde_json::Value>> {
+    let cert = c.certificate()?;
+    let names = cert.sets();
+    let mut inside = vec![false; names.len()];
+    cert.contains(x0, &mut inside);
+    let mut m: BTreeMap<String, serde_json::Value> =
+        names.iter().zip(inside).map(|(n, b)| (format!("in_{}", n.to_lowercase()), serde_json::Value::Bool(b))).collect();
+    m.insert("singular_time".into(), cert.singular_time(x0).map_or(serde_json::Value::Null, |t| serde_json::json!(t)));
+    Some(m)
 }
 
 /// Writes `value` to `path` through a temporary file, so a failed write never

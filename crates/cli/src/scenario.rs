@@ -5,9 +5,51 @@
 use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
-use nrfl_core::{Controller, ControllerSpec, InitialSpec, Plant};
+use std::sync::Arc;
+
+use nrfl_core::{Controller, ControllerSpec, Plant};
 use nrfl_sim::run::{check_problem, SimConfig, SimProblem};
 use serde::Deserialize;
+
+/// The `[initial]` table of a scenario: `q` and `qdot` (default zero) for
+/// mechanical plants (those that offer `Plant::as_lagrangian`), `x` otherwise.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub x: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub qdot: Option<Vec<f64>>,
+}
+
+/// The plant's state from `[initial]`: $[q, \dot q]$ for a mechanical plant, `x` otherwise.
+pub fn initial_state(plant: &dyn Plant, init: &InitialSpec) -> Result<Vec<f64>> {
+    let vector = |key: &str, v: &[f64], n: usize| nrfl_core::error::require_vector(key, v, n).map_err(|e| anyhow!("{e}"));
+    match plant.as_lagrangian() {
+        Some(l) => {
+            let nq = l.n_q();
+            if init.x.is_some() {
+                bail!("`initial.x` is not used by this mechanical plant: give `initial.q` ({nq} positions) and `initial.qdot` (default zero)");
+            }
+            let q = init.q.as_ref().ok_or_else(|| anyhow!("`initial.q` is missing: give the {nq} positions ({})", plant.state_names()[..nq].join(", ")))?;
+            vector("initial.q", q, nq)?;
+            let zero = vec![0.0; nq];
+            let qd = init.qdot.as_ref().unwrap_or(&zero);
+            vector("initial.qdot", qd, nq)?;
+            Ok(q.iter().chain(qd).copied().collect())
+        }
+        None => {
+            if init.q.is_some() || init.qdot.is_some() {
+                bail!("`initial.q`/`initial.qdot` are for mechanical plants: give `initial.x` ({} states)", plant.n_states());
+            }
+            let x = init.x.as_ref().ok_or_else(|| anyhow!("`initial.x` is missing: give the {} states of the plant ({})", plant.n_states(), plant.state_names().join(", ")))?;
+            vector("initial.x", x, plant.n_states())?;
+            Ok(x.clone())
+        }
+    }
+}
 
 /// A scenario as written (unchecked).
 #[derive(Debug, Deserialize)]
@@ -29,8 +71,8 @@ pub struct ScenarioFile {
 #[derive(Debug)]
 pub struct Scenario {
     pub name: String,
-    pub plant: Box<dyn Plant>,
-    pub controller: Box<dyn Controller>,
+    pub plant: Arc<dyn Plant>,
+    pub controller: Arc<dyn Controller>,
     pub x0: Vec<f64>,
     pub sim: SimConfig,
     /// The resolved TOML (after overrides), for the record.
@@ -137,11 +179,11 @@ pub fn build_unchecked(mut table: toml::Table, fallback_name: &str) -> Result<Sc
     file.plant.validate().map_err(|e| anyhow!("{e}"))?;
     let model = model_plant.as_deref().unwrap_or(file.plant.as_ref());
     let controller = file.controller.build(model).map_err(|e| anyhow!("{e}"))?;
-    let x0 = file.plant.initial_state(&file.initial).map_err(|e| anyhow!("{e}"))?;
+    let x0 = initial_state(file.plant.as_ref(), &file.initial)?;
     let scenario = Scenario {
         name: file.name.unwrap_or_else(|| fallback_name.to_string()),
-        plant: file.plant,
-        controller,
+        plant: Arc::from(file.plant),
+        controller: Arc::from(controller),
         x0,
         sim: file.sim,
         resolved: table,

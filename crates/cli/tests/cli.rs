@@ -54,7 +54,7 @@ fn overrides_reach_every_table() {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("timed_out at t = 3.0000"), "{stdout}");
+    assert!(stdout.contains("horizon at t = 3.0000"), "{stdout}");
 }
 
 #[test]
@@ -76,7 +76,7 @@ fn figures_for_paper_002() {
         assert!(std::fs::metadata(d.join(format!("{f}.png"))).unwrap().len() > 10_000, "{f}");
     }
     let summary = std::fs::read_to_string(d.join("flexjoint2-backstepping.summary.json")).unwrap();
-    assert!(summary.contains("\"outcome\": \"timed_out\"") || summary.contains("\"outcome\":\"timed_out\""), "{summary}");
+    assert!(summary.contains("\"outcome\": \"converged\"") || summary.contains("\"outcome\":\"converged\""), "the robot reaches q_e: {summary}");
 }
 
 /// Each bad input: exit code 2, one line on stderr naming what to fix, no panic.

@@ -13,6 +13,7 @@
 
 pub mod backstepping;
 pub mod certificates;
+pub mod checks;
 pub mod linearizing;
 pub mod switching;
 pub mod via_form;

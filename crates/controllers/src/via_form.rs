@@ -2,8 +2,10 @@
 //! chained system (16) steers any plant that can be brought into that form
 //! (the PPR robot by (32)-(33)).
 
-use nrfl_core::{Control, Controller, Crossing, Error, Mode, NormalForm, Plant, Singular};
-use nrfl_models::Chained;
+use nrfl_core::{
+    Certificate, Control, Controller, Coordinates, Crossing, Error, Mode, NormalForm, Plant, Singular, SingularSurface,
+    Switching,
+};
 
 /// `inner` written for the form's coordinates, applied to the plant:
 /// $u = \Psi^{-1}(x, \kappa(\Phi(x)))$.
@@ -42,62 +44,96 @@ impl<C: Controller> Controller for OnNormalForm<C> {
     fn n_inputs(&self) -> usize {
         self.model.n_inputs()
     }
-    fn is_switching(&self) -> bool {
-        self.inner.is_switching()
+    fn switching(&self) -> Option<&dyn Switching> {
+        self.inner.switching().map(|_| self as &dyn Switching)
     }
+    /// The form's own singularity ($\cos q_3 = 0$ for the PPR robot) and the inner controller's.
+    fn singular_surface(&self) -> Option<&dyn SingularSurface> {
+        Some(self)
+    }
+    fn certificate(&self) -> Option<&dyn Certificate> {
+        self.inner.certificate().map(|_| self as &dyn Certificate)
+    }
+    fn coordinates(&self) -> Option<&dyn Coordinates> {
+        Some(self)
+    }
+}
+
+impl<C: Controller> Switching for OnNormalForm<C> {
     fn initial_mode(&self, t: f64, x: &[f64]) -> Mode {
-        self.inner.initial_mode(t, &self.to_form(x))
+        nrfl_core::initial_mode(&self.inner, t, &self.to_form(x))
     }
     fn n_guards(&self, mode: &Mode) -> usize {
-        self.inner.n_guards(mode)
+        nrfl_core::n_guards(&self.inner, mode)
     }
     fn guards(&self, t: f64, x: &[f64], mode: &Mode, out: &mut [f64]) {
-        self.inner.guards(t, &self.to_form(x), mode, out)
+        if let Some(s) = self.inner.switching() {
+            s.guards(t, &self.to_form(x), mode, out)
+        }
     }
     fn guard_crossing(&self, mode: &Mode, index: usize) -> Crossing {
-        self.inner.guard_crossing(mode, index)
+        self.inner.switching().map_or(Crossing::Either, |s| s.guard_crossing(mode, index))
     }
     fn on_guard(&self, t: f64, x: &[f64], mode: &Mode, index: usize) -> Mode {
-        self.inner.on_guard(t, &self.to_form(x), mode, index)
+        self.inner.switching().map_or(*mode, |s| s.on_guard(t, &self.to_form(x), mode, index))
     }
-    /// The nearer of the form's own singularity ($\cos q_3 = 0$ for the PPR
-    /// robot) and the inner controller's.
+    fn mode_name(&self, mode: &Mode) -> String {
+        nrfl_core::mode_name(&self.inner, mode)
+    }
+}
+
+impl<C: Controller> SingularSurface for OnNormalForm<C> {
+    /// The nearer of the form's own singularity and the inner controller's.
     fn singular(&self, t: f64, x: &[f64], mode: &Mode) -> Option<Singular> {
         let plant = Singular { value: self.form().singularity(x), surface: "q3 = pi/2 + k pi (the chained form is undefined)" };
-        match self.inner.singular(t, &self.to_form(x), mode) {
+        match nrfl_core::singular_at(&self.inner, t, &self.to_form(x), mode) {
             Some(s) if s.value.abs() < plant.value.abs() => Some(s),
             _ => Some(plant),
         }
     }
-    fn certify(&self, x: &[f64]) -> Option<nrfl_core::Membership> {
-        self.inner.certify(&self.to_form(x))
+}
+
+/// The inner controller's sets, of the form's coordinates $\Phi(x)$.
+impl<C: Controller> Certificate for OnNormalForm<C> {
+    fn sets(&self) -> Vec<String> {
+        self.inner.certificate().map(|c| c.sets()).unwrap_or_default()
     }
-    fn mode_name(&self, mode: &Mode) -> String {
-        self.inner.mode_name(mode)
+    fn contains(&self, x: &[f64], out: &mut [bool]) {
+        if let Some(c) = self.inner.certificate() {
+            c.contains(&self.to_form(x), out)
+        }
     }
-    fn transformed_names(&self) -> Vec<String> {
+    fn singular_time(&self, x: &[f64]) -> Option<f64> {
+        self.inner.certificate().and_then(|c| c.singular_time(&self.to_form(x)))
+    }
+}
+
+/// The form's coordinates, then the inner controller's.
+impl<C: Controller> Coordinates for OnNormalForm<C> {
+    fn names(&self) -> Vec<String> {
         let mut names = self.form().form_state_names();
-        names.extend(self.inner.transformed_names());
+        names.extend(self.inner.coordinates().map(|c| c.names()).unwrap_or_default());
         names
     }
-    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+    fn transform(&self, x: &[f64], out: &mut [f64]) {
         let y = self.to_form(x);
         let n = y.len();
         out[..n].copy_from_slice(&y);
-        self.inner.transformed(&y, &mut out[n..]);
+        if let Some(c) = self.inner.coordinates() {
+            c.transform(&y, &mut out[n..]);
+        }
     }
 }
 
 /// Builds `law` (written for (16)) for `plant`: directly for the chained
 /// system, through the normal form for plants that have a chained one.
 pub fn on_chained_form<C: Controller + 'static>(plant: &dyn Plant, law: C, name: &str) -> Result<Box<dyn Controller>, Error> {
-    if let Some(ch) = plant.as_any().downcast_ref::<Chained>() {
-        if ch.orders == [2, 2, 2] {
+    if let Some(orders) = plant.chained_orders() {
+        if orders == [2, 2, 2] {
             return Ok(Box::new(law));
         }
         return Err(Error::NotApplicable(format!(
-            "controller `{name}` is for the second-order chained system (16), plant.orders = [2, 2, 2]; got {:?} (use `chained-high-order`)",
-            ch.orders
+            "controller `{name}` is for the second-order chained system (16), plant.orders = [2, 2, 2]; got {orders:?} (use `chained-high-order`)"
         )));
     }
     match plant.normal_form() {

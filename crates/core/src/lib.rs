@@ -14,13 +14,15 @@ pub mod linalg;
 pub mod mechanics;
 pub mod poly;
 pub mod scalar;
+pub mod structure;
 pub mod system;
 
 pub use error::Error;
 pub use jet::Jet;
 pub use lanes::{Batch, Lanes, LANES};
 pub use scalar::{Dual64, Scalar};
+pub use structure::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf};
 pub use system::{
-    Control, Controller, ControllerSpec, Crossing, Dims, Dynamics, InitialSpec, Mode, NormalForm, Plant,
-    Membership, PlantBoilerplate, Singular,
+    initial_mode, mode_name, n_guards, singular_at, Certificate, Control, Controller, ControllerSpec, Coordinates, Crossing,
+    Dims, Dynamics, Mode, NormalForm, Plant, PlantBoilerplate, Singular, SingularSurface, Switching,
 };

@@ -51,7 +51,9 @@ pub trait NormalForm: Send + Sync {
 ///
 /// Required: dimensions, names and the dynamics for the three scalars
 /// (usually one generic `impl<S: Scalar> Dynamics<S>`). Everything else is an
-/// optional capability with a default.
+/// optional *capability*, offered by returning `Some(self)`: a controller
+/// family reaches the structure it needs only through these, so a plant
+/// written outside nrfl gets every family whose structure it offers.
 #[typetag::serde(tag = "type")]
 pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + PlantBoilerplate + Debug + Send + Sync {
     fn state_names(&self) -> Vec<String>;
@@ -60,12 +62,25 @@ pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + Plant
     fn validate(&self) -> Result<(), Error> {
         Ok(())
     }
-    /// The plant's own transformation into a normal form, if it has one.
+    /// The plant's own transformation into a normal form, if it has one
+    /// (the PPR robot into the chained form (16) of seed 001).
     fn normal_form(&self) -> Option<&dyn NormalForm> {
+        None
+    }
+    /// The chain orders $(r_1, \dots, r_l)$ if the plant *is* a chained system
+    /// (14) of seed 001 in its own state (`[2, 2, 2]`: the system (16)).
+    fn chained_orders(&self) -> Option<Vec<usize>> {
         None
     }
     /// The plant's mechanical structure ($M$, $N$, $B$, the actuation split), if it is a mechanical system.
     fn as_lagrangian(&self) -> Option<&dyn crate::mechanics::Lagrangian> {
+        None
+    }
+    /// The second-order cascade form of seed 000 (4) / seed 002 (6)-(7), with
+    /// the map between the plant's state and the cascade state
+    /// ([`crate::structure::CascadeForm`]): what `cascade-linearizing` and
+    /// `triangular-backstepping` need.
+    fn cascade_form(&self) -> Option<&(dyn crate::structure::CascadeForm + 'static)> {
         None
     }
     /// The dynamics on [`Batch`] lanes, for the sweep's batched integrator. A
@@ -75,22 +90,14 @@ pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + Plant
     fn on_lanes(&self) -> Option<&dyn Dynamics<Batch>> {
         None
     }
-    /// Builds the state vector from a scenario's `[initial]` table: `q`/`qdot`
-    /// for mechanical plants, `x` otherwise. Default: `x` only.
-    fn initial_state(&self, init: &InitialSpec) -> Result<Vec<f64>, Error> {
-        let x = init.x.as_ref().ok_or_else(|| {
-            Error::NotApplicable(format!("`initial.x` is missing: give the {} states of the plant", self.n_states()))
-        })?;
-        crate::error::require_vector("initial.x", x, self.n_states())?;
-        Ok(x.clone())
-    }
 }
 
-/// Implemented for every `Clone` plant: deep copies and downcasts behind
-/// `dyn Plant`, so plugin authors need not write them.
+/// Implemented for every `Clone` plant: deep copies behind `dyn Plant`, so
+/// plugin authors need not write them.
 pub trait PlantBoilerplate {
     fn clone_box(&self) -> Box<dyn Plant>;
-    /// For controllers built for one concrete model (`downcast_ref`).
+    /// The concrete type, for tests and user code that know it. nrfl's own
+    /// controllers never downcast: they use the capabilities of [`Plant`].
     fn as_any(&self) -> &dyn Any;
 }
 
@@ -107,18 +114,6 @@ impl Clone for Box<dyn Plant> {
     fn clone(&self) -> Self {
         self.clone_box()
     }
-}
-
-/// The `[initial]` table of a scenario.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct InitialSpec {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub x: Option<Vec<f64>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub q: Option<Vec<f64>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub qdot: Option<Vec<f64>>,
 }
 
 /// The discrete state of a hybrid controller, owned by the simulator.
@@ -146,17 +141,6 @@ pub struct Singular {
     pub surface: &'static str,
 }
 
-/// Membership of a state in a controller's certificate sets.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Membership {
-    /// In the sufficient set (seed 001: D).
-    pub in_d: bool,
-    /// In the exact set (seed 001: W, $z_3(t) \ne 0$ for all $t > 0$).
-    pub in_w: bool,
-    /// When the closed loop reaches the singular surface, if it does.
-    pub singular_time: Option<f64>,
-}
-
 /// Direction in which a guard function must cross zero to fire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Crossing {
@@ -172,25 +156,13 @@ pub trait Control<S: Scalar> {
     fn control(&self, t: f64, x: &[S], mode: &Mode, u: &mut [S]);
 }
 
-/// A controller: pure function of (t, x, mode) plus, for hybrid controllers,
-/// guards and a mode update at events.
+/// A controller: a pure state feedback $u = \kappa(t, x, \text{mode})$.
 ///
-/// Required: the feedback on `f64` and the dimensions. A controller written
-/// generically also offers itself on jets ([`Controller::on_jets`]) so the
-/// Lie-derivative engine can differentiate the closed loop.
+/// Required: the feedback on `f64` ([`Control<f64>`]) and the dimensions.
+/// Everything else is an optional capability, offered with `Some(self)`:
+/// the same law on jets or lanes, hybrid switching, a singular surface the
+/// run must stop at, certified sets, transformed coordinates for outputs.
 pub trait Controller: Control<f64> + Debug + Send + Sync {
-    /// The same feedback on Taylor jets, where the controller is written generically.
-    fn on_jets(&self) -> Option<&dyn Control<Jet>> {
-        None
-    }
-    /// The same feedback on [`Batch`] lanes, so a sweep can integrate several
-    /// samples at once. Offer it (`Some(self)`) only if the feedback is generic
-    /// code that never branches on [`Scalar::re`] nor reads `t` (the lanes hold
-    /// different states at different times; `t` is passed as NaN) and has no
-    /// switching guards: then each lane reproduces the `f64` run bit for bit.
-    fn on_lanes(&self) -> Option<&dyn Control<Batch>> {
-        None
-    }
     fn n_states(&self) -> usize;
     fn n_inputs(&self) -> usize;
     /// The state the closed loop is designed to reach, if it is not the origin
@@ -199,53 +171,110 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     fn equilibrium(&self) -> Option<Vec<f64>> {
         None
     }
-    /// Whether the controller switches modes (outputs then carry a `mode` column).
-    fn is_switching(&self) -> bool {
-        false
+    /// The same feedback on Taylor jets, where the controller is written generically
+    /// (so the Lie-derivative engine can differentiate the closed loop).
+    fn on_jets(&self) -> Option<&dyn Control<Jet>> {
+        None
     }
+    /// The same feedback on [`Batch`] lanes, so a sweep can integrate several
+    /// samples at once. Offer it (`Some(self)`) only if the feedback is generic
+    /// code that never branches on [`Scalar::re`] nor reads `t` (the lanes hold
+    /// different states at different times; `t` is passed as NaN) and is not
+    /// switching: then each lane reproduces the `f64` run bit for bit.
+    fn on_lanes(&self) -> Option<&dyn Control<Batch>> {
+        None
+    }
+    /// Hybrid switching: modes, guards and the mode update at events.
+    fn switching(&self) -> Option<&dyn Switching> {
+        None
+    }
+    /// The surface where the feedback is undefined (seed 001: $x_5 = 0$).
+    fn singular_surface(&self) -> Option<&dyn SingularSurface> {
+        None
+    }
+    /// Sets of initial states the theory certifies (seed 001: D and W of (25)).
+    fn certificate(&self) -> Option<&dyn Certificate> {
+        None
+    }
+    /// The controller's transformed coordinates (for trajectory outputs).
+    fn coordinates(&self) -> Option<&dyn Coordinates> {
+        None
+    }
+}
+
+/// A hybrid controller's discrete part ([`Controller::switching`]).
+pub trait Switching: Send + Sync {
     /// The mode to start in from state `x`.
-    fn initial_mode(&self, _t: f64, _x: &[f64]) -> Mode {
-        Mode::default()
-    }
+    fn initial_mode(&self, t: f64, x: &[f64]) -> Mode;
     /// Number of switching guards active in `mode`.
-    fn n_guards(&self, _mode: &Mode) -> usize {
-        0
-    }
+    fn n_guards(&self, mode: &Mode) -> usize;
     /// Guard values in `mode`; a zero crossing in the guard's direction is a switch.
-    fn guards(&self, _t: f64, _x: &[f64], _mode: &Mode, _out: &mut [f64]) {}
+    fn guards(&self, t: f64, x: &[f64], mode: &Mode, out: &mut [f64]);
     fn guard_crossing(&self, _mode: &Mode, _index: usize) -> Crossing {
         Crossing::Either
     }
     /// The mode after guard `index` fired at `(t, x)`.
-    fn on_guard(&self, _t: f64, _x: &[f64], mode: &Mode, _index: usize) -> Mode {
-        *mode
-    }
-    /// A function of the state whose zero set is the controller's singular
-    /// surface in `mode` (seed 001: $z_3 = x_5^{1/3}$), scaled so that
-    /// $|s| \le$ the simulator's `singular_tol` means "reached".
-    fn singular(&self, _t: f64, _x: &[f64], _mode: &Mode) -> Option<Singular> {
-        None
-    }
-    /// [`Controller::singular`]'s value on [`Batch`] lanes, equal to it lane by
-    /// lane bit for bit, for batched runs (`None`: evaluated lane by lane).
-    fn singular_lanes(&self, _x: &[Batch], _mode: &Mode) -> Option<Batch> {
-        None
-    }
-    /// Where `x` stands with respect to the controller's certificate sets
-    /// (seed 001: D and W of (25)), if it has them.
-    fn certify(&self, _x: &[f64]) -> Option<Membership> {
-        None
-    }
+    fn on_guard(&self, t: f64, x: &[f64], mode: &Mode, index: usize) -> Mode;
     /// A short label of `mode` for outputs.
     fn mode_name(&self, mode: &Mode) -> String {
         mode.id.to_string()
     }
-    /// Names of the controller's transformed coordinates, if it has them.
-    fn transformed_names(&self) -> Vec<String> {
-        Vec::new()
+}
+
+/// Where a controller's feedback is undefined ([`Controller::singular_surface`]).
+pub trait SingularSurface: Send + Sync {
+    /// A function of the state whose zero set is the singular surface in
+    /// `mode` (seed 001: $z_3 = x_5^{1/3}$, relative to $\lVert z\rVert$), scaled
+    /// so that $|s| \le$ the simulator's `singular_tol` means "reached";
+    /// `None` where the mode has none.
+    fn singular(&self, t: f64, x: &[f64], mode: &Mode) -> Option<Singular>;
+    /// [`SingularSurface::singular`]'s value on [`Batch`] lanes, equal to it lane
+    /// by lane bit for bit, for batched runs (`None`: evaluated lane by lane).
+    fn singular_lanes(&self, _x: &[Batch], _mode: &Mode) -> Option<Batch> {
+        None
     }
-    /// The transformed coordinates at `x` (length of `transformed_names`).
-    fn transformed(&self, _x: &[f64], _out: &mut [f64]) {}
+}
+
+/// Named sets of initial states with a guarantee from the theory
+/// ([`Controller::certificate`]): seed 001's D (sufficient) and W (exact) for
+/// (25); another controller may certify a Lyapunov sublevel set.
+pub trait Certificate: Send + Sync {
+    /// The sets' names (sweep columns are `in_<name>` in lower case).
+    fn sets(&self) -> Vec<String>;
+    /// Membership of `x` in each set, in the order of [`Certificate::sets`].
+    fn contains(&self, x: &[f64], out: &mut [bool]);
+    /// When the closed loop from `x` reaches the singular surface, if the theory
+    /// says (seed 001 (26): the first zero of $z_3(t)$).
+    fn singular_time(&self, _x: &[f64]) -> Option<f64> {
+        None
+    }
+}
+
+/// A controller's transformed coordinates ([`Controller::coordinates`]).
+pub trait Coordinates: Send + Sync {
+    fn names(&self) -> Vec<String>;
+    /// The coordinates at `x` (length of `names`).
+    fn transform(&self, x: &[f64], out: &mut [f64]);
+}
+
+/// The start mode of any controller (the default mode if it does not switch).
+pub fn initial_mode(c: &dyn Controller, t: f64, x: &[f64]) -> Mode {
+    c.switching().map_or_else(Mode::default, |s| s.initial_mode(t, x))
+}
+
+/// The singular value of any controller at `(t, x)` in `mode`, if it has a surface there.
+pub fn singular_at(c: &dyn Controller, t: f64, x: &[f64], mode: &Mode) -> Option<Singular> {
+    c.singular_surface().and_then(|s| s.singular(t, x, mode))
+}
+
+/// The number of guards of any controller in `mode` (0 if it does not switch).
+pub fn n_guards(c: &dyn Controller, mode: &Mode) -> usize {
+    c.switching().map_or(0, |s| s.n_guards(mode))
+}
+
+/// The label of `mode` for any controller.
+pub fn mode_name(c: &dyn Controller, mode: &Mode) -> String {
+    c.switching().map_or_else(|| mode.id.to_string(), |s| s.mode_name(mode))
 }
 
 /// A controller as a scenario describes it: deserialized unchecked, then

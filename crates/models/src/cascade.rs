@@ -28,38 +28,9 @@
 //! The flexible-joint robots are instances through seed 000 (21)
 //! ([`crate::flexjoint`]).
 
-use nrfl_core::{Dims, Dynamics, Scalar};
+use nrfl_core::{Dims, Dynamics, Jet, Scalar};
 
-/// Dimensions of the cascade: $n = \dim x$, $m = \dim y = \dim u$.
-pub trait CascadeDims {
-    fn n_x(&self) -> usize;
-    fn n_y(&self) -> usize;
-}
-
-/// $f$, $H$, $G$ of (4) / (6) over one scalar type; matrices are $n \times m$ row-major.
-pub trait CascadeOf<S: Scalar>: CascadeDims {
-    /// $f(x, \dot x)$.
-    fn drift(&self, x: &[S], xd: &[S], out: &mut [S]);
-    /// $H(x, \dot x)$ (seed 000: $p$).
-    fn coupling(&self, x: &[S], xd: &[S], out: &mut [S]);
-    /// $G(x, \dot x)$ (seed 000: $g$).
-    fn input_gain(&self, x: &[S], xd: &[S], out: &mut [S]);
-}
-
-/// $\ddot x = f + H y + G u$.
-pub fn cascade_acceleration<S: Scalar, C: CascadeOf<S> + ?Sized>(c: &C, x: &[S], xd: &[S], y: &[S], u: &[S], out: &mut [S]) {
-    let (n, m) = (c.n_x(), c.n_y());
-    let mut h = vec![S::zero(); n * m];
-    let mut g = vec![S::zero(); n * m];
-    c.drift(x, xd, out);
-    c.coupling(x, xd, &mut h);
-    c.input_gain(x, xd, &mut g);
-    for i in 0..n {
-        for j in 0..m {
-            out[i] += h[i * m + j] * y[j] + g[i * m + j] * u[j];
-        }
-    }
-}
+pub use nrfl_core::structure::{cascade_acceleration, Assumption1Of, CascadeDims, CascadeForm, CascadeOf};
 
 /// The cascade as a state-space system, with the state ordered as in the
 /// proof of seed 000 Theorem 1: $\xi = [x, \dot x, y, \dot y]$.
@@ -90,25 +61,46 @@ impl<S: Scalar, C: CascadeOf<S>> Dynamics<S> for Cascade<C> {
     }
 }
 
-/// Seed 002, Assumption 1: a positive definite $P(x, \dot x)$ with
-/// $H = P H_0$, $G = P G_0$, $H_0$ upper triangular with $h_{i,i} \ne 0$ (8)
-/// and $G_0$ strictly upper triangular with $g_{i,i+1} \ne 0$ (9). Rewritten as (11),
-/// $$P^{-1}(\bar x)\,(\ddot x - f(\bar x)) = H_0(\bar x)\,y + G_0(\bar x)\,u,$$
-/// which is all Theorem 1's construction reads: $f$, $P^{-1}$, $H_0$, $G_0$.
-///
-/// The default is $P = I$ ($H_0 = H$, $G_0 = G$), for cascades whose $H$, $G$
-/// are triangular already. Whether the structure holds is the controller's
-/// to check (`nrfl_controllers::backstepping::triangular` refuses a plant
-/// where it fails, or where $P H_0 \ne H$).
-pub trait Assumption1Of<S: Scalar>: CascadeOf<S> {
-    /// Writes $P^{-1}$ ($n \times n$), $H_0$ and $G_0$ ($n \times m$), row-major.
+/// A plant that *is* a cascade offers it with the identity state map and input.
+impl<C> CascadeForm for Cascade<C>
+where
+    C: Assumption1Of<f64> + Assumption1Of<Jet> + Send + Sync,
+{
+    fn to_cascade(&self, s: &[f64], w: &mut [f64]) {
+        w.copy_from_slice(&s[..w.len()]);
+    }
+    fn from_cascade(&self, w: &[f64], s: &mut [f64]) {
+        s[..w.len()].copy_from_slice(w);
+    }
+    fn plant_input(&self, _s: &[f64], u: &[f64], out: &mut [f64]) -> bool {
+        out[..u.len()].copy_from_slice(u);
+        true
+    }
+}
+
+impl<C: CascadeDims> CascadeDims for Cascade<C> {
+    fn n_x(&self) -> usize {
+        self.0.n_x()
+    }
+    fn n_y(&self) -> usize {
+        self.0.n_y()
+    }
+}
+
+impl<S: Scalar, C: CascadeOf<S>> CascadeOf<S> for Cascade<C> {
+    fn drift(&self, x: &[S], xd: &[S], out: &mut [S]) {
+        self.0.drift(x, xd, out)
+    }
+    fn coupling(&self, x: &[S], xd: &[S], out: &mut [S]) {
+        self.0.coupling(x, xd, out)
+    }
+    fn input_gain(&self, x: &[S], xd: &[S], out: &mut [S]) {
+        self.0.input_gain(x, xd, out)
+    }
+}
+
+impl<S: Scalar, C: Assumption1Of<S>> Assumption1Of<S> for Cascade<C> {
     fn factor(&self, x: &[S], xd: &[S], p_inv: &mut [S], h0: &mut [S], g0: &mut [S]) {
-        let n = self.n_x();
-        p_inv.fill(S::zero());
-        for i in 0..n {
-            p_inv[i * n + i] = S::one();
-        }
-        self.coupling(x, xd, h0);
-        self.input_gain(x, xd, g0);
+        self.0.factor(x, xd, p_inv, h0, g0)
     }
 }

@@ -94,6 +94,9 @@ impl Plant for Chained {
     fn on_lanes(&self) -> Option<&dyn Dynamics<nrfl_core::Batch>> {
         Some(self)
     }
+    fn chained_orders(&self) -> Option<Vec<usize>> {
+        Some(self.orders.clone())
+    }
     fn validate(&self) -> Result<(), Error> {
         if self.orders.len() < 3 {
             return Err(Error::invalid(

@@ -7,18 +7,20 @@
 //!   (seed 002 class (1)), the partial-feedback form (2)-(3)
 //!   defined ($M_1$ and the actuated block invertible), and $m \ge n$
 //!   (actuated $\ge$ unactuated, seed 002 Theorem 1);
-//! - the n-link flexible-joint robot: seed 000 Assumption 4 ($M_2$ constant,
-//!   strictly upper triangular, $m_{i,i+1} \ne 0$);
-//! - chained plants: the relative degree $n$ of $h = x_1$ under
+//! - chained plants (`Plant::chained_orders`): the relative degree $n$ of $h = x_1$ under
 //!   $u_1 = y_l^{1/q}$ (seed 001 (15), (28) corrected), by the Lie-derivative
 //!   engine at 50 sampled states.
+//!
+//! The cascade plants' lines (seed 000 Assumptions 1-4, seed 002 Assumption 1,
+//! the relative degree $4n$) are the controllers' structure checks, listed by
+//! `nrfl_controllers::checks`.
 
 use nrfl_core::lie::decoupling;
 use nrfl_core::mechanics::{is_positive_definite, partial_feedback};
 use nrfl_core::{Jet, Plant, Scalar};
 use serde::Serialize;
 
-use crate::{Chained, FlexJoint};
+use crate::Chained;
 
 /// One assumption's verdict.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -52,6 +54,10 @@ fn samples(n: usize, count: usize, scale: f64) -> impl Iterator<Item = Vec<f64>>
 /// All checks that apply to `plant`.
 pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
     let mut out = vec![check("parameters are admissible", "nrfl", plant.validate().map(|_| "all keys valid".into()).map_err(|e| e.to_string()))];
+    if !out[0].holds {
+        // the other checks evaluate the model: on invalid parameters they could index out of range
+        return out;
+    }
     if let Some(l) = plant.as_lagrangian() {
         let n = l.n_q();
         let mut m = vec![0.0; n * n];
@@ -84,14 +90,8 @@ pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
         });
         out.push(check("partial-feedback form (2)-(3) is defined", "seed 002 (2)-(3)", pf.map(|_| "at q = 0 and 50 sampled q".into())));
     }
-    if let Some(fj) = plant.as_any().downcast_ref::<FlexJoint>() {
-        out.push(check(
-            "M2 constant, strictly upper triangular, m_{i,i+1} != 0",
-            "seed 000 Assumption 4",
-            fj.check_assumption_4().map(|_| format!("{} links", fj.n_links())).map_err(|e| e.to_string()),
-        ));
-    }
-    if let Some(ch) = plant.as_any().downcast_ref::<Chained>() {
+    if let Some(orders) = plant.chained_orders() {
+        let ch = &Chained { orders };
         let n = ch.n_states();
         let q = if n % 2 == 1 { n as u32 } else { n as u32 + 1 };
         let last = ch.index(ch.n_chains() - 1, 0);

@@ -33,11 +33,10 @@
 
 use nrfl_core::error::{require_finite, require_positive, require_vector};
 use nrfl_core::linalg::solve_in_place;
-use nrfl_core::mechanics::{is_positive_definite, lagrangian_xdot, Lagrangian, MechanicalDims, MechanicsOf, Split};
-use nrfl_core::{Dims, Dynamics, Error, InitialSpec, Plant, Scalar};
+use nrfl_core::mechanics::{is_positive_definite, Lagrangian};
+use nrfl_core::{CascadeForm, Error, Plant, Scalar};
 use serde::{Deserialize, Serialize};
 
-use crate::cascade::{Assumption1Of, CascadeDims, CascadeOf};
 use crate::energy::EnergiesOf;
 
 /// Pivots of the Cholesky test of $M$ below this fraction of its largest
@@ -94,24 +93,176 @@ impl Default for FlexJoint {
     }
 }
 
-/// What both flexible-joint robots share: the data of (19).
-trait FlexStructure {
+/// The building block of a flexible-joint robot (19): the data a user gives,
+/// generic over the scalar where it depends on the state. Implement it for
+/// your robot's parameter struct and call [`flexible_joint!`](crate::flexible_joint)
+/// on the type: it gets the dynamics on every scalar, the mechanical structure
+/// ([`Lagrangian`]: $M$, $N$, $B$, $q_1$ unactuated) and the cascade form of
+/// seed 000 (21) / seed 002 (6)-(7) ([`CascadeForm`]: $x = q_1$, $y = q_2$,
+/// $P = M_1^{-1}$, $H_0 = K_e$, $G_0 = -M_2$), so `cascade-linearizing`,
+/// `triangular-backstepping` and `nrfl check` work on it. What remains is the
+/// [`Plant`] impl with its typetag name, names and `validate`
+/// (see `examples/custom-plant`).
+///
+/// $M_2$ is constant (seed 000 Assumption 4; the controllers check that it is
+/// strictly upper triangular with $m_{i,i+1} \ne 0$), $K_e = \mathrm{diag}(k)$.
+pub trait FlexJointModel {
+    /// Number of links $n$ (the state has $4n$ entries, $[q_1, q_2, \dot q_1, \dot q_2]$).
     fn n(&self) -> usize;
-    /// $M_1(q_1)$, row-major.
+    /// $M_1(q_1)$, $n \times n$ row-major, symmetric positive definite.
     fn link_inertia<S: Scalar>(&self, q1: &[S], out: &mut [S]);
-    /// $C_1(q_1, \dot q_1)\dot q_1 + G_1(q_1) + F_1(q_1, \dot q_1)$.
+    /// $C_1(q_1, \dot q_1)\dot q_1 + G_1(q_1) + F_1(q_1, \dot q_1)$: everything
+    /// on the link side of (19) but the inertia and the springs.
     fn link_bias<S: Scalar>(&self, q1: &[S], qd1: &[S], out: &mut [S]);
-    /// $(M_2)_{ij}$.
+    /// $(M_2)_{ij}$ (constant).
     fn m2_entry(&self, i: usize, j: usize) -> f64;
-    /// $(M_3)_{ij}$.
+    /// $(M_3)_{ij}$ (constant motor inertia).
     fn m3_entry(&self, i: usize, j: usize) -> f64;
+    /// The stiffness $k_i$ of joint $i$.
     fn spring(&self, i: usize) -> f64;
-    /// $F_2(q_2, \dot q_2)$.
-    fn motor_friction<S: Scalar>(&self, qd2: &[S], out: &mut [S]);
+    /// $F_2(q_2, \dot q_2)$, motor friction (default none).
+    fn motor_friction<S: Scalar>(&self, _qd2: &[S], out: &mut [S]) {
+        out[..self.n()].fill(S::zero());
+    }
+    /// Whether the parameters are self-consistent (dimensions agree): where
+    /// not, the generated dynamics return NaN instead of indexing out of range.
+    /// `validate` reports the reason.
+    fn is_consistent(&self) -> bool {
+        true
+    }
+}
+
+/// Implements, for a type that implements [`FlexJointModel`], the dynamics
+/// (`Dims`, `Dynamics<S>` for every scalar), the mechanical structure
+/// (`MechanicalDims`, `MechanicsOf<S>`) and the cascade form (`CascadeDims`,
+/// `CascadeOf<S>`, `Assumption1Of<S>`, `CascadeForm`) of the flexible-joint
+/// robot (19). The type's `Plant` impl then offers `as_lagrangian` and
+/// `cascade_form` with `Some(self)`.
+///
+/// ```ignore
+/// nrfl_models::flexible_joint!(MyRobot);
+/// ```
+#[macro_export]
+macro_rules! flexible_joint {
+    ($t:ty) => {
+        const _: () = {
+            use $crate::__core::mechanics::{MechanicalDims, MechanicsOf, Split};
+            use $crate::__core::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf, Dims, Dynamics, Scalar};
+            use $crate::flexjoint::{self as fj, FlexJointModel};
+
+            fn nan<S: Scalar>(outs: &mut [&mut [S]]) {
+                for o in outs.iter_mut() {
+                    o.fill(S::cst(f64::NAN));
+                }
+            }
+
+            impl MechanicalDims for $t {
+                fn n_q(&self) -> usize {
+                    2 * FlexJointModel::n(self)
+                }
+                fn n_u(&self) -> usize {
+                    FlexJointModel::n(self)
+                }
+                fn split(&self) -> Split {
+                    Split::first(FlexJointModel::n(self), 2 * FlexJointModel::n(self))
+                }
+            }
+
+            impl<S: Scalar> MechanicsOf<S> for $t {
+                fn mass_matrix(&self, q: &[S], out: &mut [S]) {
+                    if self.is_consistent() { fj::flex_mass(self, q, out) } else { nan(&mut [out]) }
+                }
+                fn bias(&self, q: &[S], qd: &[S], out: &mut [S]) {
+                    if self.is_consistent() { fj::flex_bias(self, q, qd, out) } else { nan(&mut [out]) }
+                }
+                fn input_map(&self, _q: &[S], out: &mut [S]) {
+                    fj::flex_input_map(FlexJointModel::n(self), out);
+                }
+            }
+
+            impl CascadeDims for $t {
+                fn n_x(&self) -> usize {
+                    FlexJointModel::n(self)
+                }
+                fn n_y(&self) -> usize {
+                    FlexJointModel::n(self)
+                }
+            }
+
+            impl<S: Scalar> CascadeOf<S> for $t {
+                fn drift(&self, x: &[S], xd: &[S], out: &mut [S]) {
+                    if self.is_consistent() { fj::flex_cascade_drift(self, x, xd, out) } else { nan(&mut [out]) }
+                }
+                fn coupling(&self, x: &[S], _xd: &[S], out: &mut [S]) {
+                    if self.is_consistent() { fj::flex_cascade_coupling(self, x, out) } else { nan(&mut [out]) }
+                }
+                fn input_gain(&self, x: &[S], _xd: &[S], out: &mut [S]) {
+                    if self.is_consistent() { fj::flex_cascade_gain(self, x, out) } else { nan(&mut [out]) }
+                }
+            }
+
+            impl<S: Scalar> Assumption1Of<S> for $t {
+                fn factor(&self, x: &[S], _xd: &[S], p_inv: &mut [S], h0: &mut [S], g0: &mut [S]) {
+                    if self.is_consistent() { fj::flex_factor(self, x, p_inv, h0, g0) } else { nan(&mut [p_inv, h0, g0]) }
+                }
+            }
+
+            impl CascadeForm for $t {
+                fn to_cascade(&self, s: &[f64], w: &mut [f64]) {
+                    fj::flex_to_cascade(FlexJointModel::n(self), s, w)
+                }
+                fn from_cascade(&self, w: &[f64], s: &mut [f64]) {
+                    fj::flex_from_cascade(FlexJointModel::n(self), w, s)
+                }
+                fn plant_input(&self, s: &[f64], u: &[f64], out: &mut [f64]) -> bool {
+                    let nq = 2 * FlexJointModel::n(self);
+                    match $crate::__core::mechanics::partial_feedback::<f64, _>(self, &s[..nq], &s[nq..2 * nq]) {
+                        Ok(pf) => {
+                            pf.torque(u, out);
+                            true
+                        }
+                        Err(_) => false,
+                    }
+                }
+            }
+
+            impl Dims for $t {
+                fn n_states(&self) -> usize {
+                    4 * FlexJointModel::n(self)
+                }
+                fn n_inputs(&self) -> usize {
+                    FlexJointModel::n(self)
+                }
+            }
+
+            impl<S: Scalar> Dynamics<S> for $t {
+                fn xdot(&self, _t: f64, x: &[S], u: &[S], out: &mut [S]) {
+                    $crate::__core::mechanics::lagrangian_xdot::<S, Self>(self, x, u, out);
+                }
+            }
+        };
+    };
+}
+
+/// The cascade state $w = [x, \dot x, y, \dot y] = [q_1, \dot q_1, q_2, \dot q_2]$
+/// from the robot's $[q_1, q_2, \dot q_1, \dot q_2]$.
+pub fn flex_to_cascade(n: usize, s: &[f64], w: &mut [f64]) {
+    w[..n].copy_from_slice(&s[..n]);
+    w[n..2 * n].copy_from_slice(&s[2 * n..3 * n]);
+    w[2 * n..3 * n].copy_from_slice(&s[n..2 * n]);
+    w[3 * n..4 * n].copy_from_slice(&s[3 * n..4 * n]);
+}
+
+/// The inverse of [`flex_to_cascade`].
+pub fn flex_from_cascade(n: usize, w: &[f64], s: &mut [f64]) {
+    s[..n].copy_from_slice(&w[..n]);
+    s[2 * n..3 * n].copy_from_slice(&w[n..2 * n]);
+    s[n..2 * n].copy_from_slice(&w[2 * n..3 * n]);
+    s[3 * n..4 * n].copy_from_slice(&w[3 * n..4 * n]);
 }
 
 /// $M = [[M_1, M_2], [M_2^T, M_3]]$.
-fn flex_mass<S: Scalar, F: FlexStructure>(f: &F, q: &[S], out: &mut [S]) {
+pub fn flex_mass<S: Scalar, F: FlexJointModel>(f: &F, q: &[S], out: &mut [S]) {
     let n = f.n();
     let nq = 2 * n;
     let mut m1 = vec![S::zero(); n * n];
@@ -127,7 +278,7 @@ fn flex_mass<S: Scalar, F: FlexStructure>(f: &F, q: &[S], out: &mut [S]) {
 }
 
 /// $N = [C_1\dot q_1 + G_1 + F_1 + K_e(q_1 - q_2);\ K_e(q_2 - q_1) + F_2]$.
-fn flex_bias<S: Scalar, F: FlexStructure>(f: &F, q: &[S], qd: &[S], out: &mut [S]) {
+pub fn flex_bias<S: Scalar, F: FlexJointModel>(f: &F, q: &[S], qd: &[S], out: &mut [S]) {
     let n = f.n();
     let (top, bottom) = out.split_at_mut(n);
     f.link_bias(&q[..n], &qd[..n], top);
@@ -140,7 +291,7 @@ fn flex_bias<S: Scalar, F: FlexStructure>(f: &F, q: &[S], qd: &[S], out: &mut [S
 }
 
 /// $B = [0; I]$.
-fn flex_input_map<S: Scalar>(n: usize, out: &mut [S]) {
+pub fn flex_input_map<S: Scalar>(n: usize, out: &mut [S]) {
     out.fill(S::zero());
     for i in 0..n {
         out[(n + i) * n + i] = S::one();
@@ -148,7 +299,7 @@ fn flex_input_map<S: Scalar>(n: usize, out: &mut [S]) {
 }
 
 /// Solves $M_1 X = C$ for row-major $C$ ($n \times k$); NaN where $M_1$ is singular.
-fn solve_link<S: Scalar, F: FlexStructure>(f: &F, q1: &[S], c: &mut [S], k: usize) {
+pub fn solve_link<S: Scalar, F: FlexJointModel>(f: &F, q1: &[S], c: &mut [S], k: usize) {
     let n = f.n();
     let mut m1 = vec![S::zero(); n * n];
     f.link_inertia(q1, &mut m1);
@@ -169,7 +320,7 @@ fn solve_link<S: Scalar, F: FlexStructure>(f: &F, q1: &[S], c: &mut [S], k: usiz
 
 /// Positive definiteness of $M$ at sampled link configurations (the only
 /// ones it depends on), naming the key to fix.
-fn check_mass_matrix<F: FlexStructure>(f: &F, m1_key: &str, coupling_key: &str) -> Result<(), Error> {
+pub fn check_mass_matrix<F: FlexJointModel>(f: &F, m1_key: &str, coupling_key: &str) -> Result<(), Error> {
     let n = f.n();
     let nq = 2 * n;
     // Deterministic samples: the zero configuration, +-pi/2 and pseudo-random angles in [-pi, pi].
@@ -209,7 +360,7 @@ fn check_mass_matrix<F: FlexStructure>(f: &F, m1_key: &str, coupling_key: &str) 
 }
 
 /// The cascade (4) of seed 000 through (21): $f$, $p = M_1^{-1}K_e$, $g = -M_1^{-1}M_2$.
-fn flex_cascade_drift<S: Scalar, F: FlexStructure>(f: &F, x: &[S], xd: &[S], out: &mut [S]) {
+pub fn flex_cascade_drift<S: Scalar, F: FlexJointModel>(f: &F, x: &[S], xd: &[S], out: &mut [S]) {
     let n = f.n();
     f.link_bias(x, xd, out);
     for i in 0..n {
@@ -218,7 +369,7 @@ fn flex_cascade_drift<S: Scalar, F: FlexStructure>(f: &F, x: &[S], xd: &[S], out
     solve_link(f, x, out, 1);
 }
 
-fn flex_cascade_coupling<S: Scalar, F: FlexStructure>(f: &F, x: &[S], out: &mut [S]) {
+pub fn flex_cascade_coupling<S: Scalar, F: FlexJointModel>(f: &F, x: &[S], out: &mut [S]) {
     let n = f.n();
     out.fill(S::zero());
     for i in 0..n {
@@ -227,7 +378,7 @@ fn flex_cascade_coupling<S: Scalar, F: FlexStructure>(f: &F, x: &[S], out: &mut 
     solve_link(f, x, out, n);
 }
 
-fn flex_cascade_gain<S: Scalar, F: FlexStructure>(f: &F, x: &[S], out: &mut [S]) {
+pub fn flex_cascade_gain<S: Scalar, F: FlexJointModel>(f: &F, x: &[S], out: &mut [S]) {
     let n = f.n();
     for i in 0..n {
         for j in 0..n {
@@ -241,7 +392,7 @@ fn flex_cascade_gain<S: Scalar, F: FlexStructure>(f: &F, x: &[S], out: &mut [S])
 /// $H_0 = K_e$ (diagonal, $h_{i,i} = k_i \ne 0$), $G_0 = -M_2$ (strictly upper
 /// triangular; $g_{i,i+1} = -m_{i,i+1}$ must not vanish, which the controller checks).
 /// Exact, without the solve by $M_1$ that $H$ and $G$ need.
-fn flex_factor<S: Scalar, F: FlexStructure>(f: &F, x: &[S], p_inv: &mut [S], h0: &mut [S], g0: &mut [S]) {
+pub fn flex_factor<S: Scalar, F: FlexJointModel>(f: &F, x: &[S], p_inv: &mut [S], h0: &mut [S], g0: &mut [S]) {
     let n = f.n();
     f.link_inertia(x, p_inv);
     for i in 0..n {
@@ -252,30 +403,12 @@ fn flex_factor<S: Scalar, F: FlexStructure>(f: &F, x: &[S], p_inv: &mut [S], h0:
     }
 }
 
-fn state_names(n: usize) -> Vec<String> {
+pub fn state_names(n: usize) -> Vec<String> {
     let mut v = Vec::with_capacity(4 * n);
     for prefix in ["q1_", "q2_", "dq1_", "dq2_"] {
         v.extend((1..=n).map(|i| format!("{prefix}{i}")));
     }
     v
-}
-
-/// `initial.q` (2n) and `initial.qdot` (2n, default zero) into $[q, \dot q]$.
-fn mechanical_initial_state(init: &InitialSpec, n_q: usize, what: &str) -> Result<Vec<f64>, Error> {
-    if init.x.is_some() {
-        return Err(Error::NotApplicable(format!(
-            "`initial.x` is not used by the {what}: give `initial.q` = [links..., motors...] and `initial.qdot`"
-        )));
-    }
-    let q = init
-        .q
-        .as_ref()
-        .ok_or_else(|| Error::NotApplicable(format!("`initial.q` is missing: give the {n_q} link and motor positions")))?;
-    require_vector("initial.q", q, n_q)?;
-    let zero = vec![0.0; n_q];
-    let qd = init.qdot.as_ref().unwrap_or(&zero);
-    require_vector("initial.qdot", qd, n_q)?;
-    Ok(q.iter().chain(qd).copied().collect())
 }
 
 impl FlexJoint {
@@ -367,9 +500,12 @@ impl FlexJoint {
     }
 }
 
-impl FlexStructure for FlexJoint {
+impl FlexJointModel for FlexJoint {
     fn n(&self) -> usize {
         self.n_links()
+    }
+    fn is_consistent(&self) -> bool {
+        self.consistent()
     }
 
     fn link_inertia<S: Scalar>(&self, q1: &[S], out: &mut [S]) {
@@ -520,85 +656,7 @@ impl<S: Scalar> EnergiesOf<S> for FlexJoint {
     }
 }
 
-impl MechanicalDims for FlexJoint {
-    fn n_q(&self) -> usize {
-        2 * self.n_links()
-    }
-    fn n_u(&self) -> usize {
-        self.n_links()
-    }
-    fn split(&self) -> Split {
-        Split::first(self.n_links(), 2 * self.n_links())
-    }
-}
-
-impl<S: Scalar> MechanicsOf<S> for FlexJoint {
-    fn mass_matrix(&self, q: &[S], out: &mut [S]) {
-        if self.consistent() {
-            flex_mass(self, q, out)
-        } else {
-            out.fill(S::cst(f64::NAN))
-        }
-    }
-    fn bias(&self, q: &[S], qd: &[S], out: &mut [S]) {
-        if self.consistent() {
-            flex_bias(self, q, qd, out)
-        } else {
-            out.fill(S::cst(f64::NAN))
-        }
-    }
-    fn input_map(&self, _q: &[S], out: &mut [S]) {
-        flex_input_map(self.n_links(), out);
-    }
-}
-
-impl CascadeDims for FlexJoint {
-    fn n_x(&self) -> usize {
-        self.n_links()
-    }
-    fn n_y(&self) -> usize {
-        self.n_links()
-    }
-}
-
-impl<S: Scalar> Assumption1Of<S> for FlexJoint {
-    fn factor(&self, x: &[S], _xd: &[S], p_inv: &mut [S], h0: &mut [S], g0: &mut [S]) {
-        if self.consistent() {
-            flex_factor(self, x, p_inv, h0, g0)
-        } else {
-            for o in [p_inv, h0, g0] {
-                o.fill(S::cst(f64::NAN));
-            }
-        }
-    }
-}
-
-impl<S: Scalar> CascadeOf<S> for FlexJoint {
-    fn drift(&self, x: &[S], xd: &[S], out: &mut [S]) {
-        if self.consistent() { flex_cascade_drift(self, x, xd, out) } else { out.fill(S::cst(f64::NAN)) }
-    }
-    fn coupling(&self, x: &[S], _xd: &[S], out: &mut [S]) {
-        if self.consistent() { flex_cascade_coupling(self, x, out) } else { out.fill(S::cst(f64::NAN)) }
-    }
-    fn input_gain(&self, x: &[S], _xd: &[S], out: &mut [S]) {
-        if self.consistent() { flex_cascade_gain(self, x, out) } else { out.fill(S::cst(f64::NAN)) }
-    }
-}
-
-impl Dims for FlexJoint {
-    fn n_states(&self) -> usize {
-        4 * self.n_links()
-    }
-    fn n_inputs(&self) -> usize {
-        self.n_links()
-    }
-}
-
-impl<S: Scalar> Dynamics<S> for FlexJoint {
-    fn xdot(&self, _t: f64, x: &[S], u: &[S], out: &mut [S]) {
-        lagrangian_xdot::<S, Self>(self, x, u, out);
-    }
-}
+crate::flexible_joint!(FlexJoint);
 
 #[typetag::serde(name = "flexjoint")]
 impl Plant for FlexJoint {
@@ -661,10 +719,10 @@ impl Plant for FlexJoint {
         };
         check_mass_matrix(self, m1_key, "plant.m3")
     }
-    fn initial_state(&self, init: &InitialSpec) -> Result<Vec<f64>, Error> {
-        mechanical_initial_state(init, 2 * self.n_links(), "flexible-joint robot")
-    }
     fn as_lagrangian(&self) -> Option<&dyn Lagrangian> {
+        Some(self)
+    }
+    fn cascade_form(&self) -> Option<&(dyn CascadeForm + 'static)> {
         Some(self)
     }
 }
@@ -720,7 +778,7 @@ impl FlexJoint2 {
     }
 }
 
-impl FlexStructure for FlexJoint2 {
+impl FlexJointModel for FlexJoint2 {
     fn n(&self) -> usize {
         2
     }
@@ -774,71 +832,7 @@ impl<S: Scalar> EnergiesOf<S> for FlexJoint2 {
     }
 }
 
-impl MechanicalDims for FlexJoint2 {
-    fn n_q(&self) -> usize {
-        4
-    }
-    fn n_u(&self) -> usize {
-        2
-    }
-    fn split(&self) -> Split {
-        Split::first(2, 4)
-    }
-}
-
-impl<S: Scalar> MechanicsOf<S> for FlexJoint2 {
-    fn mass_matrix(&self, q: &[S], out: &mut [S]) {
-        flex_mass(self, q, out);
-    }
-    fn bias(&self, q: &[S], qd: &[S], out: &mut [S]) {
-        flex_bias(self, q, qd, out);
-    }
-    fn input_map(&self, _q: &[S], out: &mut [S]) {
-        flex_input_map(2, out);
-    }
-}
-
-impl CascadeDims for FlexJoint2 {
-    fn n_x(&self) -> usize {
-        2
-    }
-    fn n_y(&self) -> usize {
-        2
-    }
-}
-
-impl<S: Scalar> Assumption1Of<S> for FlexJoint2 {
-    fn factor(&self, x: &[S], _xd: &[S], p_inv: &mut [S], h0: &mut [S], g0: &mut [S]) {
-        flex_factor(self, x, p_inv, h0, g0)
-    }
-}
-
-impl<S: Scalar> CascadeOf<S> for FlexJoint2 {
-    fn drift(&self, x: &[S], xd: &[S], out: &mut [S]) {
-        flex_cascade_drift(self, x, xd, out);
-    }
-    fn coupling(&self, x: &[S], _xd: &[S], out: &mut [S]) {
-        flex_cascade_coupling(self, x, out);
-    }
-    fn input_gain(&self, x: &[S], _xd: &[S], out: &mut [S]) {
-        flex_cascade_gain(self, x, out);
-    }
-}
-
-impl Dims for FlexJoint2 {
-    fn n_states(&self) -> usize {
-        8
-    }
-    fn n_inputs(&self) -> usize {
-        2
-    }
-}
-
-impl<S: Scalar> Dynamics<S> for FlexJoint2 {
-    fn xdot(&self, _t: f64, x: &[S], u: &[S], out: &mut [S]) {
-        lagrangian_xdot::<S, Self>(self, x, u, out);
-    }
-}
+crate::flexible_joint!(FlexJoint2);
 
 #[typetag::serde(name = "flexjoint2")]
 impl Plant for FlexJoint2 {
@@ -861,10 +855,10 @@ impl Plant for FlexJoint2 {
         }
         check_mass_matrix(self, "plant.p2", "plant.p4")
     }
-    fn initial_state(&self, init: &InitialSpec) -> Result<Vec<f64>, Error> {
-        mechanical_initial_state(init, 4, "2-link flexible-joint robot")
-    }
     fn as_lagrangian(&self) -> Option<&dyn Lagrangian> {
+        Some(self)
+    }
+    fn cascade_form(&self) -> Option<&(dyn CascadeForm + 'static)> {
         Some(self)
     }
 }

@@ -14,6 +14,9 @@
 //!   and input map alone, $M$ and $N$ derived by automatic differentiation;
 //! - [`cascade::Cascade`]: the second-order cascade of seed 000 (4) / seed 002 (6)-(7).
 
+#[doc(hidden)]
+pub use nrfl_core as __core;
+
 pub mod cascade;
 pub mod chained;
 pub mod checks;

@@ -16,10 +16,10 @@
 //! $v = (\ddot q_2, \ddot q_3)$ of (31). The map is singular at
 //! $q_3 = \pi/2 + k\pi$.
 
-use nrfl_core::error::{require_finite, require_positive, require_vector};
+use nrfl_core::error::{require_finite, require_positive};
 use nrfl_core::linalg::solve_in_place;
 use nrfl_core::mechanics::{Lagrangian, MechanicalDims, MechanicsOf, Split};
-use nrfl_core::{Dims, Dynamics, Error, InitialSpec, NormalForm, Plant, Scalar};
+use nrfl_core::{Dims, Dynamics, Error, NormalForm, Plant, Scalar};
 use serde::{Deserialize, Serialize};
 
 /// PPR robot parameters; defaults are Table 1 of seed 001.
@@ -188,19 +188,6 @@ impl Plant for PprRobot {
     }
     fn as_lagrangian(&self) -> Option<&dyn Lagrangian> {
         Some(self)
-    }
-    fn initial_state(&self, init: &InitialSpec) -> Result<Vec<f64>, Error> {
-        if init.x.is_some() {
-            return Err(Error::NotApplicable(
-                "`initial.x` is not used by the PPR robot: give `initial.q` = [q1, q2, q3] and `initial.qdot`".into(),
-            ));
-        }
-        let q = init.q.as_ref().ok_or_else(|| Error::NotApplicable("`initial.q` is missing: give [q1, q2, q3]".into()))?;
-        require_vector("initial.q", q, 3)?;
-        let zero = vec![0.0; 3];
-        let qd = init.qdot.as_ref().unwrap_or(&zero);
-        require_vector("initial.qdot", qd, 3)?;
-        Ok(vec![q[0], q[1], q[2], qd[0], qd[1], qd[2]])
     }
 }
 

@@ -31,12 +31,12 @@
 //! else (and any sample whose start differs, e.g. in its mode) runs through
 //! [`simulate`].
 
-use nrfl_core::{Batch, Control, Controller, Dynamics, Lanes, Mode, Plant, Scalar, LANES};
+use nrfl_core::{initial_mode, n_guards, singular_at, Batch, Control, Controller, Dynamics, Lanes, Mode, Plant, Scalar, LANES};
 
 use crate::ode::events::earliest_event;
 use crate::ode::{AdaptiveConfig, Direction, EventWorkspace, Guards, Stats, StepFailure, Stepper};
 use crate::run::{
-    adaptive_config, check_problem, distance, emit, failure_outcome, simulate, ClosedLoop, Method, Outcome, RunGuards,
+    adaptive_config, check_problem, converged_outcome, distance, emit, failure_outcome, simulate, ClosedLoop, Method, Outcome, RunGuards,
     RunSummary, SimConfig, SimError, SimProblem, MAX_INPUTS, MAX_STATES, MON_CONVERGED, MON_DOMAIN, MON_SINGULAR,
 };
 
@@ -50,7 +50,7 @@ pub fn batchable(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig
         && cfg.output_dt.is_none()
         && plant.on_lanes().is_some()
         && controller.on_lanes().is_some()
-        && !controller.is_switching()
+        && controller.switching().is_none()
         && plant.n_states() <= MAX_STATES
         && plant.n_inputs() <= MAX_INPUTS
 }
@@ -219,6 +219,8 @@ struct LaneState {
     truncated: bool,
     max_u: f64,
     has_singular: bool,
+    /// This run's convergence tolerance (it scales with the start).
+    converge_tol: f64,
     g_start: [f64; 3],
 }
 
@@ -291,12 +293,13 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         if let Err(e) = check_problem(&p, self.cfg) {
             return Start::Done(Err(e));
         }
-        let mode = self.controller.initial_mode(t0, x0);
-        if self.controller.n_guards(&mode) != 0 || self.mode.is_some_and(|m| m != mode) {
+        let mode = initial_mode(self.controller, t0, x0);
+        if n_guards(self.controller, &mode) != 0 || self.mode.is_some_and(|m| m != mode) {
             return Start::Scalar;
         }
         self.mode = Some(mode);
-        let has_singular = self.controller.singular(t0, x0, &mode).is_some();
+        let has_singular = singular_at(self.controller, t0, x0, &mode).is_some();
+        let converge_tol = self.cfg.converge_tol_for(distance(x0, &self.target));
         let sys = ClosedLoop::new(self.plant, self.controller, mode, self.m);
         // A fresh stepper's counters (Stats survive `init`).
         *M::scalar_stats(&mut self.scalar) = Stats::default();
@@ -307,7 +310,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         let mut max_u = 0.0f64;
         emit(&sys, &mut |_| {}, t0, x0, &mut max_u);
         let mut g_start = [0.0; 3];
-        RunGuards { controller: self.controller, mode, n_controller: 0, has_singular, cfg: self.cfg, target: &self.target }
+        RunGuards { controller: self.controller, mode, n_controller: 0, has_singular, cfg: self.cfg, target: &self.target, converge_tol }
             .eval(t0, x0, &mut g_start);
         let s = M::scalar_start(&self.scalar);
         let k1 = self.method.k1();
@@ -330,6 +333,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             truncated: false,
             max_u,
             has_singular,
+            converge_tol,
             g_start,
         };
         self.sample[l] = Some(i);
@@ -459,7 +463,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             }
             // The singular-surface monitor for all lanes at once, where the controller offers it.
             let mode = self.mode.unwrap_or_default();
-            let monitors = self.controller.singular_lanes(&self.x, &mode).map(|s| self.monitors(s));
+            let monitors = self.controller.singular_surface().and_then(|s| s.singular_lanes(&self.x, &mode)).map(|s| self.monitors(s));
             for l in (0..LANES).filter(|&l| accepted[l]) {
                 if let Some(r) = self.after_step(l, monitors.map(|g| g[l])) {
                     let i = self.sample[l].take().expect("busy lane");
@@ -493,8 +497,8 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             if self.lane[l].has_singular {
                 g[MON_SINGULAR] = singular.0[l].abs() - cfg.singular_tol;
             }
-            if cfg.converge_tol > 0.0 {
-                g[MON_CONVERGED] = dist.0[l] - cfg.converge_tol;
+            if self.lane[l].converge_tol > 0.0 {
+                g[MON_CONVERGED] = dist.0[l] - self.lane[l].converge_tol;
             }
             g[MON_DOMAIN] = cfg.domain_limit - max_abs[l];
             g
@@ -508,7 +512,15 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         let mode = self.mode.unwrap_or_default();
         let st = &self.lane[l];
         let guards =
-            RunGuards { controller: self.controller, mode, n_controller: 0, has_singular: st.has_singular, cfg: self.cfg, target: &self.target };
+            RunGuards {
+                controller: self.controller,
+                mode,
+                n_controller: 0,
+                has_singular: st.has_singular,
+                cfg: self.cfg,
+                target: &self.target,
+                converge_tol: st.converge_tol,
+            };
         let mut g_end = [0.0; 3];
         match monitors {
             Some(g) => g_end = g,
@@ -534,9 +546,9 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
                 emit(&sys, &mut |_| {}, t, &x_event, &mut max_u);
                 let outcome = match index {
                     MON_SINGULAR => Outcome::Singular {
-                        surface: self.controller.singular(t, &x_event, &mode).map_or("?", |s| s.surface).to_string(),
+                        surface: singular_at(self.controller, t, &x_event, &mode).map_or("?", |s| s.surface).to_string(),
                     },
-                    MON_CONVERGED => Outcome::Converged,
+                    MON_CONVERGED => converged_outcome(self.controller, t, &x_event, &mode),
                     _ => Outcome::LeftDomain,
                 };
                 return Some(self.summary(outcome, t, x_event, max_u, stats));
@@ -554,7 +566,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         }
         let (t, max_u, stats) = (st.t, st.max_u, st.stats);
         let x = self.lane_x(&self.x, l)[..n].to_vec();
-        Some(self.summary(Outcome::TimedOut, t, x, max_u, stats))
+        Some(self.summary(Outcome::Horizon, t, x, max_u, stats))
     }
 }
 

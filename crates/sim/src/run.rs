@@ -7,7 +7,7 @@
 
 use std::cell::Cell;
 
-use nrfl_core::{Controller, Crossing, Mode, Plant};
+use nrfl_core::{initial_mode, mode_name, n_guards, singular_at, Controller, Crossing, Mode, Plant};
 use serde::{Deserialize, Serialize};
 
 use crate::ode::{
@@ -45,7 +45,14 @@ pub struct SimConfig {
     pub h_max: Option<f64>,
     /// Converged when $\lVert x - x_e \rVert_2 \le$ `converge_tol`, $x_e$ the controller's
     /// equilibrium (the origin unless it says otherwise); 0 disables the stop.
-    pub converge_tol: f64,
+    /// Unset (the default), it scales with the start:
+    /// $\max(\text{converge\_rel}\,\lVert x_0 - x_e\rVert_2,\ 10^3\,\text{atol})$
+    /// ([`SimConfig::converge_tol_for`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub converge_tol: Option<f64>,
+    /// The relative convergence tolerance of the default (1e-6: six orders of
+    /// magnitude closer to the equilibrium than the start).
+    pub converge_rel: f64,
     /// Left the domain when $\lVert x \rVert_\infty >$ `domain_limit`.
     pub domain_limit: f64,
     /// A controller's singular surface is reached when its distance is below this.
@@ -71,7 +78,8 @@ impl Default for SimConfig {
             method: Method::Dopri5,
             h: 1e-3,
             h_max: None,
-            converge_tol: 0.0,
+            converge_tol: None,
+            converge_rel: 1e-6,
             domain_limit: 1e6,
             singular_tol: 1e-4,
             max_switches: 16,
@@ -99,8 +107,13 @@ impl SimConfig {
         if !(self.atol.is_finite() && self.atol >= 0.0) {
             return Err(SimError::Config { key: "sim.atol", value: self.atol, fix: "must be >= 0 and finite" });
         }
-        if !(self.converge_tol.is_finite() && self.converge_tol >= 0.0) {
-            return Err(SimError::Config { key: "sim.converge_tol", value: self.converge_tol, fix: "must be >= 0" });
+        if let Some(tol) = self.converge_tol {
+            if !(tol.is_finite() && tol >= 0.0) {
+                return Err(SimError::Config { key: "sim.converge_tol", value: tol, fix: "must be >= 0 and finite (0 disables the stop)" });
+            }
+        }
+        if !(self.converge_rel.is_finite() && self.converge_rel > 0.0 && self.converge_rel < 1.0) {
+            return Err(SimError::Config { key: "sim.converge_rel", value: self.converge_rel, fix: "must be in (0, 1)" });
         }
         if !(self.singular_tol.is_finite() && self.singular_tol >= 0.0) {
             return Err(SimError::Config { key: "sim.singular_tol", value: self.singular_tol, fix: "must be >= 0" });
@@ -115,6 +128,24 @@ impl SimConfig {
             return Err(SimError::Config { key: "sim.max_steps", value: 0.0, fix: "must be at least 1" });
         }
         Ok(())
+    }
+}
+
+/// The absolute floor of the default convergence tolerance, in units of
+/// `atol`: below ~1000 atol the integrator's absolute error control no
+/// longer resolves the state's approach, so a verdict there would be noise.
+pub const CONVERGE_ATOL_FLOOR: f64 = 1e3;
+
+impl SimConfig {
+    /// The convergence tolerance of a run from distance `d0` = $\lVert x_0 - x_e\rVert_2$:
+    /// `converge_tol` if set, else $\max(\text{converge\_rel}\cdot d_0,\ 10^3\,\text{atol})$.
+    /// A start at 50 from the equilibrium converges within 5e-5 (rtol 1e-8,
+    /// atol 1e-10 resolve it), a start at 0.1 within 1e-7.
+    pub fn converge_tol_for(&self, d0: f64) -> f64 {
+        match self.converge_tol {
+            Some(tol) => tol,
+            None => (self.converge_rel * d0).max(CONVERGE_ATOL_FLOOR * self.atol),
+        }
     }
 }
 
@@ -137,11 +168,21 @@ pub enum SimError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Outcome {
+    /// Within the convergence tolerance of the equilibrium, with no singular
+    /// surface ahead as far as the controller's certificate tells.
     Converged,
     LeftDomain,
     NonFinite,
+    /// The controller's singular surface was reached (within `singular_tol`),
+    /// or its certificate says the closed loop reaches it from where the run
+    /// converged numerically (the surface name then says "certified ahead").
     Singular { surface: String },
-    TimedOut,
+    /// The run integrated its whole horizon `t_end` without another verdict
+    /// (still converging slowly, oscillating, or drifting inside the domain).
+    Horizon,
+    /// The step budget `max_steps` ran out before `t_end` (a stiff or nearly
+    /// singular closed loop).
+    StepLimit,
     SwitchLimit,
     Chattering,
     SolverFailure { reason: String },
@@ -155,11 +196,17 @@ impl Outcome {
             Outcome::LeftDomain => "left_domain",
             Outcome::NonFinite => "non_finite",
             Outcome::Singular { .. } => "singular",
-            Outcome::TimedOut => "timed_out",
+            Outcome::Horizon => "horizon",
+            Outcome::StepLimit => "step_limit",
             Outcome::SwitchLimit => "switch_limit",
             Outcome::Chattering => "chattering",
             Outcome::SolverFailure { .. } => "solver_failure",
         }
+    }
+
+    /// Whether the run reached the equilibrium.
+    pub fn is_success(&self) -> bool {
+        matches!(self, Outcome::Converged)
     }
 }
 
@@ -279,6 +326,8 @@ pub(crate) struct RunGuards<'a> {
     pub(crate) cfg: &'a SimConfig,
     /// The controller's equilibrium (empty: the origin).
     pub(crate) target: &'a [f64],
+    /// This run's convergence tolerance ([`SimConfig::converge_tol_for`]; 0: off).
+    pub(crate) converge_tol: f64,
 }
 
 /// $\lVert x - x_e \rVert_2$ with $x_e$ the controller's equilibrium (empty: the origin).
@@ -299,8 +348,8 @@ impl RunGuards<'_> {
     /// given the controller's singular value at `x` (`None`: it has none).
     pub(crate) fn eval_monitors(&self, x: &[f64], singular: Option<f64>, out: &mut [f64]) {
         out[MON_SINGULAR] = singular.map_or(1.0, |s| s.abs() - self.cfg.singular_tol);
-        out[MON_CONVERGED] = if self.cfg.converge_tol > 0.0 {
-            distance(x, self.target) - self.cfg.converge_tol
+        out[MON_CONVERGED] = if self.converge_tol > 0.0 {
+            distance(x, self.target) - self.converge_tol
         } else {
             1.0
         };
@@ -314,13 +363,15 @@ impl Guards for RunGuards<'_> {
     }
     fn eval(&self, t: f64, x: &[f64], out: &mut [f64]) {
         let nc = self.n_controller;
-        self.controller.guards(t, x, &self.mode, &mut out[..nc]);
-        let singular = if self.has_singular { self.controller.singular(t, x, &self.mode).map(|s| s.value) } else { None };
+        if let Some(sw) = self.controller.switching() {
+            sw.guards(t, x, &self.mode, &mut out[..nc]);
+        }
+        let singular = if self.has_singular { singular_at(self.controller, t, x, &self.mode).map(|s| s.value) } else { None };
         self.eval_monitors(x, singular, &mut out[nc..]);
     }
     fn direction(&self, i: usize) -> Direction {
         if i < self.n_controller {
-            match self.controller.guard_crossing(&self.mode, i) {
+            match self.controller.switching().map_or(Crossing::Either, |s| s.guard_crossing(&self.mode, i)) {
                 Crossing::Rising => Direction::Rising,
                 Crossing::Falling => Direction::Falling,
                 Crossing::Either => Direction::Either,
@@ -371,8 +422,8 @@ pub fn check_problem(p: &SimProblem, cfg: &SimConfig) -> Result<(), SimError> {
     if let Some((index, &value)) = p.x0.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         return Err(SimError::NonFinite { index, value });
     }
-    let mode = p.controller.initial_mode(p.t0, p.x0);
-    if let Some(s) = p.controller.singular(p.t0, p.x0, &mode) {
+    let mode = initial_mode(p.controller, p.t0, p.x0);
+    if let Some(s) = singular_at(p.controller, p.t0, p.x0, &mode) {
         if !(s.value.abs() > cfg.singular_tol) {
             return Err(SimError::InitialSingular { surface: s.surface, value: s.value });
         }
@@ -388,27 +439,32 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
     let n = plant.n_states();
     let m = plant.n_inputs();
     let mut stepper = make_stepper(cfg, n);
-    let mut mode = controller.initial_mode(problem.t0, problem.x0);
+    let mut mode = initial_mode(controller, problem.t0, problem.x0);
     let mut x_cur = problem.x0.to_vec();
     let mut t_cur = problem.t0;
     let mut switch_log: Vec<Switch> = Vec::new();
     let mut max_abs_input = 0.0f64;
     let mut next_output = problem.t0;
     let mut xbuf = vec![0.0; n];
-    let has_singular = controller.singular(t_cur, &x_cur, &mode).is_some();
+    let has_singular = singular_at(controller, t_cur, &x_cur, &mode).is_some();
     let target = controller.equilibrium().filter(|e| e.len() == n).unwrap_or_default();
-    let mut ws = EventWorkspace::new(n, controller.n_guards(&mode) + 3);
+    let converge_tol = cfg.converge_tol_for(distance(&x_cur, &target));
+    let mut ws = EventWorkspace::new(n, n_guards(controller, &mode) + 3);
 
     let outcome = 'run: loop {
         // A guard already satisfied on entering a mode fires at once.
-        let mut gbuf = vec![0.0; controller.n_guards(&mode)];
-        controller.guards(t_cur, &x_cur, &mode, &mut gbuf);
-        if let Some(i) = (0..gbuf.len()).find(|&i| match controller.guard_crossing(&mode, i) {
-            Crossing::Rising => gbuf[i] > 0.0,
-            Crossing::Falling => gbuf[i] < 0.0,
-            Crossing::Either => false,
+        if let Some((sw, i)) = controller.switching().and_then(|sw| {
+            let mut gbuf = vec![0.0; sw.n_guards(&mode)];
+            sw.guards(t_cur, &x_cur, &mode, &mut gbuf);
+            (0..gbuf.len())
+                .find(|&i| match sw.guard_crossing(&mode, i) {
+                    Crossing::Rising => gbuf[i] > 0.0,
+                    Crossing::Falling => gbuf[i] < 0.0,
+                    Crossing::Either => false,
+                })
+                .map(|i| (sw, i))
         }) {
-            let new = controller.on_guard(t_cur, &x_cur, &mode, i);
+            let new = sw.on_guard(t_cur, &x_cur, &mode, i);
             if new != mode {
                 if let Some(o) = log_switch(&mut switch_log, controller, t_cur, &mode, &new, cfg) {
                     break 'run o;
@@ -419,7 +475,8 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
         }
 
         let sys = ClosedLoop::new(plant, controller, mode, m);
-        let guards = RunGuards { controller, mode, n_controller: controller.n_guards(&mode), has_singular, cfg, target: &target };
+        let guards =
+            RunGuards { controller, mode, n_controller: n_guards(controller, &mode), has_singular, cfg, target: &target, converge_tol };
         let started = if t_cur == problem.t0 && switch_log.is_empty() {
             stepper.init(&sys, t_cur, &x_cur)
         } else {
@@ -438,15 +495,10 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
         };
         let adv = advance(stepper.as_mut(), &sys, &guards, cfg.t_end, &mut ws, &mut on_step);
         match adv {
-            Advance::Reached { t } => {
+            Advance::Reached { t } | Advance::Stopped { t } => {
                 t_cur = t;
                 x_cur.copy_from_slice(stepper.x());
-                break 'run Outcome::TimedOut;
-            }
-            Advance::Stopped { t } => {
-                t_cur = t;
-                x_cur.copy_from_slice(stepper.x());
-                break 'run Outcome::TimedOut;
+                break 'run Outcome::Horizon;
             }
             Advance::Failed(e) => {
                 t_cur = stepper.t();
@@ -462,8 +514,8 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
                 x_cur.copy_from_slice(ws.event_state());
                 emit(&sys, observer, t_cur, &x_cur, &mut max_abs_input);
                 let nc = guards.n_controller;
-                if index < nc {
-                    let new = controller.on_guard(t, &x_cur, &mode, index);
+                if let Some(sw) = controller.switching().filter(|_| index < nc) {
+                    let new = sw.on_guard(t, &x_cur, &mode, index);
                     if let Some(o) = log_switch(&mut switch_log, controller, t, &mode, &new, cfg) {
                         break 'run o;
                     }
@@ -472,9 +524,9 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
                 }
                 break 'run match index - nc {
                     MON_SINGULAR => Outcome::Singular {
-                        surface: controller.singular(t, &x_cur, &mode).map_or("?", |s| s.surface).to_string(),
+                        surface: singular_at(controller, t, &x_cur, &mode).map_or("?", |s| s.surface).to_string(),
                     },
-                    MON_CONVERGED => Outcome::Converged,
+                    MON_CONVERGED => converged_outcome(controller, t, &x_cur, &mode),
                     _ => Outcome::LeftDomain,
                 };
             }
@@ -495,16 +547,36 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
     })
 }
 
+/// The verdict at the convergence monitor: `Converged`, unless the
+/// controller's certificate says the closed loop from this state still
+/// reaches the singular surface ([`nrfl_core::Certificate::singular_time`]):
+/// under seed 001's (25) a start just outside W crosses $z_3 = 0$ only when
+/// $\lVert x\rVert$ is already tiny, where the integrator no longer resolves
+/// $x_5 \sim z_3^3$; the linear $z$-dynamics (26) decide it exactly from the
+/// well-resolved state here. The run stops at this state either way.
+pub(crate) fn converged_outcome(c: &dyn Controller, t: f64, x: &[f64], mode: &Mode) -> Outcome {
+    match c.certificate().and_then(|k| k.singular_time(x)) {
+        Some(dt) => Outcome::Singular {
+            surface: format!(
+                "{} (certified ahead: the closed loop reaches it {dt:.4} s later)",
+                singular_at(c, t, x, mode).map_or("the singular surface", |s| s.surface)
+            ),
+        },
+        None => Outcome::Converged,
+    }
+}
+
 pub(crate) fn failure_outcome(e: StepFailure) -> Outcome {
     match e {
         StepFailure::NonFinite { .. } => Outcome::NonFinite,
+        StepFailure::TooManySteps { .. } => Outcome::StepLimit,
         other => Outcome::SolverFailure { reason: other.to_string() },
     }
 }
 
 /// Records a switch; returns the outcome if a switch limit or chattering stops the run.
 fn log_switch(log: &mut Vec<Switch>, c: &dyn Controller, t: f64, from: &Mode, to: &Mode, cfg: &SimConfig) -> Option<Outcome> {
-    log.push(Switch { t, from: c.mode_name(from), to: c.mode_name(to) });
+    log.push(Switch { t, from: mode_name(c, from), to: mode_name(c, to) });
     if log.len() > cfg.max_switches {
         return Some(Outcome::SwitchLimit);
     }

@@ -269,17 +269,24 @@ impl Controller for FlexJoint2Backstepping {
     fn n_inputs(&self) -> usize {
         2
     }
-    fn transformed_names(&self) -> Vec<String> {
+    fn coordinates(&self) -> Option<&dyn nrfl_core::Coordinates> {
+        Some(self)
+    }
+}
+
+impl nrfl_core::Coordinates for FlexJoint2Backstepping {
+    fn names(&self) -> Vec<String> {
         let mut n: Vec<String> = (1..=8).map(|i| format!("z{i}")).collect();
         n.push("V".into());
         n
     }
-    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+    fn transform(&self, x: &[f64], out: &mut [f64]) {
         let z = self.z(x);
         out[..8].copy_from_slice(&z);
         out[8] = 0.5 * z.iter().map(|z| z * z).sum::<f64>();
     }
 }
+
 
 /// The default gain $c$ of every step. From $q(0) = [0, \pi/4, 0, \pi/8]$,
 /// $\dot q(0) = 0$ (Table 1; `tests/tests/seed002_backstepping.rs`): $c = 4$ peaks at

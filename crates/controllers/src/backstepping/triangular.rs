@@ -66,10 +66,11 @@
 use std::fmt::Debug;
 
 use nrfl_core::jet::JET_CAPACITY;
-use nrfl_core::mechanics::{is_positive_definite, partial_feedback};
-use nrfl_core::{Control, Controller, Error, Jet, Mode, Plant, Scalar, Singular};
-use nrfl_models::cascade::{Assumption1Of, Cascade, CascadeDims};
-use nrfl_models::{FlexJoint, FlexJoint2};
+use nrfl_core::mechanics::is_positive_definite;
+use nrfl_core::{
+    Assumption1Of, CascadeDims, CascadeForm, Control, Controller, Coordinates, Error, Jet, Mode, Plant, Scalar,
+    Singular, SingularSurface,
+};
 use serde::{Deserialize, Serialize};
 
 /// A level of the chain (20): an unactuated $x_i$ or an actuated $y_j$ (0-based indices).
@@ -354,92 +355,80 @@ pub fn check_assumption_1<C: Assumption1Of<f64> + ?Sized>(c: &C) -> Result<(), E
     Ok(())
 }
 
-/// A plant the triangulating backstepping can drive: it has the seed 002 form
-/// (6)-(7) ([`Seed002Plant::Form`]) and says how its state maps to the
-/// cascade state $w = [x, \dot x, y, \dot y]$ and how a cascade input $u$ is applied.
+/// A plant the cascade controllers can drive, known at compile time or
+/// behind `dyn Plant`: its seed 002 form (6)-(7) ([`Seed002Plant::Form`],
+/// seed 000's class (4) is the same structure) and the map between its state
+/// and the cascade state $w = [x, \dot x, y, \dot y]$.
+///
+/// Every [`CascadeForm`] that is `Clone + Debug` is one (the flexible-joint
+/// robots, [`nrfl_models::cascade::Cascade`] of user functions), and so is
+/// [`PlantCascade`], any `dyn Plant` that offers [`Plant::cascade_form`]: this
+/// is how the scenario specs drive plants written outside nrfl.
 pub trait Seed002Plant: Debug + Clone + Send + Sync + 'static {
-    type Form: Assumption1Of<f64> + Assumption1Of<Jet> + ?Sized;
+    type Form: CascadeForm + ?Sized;
     fn form(&self) -> &Self::Form;
-    fn n_plant_states(&self) -> usize;
-    fn n_plant_inputs(&self) -> usize;
-    /// $w = [x, \dot x, y, \dot y]$ from the plant state.
-    fn to_cascade(&self, state: &[f64], w: &mut [f64]);
-    /// The plant state from $w$.
-    fn from_cascade(&self, w: &[f64], state: &mut [f64]);
-    /// The plant input that produces $\ddot y = u$ at `state`; `false` where there is none.
-    fn plant_input(&self, state: &[f64], u: &[f64], out: &mut [f64]) -> bool;
-}
-
-/// A flexible-joint robot: state $[q_1, q_2, \dot q_1, \dot q_2]$, $x = q_1$ (links), $y = q_2$ (rotors),
-/// the torque from the partial feedback (24) = seed 002 (2) by the generic route.
-macro_rules! flexjoint_seed002 {
-    ($t:ty, $n:expr) => {
-        impl Seed002Plant for $t {
-            type Form = $t;
-            fn form(&self) -> &$t {
-                self
-            }
-            fn n_plant_states(&self) -> usize {
-                4 * ($n)(self)
-            }
-            fn n_plant_inputs(&self) -> usize {
-                ($n)(self)
-            }
-            fn to_cascade(&self, s: &[f64], w: &mut [f64]) {
-                let n = ($n)(self);
-                w[..n].copy_from_slice(&s[..n]);
-                w[n..2 * n].copy_from_slice(&s[2 * n..3 * n]);
-                w[2 * n..3 * n].copy_from_slice(&s[n..2 * n]);
-                w[3 * n..4 * n].copy_from_slice(&s[3 * n..4 * n]);
-            }
-            fn from_cascade(&self, w: &[f64], s: &mut [f64]) {
-                let n = ($n)(self);
-                s[..n].copy_from_slice(&w[..n]);
-                s[2 * n..3 * n].copy_from_slice(&w[n..2 * n]);
-                s[n..2 * n].copy_from_slice(&w[2 * n..3 * n]);
-                s[3 * n..4 * n].copy_from_slice(&w[3 * n..4 * n]);
-            }
-            fn plant_input(&self, s: &[f64], u: &[f64], out: &mut [f64]) -> bool {
-                let nq = 2 * ($n)(self);
-                match partial_feedback::<f64, _>(self, &s[..nq], &s[nq..2 * nq]) {
-                    Ok(pf) => {
-                        pf.torque(u, out);
-                        true
-                    }
-                    Err(_) => false,
-                }
-            }
-        }
-    };
-}
-
-flexjoint_seed002!(FlexJoint2, |_: &FlexJoint2| 2usize);
-flexjoint_seed002!(FlexJoint, |p: &FlexJoint| p.n_links());
-
-/// The cascade family itself: state $w$, input $u$.
-impl<C> Seed002Plant for Cascade<C>
-where
-    C: Assumption1Of<f64> + Assumption1Of<Jet> + Debug + Clone + Send + Sync + 'static,
-{
-    type Form = C;
-    fn form(&self) -> &C {
-        &self.0
-    }
+    /// The plant's state has $2(n + m)$ entries ($x$, $\dot x$, $y$, $\dot y$ in some order).
     fn n_plant_states(&self) -> usize {
-        2 * (self.0.n_x() + self.0.n_y())
+        2 * (self.form().n_x() + self.form().n_y())
     }
+    /// The plant has $m$ inputs.
     fn n_plant_inputs(&self) -> usize {
-        self.0.n_y()
+        self.form().n_y()
     }
-    fn to_cascade(&self, s: &[f64], w: &mut [f64]) {
-        w.copy_from_slice(&s[..w.len()]);
+    /// $w = [x, \dot x, y, \dot y]$ from the plant state.
+    fn to_cascade(&self, state: &[f64], w: &mut [f64]) {
+        self.form().to_cascade(state, w)
     }
-    fn from_cascade(&self, w: &[f64], s: &mut [f64]) {
-        s[..w.len()].copy_from_slice(w);
+    /// The plant state from $w$.
+    fn from_cascade(&self, w: &[f64], state: &mut [f64]) {
+        self.form().from_cascade(w, state)
     }
-    fn plant_input(&self, _s: &[f64], u: &[f64], out: &mut [f64]) -> bool {
-        out[..u.len()].copy_from_slice(u);
-        true
+    /// The plant input that produces $\ddot y = u$ at `state`; `false` where there is none.
+    fn plant_input(&self, state: &[f64], u: &[f64], out: &mut [f64]) -> bool {
+        self.form().plant_input(state, u, out)
+    }
+}
+
+impl<T: CascadeForm + Debug + Clone + 'static> Seed002Plant for T {
+    type Form = T;
+    fn form(&self) -> &T {
+        self
+    }
+}
+
+/// A `dyn Plant` that offers its cascade form ([`Plant::cascade_form`]),
+/// checked once at construction.
+#[derive(Debug, Clone)]
+pub struct PlantCascade {
+    plant: Box<dyn Plant>,
+}
+
+impl PlantCascade {
+    /// `controller` names the controller for the error message of a plant without a cascade form.
+    pub fn new(plant: &dyn Plant, controller: &str) -> Result<Self, Error> {
+        match plant.cascade_form() {
+            Some(f) if 2 * (f.n_x() + f.n_y()) == plant.n_states() && f.n_y() == plant.n_inputs() => {
+                Ok(PlantCascade { plant: plant.clone_box() })
+            }
+            Some(f) => Err(Error::NotApplicable(format!(
+                "the plant's cascade form has n = {}, m = {} but the plant {} states and {} inputs (need 2(n + m) and m)",
+                f.n_x(),
+                f.n_y(),
+                plant.n_states(),
+                plant.n_inputs()
+            ))),
+            None => Err(Error::NotApplicable(format!(
+                "the `{controller}` controller needs a plant in the cascade form of seed 000 (4) / seed 002 (6)-(7): this plant does not offer one (implement `Plant::cascade_form`, e.g. with `nrfl_models::flexible_joint!` for a flexible-joint robot)"
+            ))),
+        }
+    }
+}
+
+impl Seed002Plant for PlantCascade {
+    type Form = dyn CascadeForm;
+    fn form(&self) -> &(dyn CascadeForm + 'static) {
+        // Checked in `new`; a plant's capabilities do not change (`&self`, immutable).
+        self.plant.cascade_form().expect("PlantCascade::new checked the cascade form")
     }
 }
 
@@ -734,6 +723,15 @@ impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<
     fn equilibrium(&self) -> Option<Vec<f64>> {
         Some(self.eq_plant.clone())
     }
+    fn singular_surface(&self) -> Option<&dyn SingularSurface> {
+        Some(self)
+    }
+    fn coordinates(&self) -> Option<&dyn Coordinates> {
+        Some(self)
+    }
+}
+
+impl<P: Seed002Plant, D: DesignFunctions> SingularSurface for TriangularBackstepping<P, D> {
     /// Where a coupling $a_k$ of (20) ($l$ or an $e_k$) vanishes the law divides
     /// by zero: the distance is $\min_k |a_k / \bar a_k|$ (1 for constant couplings).
     fn singular(&self, _t: f64, x: &[f64], _mode: &Mode) -> Option<Singular> {
@@ -741,12 +739,15 @@ impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<
         let d = t.coupling.iter().zip(&self.nominal).map(|(a, n)| (a / n).abs()).fold(f64::INFINITY, f64::min);
         Some(Singular { value: if d.is_nan() { 0.0 } else { d }, surface: "a coupling l or e_k of the chain (20) is 0" })
     }
-    fn transformed_names(&self) -> Vec<String> {
+}
+
+impl<P: Seed002Plant, D: DesignFunctions> Coordinates for TriangularBackstepping<P, D> {
+    fn names(&self) -> Vec<String> {
         let mut v: Vec<String> = (1..=2 * (self.n + self.m)).map(|i| format!("z{i}")).collect();
         v.push("V".into());
         v
     }
-    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+    fn transform(&self, x: &[f64], out: &mut [f64]) {
         let z = self.z(x);
         out[..z.len()].copy_from_slice(&z);
         out[z.len()] = 0.5 * z.iter().map(|z| z * z).sum::<f64>();
@@ -801,14 +802,6 @@ impl TriangularBacksteppingSpec {
 impl nrfl_core::ControllerSpec for TriangularBacksteppingSpec {
     fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
         plant.validate()?;
-        if let Some(p) = plant.as_any().downcast_ref::<FlexJoint2>() {
-            return self.build_for(p);
-        }
-        if let Some(p) = plant.as_any().downcast_ref::<FlexJoint>() {
-            return self.build_for(p);
-        }
-        Err(Error::NotApplicable(
-            "the `triangular-backstepping` controller needs a plant in the seed 002 form (6)-(7): `flexjoint2` or `flexjoint` (other cascades through nrfl_controllers::backstepping::triangular on nrfl_models::cascade::Cascade)".into(),
-        ))
+        self.build_for(&PlantCascade::new(plant, "triangular-backstepping")?)
     }
 }

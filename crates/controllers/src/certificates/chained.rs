@@ -86,12 +86,6 @@ impl Certificate {
         Classification { in_d, in_w: singular_time.is_none(), z3_a, singular_time }
     }
 
-    /// The certificate summary the simulator reports.
-    pub fn membership(&self, x: &[f64]) -> nrfl_core::Membership {
-        let c = self.classify(x);
-        nrfl_core::Membership { in_d: c.in_d, in_w: c.in_w, singular_time: c.singular_time }
-    }
-
     /// $\min_{i \ge 2} z_3 a_i (i-1)! / (\lambda^{i-1} z_3^2)$: positive exactly in D
     /// (the $i = 1$ term is $1$). The normalization makes the terms $i = 2..4$ equal
     /// to $1$ where $x_3 = x_4 = x_6 = 0$, so the value is a dimensionless margin.
@@ -108,6 +102,22 @@ impl Certificate {
             m = m.min(a[i] * fact / (self.lambda.powi(i as i32) * z[2]));
         }
         m
+    }
+}
+
+/// Seed 001's sets for (25): `D` (the sufficient condition $z_3(0)a_i > 0$) and
+/// `W` (exact: $z_3(t) \ne 0$ for all $t > 0$, by Sturm counting on (26)).
+impl nrfl_core::Certificate for Certificate {
+    fn sets(&self) -> Vec<String> {
+        vec!["D".into(), "W".into()]
+    }
+    fn contains(&self, x: &[f64], out: &mut [bool]) {
+        let c = self.classify(x);
+        out[0] = c.in_d;
+        out[1] = c.in_w;
+    }
+    fn singular_time(&self, x: &[f64]) -> Option<f64> {
+        self.classify(x).singular_time
     }
 }
 

@@ -31,10 +31,9 @@
 //! corrected).
 
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
-use nrfl_core::{Control, Controller, Error, Mode, Scalar};
-use nrfl_models::cascade::{Assumption1Of, CascadeDims, CascadeOf};
+use nrfl_core::{Assumption1Of, CascadeDims, CascadeOf, Control, Controller, Coordinates, Error, Mode, Scalar};
 
-use crate::backstepping::triangular::Seed002Plant;
+use crate::backstepping::triangular::{PlantCascade, Seed002Plant};
 
 pub use super::Linearization;
 
@@ -100,7 +99,7 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
 
     /// Assumption 3 at cascade state `w`: $Mg$ strictly upper triangular with
     /// $(Mg)_{i,i+1} \ne 0$, $Mp$ upper triangular with $(Mp)_{ii} \ne 0$, $M_{nn} \ne 0$.
-    fn check_structure(&self, w: &[f64]) -> Result<(), Error> {
+    pub fn check_structure(&self, w: &[f64]) -> Result<(), Error> {
         let n = self.n;
         let (mut minv, mut h0, mut g0) = (vec![0.0; n * n], vec![0.0; n * n], vec![0.0; n * n]);
         Assumption1Of::<f64>::factor(self.plant.form(), &w[..n], &w[n..2 * n], &mut minv, &mut h0, &mut g0);
@@ -252,10 +251,16 @@ impl<P: Seed002Plant> Controller for CascadeLinearizing<P> {
     fn n_inputs(&self) -> usize {
         self.plant.n_plant_inputs()
     }
-    fn transformed_names(&self) -> Vec<String> {
+    fn coordinates(&self) -> Option<&dyn Coordinates> {
+        Some(self)
+    }
+}
+
+impl<P: Seed002Plant> Coordinates for CascadeLinearizing<P> {
+    fn names(&self) -> Vec<String> {
         (1..=4 * self.n).map(|i| format!("z{i}")).collect()
     }
-    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+    fn transform(&self, x: &[f64], out: &mut [f64]) {
         let z = self.z(x);
         out[..z.len()].copy_from_slice(&z);
     }
@@ -287,14 +292,6 @@ impl CascadeLinearizingSpec {
 impl nrfl_core::ControllerSpec for CascadeLinearizingSpec {
     fn build(&self, plant: &dyn nrfl_core::Plant) -> Result<Box<dyn nrfl_core::Controller>, Error> {
         plant.validate()?;
-        if let Some(p) = plant.as_any().downcast_ref::<nrfl_models::FlexJoint2>() {
-            return self.build_for(p);
-        }
-        if let Some(p) = plant.as_any().downcast_ref::<nrfl_models::FlexJoint>() {
-            return self.build_for(p);
-        }
-        Err(Error::NotApplicable(
-            "the `cascade-linearizing` controller needs a plant in seed 000's class (4): `flexjoint` or `flexjoint2` (other cascades through nrfl_controllers::linearizing::cascade on nrfl_models::cascade::Cascade)".into(),
-        ))
+        self.build_for(&PlantCascade::new(plant, "cascade-linearizing")?)
     }
 }

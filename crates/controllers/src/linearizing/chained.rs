@@ -101,6 +101,8 @@ pub struct ChainedLinearizing {
     pub gains: [f64; 6],
     /// The repeated pole $-\lambda$, when all poles are at one value (enables D and W).
     pub lambda: Option<f64>,
+    /// D and W, for repeated poles.
+    cert: Option<Certificate>,
 }
 
 impl ChainedLinearizing {
@@ -110,7 +112,7 @@ impl ChainedLinearizing {
             return Err(Error::invalid("controller.lambda", lambda, "must be positive and finite (all poles at -lambda)"));
         }
         let g = gains_all_at(lambda, 6).map_err(|e| Error::invalid("controller.lambda", lambda, e.to_string()))?;
-        Ok(ChainedLinearizing { gains: g.try_into().expect("6 gains"), lambda: Some(lambda) })
+        Ok(ChainedLinearizing { gains: g.try_into().expect("6 gains"), lambda: Some(lambda), cert: Some(Certificate::new(lambda)) })
     }
 
     /// Any Hurwitz pole set (complex poles in conjugate pairs).
@@ -121,7 +123,8 @@ impl ChainedLinearizing {
         let g = gains_from_poles(poles)
             .map_err(|e| Error::invalid("controller.poles", format!("{poles:?}"), e.to_string()))?;
         let same = poles.iter().all(|p| p.1 == 0.0 && p.0 == poles[0].0);
-        Ok(ChainedLinearizing { gains: g.try_into().expect("6 gains"), lambda: same.then_some(-poles[0].0) })
+        let lambda = same.then_some(-poles[0].0);
+        Ok(ChainedLinearizing { gains: g.try_into().expect("6 gains"), lambda, cert: lambda.map(Certificate::new) })
     }
 
     /// $v = -Kz$.
@@ -134,8 +137,8 @@ impl ChainedLinearizing {
     }
 
     /// The certificate (D, W) of the closed loop, for repeated poles.
-    pub fn certificate(&self) -> Option<Certificate> {
-        self.lambda.map(Certificate::new)
+    pub fn d_and_w(&self) -> Option<&Certificate> {
+        self.cert.as_ref()
     }
 }
 
@@ -163,22 +166,35 @@ impl Controller for ChainedLinearizing {
     fn n_inputs(&self) -> usize {
         2
     }
+    fn certificate(&self) -> Option<&dyn nrfl_core::Certificate> {
+        self.cert.as_ref().map(|c| c as &dyn nrfl_core::Certificate)
+    }
+    fn singular_surface(&self) -> Option<&dyn nrfl_core::SingularSurface> {
+        Some(self)
+    }
+    fn coordinates(&self) -> Option<&dyn nrfl_core::Coordinates> {
+        Some(self)
+    }
+}
+
+impl nrfl_core::SingularSurface for ChainedLinearizing {
     fn singular(&self, _t: f64, x: &[f64], _mode: &Mode) -> Option<Singular> {
         Some(Singular { value: cert::singular_distance(x), surface: "x5 = 0" })
     }
     fn singular_lanes(&self, x: &[nrfl_core::Batch], _mode: &Mode) -> Option<nrfl_core::Batch> {
         Some(cert::singular_distance_lanes(x))
     }
-    fn certify(&self, x: &[f64]) -> Option<nrfl_core::Membership> {
-        self.certificate().map(|c| c.membership(x))
-    }
-    fn transformed_names(&self) -> Vec<String> {
+}
+
+impl nrfl_core::Coordinates for ChainedLinearizing {
+    fn names(&self) -> Vec<String> {
         (1..=6).map(|i| format!("z{i}")).collect()
     }
-    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+    fn transform(&self, x: &[f64], out: &mut [f64]) {
         out[..6].copy_from_slice(&transform(x));
     }
 }
+
 
 /// Scenario form: `type = "chained-linearizing"`, `lambda` (default 1) or `poles`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

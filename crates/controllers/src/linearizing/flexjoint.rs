@@ -182,15 +182,22 @@ impl Controller for FlexJointLinearizing {
         }
         Some(x)
     }
-    fn transformed_names(&self) -> Vec<String> {
+    fn coordinates(&self) -> Option<&dyn nrfl_core::Coordinates> {
+        Some(self)
+    }
+}
+
+impl nrfl_core::Coordinates for FlexJointLinearizing {
+    fn names(&self) -> Vec<String> {
         (1..=4 * self.n()).map(|i| format!("z{i}")).collect()
     }
-    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+    fn transform(&self, x: &[f64], out: &mut [f64]) {
         let z = self.linearization(x).z;
         let k = out.len().min(z.len());
         out[..k].copy_from_slice(&z[..k]);
     }
 }
+
 
 /// Scenario form: `type = "flexjoint-linearizing"`, `lambda` (default 1: all
 /// $4n$ poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`).
@@ -233,7 +240,7 @@ mod tests {
         let s = FlexJointLinearizingSpec { lambda: 1.0, poles: None };
         let plant = FlexJoint::default();
         let c = s.build(&plant).unwrap();
-        assert_eq!((c.n_states(), c.n_inputs(), c.transformed_names().len()), (8, 2, 8));
+        assert_eq!((c.n_states(), c.n_inputs(), c.coordinates().map_or(0, |k| k.names().len())), (8, 2, 8));
         let poles: Vec<[f64; 2]> = (0..8).map(|i| [-1.0 - i as f64 * 0.1, 0.0]).collect();
         assert!(FlexJointLinearizingSpec { lambda: 1.0, poles: Some(poles) }.build(&plant).is_ok());
         let short = FlexJointLinearizingSpec { lambda: 1.0, poles: Some(vec![[-1.0, 0.0]; 7]) };

@@ -88,6 +88,15 @@ impl Controller for HighOrderChained {
     fn n_inputs(&self) -> usize {
         2
     }
+    fn singular_surface(&self) -> Option<&dyn nrfl_core::SingularSurface> {
+        Some(self)
+    }
+    fn coordinates(&self) -> Option<&dyn nrfl_core::Coordinates> {
+        Some(self)
+    }
+}
+
+impl nrfl_core::SingularSurface for HighOrderChained {
     /// $\phi(x) / \lVert z \rVert$, as for (25).
     fn singular(&self, _t: f64, x: &[f64], _mode: &Mode) -> Option<Singular> {
         let value = match self.lie(x) {
@@ -100,10 +109,13 @@ impl Controller for HighOrderChained {
         };
         Some(Singular { value, surface: "y_l = 0" })
     }
-    fn transformed_names(&self) -> Vec<String> {
+}
+
+impl nrfl_core::Coordinates for HighOrderChained {
+    fn names(&self) -> Vec<String> {
         (1..=self.plant.n_states()).map(|i| format!("z{i}")).collect()
     }
-    fn transformed(&self, x: &[f64], out: &mut [f64]) {
+    fn transform(&self, x: &[f64], out: &mut [f64]) {
         let n = self.plant.n_states();
         match self.lie(x) {
             Ok(d) => out[..n].copy_from_slice(&d.derivatives[..n]),
@@ -111,6 +123,7 @@ impl Controller for HighOrderChained {
         }
     }
 }
+
 
 /// Scenario form: `type = "chained-high-order"`, `lambda` (default 1) or
 /// `poles` (n pairs `[re, im]`), optional odd `root`.
@@ -128,9 +141,10 @@ pub struct HighOrderChainedSpec {
 #[typetag::serde(name = "chained-high-order")]
 impl nrfl_core::ControllerSpec for HighOrderChainedSpec {
     fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
-        let ch = plant.as_any().downcast_ref::<Chained>().ok_or_else(|| {
-            Error::NotApplicable("controller `chained-high-order` needs a `chained` plant".into())
+        let orders = plant.chained_orders().ok_or_else(|| {
+            Error::NotApplicable("controller `chained-high-order` needs a chained plant (one that offers `Plant::chained_orders`, e.g. `chained`)".into())
         })?;
+        let ch = &Chained { orders };
         let n = ch.n_states();
         let gains = match &self.poles {
             Some(p) => gains_from_poles(&p.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>())

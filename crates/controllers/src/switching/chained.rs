@@ -116,7 +116,8 @@ impl ChainedSwitching {
         Ok(ChainedSwitching { p, omega, t_place, law, cert: Certificate::new(p.lambda) })
     }
 
-    pub fn certificate(&self) -> &Certificate {
+    /// D and W of the final law (25).
+    pub fn d_and_w(&self) -> &Certificate {
         &self.cert
     }
 
@@ -230,9 +231,22 @@ impl Controller for ChainedSwitching {
     fn n_inputs(&self) -> usize {
         2
     }
-    fn is_switching(&self) -> bool {
-        true
+    /// D and W of the final law (25).
+    fn certificate(&self) -> Option<&dyn nrfl_core::Certificate> {
+        Some(&self.cert)
     }
+    fn switching(&self) -> Option<&dyn nrfl_core::Switching> {
+        Some(self)
+    }
+    fn singular_surface(&self) -> Option<&dyn nrfl_core::SingularSurface> {
+        Some(self)
+    }
+    fn coordinates(&self) -> Option<&dyn nrfl_core::Coordinates> {
+        Some(self)
+    }
+}
+
+impl nrfl_core::Switching for ChainedSwitching {
     /// The first mode whose precondition holds at `x`.
     fn initial_mode(&self, t: f64, x: &[f64]) -> Mode {
         if self.done_place_x1(x) > 0.0 {
@@ -276,18 +290,6 @@ impl Controller for ChainedSwitching {
             _ => Mode::new(mode::IN_D),
         }
     }
-    fn singular(&self, _t: f64, x: &[f64], m: &Mode) -> Option<Singular> {
-        match m.id {
-            mode::IN_D => Some(Singular { value: singular_distance(x), surface: "x5 = 0" }),
-            // mode 2 divides by x3, which mode 1 placed at |c| >= x3_min
-            mode::SET_X5 => Some(Singular { value: x[2] / m.memory[0], surface: "x3 = 0 (mode 2)" }),
-            _ => None,
-        }
-    }
-    /// D and W of the final law (25).
-    fn certify(&self, x: &[f64]) -> Option<nrfl_core::Membership> {
-        Some(self.cert.membership(x))
-    }
     fn mode_name(&self, m: &Mode) -> String {
         match m.id {
             mode::SET_X3 => "u1:set-x3",
@@ -298,13 +300,28 @@ impl Controller for ChainedSwitching {
         }
         .into()
     }
-    fn transformed_names(&self) -> Vec<String> {
-        self.law.transformed_names()
-    }
-    fn transformed(&self, x: &[f64], out: &mut [f64]) {
-        self.law.transformed(x, out)
+}
+
+impl nrfl_core::SingularSurface for ChainedSwitching {
+    fn singular(&self, _t: f64, x: &[f64], m: &Mode) -> Option<Singular> {
+        match m.id {
+            mode::IN_D => Some(Singular { value: singular_distance(x), surface: "x5 = 0" }),
+            // mode 2 divides by x3, which mode 1 placed at |c| >= x3_min
+            mode::SET_X5 => Some(Singular { value: x[2] / m.memory[0], surface: "x3 = 0 (mode 2)" }),
+            _ => None,
+        }
     }
 }
+
+impl nrfl_core::Coordinates for ChainedSwitching {
+    fn names(&self) -> Vec<String> {
+        nrfl_core::Coordinates::names(&self.law)
+    }
+    fn transform(&self, x: &[f64], out: &mut [f64]) {
+        nrfl_core::Coordinates::transform(&self.law, x, out)
+    }
+}
+
 
 /// Scenario form: `type = "chained-switching"` with [`SwitchingParams`] keys.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

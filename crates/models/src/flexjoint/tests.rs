@@ -6,7 +6,8 @@ use super::*;
 use crate::cascade::Cascade;
 use crate::energy::LagrangianPlant;
 use nrfl_core::lie::flow_jets;
-use nrfl_core::mechanics::{forward_dynamics, partial_feedback};
+use nrfl_core::mechanics::{forward_dynamics, partial_feedback, MechanicalDims, MechanicsOf};
+use nrfl_core::Dynamics;
 use nrfl_core::{Dual64, Jet};
 
 /// Deterministic pseudo-random numbers in [-1, 1].
@@ -171,7 +172,7 @@ fn printed_c1_is_the_christoffel_matrix_of_m1() {
 /// The printed (20)-(21) of seed 000 (= (24)-(27) of seed 002):
 /// $\tau = M_2^T(N + M_1^{-1}K_e q_2) + K_e(q_2 - q_1) + F_2 + \bar M u$,
 /// $\ddot q_1 = N + M_1^{-1}(K_e q_2 - M_2 u)$, $N = -M_1^{-1}(C_1\dot q_1 + K_e q_1 + G_1 + F_1)$.
-fn printed_partial_feedback<F: FlexStructure>(f: &F, q: &[f64], qd: &[f64], u: &[f64]) -> (Vec<f64>, Vec<f64>) {
+fn printed_partial_feedback<F: FlexJointModel>(f: &F, q: &[f64], qd: &[f64], u: &[f64]) -> (Vec<f64>, Vec<f64>) {
     let n = f.n();
     let (q1, q2) = (&q[..n], &q[n..]);
     let mut big_n = vec![0.0; n];
@@ -212,7 +213,7 @@ fn printed_partial_feedback<F: FlexStructure>(f: &F, q: &[f64], qd: &[f64], u: &
 #[test]
 fn partial_feedback_reproduces_the_forward_dynamics() {
     let mut rng = Rng(0xDEAD_BEEF);
-    fn check<F: FlexStructure + Lagrangian>(what: &str, f: &F, rng: &mut Rng) {
+    fn check<F: FlexJointModel + Lagrangian>(what: &str, f: &F, rng: &mut Rng) {
         let n = f.n();
         for _ in 0..20 {
             let (q, qd, u) = (rng.vec(2 * n, 3.0), rng.vec(2 * n, 2.0), rng.vec(n, 5.0));
@@ -410,9 +411,7 @@ gravity = 9.81
     assert!(p.as_lagrangian().is_some());
     let bad = text.replace("gravity = 9.81", "gravity = 9.81\nmass = 3");
     assert!(toml::from_str::<Box<dyn Plant>>(&bad).is_err(), "unknown keys are refused");
-    let init = InitialSpec { q: Some(vec![0.1; 6]), qdot: None, x: None };
-    assert_eq!(p.initial_state(&init).unwrap().len(), 12);
-    assert!(p.initial_state(&InitialSpec { q: Some(vec![0.1; 5]), ..Default::default() }).unwrap_err().to_string().contains("initial.q"));
+    assert!(p.cascade_form().is_some(), "the flexible-joint robot offers its cascade form");
 }
 
 /// Seed 002, section 4: at rest at $q_e = [0, 0, 0, p_7/k_2]$ the torque

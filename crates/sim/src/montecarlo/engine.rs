@@ -1,0 +1,225 @@
+//! [`MonteCarlo`]: a factory, a space and the parallel, ordered runner.
+
+use std::ops::Range;
+use std::sync::Arc;
+
+use super::case::{Case, CaseFactory};
+use super::parallel::run_ordered_batches;
+use super::row::{self, Row};
+use super::space::Space;
+use super::summary::{Summary, SummaryBuilder};
+use super::SweepError;
+use crate::run::{check_problem, simulate, SimProblem};
+use crate::sampling::UnitCube;
+
+/// Samples per parallel task: enough to keep the 8 SIMD lanes of a batched
+/// run full while a chunk still splits over the threads.
+const TASK: u64 = 64;
+
+/// Most worker threads a sweep accepts (a typo like 100000 must not spawn them).
+pub const MAX_THREADS: usize = 1024;
+
+/// A sweep ready to run: sample $i$'s row depends only on (space, factory, $i$),
+/// so results are the same for any thread count, chunk size, batching or shard split.
+pub struct MonteCarlo<F> {
+    factory: F,
+    space: Space,
+    cube: UnitCube,
+    sets: Vec<String>,
+    threads: usize,
+    chunk: u64,
+    batched: bool,
+    progress: Option<Arc<dyn Fn(u64) + Send + Sync>>,
+}
+
+impl<F: CaseFactory> MonteCarlo<F> {
+    /// Checks the space, binds the factory to its axes, and reads the names of
+    /// the certified sets from sample 0's controller (the CSV columns `in_<set>`).
+    pub fn new(mut factory: F, space: Space) -> Result<Self, SweepError> {
+        let cube = space.bind()?;
+        factory.bind(&space.names).map_err(SweepError::Invalid)?;
+        let first = factory.case(&space.values(&cube, 0));
+        let sets = first.ok().and_then(|c| c.controller.certificate().map(|c| c.sets())).unwrap_or_default();
+        let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        Ok(MonteCarlo { factory, space, cube, sets, threads, chunk: 2048, batched: true, progress: None })
+    }
+
+    /// Worker threads (default: all cores; clamped to 1..=[`MAX_THREADS`]).
+    pub fn threads(mut self, n: usize) -> Self {
+        self.threads = n.clamp(1, MAX_THREADS);
+        self
+    }
+
+    /// Samples per parallel chunk: rows reach a sink chunk by chunk (default 2048).
+    pub fn chunk(mut self, n: u64) -> Self {
+        self.chunk = n.max(1);
+        self
+    }
+
+    /// Whether samples that share a model run on SIMD lanes (default true; the rows are the same bit for bit).
+    pub fn batched(mut self, on: bool) -> Self {
+        self.batched = on;
+        self
+    }
+
+    /// Called with the number of rows delivered so far, after every chunk.
+    pub fn on_progress(mut self, f: impl Fn(u64) + Send + Sync + 'static) -> Self {
+        self.progress = Some(Arc::new(f));
+        self
+    }
+
+    pub fn space(&self) -> &Space {
+        &self.space
+    }
+    pub fn factory(&self) -> &F {
+        &self.factory
+    }
+    pub fn n_threads(&self) -> usize {
+        self.threads
+    }
+    pub fn chunk_size(&self) -> u64 {
+        self.chunk
+    }
+    /// The names of the certified sets, in column order.
+    pub fn set_names(&self) -> &[String] {
+        &self.sets
+    }
+
+    /// The varied values of sample `i`.
+    pub fn values(&self, i: u64) -> Vec<f64> {
+        self.space.values(&self.cube, i)
+    }
+
+    /// The case of sample `i` (for a replay).
+    pub fn case(&self, i: u64) -> Result<Case, String> {
+        if i >= self.space.n {
+            return Err(format!("sample {i} is outside the sweep (n = {})", self.space.n));
+        }
+        self.factory.case(&self.values(i))
+    }
+
+    /// The CSV header of this sweep.
+    pub fn header(&self) -> String {
+        row::header(&self.space.names, &self.sets)
+    }
+
+    /// A row as a CSV line.
+    pub fn line(&self, r: &Row) -> String {
+        row::line(r, self.sets.len())
+    }
+
+    pub(crate) fn parse_line(&self, line: &str) -> Option<Row> {
+        row::parse_line(line, self.space.names.len(), self.sets.len())
+    }
+
+    fn certified(&self, case: &Case) -> Vec<bool> {
+        match case.controller.certificate() {
+            Some(c) if !self.sets.is_empty() => {
+                let mut out = vec![false; self.sets.len()];
+                c.contains(&case.x0, &mut out);
+                out
+            }
+            _ => Vec::new(),
+        }
+    }
+
+    /// Runs sample `i` alone (no lanes).
+    pub fn run_sample(&self, i: u64) -> Row {
+        let values = self.values(i);
+        match self.factory.case(&values) {
+            Err(_) => Row::invalid(i, values),
+            Ok(c) => {
+                let p = SimProblem { plant: c.plant.as_ref(), controller: c.controller.as_ref(), x0: &c.x0, t0: 0.0 };
+                let result = check_problem(&p, &c.sim).and_then(|_| simulate(&p, &c.sim, &mut |_| {}));
+                Row::from_run(i, values, &c.x0, self.certified(&c), result)
+            }
+        }
+    }
+
+    /// Runs the samples `indices` (in this order) to their rows: consecutive
+    /// samples that share their model run together on SIMD lanes when it is
+    /// batchable ([`crate::batch::simulate_many`]), the rest one at a time.
+    pub fn run_indices(&self, indices: &[u64]) -> Vec<Row> {
+        if !self.batched {
+            return indices.iter().map(|&i| self.run_sample(i)).collect();
+        }
+        let values: Vec<Vec<f64>> = indices.iter().map(|&i| self.values(i)).collect();
+        let cases: Vec<Result<Case, String>> = values.iter().map(|v| self.factory.case(v)).collect();
+        let mut rows = Vec::with_capacity(indices.len());
+        let mut k = 0;
+        while k < indices.len() {
+            let Ok(first) = &cases[k] else {
+                rows.push(Row::invalid(indices[k], values[k].clone()));
+                k += 1;
+                continue;
+            };
+            let mut end = k + 1;
+            while end < indices.len() && cases[end].as_ref().is_ok_and(|c| c.same_model(first)) {
+                end += 1;
+            }
+            let x0s: Vec<Vec<f64>> = cases[k..end].iter().map(|c| c.as_ref().map(|c| c.x0.clone()).unwrap_or_default()).collect();
+            let results = crate::batch::simulate_many(first.plant.as_ref(), first.controller.as_ref(), &x0s, 0.0, &first.sim);
+            for (j, r) in (k..end).zip(results) {
+                let c = cases[j].as_ref().expect("grouped cases are Ok");
+                rows.push(Row::from_run(indices[j], values[j].clone(), &c.x0, self.certified(c), r));
+            }
+            k = end;
+        }
+        rows
+    }
+
+    pub(crate) fn pool(&self) -> Result<rayon::ThreadPool, SweepError> {
+        rayon::ThreadPoolBuilder::new().num_threads(self.threads).build().map_err(|e| SweepError::Invalid(format!("thread pool: {e}")))
+    }
+
+    /// Runs the samples `range` in parallel and hands their rows to `sink` in
+    /// index order, chunk by chunk (memory: two chunks of rows). A sink error
+    /// stops the sweep once the chunk in flight is done.
+    pub fn for_each<E: From<SweepError>>(&self, range: Range<u64>, mut sink: impl FnMut(Row) -> Result<(), E>) -> Result<(), E> {
+        if range.end > self.space.n {
+            return Err(SweepError::Invalid(format!("samples {range:?} exceed the sweep (n = {})", self.space.n)).into());
+        }
+        let pool = self.pool()?;
+        let mut delivered = 0u64;
+        let total = range.end.saturating_sub(range.start);
+        let run = |r: Range<u64>| self.run_indices(&r.collect::<Vec<_>>());
+        run_ordered_batches(range, self.chunk, TASK, &pool, run, |_, row| {
+            sink(row)?;
+            delivered += 1;
+            if let Some(p) = &self.progress {
+                if delivered % self.chunk == 0 || delivered == total {
+                    p(delivered);
+                }
+            }
+            Ok(())
+        })
+    }
+
+    /// Every row, in index order.
+    pub fn collect(&self) -> Result<Vec<Row>, SweepError> {
+        self.collect_range(0..self.space.n)
+    }
+
+    /// The rows of `range`, in index order.
+    pub fn collect_range(&self, range: Range<u64>) -> Result<Vec<Row>, SweepError> {
+        let mut rows = Vec::with_capacity(range.end.saturating_sub(range.start).min(1 << 20) as usize);
+        self.for_each(range, |r| -> Result<(), SweepError> {
+            rows.push(r);
+            Ok(())
+        })?;
+        Ok(rows)
+    }
+
+    /// The summary of the whole sweep, computed as rows arrive (constant memory).
+    pub fn summary(&self) -> Result<Summary, SweepError> {
+        let t0 = std::time::Instant::now();
+        let mut b = SummaryBuilder::new(&self.sets);
+        self.for_each(0..self.space.n, |r| -> Result<(), SweepError> {
+            b.add(&r);
+            Ok(())
+        })?;
+        let mut s = b.finish();
+        s.timing(s.n, t0.elapsed().as_secs_f64(), self.threads);
+        Ok(s)
+    }
+}

@@ -1,0 +1,191 @@
+//! One sample's result ([`Row`]) and how it ended ([`Verdict`]), with the CSV
+//! form `nrfl sweep` writes.
+
+use serde::{Deserialize, Serialize};
+
+use crate::run::{Outcome, RunSummary, SimError};
+
+/// How a sample ended: a run's [`Outcome`] without its payload, or `Invalid`
+/// when the sample could not be run (its case could not be built or its start
+/// is not admissible).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    Converged,
+    Singular,
+    Horizon,
+    StepLimit,
+    LeftDomain,
+    NonFinite,
+    SwitchLimit,
+    Chattering,
+    SolverFailure,
+    Invalid,
+}
+
+impl Verdict {
+    pub const ALL: [Verdict; 10] = [
+        Verdict::Converged,
+        Verdict::Singular,
+        Verdict::Horizon,
+        Verdict::StepLimit,
+        Verdict::LeftDomain,
+        Verdict::NonFinite,
+        Verdict::SwitchLimit,
+        Verdict::Chattering,
+        Verdict::SolverFailure,
+        Verdict::Invalid,
+    ];
+
+    pub fn of(outcome: &Outcome) -> Verdict {
+        match outcome {
+            Outcome::Converged => Verdict::Converged,
+            Outcome::Singular { .. } => Verdict::Singular,
+            Outcome::Horizon => Verdict::Horizon,
+            Outcome::StepLimit => Verdict::StepLimit,
+            Outcome::LeftDomain => Verdict::LeftDomain,
+            Outcome::NonFinite => Verdict::NonFinite,
+            Outcome::SwitchLimit => Verdict::SwitchLimit,
+            Outcome::Chattering => Verdict::Chattering,
+            Outcome::SolverFailure { .. } => Verdict::SolverFailure,
+        }
+    }
+
+    /// The CSV name (`converged`, `left_domain`, ...), as [`Outcome::name`].
+    pub fn name(self) -> &'static str {
+        match self {
+            Verdict::Converged => "converged",
+            Verdict::Singular => "singular",
+            Verdict::Horizon => "horizon",
+            Verdict::StepLimit => "step_limit",
+            Verdict::LeftDomain => "left_domain",
+            Verdict::NonFinite => "non_finite",
+            Verdict::SwitchLimit => "switch_limit",
+            Verdict::Chattering => "chattering",
+            Verdict::SolverFailure => "solver_failure",
+            Verdict::Invalid => "invalid",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<Verdict> {
+        Verdict::ALL.into_iter().find(|v| v.name() == name)
+    }
+
+    /// The sample reached the equilibrium.
+    pub fn is_success(self) -> bool {
+        self == Verdict::Converged
+    }
+
+    /// The run ended without a verdict on stability (horizon or step budget).
+    pub fn is_inconclusive(self) -> bool {
+        matches!(self, Verdict::Horizon | Verdict::StepLimit)
+    }
+}
+
+impl std::fmt::Display for Verdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// One sample's result.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Row {
+    pub index: u64,
+    /// The varied values, in the order of the space's axes.
+    pub values: Vec<f64>,
+    pub verdict: Verdict,
+    pub t_final: f64,
+    pub max_abs_input: f64,
+    pub switches: usize,
+    /// $\lVert x - x_e\rVert_2$ at the end (NaN for an invalid sample).
+    pub final_norm: f64,
+    pub rhs_evals: u64,
+    /// Membership of the start in the controller's certified sets
+    /// ([`nrfl_core::Certificate`]), in the order of the sweep's set names;
+    /// empty when the controller has none.
+    pub certified: Vec<bool>,
+}
+
+impl Row {
+    /// A sample that could not be run.
+    pub fn invalid(index: u64, values: Vec<f64>) -> Row {
+        Row {
+            index,
+            values,
+            verdict: Verdict::Invalid,
+            t_final: 0.0,
+            max_abs_input: 0.0,
+            switches: 0,
+            final_norm: f64::NAN,
+            rhs_evals: 0,
+            certified: Vec::new(),
+        }
+    }
+
+    /// The row of a finished (or refused) run.
+    pub(crate) fn from_run(index: u64, values: Vec<f64>, x0: &[f64], certified: Vec<bool>, result: Result<RunSummary, SimError>) -> Row {
+        let mut row = Row::invalid(index, values);
+        row.certified = certified;
+        match result {
+            Ok(r) => {
+                row.verdict = Verdict::of(&r.outcome);
+                row.t_final = r.t_final;
+                row.max_abs_input = r.max_abs_input;
+                row.switches = r.switches;
+                row.final_norm = r.final_norm;
+                row.rhs_evals = r.n_rhs;
+            }
+            // A start on the singular surface has reached it at t = 0.
+            Err(SimError::InitialSingular { .. }) => {
+                row.verdict = Verdict::Singular;
+                row.final_norm = x0.iter().map(|v| v * v).sum::<f64>().sqrt();
+            }
+            Err(_) => row.verdict = Verdict::Invalid,
+        }
+        row
+    }
+}
+
+/// The CSV header: `index`, the axes, the result columns, `in_<set>` per certified set.
+pub(crate) fn header(axes: &[String], sets: &[String]) -> String {
+    let mut h = vec!["index".to_string()];
+    h.extend(axes.iter().cloned());
+    h.extend(["outcome", "t_final", "max_abs_input", "switches", "final_norm", "rhs_evals"].map(String::from));
+    h.extend(sets.iter().map(|s| format!("in_{}", s.to_lowercase())));
+    h.join(",")
+}
+
+/// A row as one CSV line (shortest round-trip floats: the file reads back bit for bit).
+pub(crate) fn line(r: &Row, n_sets: usize) -> String {
+    let mut f = vec![r.index.to_string()];
+    f.extend(r.values.iter().map(|v| format!("{v}")));
+    f.push(r.verdict.name().to_string());
+    f.extend([format!("{}", r.t_final), format!("{}", r.max_abs_input), r.switches.to_string(), format!("{}", r.final_norm), r.rhs_evals.to_string()]);
+    for k in 0..n_sets {
+        f.push(r.certified.get(k).map(|b| b.to_string()).unwrap_or_default());
+    }
+    f.join(",")
+}
+
+/// Parses a CSV line written by [`line`] with `d` axes and `n_sets` set columns.
+pub(crate) fn parse_line(line: &str, d: usize, n_sets: usize) -> Option<Row> {
+    let f: Vec<&str> = line.split(',').collect();
+    if f.len() != 1 + d + 6 + n_sets {
+        return None;
+    }
+    let num = |s: &str| s.parse::<f64>().ok();
+    let values: Option<Vec<f64>> = f[1..=d].iter().map(|s| num(s)).collect();
+    let certified: Option<Vec<bool>> = f[7 + d..].iter().map(|s| s.parse::<bool>().ok()).collect();
+    Some(Row {
+        index: f[0].parse().ok()?,
+        values: values?,
+        verdict: Verdict::parse(f[1 + d])?,
+        t_final: num(f[2 + d])?,
+        max_abs_input: num(f[3 + d])?,
+        switches: f[4 + d].parse().ok()?,
+        final_norm: num(f[5 + d])?,
+        rhs_evals: f[6 + d].parse().ok()?,
+        certified: certified.unwrap_or_default(),
+    })
+}
