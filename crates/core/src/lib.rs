@@ -1,10 +1,12 @@
 //! # nrfl-core
 //!
-//! The foundation of nrfl: the closed scalar set (`f64`, [`Dual64`], [`Jet`]),
+//! The foundation of nrfl: the closed scalar set (`f64`, [`Dual64`], [`Jet`];
+//! [`DualJet`], a dual over jets, for energies differentiated on jets),
 //! the [`Plant`] / [`Controller`] plugin traits, the Lie-derivative engine
 //! ([`lie`]), linear design helpers ([`hurwitz`]), exact real-root counting
 //! ([`poly`]) and the error type for bad input.
 
+pub mod dual_jet;
 pub mod error;
 pub mod hurwitz;
 pub mod jet;
@@ -16,6 +18,7 @@ pub mod poly;
 pub mod scalar;
 pub mod system;
 
+pub use dual_jet::DualJet;
 pub use error::Error;
 pub use jet::Jet;
 pub use lanes::{Batch, Lanes, LANES};

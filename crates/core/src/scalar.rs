@@ -8,7 +8,9 @@
 //!   (`Plant::on_lanes`, `Controller::on_lanes`), not required of every model.
 //!
 //! Adding a required scalar is a deliberate, workspace-wide change: the umbrella
-//! traits `Plant` and `Controller` list exactly the first three.
+//! traits `Plant` and `Controller` list exactly the first three. A fourth,
+//! [`crate::DualJet`] (a first-order dual over jets), is required only of
+//! energies (`nrfl_models::energy::Energies`), which differentiate on jets.
 
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
