@@ -8,8 +8,9 @@
 //! $$\frac{d}{dt}\frac{\partial T}{\partial \dot q} - \frac{\partial T}{\partial q}
 //! + \frac{\partial V}{\partial q} + F = B\tau
 //! \iff M(q)\ddot q + N(q,\dot q) = B\tau$$
-//! by automatic differentiation with the closed scalar set only (Taylor
-//! [`Jet`]s evaluated at `f64` points, no nested scalar):
+//! by automatic differentiation: on `f64` and [`Dual64`] states with the
+//! closed scalar set only (Taylor [`Jet`]s evaluated at `f64` points, no
+//! nested scalar), on [`Jet`] states with [`DualJet`]s (see the last section):
 //! $$M = \frac{\partial^2 T}{\partial \dot q^2},\qquad
 //! N_i = \frac{\partial^2 T}{\partial \dot q_i\,\partial q}\,\dot q
 //! - \frac{\partial T}{\partial q_i} + \frac{\partial V}{\partial q_i} + F_i,$$
@@ -37,17 +38,49 @@
 //! exact derivative along $w$, one order higher: e.g.
 //! $M_{ij} + \varepsilon D^3T[P_i, P_j, w]$, and for the momentum term
 //! $D^3T[W, P_i, w] + D^2T[(\dot q_w, 0), P_i]$ (the direction $W$ moves with
-//! the state). On [`Jet`] states the same holds for jets of length $\le 2$
-//! (a length-2 jet is a dual); **coefficients of order $\ge 2$ are NaN**:
-//! their exact values need derivatives of $T$ of unbounded mixed order at a
-//! jet-valued point, i.e. a nested scalar (a jet of duals), which the closed
-//! scalar set does not have. A Lie derivative of order $\ge 2$ through a
-//! plant given by energies alone is therefore NaN, never silently wrong;
-//! write $M$ and $N$ by hand ([`MechanicsOf`]) where high orders are needed,
-//! and check them against this plant (as the flexible-joint and PPR tests do).
+//! the state).
+//!
+//! ## On jets: polarization in $\dot q$, a dual over jets in $q$
+//!
+//! On [`Jet`] states (the Lie-derivative engine's scalar, up to order 16) the
+//! point itself is a series in $t$, and every coefficient must be exact. The
+//! route above would need derivatives of $T$ of unbounded mixed order;
+//! instead this path uses that **$T$ is a quadratic form in $\dot q$**,
+//! $T = \frac12\dot q^T M(q)\dot q$, as it is for every mechanical system
+//! (scleronomic coordinates: no term linear in $\dot q$, none free of it).
+//! Then, with $\partial T/\partial\dot q = M\dot q$ and
+//! $\frac{d}{dt}M_{ij}(q) = DM_{ij}(q)[\dot q]$,
+//! $$\frac{d}{dt}\frac{\partial T}{\partial \dot q_i} = (M\ddot q)_i + \sum_j DM_{ij}[\dot q]\,\dot q_j,
+//! \qquad \frac{\partial T}{\partial q_i} = \tfrac12\,\dot q^T\,\frac{\partial M}{\partial q_i}\,\dot q,$$
+//! so the Euler–Lagrange equations give
+//! $$N_i = \sum_j DM_{ij}[\dot q]\,\dot q_j - \tfrac12\,\dot q^T\frac{\partial M}{\partial q_i}\dot q
+//! + \frac{\partial V}{\partial q_i} + F_i$$
+//! (the Christoffel form $\sum_{jk}(\partial_k M_{ij} - \frac12\partial_i M_{jk})\dot q_j\dot q_k$).
+//! Each piece is evaluated exactly at the jet-valued point:
+//! - $M$ by polarization, no derivative at all:
+//!   $M_{ii} = 2T(q, e_i)$, $M_{ij} = T(q, e_i + e_j) - T(q, e_i) - T(q, e_j)$
+//!   ($n(n+1)/2$ jet evaluations of $T$);
+//! - $DM[\dot q]$ by the same polarization on [`DualJet`]s
+//!   $q + \varepsilon\dot q$: the eps parts are $DM_{ij}(q)[\dot q]$ (the
+//!   polarization is linear in $T$, so it commutes with the derivative); the
+//!   contraction with $\dot q$ is then jet arithmetic, as in a hand-written $N$;
+//! - $\partial T/\partial q_i$ and $\partial V/\partial q_i$ as the eps parts of
+//!   $T(q + \varepsilon e_i, \dot q)$ and $V(q + \varepsilon e_i)$;
+//! - $F$ and $B$ directly on jets (user code, generic).
+//!
+//! A [`DualJet`] carries a jet-valued point and a jet-valued tangent, so each
+//! coefficient is exact to the jets' full length: a Lie derivative of any
+//! order up to [`nrfl_core::lie::MAX_ORDER`] through a plant given by its
+//! energies alone equals the one through hand-written $M$ and $N$ (the
+//! flexible-joint and PPR tests check both to ~1e-13). The price is
+//! $n(n+1)/2 + 2n$ evaluations of $T$ and $V$ on [`DualJet`]s (each product
+//! three jet products) per bias; write $M$ and $N$ by hand ([`MechanicsOf`])
+//! where speed matters. If $T$ is not quadratic in $\dot q$ the jet path is
+//! wrong while the `f64` and [`Dual64`] paths (which need no such assumption)
+//! stay right: the tests below compare them.
 
 use nrfl_core::mechanics::{lagrangian_xdot, MechanicalDims, MechanicsOf, Split};
-use nrfl_core::{Dims, Dual64, Dynamics, Jet, Scalar};
+use nrfl_core::{Dims, Dual64, DualJet, Dynamics, Jet, Scalar};
 
 /// Energies and forces of a mechanical system over one scalar type.
 pub trait EnergiesOf<S: Scalar> {
@@ -66,9 +99,17 @@ pub trait EnergiesOf<S: Scalar> {
 
 /// The umbrella a user implements (usually with one generic
 /// `impl<S: Scalar> EnergiesOf<S>` plus [`MechanicalDims`]).
-pub trait Energies: MechanicalDims + EnergiesOf<f64> + EnergiesOf<Dual64> + EnergiesOf<Jet> + Send + Sync {}
+///
+/// [`DualJet`] (a dual over jets) is what the exact [`Jet`] path differentiates on.
+pub trait Energies:
+    MechanicalDims + EnergiesOf<f64> + EnergiesOf<Dual64> + EnergiesOf<Jet> + EnergiesOf<DualJet> + Send + Sync
+{
+}
 
-impl<T: MechanicalDims + EnergiesOf<f64> + EnergiesOf<Dual64> + EnergiesOf<Jet> + Send + Sync> Energies for T {}
+impl<T: MechanicalDims + EnergiesOf<f64> + EnergiesOf<Dual64> + EnergiesOf<Jet> + EnergiesOf<DualJet> + Send + Sync> Energies
+    for T
+{
+}
 
 /// A mechanical plant whose $M$ and $N$ are derived from its energies.
 ///
@@ -244,37 +285,61 @@ impl<E: Energies> MechanicsOf<Dual64> for LagrangianPlant<E> {
     }
 }
 
-/// A jet of length <= 2 as a dual (exact), and back with NaN beyond order 1.
-fn jets_to_duals(x: &[Jet]) -> (Vec<Dual64>, usize) {
-    let len = x.iter().map(|j| j.len()).max().unwrap_or(1);
-    (x.iter().map(|j| Dual64::new(j.coeff(0), j.coeff(1))).collect(), len)
-}
-
-fn duals_to_jets(d: &[Dual64], len: usize, out: &mut [Jet]) {
-    for (o, d) in out.iter_mut().zip(d) {
-        let mut c = vec![f64::NAN; len.max(1)];
-        c[0] = d.re;
-        if len >= 2 {
-            c[1] = d.eps;
+/// $M(q)$ by polarization of $T$ in $\dot q$ (exact for $T$ quadratic in
+/// $\dot q$): $M_{ii} = 2T(q, e_i)$, $M_{ij} = T(q, e_i + e_j) - T(q, e_i) - T(q, e_j)$.
+fn polarized_mass<S: Scalar, E: EnergiesOf<S> + ?Sized>(e: &E, q: &[S], n: usize, out: &mut [S]) {
+    let mut v = vec![S::zero(); n];
+    let mut t_ii = vec![S::zero(); n];
+    for i in 0..n {
+        v[i] = S::one();
+        t_ii[i] = e.kinetic(q, &v);
+        out[i * n + i] = t_ii[i] * 2.0;
+        v[i] = S::zero();
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            v[i] = S::one();
+            v[j] = S::one();
+            let m = e.kinetic(q, &v) - t_ii[i] - t_ii[j];
+            out[i * n + j] = m;
+            out[j * n + i] = m;
+            v[i] = S::zero();
+            v[j] = S::zero();
         }
-        *o = Jet::from_coeffs(&c);
     }
 }
 
+/// Exact at every jet order (see the module doc): assumes $T$ quadratic in $\dot q$.
 impl<E: Energies> MechanicsOf<Jet> for LagrangianPlant<E> {
     fn mass_matrix(&self, q: &[Jet], out: &mut [Jet]) {
-        let (qd, len) = jets_to_duals(q);
-        let mut m = vec![Dual64::from_re(0.0); out.len()];
-        MechanicsOf::<Dual64>::mass_matrix(self, &qd, &mut m);
-        duals_to_jets(&m, len, out);
+        polarized_mass::<Jet, E>(&self.0, q, self.n(), out);
     }
+
+    /// $N_i = \sum_j DM_{ij}[\dot q]\dot q_j - \partial T/\partial q_i + \partial V/\partial q_i + F_i$.
     fn bias(&self, q: &[Jet], qd: &[Jet], out: &mut [Jet]) {
-        let (qq, l1) = jets_to_duals(q);
-        let (vv, l2) = jets_to_duals(qd);
-        let mut b = vec![Dual64::from_re(0.0); out.len()];
-        MechanicsOf::<Dual64>::bias(self, &qq, &vv, &mut b);
-        duals_to_jets(&b, l1.max(l2), out);
+        let n = self.n();
+        let zero = Jet::constant(0.0);
+        // DM[qd] as the eps parts of M at q + eps qd
+        let moving: Vec<DualJet> = q.iter().zip(qd).map(|(&q, &v)| DualJet::new(q, v)).collect();
+        let mut m = vec![DualJet::cst(0.0); n * n];
+        polarized_mass::<DualJet, E>(&self.0, &moving, n, &mut m);
+        // dT/dq_i, dV/dq_i: eps parts at q + eps e_i
+        let mut qe: Vec<DualJet> = q.iter().map(|&q| DualJet::from_re(q)).collect();
+        let vd: Vec<DualJet> = qd.iter().map(|&v| DualJet::from_re(v)).collect();
+        EnergiesOf::<Jet>::friction(&self.0, q, qd, out);
+        for i in 0..n {
+            let mut c = zero;
+            for j in 0..n {
+                c += m[i * n + j].eps * qd[j];
+            }
+            qe[i].eps = Jet::constant(1.0);
+            let dt = EnergiesOf::<DualJet>::kinetic(&self.0, &qe, &vd).eps;
+            let dv = EnergiesOf::<DualJet>::potential(&self.0, &qe).eps;
+            qe[i].eps = zero;
+            out[i] += c - dt + dv;
+        }
     }
+
     fn input_map(&self, q: &[Jet], out: &mut [Jet]) {
         // B is user code, generic: exact at every order.
         EnergiesOf::<Jet>::input_map(&self.0, q, out);
@@ -343,12 +408,12 @@ mod tests {
         }
     }
 
-    fn closed_form(q: &[f64], qd: &[f64]) -> ([f64; 4], [f64; 2]) {
+    fn closed_form<S: Scalar>(q: &[S], qd: &[S]) -> ([S; 4], [S; 2]) {
         let (r, th) = (q[0], q[1]);
         let (rd, thd) = (qd[0], qd[1]);
         (
-            [M, 0.0, 0.0, M * r * r],
-            [-M * r * thd * thd + K * (r - R0) - M * G * th.cos() + C * rd, 2.0 * M * r * rd * thd + M * G * r * th.sin()],
+            [S::cst(M), S::zero(), S::zero(), r * r * M],
+            [-(r * thd * thd) * M + (r - R0) * K - th.cos() * (M * G) + rd * C, r * rd * thd * (2.0 * M) + r * th.sin() * (M * G)],
         )
     }
 
@@ -393,17 +458,54 @@ mod tests {
             assert!((n[k].re - n_ref[k].re).abs() < 1e-12 * (1.0 + n_ref[k].re.abs()));
             assert!((n[k].eps - n_ref[k].eps).abs() < 1e-11 * (1.0 + n_ref[k].eps.abs()), "N[{k}]'");
         }
-        // Jets of length 2 are duals; longer jets have NaN beyond order 1.
+        // Jets of length 2 are duals: the jet path (another route) agrees
+        // to the rounding of O(10) terms.
         let qj = [Jet::from_coeffs(&[1.1, 0.3]), Jet::from_coeffs(&[0.4, -0.7])];
         let vj = [Jet::from_coeffs(&[0.3, 1.1]), Jet::from_coeffs(&[-1.2, 0.2])];
         let mut nj = [Jet::constant(0.0); 2];
         p.bias(&qj, &vj, &mut nj);
         for k in 0..2 {
-            assert!((nj[k].coeff(1) - n[k].eps).abs() < 1e-14);
+            assert!((nj[k].coeff(1) - n[k].eps).abs() < 1e-13 * (1.0 + n[k].eps.abs()));
         }
-        let q3 = [Jet::from_coeffs(&[1.1, 0.3, 0.1]), Jet::from_coeffs(&[0.4, -0.7, 0.0])];
-        p.bias(&q3, &vj, &mut nj);
-        assert!(nj[0].coeff(2).is_nan() && !nj[0].coeff(1).is_nan());
+    }
+
+    /// On jets of every length up to the capacity the derived $M$ and $N$
+    /// equal the closed form evaluated on the same jets, coefficient by
+    /// coefficient, at random jet-valued points (coefficients in [-1, 1]).
+    /// Both sides are short sums of jet products of O(1..30) terms; the
+    /// polarization and the eps parts add a few roundings: 1e-12 relative to
+    /// each entry's largest coefficient (measured 2e-16). A wrong order-k
+    /// coefficient (the old NaN, or a missing term) fails it.
+    #[test]
+    fn jet_path_is_exact_at_every_order() {
+        let p = LagrangianPlant(SpringPendulum);
+        let mut seed = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for len in [1, 2, 3, 5, 9, 13, 17] {
+            let mut jet = |v0: f64| {
+                let mut c: Vec<f64> = (0..len).map(|_| next()).collect();
+                c[0] = v0;
+                Jet::from_coeffs(&c)
+            };
+            let (q, qd) = ([jet(1.1), jet(0.4)], [jet(0.3), jet(-1.2)]);
+            let (m_ref, n_ref) = closed_form(&q, &qd);
+            let (mut m, mut n) = ([Jet::constant(0.0); 4], [Jet::constant(0.0); 2]);
+            p.mass_matrix(&q, &mut m);
+            p.bias(&q, &qd, &mut n);
+            let pairs = m.iter().zip(&m_ref).chain(n.iter().zip(&n_ref));
+            for (e, (got, want)) in pairs.enumerate() {
+                let scale = want.coeffs().iter().fold(1.0f64, |a, c| a.max(c.abs()));
+                for k in 0..len {
+                    let (g, w) = (got.coeff(k), want.coeff(k));
+                    assert!((g - w).abs() < 1e-12 * scale, "len {len}, entry {e}, coefficient {k}: {g} vs {w}");
+                }
+            }
+        }
     }
 
     /// Power balance $\dot E = \dot q^T(B\tau - F)$ along the derived dynamics,
