@@ -481,3 +481,132 @@ fn bad_parameters_are_refused_with_their_key() {
     p.m2[1][2] = 0.0;
     assert!(p.check_assumption_4().unwrap_err().to_string().contains("plant.m2[1][2]"));
 }
+
+/// A jet of `len` coefficients: value `v0`, the others uniform in [-1, 1].
+fn random_jet(rng: &mut Rng, v0: f64, len: usize) -> Jet {
+    let mut c = rng.vec(len, 1.0);
+    c[0] = v0;
+    Jet::from_coeffs(&c)
+}
+
+/// `got` against `want` coefficient by coefficient (NaN fails), each
+/// relative to the largest coefficient of the same order over all entries
+/// (entries that vanish or stay constant are judged at the matrix's scale).
+fn assert_jets_close(what: &str, got: &[Jet], want: &[Jet], len: usize, tol: f64) {
+    for k in 0..len {
+        let scale = want.iter().fold(f64::MIN_POSITIVE, |a, w| a.max(w.coeff(k).abs()));
+        for (e, (g, w)) in got.iter().zip(want).enumerate() {
+            let err = (g.coeff(k) - w.coeff(k)).abs();
+            assert!(err <= tol * scale, "{what}: entry {e}, coefficient {k}: {} vs {} (scale {scale})", g.coeff(k), w.coeff(k));
+        }
+    }
+}
+
+/// The jet path of [`LagrangianPlant`] (polarization and duals over jets)
+/// equals the hand-written $M$ and $N$ on jets of order 12 and 16 (lengths
+/// 13 and 17) at random jet-valued points, for every robot of [`robots`]
+/// (planar arms from `planar_with_rotors`, n = 2, 3, 4, with gravity and
+/// friction; a user coupling; a constant $M_1$; the default) and the seed
+/// 002 robot.
+///
+/// Tolerance 1e-11 of each order's scale: the geometric $T$ of the planar arm
+/// sums products $\sin\theta_k\sin\theta_l + \cos\theta_k\cos\theta_l$
+/// whose jets are up to ~100x larger than their sum
+/// $\cos(\theta_k - \theta_l)$ (the hand-written form), which costs about two
+/// digits; the polarization adds a few roundings. Measured worst: 2.1e-13 for
+/// $M$, 2.4e-15 for $N$ (50x headroom). The old jet path (NaN from order 2)
+/// and any missing term fail it by O(1).
+#[test]
+fn jet_path_of_the_lagrangian_equals_the_hand_written_terms() {
+    fn check<A: Lagrangian, B: Lagrangian>(what: &str, a: &A, b: &B, rng: &mut Rng) {
+        let nq = MechanicalDims::n_q(a);
+        for len in [13, 17] {
+            for _ in 0..5 {
+                let (q0, v0) = (rng.vec(nq, 3.0), rng.vec(nq, 2.0));
+                let q: Vec<Jet> = q0.iter().map(|&v| random_jet(rng, v, len)).collect();
+                let qd: Vec<Jet> = v0.iter().map(|&v| random_jet(rng, v, len)).collect();
+                let (mut ma, mut mb) = (vec![Jet::constant(0.0); nq * nq], vec![Jet::constant(0.0); nq * nq]);
+                MechanicsOf::<Jet>::mass_matrix(a, &q, &mut ma);
+                MechanicsOf::<Jet>::mass_matrix(b, &q, &mut mb);
+                let (mut na, mut nb) = (vec![Jet::constant(0.0); nq], vec![Jet::constant(0.0); nq]);
+                MechanicsOf::<Jet>::bias(a, &q, &qd, &mut na);
+                MechanicsOf::<Jet>::bias(b, &q, &qd, &mut nb);
+                assert_jets_close(&format!("{what}, M, length {len}"), &mb, &ma, len, 1e-11);
+                assert_jets_close(&format!("{what}, N, length {len}"), &nb, &na, len, 1e-11);
+            }
+        }
+    }
+    let mut rng = Rng(0x0DDB_1A5E_5BAD_5EED);
+    for (what, robot) in robots() {
+        check(&what, &robot, &LagrangianPlant(robot.clone()), &mut rng);
+    }
+    let two = FlexJoint2::default();
+    check("flexjoint2", &two, &LagrangianPlant(two.clone()), &mut rng);
+}
+
+/// Lie derivatives of order 0..=16 of a closed loop under a smooth feedback
+/// $u = u_0 - Kx$ (random $K$, $u_0$), for a linear output $h = q_{1,1}$ and a
+/// nonlinear one, through [`LagrangianPlant`] equal those through the
+/// hand-written plant: seed 002's robot, the default 2-link arm and a 3-link
+/// arm (`planar_with_rotors`, gravity, friction), three random states each.
+///
+/// Values grow like $\omega^k$ (to ~1e36 at order 16); each is compared with
+/// its own size, or with its neighbours' geometric mean where it dips by
+/// cancellation. Order $k$ passes through $k$ evaluations of the field, each
+/// rounding differently on the two routes (the geometric $T$ costs two digits,
+/// see above), amplified by the flow: measured worst 4.3e-12 (typically
+/// 1e-14), so 1e-10 leaves a factor 20. A wrong order-$k$ coefficient of $N$
+/// changes $L^k h$ by O(1).
+#[test]
+fn lie_derivatives_through_the_lagrangian_equal_the_hand_written_ones() {
+    use nrfl_core::lie::{lie_derivatives, MAX_ORDER};
+    fn check<A: Dynamics<Jet> + Dims, B: Dynamics<Jet> + Dims>(what: &str, a: &A, b: &B, rng: &mut Rng) {
+        let (ns, nu) = (a.n_states(), a.n_inputs());
+        let gains = rng.vec(nu * ns, 2.0);
+        let u0 = rng.vec(nu, 5.0);
+        let feedback = |x: &[Jet], u: &mut [Jet]| {
+            for i in 0..nu {
+                u[i] = Jet::constant(u0[i]);
+                for j in 0..ns {
+                    u[i] -= x[j] * gains[i * ns + j];
+                }
+            }
+        };
+        let fa = |x: &[Jet], out: &mut [Jet]| {
+            let mut u = vec![Jet::constant(0.0); nu];
+            feedback(x, &mut u);
+            a.xdot(0.0, x, &u, out);
+        };
+        let fb = |x: &[Jet], out: &mut [Jet]| {
+            let mut u = vec![Jet::constant(0.0); nu];
+            feedback(x, &mut u);
+            b.xdot(0.0, x, &u, out);
+        };
+        let linear = |x: &[Jet]| x[0];
+        let nonlinear = |x: &[Jet]| x[1].sin() * x[ns / 2] + x[0] * x[ns - 1];
+        for _ in 0..3 {
+            let x0 = rng.vec(ns, 1.0);
+            for (name, h) in [("q1_1", &linear as &dyn Fn(&[Jet]) -> Jet), ("nonlinear", &nonlinear)] {
+                let la = lie_derivatives(&fa, h, &x0, MAX_ORDER).unwrap();
+                let lb = lie_derivatives(&fb, h, &x0, MAX_ORDER).unwrap();
+                for k in 0..=MAX_ORDER {
+                    let neighbours = if k == 0 || k == MAX_ORDER { 0.0 } else { (la[k - 1] * la[k + 1]).abs().sqrt() };
+                    let scale = la[k].abs().max(neighbours).max(f64::MIN_POSITIVE);
+                    assert!(
+                        (lb[k] - la[k]).abs() <= 1e-10 * scale,
+                        "{what}, h = {name}, x0 = {x0:?}: L^{k} h = {} (energies) vs {} (hand-written)",
+                        lb[k],
+                        la[k]
+                    );
+                }
+            }
+        }
+    }
+    let mut rng = Rng(0x7777_0000_1234_0077);
+    let two = FlexJoint2::default();
+    check("flexjoint2", &two, &LagrangianPlant(two.clone()), &mut rng);
+    let arm = FlexJoint::default();
+    check("default", &arm, &LagrangianPlant(arm.clone()), &mut rng);
+    let arm3 = planar(3);
+    check("planar n=3", &arm3, &LagrangianPlant(arm3.clone()), &mut rng);
+}
