@@ -498,6 +498,58 @@ mod tests {
         }
     }
 
+    /// The same on jets of order 12 and 16 (the exact jet path of the
+    /// derivation: polarization in $\dot q$, duals over jets), at random
+    /// jet-valued points, coefficient by coefficient relative to each order's
+    /// largest coefficient over the entries. The geometric $T$ squares
+    /// $v_{x3}, v_{y3}$, whose $\sin^2 q_3 + \cos^2 q_3$ cancels to the
+    /// hand-written constants, and the jets of $\sin q_3$, $\cos q_3$ at random
+    /// coefficients grow like $2^k$, so the intermediate terms exceed the
+    /// result: measured worst 3.4e-15 for $M$ and 1.6e-14 for $H$; 1e-12 leaves
+    /// a factor 60, and the old NaN path (or a missing term) fails it.
+    #[test]
+    fn jet_path_of_the_lagrangian_equals_the_hand_written_terms() {
+        use crate::energy::LagrangianPlant;
+        use nrfl_core::Jet;
+        let p = PprRobot { m1: 0.7, m2: 0.4, m3: 1.3, i3: 0.6, d3: 0.8, l3: 1.5 };
+        let derived = LagrangianPlant(PprEnergies(p.clone()));
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let check = |what: &str, got: &[Jet], want: &[Jet], len: usize| {
+            for k in 0..len {
+                let scale = want.iter().fold(f64::MIN_POSITIVE, |a, w| a.max(w.coeff(k).abs()));
+                for (e, (g, w)) in got.iter().zip(want).enumerate() {
+                    let err = (g.coeff(k) - w.coeff(k)).abs();
+                    assert!(err <= 1e-12 * scale, "{what}[{e}], length {len}, coefficient {k}: {} vs {}", g.coeff(k), w.coeff(k));
+                }
+            }
+        };
+        for (x, _) in states(10) {
+            for len in [13, 17] {
+                let mut jet = |v0: f64| {
+                    let mut c: Vec<f64> = (0..len).map(|_| rnd()).collect();
+                    c[0] = v0;
+                    Jet::from_coeffs(&c)
+                };
+                let q: Vec<Jet> = x[..3].iter().map(|&v| jet(v)).collect();
+                let qd: Vec<Jet> = x[3..].iter().map(|&v| jet(v)).collect();
+                let (mut m, mut md) = ([Jet::constant(0.0); 9], [Jet::constant(0.0); 9]);
+                MechanicsOf::<Jet>::mass_matrix(&p, &q, &mut m);
+                MechanicsOf::<Jet>::mass_matrix(&derived, &q, &mut md);
+                check("M", &md, &m, len);
+                let (mut h, mut hd) = ([Jet::constant(0.0); 3], [Jet::constant(0.0); 3]);
+                MechanicsOf::<Jet>::bias(&p, &q, &qd, &mut h);
+                MechanicsOf::<Jet>::bias(&derived, &q, &qd, &mut hd);
+                check("H", &hd, &h, len);
+            }
+        }
+    }
+
     /// The general partial-feedback route with the passive $q_3$ unactuated:
     /// under its torque (here the forces F), $\ddot q_{1,2} = u$ and
     /// $\ddot q_3 = J u + R$ along the robot's own dynamics (30).
