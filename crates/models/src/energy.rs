@@ -71,13 +71,18 @@
 //! A [`DualJet`] carries a jet-valued point and a jet-valued tangent, so each
 //! coefficient is exact to the jets' full length: a Lie derivative of any
 //! order up to [`nrfl_core::lie::MAX_ORDER`] through a plant given by its
-//! energies alone equals the one through hand-written $M$ and $N$ (the
-//! flexible-joint and PPR tests check both to ~1e-13). The price is
-//! $n(n+1)/2 + 2n$ evaluations of $T$ and $V$ on [`DualJet`]s (each product
-//! three jet products) per bias; write $M$ and $N$ by hand ([`MechanicsOf`])
-//! where speed matters. If $T$ is not quadratic in $\dot q$ the jet path is
-//! wrong while the `f64` and [`Dual64`] paths (which need no such assumption)
-//! stay right: the tests below compare them.
+//! energies alone equals the one through hand-written $M$ and $N$ up to
+//! rounding (the flexible-joint tests: $M$, $N$ on order-16 jets within
+//! 1e-11 of each order's scale, closed-loop Lie derivatives to order 16
+//! within 1e-10; the PPR test likewise). The price is $n(n+1)/2$ evaluations
+//! of $T$ on jets per mass matrix and $n(n+1)/2 + n$ of $T$ plus $n$ of $V$
+//! on [`DualJet`]s (each product three jet products) per bias; write $M$ and
+//! $N$ by hand ([`MechanicsOf`]) where speed matters.
+//!
+//! The quadratic form is an assumption on the user's $T$, not checked: a
+//! term linear in $\dot q$ (a moving frame) or free of it would make the jet
+//! path wrong. The `f64` and [`Dual64`] paths make the same assumption for
+//! $M$ (they evaluate it at $\dot q = 0$), not for $N$.
 
 use nrfl_core::mechanics::{lagrangian_xdot, MechanicalDims, MechanicsOf, Split};
 use nrfl_core::{Dims, Dual64, DualJet, Dynamics, Jet, Scalar};
