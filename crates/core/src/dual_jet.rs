@@ -3,7 +3,7 @@
 //! A [`DualJet`] carries a jet-valued point $a$ (the `re` part) and a
 //! jet-valued tangent $b$ (the `eps` part). Evaluating a generic function
 //! $f$ on it gives
-//! $$f(a + \varepsilon b) = f(a) + \varepsilon\, Df(a)[b],$$
+//! $$f(a + \varepsilon b) = f(a) + \varepsilon\, Df(a)\cdot b,$$
 //! both parts as jets: the value *and the exact directional derivative* at a
 //! point that moves with $t$, to the jets' full order. This is the one nested
 //! scalar that deriving the Euler–Lagrange equations on jets needs
@@ -30,7 +30,7 @@ use crate::scalar::Scalar;
 pub struct DualJet {
     /// The point $a(t)$.
     pub re: Jet,
-    /// The tangent $b(t)$: after evaluation, $Df(a)[b]$.
+    /// The tangent $b(t)$: after evaluation, $Df(a)\cdot b$.
     pub eps: Jet,
 }
 
@@ -163,7 +163,7 @@ impl Scalar for DualJet {
         DualJet { re: y, eps: self.eps / (y * 2.0) }
     }
 
-    /// Real cube root: $y + \varepsilon\,\frac{b}{3y^2}$, $y = \sqrt[3]a$ (negative for negative $a_0$).
+    /// Real cube root: $y + \varepsilon\,\frac{b}{3y^2}$, $y = a^{1/3}$ (negative for negative $a_0$).
     fn cbrt(self) -> Self {
         let y = self.re.cbrt();
         DualJet { re: y, eps: self.eps / (y * y * 3.0) }
