@@ -7,7 +7,7 @@ use crate::cascade::Cascade;
 use crate::energy::LagrangianPlant;
 use nrfl_core::lie::flow_jets;
 use nrfl_core::mechanics::{forward_dynamics, partial_feedback, MechanicalDims, MechanicsOf};
-use nrfl_core::Dynamics;
+use nrfl_core::{Dims, Dynamics};
 use nrfl_core::{Dual64, Jet};
 
 /// Deterministic pseudo-random numbers in [-1, 1].
