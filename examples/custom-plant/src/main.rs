@@ -6,6 +6,12 @@
 //! takes for the seed 001 controllers (`chained-linearizing`,
 //! `chained-switching`) to drive it; registering it with typetag makes
 //! `type = "scaled-chained"` valid in scenario files; and `main` is one line.
+//!
+//! The second plant, [`flex3::Flex3`] (`type = "flex3"`), is a 3-link
+//! flexible-joint robot from the building block `FlexJointModel`: it runs
+//! under seed 000's and seed 002's generic controllers and `nrfl check`.
+
+mod flex3;
 
 use nrfl_core::{Dims, Dynamics, Error, NormalForm, Plant, Scalar};
 use serde::{Deserialize, Serialize};

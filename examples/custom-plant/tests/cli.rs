@@ -25,3 +25,30 @@ fn the_external_plant_runs_under_the_seed_001_controllers() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("plant.a"));
 }
+
+/// The outside flexible-joint robot (src/flex3.rs, from the `FlexJointModel`
+/// building block) runs under both generic cascade controllers from scenario
+/// files, and `nrfl check` lists and passes the cascade assumptions for it.
+#[test]
+fn the_external_flexible_joint_robot_runs_under_the_generic_controllers() {
+    let bin = env!("CARGO_BIN_EXE_nrfl-example-custom-plant");
+    for file in ["flex3-cascade-linearizing.toml", "flex3-triangular.toml"] {
+        let scen = format!("{}/{file}", env!("CARGO_MANIFEST_DIR"));
+        let out = Command::new(bin).args(["simulate", &scen]).output().unwrap();
+        assert!(out.status.success(), "{file}: {}", String::from_utf8_lossy(&out.stderr));
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(stdout.contains(": converged at t = "), "{file}: {stdout}");
+        let out = Command::new(bin).args(["check", &scen]).output().unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(out.status.code(), Some(0), "{file}: {stdout}");
+        for line in ["seed 000 Assumptions 1-3", "seed 000 Assumption 4", "seed 000 Theorem 1", "seed 002 Assumption 1", "controller can be built"] {
+            assert!(stdout.lines().any(|l| l.starts_with("holds") && l.contains(line)), "{file}: no passing `{line}` line in {stdout}");
+        }
+    }
+    // m_12 = 0 breaks Assumption 4 / the rank of Mg: check names the entry and exits 1
+    let scen = format!("{}/flex3-triangular.toml", env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new(bin).args(["check", &scen, "--set", "plant.coupling=[0.0, 0.1]"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    assert!(stdout.lines().any(|l| l.starts_with("FAILS") && l.contains("(Mg)[1][2]")), "{stdout}");
+}
