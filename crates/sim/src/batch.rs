@@ -309,6 +309,10 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         }
         let mut max_u = 0.0f64;
         emit(&sys, &mut |_| {}, t0, x0, &mut max_u);
+        if converge_tol > 0.0 && distance(x0, &self.target) <= converge_tol {
+            let outcome = converged_outcome(self.controller, t0, x0, &mode);
+            return Start::Done(Ok(self.summary(outcome, t0, x0.to_vec(), max_u, self.scalar.stats())));
+        }
         let mut g_start = [0.0; 3];
         RunGuards { controller: self.controller, mode, n_controller: 0, has_singular, cfg: self.cfg, target: &self.target, converge_tol }
             .eval(t0, x0, &mut g_start);

@@ -488,6 +488,10 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
         if t_cur == problem.t0 {
             emit(&sys, observer, t_cur, &x_cur, &mut max_abs_input);
             next_output = t_cur + cfg.output_dt.unwrap_or(0.0);
+            // a start already within the tolerance has converged (the monitor only sees crossings)
+            if switch_log.is_empty() && converge_tol > 0.0 && distance(&x_cur, &target) <= converge_tol {
+                break 'run converged_outcome(controller, t_cur, &x_cur, &mode);
+            }
         }
         let mut on_step = |s: &dyn Stepper| {
             emit_step(&sys, s, cfg, &mut next_output, &mut xbuf, observer, &mut max_abs_input, s.t());

@@ -34,12 +34,16 @@ pub struct MonteCarlo<F> {
 
 impl<F: CaseFactory> MonteCarlo<F> {
     /// Checks the space, binds the factory to its axes, and reads the names of
-    /// the certified sets from sample 0's controller (the CSV columns `in_<set>`).
+    /// the certified sets from the first buildable sample's controller (the CSV
+    /// columns `in_<set>`).
     pub fn new(mut factory: F, space: Space) -> Result<Self, SweepError> {
         let cube = space.bind()?;
         factory.bind(&space.names).map_err(SweepError::Invalid)?;
-        let first = factory.case(&space.values(&cube, 0));
-        let sets = first.ok().and_then(|c| c.controller.certificate().map(|c| c.sets())).unwrap_or_default();
+        // the set names from the first sample (of the first 64) whose case builds
+        let sets = (0..space.n.min(64))
+            .find_map(|i| factory.case(&space.values(&cube, i)).ok())
+            .and_then(|c| c.controller.certificate().map(|c| c.sets()))
+            .unwrap_or_default();
         let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
         Ok(MonteCarlo { factory, space, cube, sets, threads, chunk: 2048, batched: true, progress: None })
     }
