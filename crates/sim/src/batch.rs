@@ -6,7 +6,7 @@
 //! The scalar run ([`simulate`]) spends its time in chains of dependent
 //! divisions and cube roots (latency, not throughput); independent
 //! trajectories fill those pipeline gaps and let `+ - * /` run packed. A lane
-//! that finishes (converged, left the domain, singular, timed out, failed) is
+//! that finishes (converged, left the domain, singular, at the horizon, failed) is
 //! refilled at once with the next pending sample, so the lanes stay busy.
 //!
 //! **Bit-for-bit equal to [`simulate`].** Each lane performs, operation for

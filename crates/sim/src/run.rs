@@ -2,7 +2,7 @@
 //! controller, integrated segment by segment between located events.
 //!
 //! A run ends with an [`Outcome`], never an error: converged, left the
-//! domain, non-finite, singular surface reached, timed out, switch limit,
+//! domain, non-finite, singular surface reached, horizon reached, step budget spent, switch limit,
 //! chattering, solver failure. Errors ([`SimError`]) are for bad input only.
 
 use std::cell::Cell;
