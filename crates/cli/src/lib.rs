@@ -126,7 +126,33 @@ enum Command {
     },
 }
 
+/// Refuses output paths that name an input or each other (an output must never replace an input).
+/// Checked before anything runs, so a bad path fails before any output is written.
+pub(crate) fn distinct_outputs(inputs: &[&std::path::Path], outputs: &[(&str, Option<&PathBuf>)]) -> Result<()> {
+    let given: Vec<(&str, &PathBuf)> = outputs.iter().filter_map(|(k, p)| p.map(|p| (*k, p))).collect();
+    for (k, p) in &given {
+        if p.is_dir() {
+            anyhow::bail!("{k} `{}` is a directory: give a file path", p.display());
+        }
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            if !dir.is_dir() {
+                anyhow::bail!("{k} `{}`: the directory `{}` does not exist", p.display(), dir.display());
+            }
+        }
+        if let Some(i) = inputs.iter().find(|i| nrfl_sim::montecarlo::same_file(p, i) || p.as_path() == **i) {
+            anyhow::bail!("{k} `{}` is the input `{}`: choose another path", p.display(), i.display());
+        }
+    }
+    for (a, (ka, pa)) in given.iter().enumerate() {
+        if let Some((kb, _)) = given[a + 1..].iter().find(|(_, pb)| pa == pb) {
+            anyhow::bail!("{ka} and {kb} name the same file `{}`", pa.display());
+        }
+    }
+    Ok(())
+}
+
 fn simulate(file: PathBuf, set: Vec<String>, out: Option<PathBuf>, plot: Option<PathBuf>, summary: Option<PathBuf>) -> Result<()> {
+    distinct_outputs(&[&file], &[("--out", out.as_ref()), ("--plot", plot.as_ref()), ("--summary", summary.as_ref())])?;
     let sc = scenario::load(&file, &set)?;
     run_and_write(sc, out, plot, summary)
 }
@@ -250,7 +276,10 @@ pub fn run() -> ExitCode {
             Ok(())
         })(),
         Command::Replay { samples, index, out, plot, summary } => {
-            sweep::replay_scenario(&samples, index).and_then(|sc| run_and_write(sc, out, plot, summary))
+            let side = sweep::sidecar(&samples);
+            distinct_outputs(&[&samples, &side], &[("--out", out.as_ref()), ("--plot", plot.as_ref()), ("--summary", summary.as_ref())])
+                .and_then(|_| sweep::replay_scenario(&samples, index))
+                .and_then(|sc| run_and_write(sc, out, plot, summary))
         }
         Command::Figures { paper, out } => figures::figures(&paper, &out).map(|summaries| {
             for s in summaries {

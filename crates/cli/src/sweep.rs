@@ -152,6 +152,8 @@ impl Sweep {
             bail!("`sweep.chunk` = {}: use 1 to {MAX_CHUNK} samples per chunk", spec.chunk);
         }
         let base = scenario::build_unchecked(table.clone(), name)?;
+        // settings are checked once here: a bad [sim] must not become a file of `invalid` rows
+        base.sim.validate().map_err(|e| anyhow!("{e}"))?;
         let states = base.plant.state_names();
         let plant_keys: Vec<String> = match toml::Value::try_from(base.plant.as_ref()) {
             Ok(toml::Value::Table(t)) => t.keys().filter(|k| *k != "type").cloned().collect(),
@@ -282,12 +284,12 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<Summary> {
     }
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("{name}.samples.csv")));
     let side = sidecar(&out);
-    for (what, p) in [("--out", Some(&out)), ("--summary", args.summary.as_ref()), ("--map", args.map.as_ref())] {
-        if let Some(p) = p {
-            if nrfl_sim::montecarlo::same_file(p, file) {
-                bail!("{what} `{}` is the scenario file itself: choose another path", p.display());
-            }
-        }
+    crate::distinct_outputs(
+        &[file],
+        &[("--out", Some(&out)), ("the sidecar (--out + .scenario.toml)", Some(&side)), ("--summary", args.summary.as_ref()), ("--map", args.map.as_ref())],
+    )?;
+    if args.map.is_some() && !(1..=2).contains(&sw.spec.vary.len()) {
+        bail!("--map draws 1 or 2 varied coordinates; this sweep varies {}", sw.spec.vary.len());
     }
     let pb = progress(sw.spec.n, args.quiet);
     let pbc = pb.clone();

@@ -109,6 +109,10 @@ fn bad_input_gets_a_one_line_error() {
         (ch.clone(), vec!["plant.orders=[2,2]"], "plant.orders"),
         (ch.clone(), vec!["initial.x=[1,0,0,0,1]"], "initial.x"),
         (ch.clone(), vec!["controller.type=chained-switching", "controller.eta=1"], "controller.eta"),
+        (ch.clone(), vec!["sim.output_dt=1e-300"], "sim.output_dt"),
+        (ch.clone(), vec!["sim.converge_rel=2"], "sim.converge_rel"),
+        (ch.clone(), vec!["controller.lambda=1e400"], "controller.lambda"),
+        (ch.clone(), vec!["plant.a.a.a.a.a.a.a.a.a.a.a=1"], "levels"),
     ];
     for (file, sets, expect) in cases {
         let mut cmd = nrfl();
@@ -123,6 +127,59 @@ fn bad_input_gets_a_one_line_error() {
         assert_eq!(err.trim_end().lines().count(), 1, "{sets:?}: not one line: {err}");
         assert!(err.contains(expect), "{sets:?}: `{err}` lacks `{expect}`");
     }
+}
+
+/// Outputs never replace inputs, and bad output paths fail before anything runs.
+#[test]
+fn outputs_never_replace_inputs() {
+    let d = tmpdir("outputs");
+    let scen = d.join("s.toml");
+    std::fs::copy(scenario("chained-in-d.toml"), &scen).unwrap();
+    let before = std::fs::read(&scen).unwrap();
+    for args in [vec!["--out", "S"], vec!["--summary", "S"], vec!["--out", "X/none/t.csv"], vec!["--out", "D"], vec!["--out", "A.csv", "--summary", "A.csv"]] {
+        let args: Vec<String> = args
+            .iter()
+            .map(|a| match *a {
+                "S" => scen.display().to_string(),
+                "D" => d.display().to_string(),
+                "A.csv" => d.join("a.csv").display().to_string(),
+                other => other.replace('X', &d.display().to_string()),
+            })
+            .collect();
+        let out = nrfl().arg("simulate").arg(&scen).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(!d.join("a.csv").exists(), "{args:?}: nothing is written");
+    }
+    assert_eq!(std::fs::read(&scen).unwrap(), before, "the scenario is untouched");
+    // a sweep whose summary would land on its own samples file
+    let csv = d.join("rows.csv");
+    let out = nrfl()
+        .args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--set", "sweep.n=9", "--quiet", "--out"])
+        .arg(&csv)
+        .arg("--summary")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!csv.exists());
+    // bad [sim] settings, refinement levels, thread counts and dotted keys fail before the sweep runs
+    for (set, expect) in [("sim.rtol=0", "sim.rtol"), ("sweep.refine=31", "sweep.refine"), ("sweep.chunk=0", "sweep.chunk")] {
+        let out = nrfl().args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--set", set, "--quiet", "--out"]).arg(&csv).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{set}: {err}");
+        assert!(err.contains(expect) && !csv.exists(), "{set}: {err}");
+    }
+    let out = nrfl().args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--threads", "100000", "--quiet", "--out"]).arg(&csv).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = nrfl()
+        .args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--set", "sweep.vary=[\"controller.lamda\",\"x2\"]", "--quiet", "--out"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.code() == Some(2) && err.contains("controller.lamda"), "a typo in a dotted key is refused: {err}");
 }
 
 /// `nrfl check`: 0 when every assumption holds, 1 with the failing one named, 2 for bad input.

@@ -123,6 +123,13 @@ impl SimConfig {
         }
         if let Some(dt) = self.output_dt {
             pos("sim.output_dt", dt)?;
+            if self.t_end / dt > MAX_OUTPUT_ROWS {
+                return Err(SimError::Config {
+                    key: "sim.output_dt",
+                    value: dt,
+                    fix: "gives more than 10^7 output rows over sim.t_end: use a larger output_dt (or none, for every accepted step)",
+                });
+            }
         }
         if self.max_steps == 0 {
             return Err(SimError::Config { key: "sim.max_steps", value: 0.0, fix: "must be at least 1" });
@@ -130,6 +137,10 @@ impl SimConfig {
         Ok(())
     }
 }
+
+/// Most trajectory rows `output_dt` may ask for (10^7 rows of a few states are
+/// a few GB of CSV: beyond that a typo, not a plot).
+pub const MAX_OUTPUT_ROWS: f64 = 1e7;
 
 /// The absolute floor of the default convergence tolerance, in units of
 /// `atol`: below ~1000 atol the integrator's absolute error control no
@@ -405,7 +416,7 @@ fn make_stepper(cfg: &SimConfig, dim: usize) -> Box<dyn Stepper> {
             s.set_eager_dense(cfg.output_dt.is_some());
             Box::new(s)
         }
-        Method::Rk4 => Box::new(Rk4::new(dim, cfg.h)),
+        Method::Rk4 => Box::new(Rk4::new(dim, cfg.h).with_max_steps(cfg.max_steps)),
     }
 }
 

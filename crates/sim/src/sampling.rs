@@ -165,7 +165,7 @@ impl UnitCube {
             Sampler::Grid => {
                 let m = (n as f64).powf(1.0 / dim as f64).round().max(1.0) as u64;
                 if m.checked_pow(dim as u32) != Some(n) {
-                    let hint = m.max(2).pow(dim as u32);
+                    let hint = m.max(2).saturating_pow(dim as u32);
                     return Err(SamplerError::NotAGrid { n, dim, hint });
                 }
                 u.grid_per_dim = m;

@@ -18,6 +18,8 @@ pub struct Rk4 {
     h: f64,
     dim: usize,
     ready: bool,
+    /// Most steps per `init` (the run's step budget).
+    max_steps: u64,
     t0: f64,
     steps_since_init: u64,
     t: f64,
@@ -45,6 +47,7 @@ impl Rk4 {
             h,
             dim,
             ready: false,
+            max_steps: u64::MAX,
             t0: 0.0,
             steps_since_init: 0,
             t: 0.0,
@@ -62,6 +65,13 @@ impl Rk4 {
             k3: v(),
             k4: v(),
         }
+    }
+
+    /// Stops with [`StepFailure::TooManySteps`] after `n` steps since `init`
+    /// (a tiny `h` must not run unbounded).
+    pub fn with_max_steps(mut self, n: usize) -> Self {
+        self.max_steps = n as u64;
+        self
     }
 
     /// Changes the step; takes effect at the next `init`.
@@ -114,6 +124,9 @@ impl Stepper for Rk4 {
         }
         if t_max <= self.t {
             return Ok(());
+        }
+        if self.steps_since_init >= self.max_steps {
+            return Err(StepFailure::TooManySteps { t: self.t });
         }
         let t = self.t;
         // Land on t_max when it is within a step (the tiny slack absorbs the

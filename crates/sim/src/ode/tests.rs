@@ -178,6 +178,20 @@ fn rk4_grid_has_no_drift_and_counts_rhs() {
     assert_eq!(st.n_rhs, 4 * 1000 + 1);
 }
 
+#[test]
+fn rk4_stops_at_its_step_budget() {
+    // h = 1e-6 over [0, 1] would take 10^6 steps: the budget of 1000 ends it there
+    let sys = decay();
+    let mut s = Rk4::new(1, 1e-6).with_max_steps(1000);
+    s.init(&sys, 0.0, &[1.0]).unwrap();
+    let mut result = Ok(());
+    while s.t() < 1.0 && result.is_ok() {
+        result = s.step(&sys, 1.0);
+    }
+    assert!(matches!(result, Err(StepFailure::TooManySteps { .. })), "{result:?}");
+    assert_eq!(s.stats().n_accepted, 1000);
+}
+
 // ---------- dense output ----------
 
 #[test]
