@@ -159,7 +159,8 @@ fn simulate(file: PathBuf, set: Vec<String>, out: Option<PathBuf>, plot: Option<
 
 fn run_and_write(sc: scenario::Scenario, out: Option<PathBuf>, plot: Option<PathBuf>, summary: Option<PathBuf>) -> Result<()> {
     let (r, traj) = output::run(&sc)?;
-    let s = output::summary_file(&sc, &r);
+    let mut s = output::summary_file(&sc, &r);
+    s.undefined = output::undefined_columns(&traj);
     if let Some(p) = &out {
         output::write_csv(p, &traj)?;
     }

@@ -59,6 +59,36 @@ pub struct SummaryFile {
     pub rhs_evaluations: u64,
     pub steps: u64,
     pub rejected_steps: u64,
+    /// Trajectory columns with undefined (empty) entries, and why.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub undefined: Vec<Undefined>,
+}
+
+/// A trajectory column with entries that are not defined.
+#[derive(Debug, Clone, Serialize)]
+pub struct Undefined {
+    pub column: String,
+    pub rows: usize,
+    pub reason: String,
+}
+
+/// The columns of `t` with non-finite entries (written empty by [`write_csv`]).
+pub fn undefined_columns(t: &Trajectory) -> Vec<Undefined> {
+    let first_transformed = 1 + t.n_states + t.n_inputs;
+    (0..t.header.len().min(t.rows.first().map_or(0, |r| r.len())))
+        .filter_map(|j| {
+            let rows = t.rows.iter().filter(|r| !r[j].is_finite()).count();
+            (rows > 0).then(|| Undefined {
+                column: t.header[j].clone(),
+                rows,
+                reason: if j >= first_transformed {
+                    "the controller's transformed coordinate is undefined there (on or at its singular surface, e.g. z4..z6 of (18) at x5 = 0)".into()
+                } else {
+                    "not finite".into()
+                },
+            })
+        })
+        .collect()
 }
 
 /// Simulates a scenario and keeps the trajectory.
@@ -132,6 +162,7 @@ pub fn summary_file(s: &Scenario, r: &RunSummary) -> SummaryFile {
         rhs_evaluations: r.n_rhs,
         steps: r.n_steps,
         rejected_steps: r.n_rejected,
+        undefined: Vec::new(),
     }
 }
 
@@ -173,7 +204,9 @@ pub fn write_csv(path: &Path, t: &Trajectory) -> Result<()> {
         let mut csv = csv::Writer::from_writer(w);
         csv.write_record(&t.header)?;
         for (i, row) in t.rows.iter().enumerate() {
-            let mut rec: Vec<String> = row.iter().map(|v| format!("{v}")).collect();
+            // undefined values (transformed coordinates on a singular surface) are written
+            // empty, never as NaN; the summary names the columns and why
+            let mut rec: Vec<String> = row.iter().map(|v| if v.is_finite() { format!("{v}") } else { String::new() }).collect();
             if let Some(m) = &t.modes {
                 rec.push(m[i].clone());
             }

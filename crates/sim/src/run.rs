@@ -570,7 +570,8 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
 /// $x_5 \sim z_3^3$; the linear $z$-dynamics (26) decide it exactly from the
 /// well-resolved state here. The run stops at this state either way.
 pub(crate) fn converged_outcome(c: &dyn Controller, t: f64, x: &[f64], mode: &Mode) -> Outcome {
-    match c.certificate().and_then(|k| k.singular_time(x)) {
+    // (a zero *now* is the equilibrium itself lying on the surface: converged)
+    match c.certificate().and_then(|k| k.singular_time(x)).filter(|dt| *dt > 0.0) {
         Some(dt) => Outcome::Singular {
             surface: format!(
                 "{} (certified ahead: the closed loop reaches it {dt:.4} s later)",

@@ -156,12 +156,18 @@ pub(crate) fn header(axes: &[String], sets: &[String]) -> String {
     h.join(",")
 }
 
-/// A row as one CSV line (shortest round-trip floats: the file reads back bit for bit).
+/// A number for the CSV: shortest round-trip digits (the file reads back bit
+/// for bit), empty where it is undefined (e.g. `final_norm` of an invalid sample).
+fn num(v: f64) -> String {
+    if v.is_finite() { format!("{v}") } else { String::new() }
+}
+
+/// A row as one CSV line.
 pub(crate) fn line(r: &Row, n_sets: usize) -> String {
     let mut f = vec![r.index.to_string()];
-    f.extend(r.values.iter().map(|v| format!("{v}")));
+    f.extend(r.values.iter().map(|&v| num(v)));
     f.push(r.verdict.name().to_string());
-    f.extend([format!("{}", r.t_final), format!("{}", r.max_abs_input), r.switches.to_string(), format!("{}", r.final_norm), r.rhs_evals.to_string()]);
+    f.extend([num(r.t_final), num(r.max_abs_input), r.switches.to_string(), num(r.final_norm), r.rhs_evals.to_string()]);
     for k in 0..n_sets {
         f.push(r.certified.get(k).map(|b| b.to_string()).unwrap_or_default());
     }
@@ -174,7 +180,7 @@ pub(crate) fn parse_line(line: &str, d: usize, n_sets: usize) -> Option<Row> {
     if f.len() != 1 + d + 6 + n_sets {
         return None;
     }
-    let num = |s: &str| s.parse::<f64>().ok();
+    let num = |s: &str| if s.is_empty() { Some(f64::NAN) } else { s.parse::<f64>().ok() };
     let values: Option<Vec<f64>> = f[1..=d].iter().map(|s| num(s)).collect();
     let certified: Option<Vec<bool>> = f[7 + d..].iter().map(|s| s.parse::<bool>().ok()).collect();
     Some(Row {
