@@ -17,13 +17,12 @@ fn the_slice_across_w_is_reported_as_w_predicts() {
     let law = Arc::new(ChainedLinearizing::all_poles_at(1.0).unwrap());
     let plant: Arc<dyn Plant> = Arc::new(Chained::second_order());
     let sim = SimConfig { t_end: 40.0, ..SimConfig::default() };
-    let f = StateSweep::new(plant, law.clone() as Arc<dyn Controller>, vec![0.0, 0.0, 0.0, 0.0, 1.0, 0.0], sim).unwrap();
+    let f = StateSweep::new(plant, law.clone() as Arc<dyn Controller>, vec![0.0, 0.0, 0.0, 0.0, 1.0, 0.0], sim.clone()).unwrap();
     let m = 81u64;
     let mc = MonteCarlo::new(f, Space::new(Sampler::Grid, m * m).axis("x1", -20.0, 60.0).axis("x2", -20.0, 5.0)).unwrap().threads(2);
     let rows = mc.collect().unwrap();
     let cert = law.d_and_w().unwrap();
     let (mut in_w, mut w_converged, mut late, mut timed) = (0, 0, 0, 0);
-    let mut min_gap = f64::INFINITY;
     for r in &rows {
         let x0 = [r.values[0], r.values[1], 0.0, 0.0, 1.0, 0.0];
         let mut inside = [false; 2];
@@ -39,24 +38,21 @@ fn the_slice_across_w_is_reported_as_w_predicts() {
         }
         let t = crossing.unwrap();
         match r.verdict {
-            // reached the surface while simulating, never after (26)'s zero of z3; for the
-            // crossings of the first 10 s (transversal ones) within a fraction of a second
-            // of it (the monitor stops at |z3|/|z| = 1e-4, just before the zero; near-tangent
-            // late approaches fall below that ratio earlier)
-            Verdict::Singular if r.t_final <= t => {
-                assert!(t >= 10.0 || t - r.t_final < 0.25, "start {x0:?}: stopped at {} but z3(t) = 0 at {t}", r.t_final);
-                timed += 1;
-            }
-            // stopped by the convergence monitor with the crossing still ahead: reported singular
-            Verdict::Singular => assert!(t > r.t_final - 1e-9, "{x0:?}: {r:?}, crossing at {t}"),
-            // converged although z3 crosses zero later: only where the crossing lies well
-            // after the run converged (x within 1e-6 of its start; 5 s more of e^{-t}
-            // decay), where the integrated state pins (26)'s leading coefficient a5
-            // only to the integration tolerance: the boundary layer of W's lower edge
-            Verdict::Converged => {
-                assert!(t > r.t_final + 5.0, "{x0:?} converged at {} but z3(t) = 0 at {t}", r.t_final);
-                min_gap = min_gap.min(t - r.t_final);
-                late += 1;
+            Verdict::Singular => {
+                assert!(r.t_final <= t + 1e-9, "{x0:?}: stopped at {} after (26)'s zero of z3 at {t}", r.t_final);
+                let d0 = x0.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if r.final_norm <= sim.converge_tol_for(d0) * (1.0 + 1e-9) {
+                    // the convergence monitor stopped it with the crossing still ahead (up to
+                    // ~10^3 s later, beyond what the integrated state resolves): reported
+                    // singular from (26) at the start
+                    late += 1;
+                } else {
+                    // reached the surface while simulating; for the crossings of the first
+                    // 10 s (transversal ones) within a fraction of a second of (26)'s zero (the
+                    // monitor stops at |z3|/|z| = 1e-4; near-tangent approaches fall below it earlier)
+                    assert!(t >= 10.0 || t - r.t_final < 0.25, "start {x0:?}: stopped at {} but z3(t) = 0 at {t}", r.t_final);
+                    timed += 1;
+                }
             }
             other => panic!("{x0:?}: {other} ({r:?})"),
         }
@@ -66,9 +62,10 @@ fn the_slice_across_w_is_reported_as_w_predicts() {
     assert!(in_w > 200, "the slice crosses W: {in_w} starts in W");
     assert!(in_w - w_converged <= 3, "{w_converged} of {in_w} starts in W converge");
     assert!(timed > 1000, "most starts outside W reach the surface while simulated ({timed})");
-    // the basin fraction agrees with W's to within the boundary starts
+    // no start whose z3(t) crosses zero is converged (the arms above), so the basin
+    // fraction is W's but for the tangency starts
     let converged = rows.iter().filter(|r| r.verdict.is_success()).count();
-    assert!(converged.abs_diff(in_w) <= 3 + late, "{converged} converged, {in_w} in W, {late} late crossings");
-    assert!(late * 100 <= rows.len(), "late crossings are a boundary layer: {late} of {}", rows.len());
-    eprintln!("in W {in_w}, converged in W {w_converged}, converged outside W (late crossing) {late} (>= {min_gap:.1} s after converging), of {}", rows.len());
+    assert_eq!(converged, w_converged);
+    assert!(late > 0, "the slice has starts whose crossing comes after the run converged numerically");
+    eprintln!("in W {in_w}, converged {converged}, crossings certified ahead of a numerically converged run {late}, of {}", rows.len());
 }

@@ -238,6 +238,8 @@ struct LaneRun<'a, M: LaneMethod> {
     target: Vec<f64>,
     /// Sample index in each lane (`None`: idle).
     sample: [Option<usize>; LANES],
+    /// Each lane's initial state (the mode's start: lanes do not switch).
+    start: [[f64; MAX_STATES]; LANES],
     lane: [LaneState; LANES],
     x: Vec<Batch>,
     x_prev: Vec<Batch>,
@@ -275,6 +277,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             mode: None,
             target: controller.equilibrium().filter(|e| e.len() == n).unwrap_or_default(),
             sample: [None; LANES],
+            start: [[0.0; MAX_STATES]; LANES],
             lane: [LaneState::default(); LANES],
             x: zeros(),
             x_prev: zeros(),
@@ -310,7 +313,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         let mut max_u = 0.0f64;
         emit(&sys, &mut |_| {}, t0, x0, &mut max_u);
         if converge_tol > 0.0 && distance(x0, &self.target) <= converge_tol {
-            let outcome = converged_outcome(self.controller, t0, x0, &mode);
+            let outcome = converged_outcome(self.controller, t0, x0, &mode, x0);
             return Start::Done(Ok(self.summary(outcome, t0, x0.to_vec(), max_u, self.scalar.stats())));
         }
         let mut g_start = [0.0; 3];
@@ -341,6 +344,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             g_start,
         };
         self.sample[l] = Some(i);
+        self.start[l][..x0.len()].copy_from_slice(x0);
         Start::Lane
     }
 
@@ -552,7 +556,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
                     MON_SINGULAR => Outcome::Singular {
                         surface: singular_at(self.controller, t, &x_event, &mode).map_or("?", |s| s.surface).to_string(),
                     },
-                    MON_CONVERGED => converged_outcome(self.controller, t, &x_event, &mode),
+                    MON_CONVERGED => converged_outcome(self.controller, t, &x_event, &mode, &self.start[l][..n]),
                     _ => Outcome::LeftDomain,
                 };
                 return Some(self.summary(outcome, t, x_event, max_u, stats));

@@ -452,6 +452,8 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
     let mut stepper = make_stepper(cfg, n);
     let mut mode = initial_mode(controller, problem.t0, problem.x0);
     let mut x_cur = problem.x0.to_vec();
+    // where the current mode began (the start of the law now in force)
+    let mut mode_start = problem.x0.to_vec();
     let mut t_cur = problem.t0;
     let mut switch_log: Vec<Switch> = Vec::new();
     let mut max_abs_input = 0.0f64;
@@ -481,6 +483,7 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
                     break 'run o;
                 }
                 mode = new;
+                mode_start.copy_from_slice(&x_cur);
                 continue;
             }
         }
@@ -501,7 +504,7 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
             next_output = t_cur + cfg.output_dt.unwrap_or(0.0);
             // a start already within the tolerance has converged (the monitor only sees crossings)
             if switch_log.is_empty() && converge_tol > 0.0 && distance(&x_cur, &target) <= converge_tol {
-                break 'run converged_outcome(controller, t_cur, &x_cur, &mode);
+                break 'run converged_outcome(controller, t_cur, &x_cur, &mode, &mode_start);
             }
         }
         let mut on_step = |s: &dyn Stepper| {
@@ -535,13 +538,14 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
                         break 'run o;
                     }
                     mode = new;
+                    mode_start.copy_from_slice(&x_cur);
                     continue 'run;
                 }
                 break 'run match index - nc {
                     MON_SINGULAR => Outcome::Singular {
                         surface: singular_at(controller, t, &x_cur, &mode).map_or("?", |s| s.surface).to_string(),
                     },
-                    MON_CONVERGED => converged_outcome(controller, t, &x_cur, &mode),
+                    MON_CONVERGED => converged_outcome(controller, t, &x_cur, &mode, &mode_start),
                     _ => Outcome::LeftDomain,
                 };
             }
@@ -563,18 +567,21 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
 }
 
 /// The verdict at the convergence monitor: `Converged`, unless the
-/// controller's certificate says the closed loop from this state still
-/// reaches the singular surface ([`nrfl_core::Certificate::singular_time`]):
-/// under seed 001's (25) a start just outside W crosses $z_3 = 0$ only when
-/// $\lVert x\rVert$ is already tiny, where the integrator no longer resolves
-/// $x_5 \sim z_3^3$; the linear $z$-dynamics (26) decide it exactly from the
-/// well-resolved state here. The run stops at this state either way.
-pub(crate) fn converged_outcome(c: &dyn Controller, t: f64, x: &[f64], mode: &Mode) -> Outcome {
-    // (a zero *now* is the equilibrium itself lying on the surface: converged)
-    match c.certificate().and_then(|k| k.singular_time(x)).filter(|dt| *dt > 0.0) {
+/// controller's certificate says that the closed loop from `mode_start` (the
+/// state where the current mode began: the start, for a controller that does
+/// not switch) reaches the singular surface ([`nrfl_core::Certificate::singular_time`]).
+/// Under seed 001's (25) a start just outside W crosses $z_3 = 0$ only when
+/// $\lVert x\rVert$ is already tiny, late (up to ~$10^3$ s), where the
+/// integrator no longer resolves $x_5 \sim z_3^3$, and the integrated state
+/// fixes the crossing only to the integration tolerance; the exact linear
+/// $z$-dynamics (26) from the mode's well-resolved start decide it. The run
+/// stops here either way. (A zero at $t = 0$ of the mode start is not one:
+/// the equilibrium itself lies on the surface.)
+pub(crate) fn converged_outcome(c: &dyn Controller, t: f64, x: &[f64], mode: &Mode, mode_start: &[f64]) -> Outcome {
+    match c.certificate().and_then(|k| k.singular_time(mode_start)).filter(|dt| *dt > 0.0) {
         Some(dt) => Outcome::Singular {
             surface: format!(
-                "{} (certified ahead: the closed loop reaches it {dt:.4} s later)",
+                "{} (certified ahead: the closed loop reaches it {dt:.4} s after the mode's start)",
                 singular_at(c, t, x, mode).map_or("the singular surface", |s| s.surface)
             ),
         },
