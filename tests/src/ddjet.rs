@@ -38,57 +38,57 @@ impl Dd {
     pub fn to_f64(self) -> f64 {
         self.hi + self.lo
     }
-    pub fn add(self, b: Dd) -> Dd {
+    pub fn dd_add(self, b: Dd) -> Dd {
         let (s, e) = two_sum(self.hi, b.hi);
         let (t, f) = two_sum(self.lo, b.lo);
         let (s, e) = quick_two_sum(s, e + t);
         let (hi, lo) = quick_two_sum(s, e + f);
         Dd { hi, lo }
     }
-    pub fn neg(self) -> Dd {
+    pub fn dd_neg(self) -> Dd {
         Dd { hi: -self.hi, lo: -self.lo }
     }
-    pub fn sub(self, b: Dd) -> Dd {
-        self.add(b.neg())
+    pub fn dd_sub(self, b: Dd) -> Dd {
+        self.dd_add(b.dd_neg())
     }
-    pub fn mul(self, b: Dd) -> Dd {
+    pub fn dd_mul(self, b: Dd) -> Dd {
         let p = self.hi * b.hi;
         let e = self.hi.mul_add(b.hi, -p);
         let e = e + (self.hi * b.lo + self.lo * b.hi);
         let (hi, lo) = quick_two_sum(p, e);
         Dd { hi, lo }
     }
-    pub fn div(self, b: Dd) -> Dd {
+    pub fn dd_div(self, b: Dd) -> Dd {
         // two Newton-like correction steps on the f64 quotient
         let q1 = self.hi / b.hi;
-        let r = self.sub(b.mul(Dd::new(q1)));
+        let r = self.dd_sub(b.dd_mul(Dd::new(q1)));
         let q2 = r.hi / b.hi;
-        let r = r.sub(b.mul(Dd::new(q2)));
+        let r = r.dd_sub(b.dd_mul(Dd::new(q2)));
         let q3 = r.hi / b.hi;
         let (hi, lo) = quick_two_sum(q1, q2);
-        Dd { hi, lo }.add(Dd::new(q3))
+        Dd { hi, lo }.dd_add(Dd::new(q3))
     }
     /// sin and cos: reduction by $2\pi$ (double-double $\pi$), Taylor series at
     /// $x/16$, four double-angle steps.
     pub fn sin_cos(self) -> (Dd, Dd) {
-        const TWO_PI: Dd = Dd { hi: 6.283185307179586, lo: 2.4492935982947064e-16 };
+        const TWO_PI: Dd = Dd { hi: std::f64::consts::TAU, lo: 2.4492935982947064e-16 };
         let k = (self.to_f64() / TWO_PI.hi).round();
-        let r = self.sub(TWO_PI.mul(Dd::new(k)));
-        let y = r.mul(Dd::new(1.0 / 16.0));
-        let y2 = y.mul(y);
+        let r = self.dd_sub(TWO_PI.dd_mul(Dd::new(k)));
+        let y = r.dd_mul(Dd::new(1.0 / 16.0));
+        let y2 = y.dd_mul(y);
         // |y| <= pi/16: 30 terms are far beyond 1e-32
         let (mut s, mut c) = (Dd::new(0.0), Dd::new(0.0));
         let (mut ts, mut tc) = (y, Dd::new(1.0));
         for i in 0..15 {
-            s = s.add(ts);
-            c = c.add(tc);
+            s = s.dd_add(ts);
+            c = c.dd_add(tc);
             let a = (2 * i + 2) as f64;
-            ts = ts.mul(y2).div(Dd::new(-a * (a + 1.0)));
-            tc = tc.mul(y2).div(Dd::new(-(a - 1.0) * a));
+            ts = ts.dd_mul(y2).dd_div(Dd::new(-a * (a + 1.0)));
+            tc = tc.dd_mul(y2).dd_div(Dd::new(-(a - 1.0) * a));
         }
         for _ in 0..4 {
-            let s2 = Dd::new(2.0).mul(s).mul(c);
-            let c2 = c.mul(c).sub(s.mul(s));
+            let s2 = Dd::new(2.0).dd_mul(s).dd_mul(c);
+            let c2 = c.dd_mul(c).dd_sub(s.dd_mul(s));
             s = s2;
             c = c2;
         }
@@ -117,7 +117,7 @@ impl Add for DdJet {
     type Output = DdJet;
     fn add(mut self, r: DdJet) -> DdJet {
         for k in 0..DD_CAPACITY {
-            self.c[k] = self.c[k].add(r.c[k]);
+            self.c[k] = self.c[k].dd_add(r.c[k]);
         }
         self
     }
@@ -132,7 +132,7 @@ impl Neg for DdJet {
     type Output = DdJet;
     fn neg(mut self) -> DdJet {
         for v in self.c.iter_mut() {
-            *v = v.neg();
+            *v = v.dd_neg();
         }
         self
     }
@@ -144,7 +144,7 @@ impl Mul for DdJet {
         for k in 0..DD_CAPACITY {
             let mut s = Dd::default();
             for j in 0..=k {
-                s = s.add(self.c[j].mul(r.c[k - j]));
+                s = s.dd_add(self.c[j].dd_mul(r.c[k - j]));
             }
             out.c[k] = s;
         }
@@ -158,9 +158,9 @@ impl Div for DdJet {
         for k in 0..DD_CAPACITY {
             let mut s = self.c[k];
             for j in 0..k {
-                s = s.sub(out.c[j].mul(r.c[k - j]));
+                s = s.dd_sub(out.c[j].dd_mul(r.c[k - j]));
             }
-            out.c[k] = s.div(r.c[0]);
+            out.c[k] = s.dd_div(r.c[0]);
         }
         out
     }
@@ -195,7 +195,7 @@ impl Scalar for DdJet {
     fn powi(self, n: i32) -> Self {
         let mut acc = DdJet::cst(1.0);
         for _ in 0..n.unsigned_abs() {
-            acc = acc * self;
+            acc *= self;
         }
         if n < 0 { DdJet::cst(1.0) / acc } else { acc }
     }
@@ -230,12 +230,12 @@ impl Scalar for DdJet {
         for k in 1..DD_CAPACITY {
             let (mut ss, mut cs) = (Dd::default(), Dd::default());
             for j in 1..=k {
-                let ja = Dd::new(j as f64).mul(self.c[j]);
-                ss = ss.add(ja.mul(c.c[k - j]));
-                cs = cs.add(ja.mul(s.c[k - j]));
+                let ja = Dd::new(j as f64).dd_mul(self.c[j]);
+                ss = ss.dd_add(ja.dd_mul(c.c[k - j]));
+                cs = cs.dd_add(ja.dd_mul(s.c[k - j]));
             }
-            s.c[k] = ss.div(Dd::new(k as f64));
-            c.c[k] = cs.div(Dd::new(k as f64)).neg();
+            s.c[k] = ss.dd_div(Dd::new(k as f64));
+            c.c[k] = cs.dd_div(Dd::new(k as f64)).dd_neg();
         }
         (s, c)
     }
@@ -251,7 +251,7 @@ pub fn dd_flow_jets(field: &dyn Fn(&[DdJet], &mut [DdJet]), x0: &[Dd], order: us
     for k in 0..order {
         field(&x, &mut fx);
         for i in 0..n {
-            x[i].c[k + 1] = fx[i].c[k].div(Dd::new((k + 1) as f64));
+            x[i].c[k + 1] = fx[i].c[k].dd_div(Dd::new((k + 1) as f64));
         }
     }
     x
@@ -260,6 +260,68 @@ pub fn dd_flow_jets(field: &dyn Fn(&[DdJet], &mut [DdJet]), x0: &[Dd], order: us
 /// $k!$ in double-double (exact: $16! < 2^{53}$).
 pub fn dd_factorial(k: usize) -> Dd {
     Dd::new((1..=k).fold(1.0, |a, i| a * i as f64))
+}
+
+/// The exact solution of the linear closed loop (25)-(26) for any Hurwitz gains:
+/// the chain $\dot z_k = z_{k+1}$, $\dot z_r = -\sum_i l_i z_i$ (`gains` $= l_1..l_r$),
+/// advanced by its Taylor series (the matrix exponential, to ~1e-30) in double-double,
+/// in coordinates $s_k = z_k/\rho^k$ scaled by $\rho = \max_i l_i^{1/(r-i)}$ (a bound on
+/// the poles' size, so the scaled matrix has entries $\le$ binomials) with steps
+/// $h \le 1/(2\rho)$. Independent of the ODE solvers; for all poles at $-\lambda$ it
+/// agrees with [`crate::brunovsky_solution`].
+pub struct ChainSolution {
+    rho: f64,
+    a_last: Vec<Dd>,
+    s: Vec<Dd>,
+    t: f64,
+}
+
+impl ChainSolution {
+    pub fn new(z0: &[f64], gains: &[f64]) -> Self {
+        let r = z0.len();
+        assert_eq!(gains.len(), r);
+        let rho = (0..r).map(|i| gains[i].abs().powf(1.0 / (r - i) as f64)).fold(1.0, f64::max);
+        // s_{r-1}' = -sum_i l_i z_i / rho^{r-1} = -sum_i l_i rho^{i-r+1} s_i = rho * a_last . s
+        let a_last = (0..r).map(|i| Dd::new(-gains[i] / rho.powi((r - i) as i32))).collect();
+        let s = (0..r).map(|k| Dd::new(z0[k]).dd_div(Dd::new(rho.powi(k as i32)))).collect();
+        ChainSolution { rho, a_last, s, t: 0.0 }
+    }
+
+    /// $z(t)$ for $t \ge$ the last time asked.
+    pub fn at(&mut self, t: f64) -> Vec<f64> {
+        assert!(t >= self.t);
+        let r = self.s.len();
+        let steps = ((t - self.t) * self.rho * 2.0).ceil().max(1.0) as usize;
+        let h = Dd::new(t - self.t).dd_div(Dd::new(steps as f64));
+        let hr = h.dd_mul(Dd::new(self.rho));
+        for _ in 0..steps {
+            let mut term = self.s.clone();
+            let mut sum = self.s.clone();
+            for m in 1..200 {
+                // term <- (h A / m) term, A = rho * (shift; a_last)
+                let mut next = vec![Dd::default(); r];
+                next[..r - 1].copy_from_slice(&term[1..r]);
+                let mut acc = Dd::default();
+                for i in 0..r {
+                    acc = acc.dd_add(self.a_last[i].dd_mul(term[i]));
+                }
+                next[r - 1] = acc;
+                let f = hr.dd_div(Dd::new(m as f64));
+                let mut big = 0.0f64;
+                for k in 0..r {
+                    term[k] = next[k].dd_mul(f);
+                    sum[k] = sum[k].dd_add(term[k]);
+                    big = big.max(term[k].hi.abs() / sum[k].hi.abs().max(1e-300));
+                }
+                if m > 8 && big < 1e-34 {
+                    break;
+                }
+            }
+            self.s = sum;
+        }
+        self.t = t;
+        (0..r).map(|k| self.s[k].dd_mul(Dd::new(self.rho.powi(k as i32))).to_f64()).collect()
+    }
 }
 
 #[cfg(test)]
@@ -271,15 +333,15 @@ mod tests {
     /// $\sin(t)$ have coefficients $(-1)^k/(2k+1)!$.
     #[test]
     fn double_double_is_accurate() {
-        let third = Dd::new(1.0).div(Dd::new(3.0));
-        assert!(third.mul(Dd::new(3.0)).sub(Dd::new(1.0)).to_f64().abs() < 1e-31);
+        let third = Dd::new(1.0).dd_div(Dd::new(3.0));
+        assert!(third.dd_mul(Dd::new(3.0)).dd_sub(Dd::new(1.0)).to_f64().abs() < 1e-31);
         for &x in &[0.3, -1.7, 2.9, 12.0, -40.5] {
             let (s, c) = Dd::new(x).sin_cos();
-            assert!(s.mul(s).add(c.mul(c)).sub(Dd::new(1.0)).to_f64().abs() < 1e-30);
+            assert!(s.dd_mul(s).dd_add(c.dd_mul(c)).dd_sub(Dd::new(1.0)).to_f64().abs() < 1e-30);
             assert!((s.to_f64() - x.sin()).abs() < 1e-15 && (c.to_f64() - x.cos()).abs() < 1e-15);
         }
-        let pi6 = Dd { hi: 3.141592653589793, lo: 1.2246467991473532e-16 }.div(Dd::new(6.0));
-        assert!(pi6.sin_cos().0.sub(Dd::new(0.5)).to_f64().abs() < 1e-30);
+        let pi6 = Dd { hi: std::f64::consts::PI, lo: 1.2246467991473532e-16 }.dd_div(Dd::new(6.0));
+        assert!(pi6.sin_cos().0.dd_sub(Dd::new(0.5)).to_f64().abs() < 1e-30);
         let mut t = DdJet::cst(0.0);
         t.c[1] = Dd::new(1.0);
         let s = t.sin();
@@ -312,69 +374,5 @@ mod tests {
             // still 1e4 below the 1e-6 the run tests check against either route
             assert!(e < 1e-10, "t = {t}: {e:e}");
         }
-    }
-}
-
-/// The exact solution of the linear closed loop (25)-(26) for any Hurwitz gains:
-/// the chain $\dot z_k = z_{k+1}$, $\dot z_r = -\sum_i l_i z_i$ (`gains` $= l_1..l_r$),
-/// advanced by its Taylor series (the matrix exponential, to ~1e-30) in double-double,
-/// in coordinates $s_k = z_k/\rho^k$ scaled by $\rho = \max_i l_i^{1/(r-i)}$ (a bound on
-/// the poles' size, so the scaled matrix has entries $\le$ binomials) with steps
-/// $h \le 1/(2\rho)$. Independent of the ODE solvers; for all poles at $-\lambda$ it
-/// agrees with [`crate::brunovsky_solution`].
-pub struct ChainSolution {
-    rho: f64,
-    a_last: Vec<Dd>,
-    s: Vec<Dd>,
-    t: f64,
-}
-
-impl ChainSolution {
-    pub fn new(z0: &[f64], gains: &[f64]) -> Self {
-        let r = z0.len();
-        assert_eq!(gains.len(), r);
-        let rho = (0..r).map(|i| gains[i].abs().powf(1.0 / (r - i) as f64)).fold(1.0, f64::max);
-        // s_{r-1}' = -sum_i l_i z_i / rho^{r-1} = -sum_i l_i rho^{i-r+1} s_i = rho * a_last . s
-        let a_last = (0..r).map(|i| Dd::new(-gains[i] / rho.powi((r - i) as i32))).collect();
-        let s = (0..r).map(|k| Dd::new(z0[k]).div(Dd::new(rho.powi(k as i32)))).collect();
-        ChainSolution { rho, a_last, s, t: 0.0 }
-    }
-
-    /// $z(t)$ for $t \ge$ the last time asked.
-    pub fn at(&mut self, t: f64) -> Vec<f64> {
-        assert!(t >= self.t);
-        let r = self.s.len();
-        let steps = ((t - self.t) * self.rho * 2.0).ceil().max(1.0) as usize;
-        let h = Dd::new(t - self.t).div(Dd::new(steps as f64));
-        let hr = h.mul(Dd::new(self.rho));
-        for _ in 0..steps {
-            let mut term = self.s.clone();
-            let mut sum = self.s.clone();
-            for m in 1..200 {
-                // term <- (h A / m) term, A = rho * (shift; a_last)
-                let mut next = vec![Dd::default(); r];
-                for k in 0..r - 1 {
-                    next[k] = term[k + 1];
-                }
-                let mut acc = Dd::default();
-                for i in 0..r {
-                    acc = acc.add(self.a_last[i].mul(term[i]));
-                }
-                next[r - 1] = acc;
-                let f = hr.div(Dd::new(m as f64));
-                let mut big = 0.0f64;
-                for k in 0..r {
-                    term[k] = next[k].mul(f);
-                    sum[k] = sum[k].add(term[k]);
-                    big = big.max(term[k].hi.abs() / sum[k].hi.abs().max(1e-300));
-                }
-                if m > 8 && big < 1e-34 {
-                    break;
-                }
-            }
-            self.s = sum;
-        }
-        self.t = t;
-        (0..r).map(|k| self.s[k].mul(Dd::new(self.rho.powi(k as i32))).to_f64()).collect()
     }
 }

@@ -319,9 +319,9 @@ fn engine_vs_double_double(c: &FlexJointLinearizing, x: &[f64]) -> (f64, f64, f6
         dd_flow_jets(&f, &x0, r)[0]
     };
     let (h0, h1) = (flow(0.0), flow(1.0));
-    let z: Vec<f64> = (0..r).map(|k| h0.c[k].mul(dd_factorial(k)).to_f64()).collect();
-    let lf = h0.c[r].mul(dd_factorial(r)).to_f64();
-    let g = h1.c[r].sub(h0.c[r]).mul(dd_factorial(r)).to_f64();
+    let z: Vec<f64> = (0..r).map(|k| h0.c[k].dd_mul(dd_factorial(k)).to_f64()).collect();
+    let lf = h0.c[r].dd_mul(dd_factorial(r)).to_f64();
+    let g = h1.c[r].dd_sub(h0.c[r]).dd_mul(dd_factorial(r)).to_f64();
     let l = c.linearization(x);
     let zn = z.iter().map(|v| v * v).sum::<f64>().sqrt();
     let ez = (0..r).map(|i| (l.z[i] - z[i]).powi(2)).sum::<f64>().sqrt() / zn;

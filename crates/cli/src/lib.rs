@@ -134,11 +134,10 @@ pub(crate) fn distinct_outputs(inputs: &[&std::path::Path], outputs: &[(&str, Op
         if p.is_dir() {
             anyhow::bail!("{k} `{}` is a directory: give a file path", p.display());
         }
-        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-            if !dir.is_dir() {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty())
+            && !dir.is_dir() {
                 anyhow::bail!("{k} `{}`: the directory `{}` does not exist", p.display(), dir.display());
             }
-        }
         if let Some(i) = inputs.iter().find(|i| nrfl_sim::montecarlo::same_file(p, i) || p.as_path() == **i) {
             anyhow::bail!("{k} `{}` is the input `{}`: choose another path", p.display(), i.display());
         }

@@ -23,9 +23,12 @@ fn outcome_color(o: &str) -> RGBColor {
     }
 }
 
+/// Points of a slice, each one's outcome class, and the class names.
+type Points = (Vec<[f64; 2]>, Vec<u8>, Vec<String>);
+
 /// The varied values and the outcome of every row, read back from the samples
 /// file (24 bytes and an outcome index per row).
-fn read_points(samples: &Path, d: usize) -> Result<(Vec<[f64; 2]>, Vec<u8>, Vec<String>)> {
+fn read_points(samples: &Path, d: usize) -> Result<Points> {
     use std::io::BufRead;
     let f = std::fs::File::open(samples)?;
     let mut names: Vec<String> = Vec::new();

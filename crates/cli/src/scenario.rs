@@ -110,11 +110,10 @@ pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
         bail!("--set `{}...`: the key has {} levels; scenario keys have at most {MAX_DEPTH}", key.chars().take(40).collect::<String>(), parts.len());
     }
     let raw_value = raw.trim();
-    if let Ok(v) = raw_value.parse::<f64>() {
-        if !v.is_finite() && !raw_value.to_ascii_lowercase().contains("inf") && !raw_value.to_ascii_lowercase().contains("nan") {
+    if let Ok(v) = raw_value.parse::<f64>()
+        && !v.is_finite() && !raw_value.to_ascii_lowercase().contains("inf") && !raw_value.to_ascii_lowercase().contains("nan") {
             bail!("--set `{key}={raw_value}`: the number is out of the f64 range (|x| < 1.8e308)");
         }
-    }
     let mut cur = table;
     for (i, part) in parts[..parts.len() - 1].iter().enumerate() {
         let entry = cur.entry(part.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));

@@ -274,11 +274,10 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<Summary> {
     let table = scenario::load_table(file, set)?;
     let name = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let sw = Sweep::new(table, &name)?;
-    if let Some(t) = args.threads {
-        if t == 0 || t > nrfl_sim::montecarlo::MAX_THREADS {
+    if let Some(t) = args.threads
+        && (t == 0 || t > nrfl_sim::montecarlo::MAX_THREADS) {
             bail!("--threads {t}: use 1 to {}", nrfl_sim::montecarlo::MAX_THREADS);
         }
-    }
     if sw.spec.refine.is_some() && (args.resume || args.shard.is_some()) {
         bail!("--resume and --shard are not available with sweep.refine");
     }

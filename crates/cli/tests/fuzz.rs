@@ -145,7 +145,7 @@ fn mutated_scenarios_never_panic_hang_or_write_silent_nan() {
                 let mut what = Vec::new();
                 for _ in 0..1 + rng.next() % 2 {
                     let path = rng.pick(&paths).clone();
-                    if rng.next() % 4 == 0 {
+                    if rng.next().is_multiple_of(4) {
                         what.push(format!("delete {}", path.join(".")));
                         set_path(&mut table, &path, None);
                     } else {
@@ -155,15 +155,14 @@ fn mutated_scenarios_never_panic_hang_or_write_silent_nan() {
                     }
                 }
                 bound_runs(&mut table);
-                if command == "sweep" {
-                    if let Some(sw) = table.get_mut("sweep").and_then(|v| v.as_table_mut()) {
+                if command == "sweep"
+                    && let Some(sw) = table.get_mut("sweep").and_then(|v| v.as_table_mut()) {
                         // small: grids of 1 or 2 axes stay grids
                         let n = sw.get("n").and_then(|v| v.as_integer()).unwrap_or(16);
                         if n > 16 {
                             sw.insert("n".into(), toml::Value::Integer(16));
                         }
                     }
-                }
                 let scen = dir.join(format!("case{case}.toml"));
                 std::fs::write(&scen, toml::to_string(&table).unwrap_or_default()).unwrap();
                 let (csv, json) = (dir.join(format!("case{case}.csv")), dir.join(format!("case{case}.json")));
@@ -180,7 +179,7 @@ fn mutated_scenarios_never_panic_hang_or_write_silent_nan() {
                 }
                 let (code, err, took) = run(&mut cmd);
                 let label = format!("case {case} ({command} {} with {what:?})", file.file_name().unwrap().to_string_lossy());
-                let mut fail = |m: String| failures.lock().unwrap().push(format!("{label}: {m}"));
+                let fail = |m: String| failures.lock().unwrap().push(format!("{label}: {m}"));
                 match code {
                     None => fail(format!("no exit after {took:?}")),
                     Some(c) if err.contains("panicked") || !(0..=2).contains(&c) => fail(format!("exit {c:?}: {err}")),
@@ -191,11 +190,10 @@ fn mutated_scenarios_never_panic_hang_or_write_silent_nan() {
                     }
                     Some(_) => {
                         // CSV fields: never NaN or infinite (undefined entries are written empty)
-                        if let Ok(text) = std::fs::read_to_string(&csv) {
-                            if let Some(l) = text.lines().find(|l| l.split(',').any(|f| matches!(f, "NaN" | "inf" | "-inf"))) {
+                        if let Ok(text) = std::fs::read_to_string(&csv)
+                            && let Some(l) = text.lines().find(|l| l.split(',').any(|f| matches!(f, "NaN" | "inf" | "-inf"))) {
                                 fail(format!("`{}` holds NaN or inf: {l}", csv.display()));
                             }
-                        }
                     }
                 }
             });

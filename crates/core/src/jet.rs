@@ -275,7 +275,7 @@ impl Scalar for Jet {
         let mut acc = Jet::constant(1.0);
         while e > 0 {
             if e & 1 == 1 {
-                acc = acc * base;
+                acc *= base;
             }
             e >>= 1;
             if e > 0 {

@@ -66,11 +66,10 @@ fn closed_loop_field<'a>(
     move |x: &[Jet], out: &mut [Jet]| {
         let mut u = vec![Jet::constant(0.0); plant.n_inputs()];
         feedback(x, &mut u);
-        if let Some((j, w)) = input {
-            if let Some(uj) = u.get_mut(j) {
+        if let Some((j, w)) = input
+            && let Some(uj) = u.get_mut(j) {
                 *uj += w;
             }
-        }
         plant.xdot(0.0, x, &u, out);
     }
 }

@@ -6,15 +6,13 @@
 //! map $B(q)$. [`LagrangianPlant`] derives the mass matrix and the bias of
 //! the Euler–Lagrange equations
 //! $$\frac{d}{dt}\frac{\partial T}{\partial \dot q} - \frac{\partial T}{\partial q}
-//! + \frac{\partial V}{\partial q} + F = B\tau
-//! \iff M(q)\ddot q + N(q,\dot q) = B\tau$$
-//! by automatic differentiation: on `f64` and [`Dual64`] states with the
-//! closed scalar set only (Taylor [`Jet`]s evaluated at `f64` points, no
-//! nested scalar), on [`Jet`] states with [`DualJet`]s (see the last section):
-//! $$M = \frac{\partial^2 T}{\partial \dot q^2},\qquad
-//! N_i = \frac{\partial^2 T}{\partial \dot q_i\,\partial q}\,\dot q
+//! + \frac{\partial V}{\partial q} + F = B\tau \iff M(q)\ddot q + N(q,\dot q) = B\tau$$
+//!   by automatic differentiation: on `f64` and [`Dual64`] states with the
+//!   closed scalar set only (Taylor [`Jet`]s evaluated at `f64` points, no
+//!   nested scalar), on [`Jet`] states with [`DualJet`]s (see the last section):
+//!   $$M = \frac{\partial^2 T}{\partial \dot q^2},\qquad N_i = \frac{\partial^2 T}{\partial \dot q_i\,\partial q}\,\dot q
 //! - \frac{\partial T}{\partial q_i} + \frac{\partial V}{\partial q_i} + F_i,$$
-//! since $\frac{d}{dt}\frac{\partial T}{\partial \dot q_i} = M_{i\cdot}\ddot q
+//!   since $\frac{d}{dt}\frac{\partial T}{\partial \dot q_i} = M_{i\cdot}\ddot q
 //! + \frac{\partial^2 T}{\partial \dot q_i\,\partial q}\dot q$.
 //!
 //! ## How the derivatives come from univariate jets
@@ -55,8 +53,8 @@
 //! so the Euler–Lagrange equations give
 //! $$N_i = \sum_j DM_{ij}[\dot q]\,\dot q_j - \tfrac12\,\dot q^T\frac{\partial M}{\partial q_i}\dot q
 //! + \frac{\partial V}{\partial q_i} + F_i$$
-//! (the Christoffel form $\sum_{jk}(\partial_k M_{ij} - \frac12\partial_i M_{jk})\dot q_j\dot q_k$).
-//! Each piece is evaluated exactly at the jet-valued point:
+//!   (the Christoffel form $\sum_{jk}(\partial_k M_{ij} - \frac12\partial_i M_{jk})\dot q_j\dot q_k$).
+//!   Each piece is evaluated exactly at the jet-valued point:
 //! - $M$ by polarization, no derivative at all:
 //!   $M_{ii} = 2T(q, e_i)$, $M_{ij} = T(q, e_i + e_j) - T(q, e_i) - T(q, e_j)$
 //!   ($n(n+1)/2$ jet evaluations of $T$);

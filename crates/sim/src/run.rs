@@ -107,11 +107,10 @@ impl SimConfig {
         if !(self.atol.is_finite() && self.atol >= 0.0) {
             return Err(SimError::Config { key: "sim.atol", value: self.atol, fix: "must be >= 0 and finite" });
         }
-        if let Some(tol) = self.converge_tol {
-            if !(tol.is_finite() && tol >= 0.0) {
+        if let Some(tol) = self.converge_tol
+            && !(tol.is_finite() && tol >= 0.0) {
                 return Err(SimError::Config { key: "sim.converge_tol", value: tol, fix: "must be >= 0 and finite (0 disables the stop)" });
             }
-        }
         if !(self.converge_rel.is_finite() && self.converge_rel > 0.0 && self.converge_rel < 1.0) {
             return Err(SimError::Config { key: "sim.converge_rel", value: self.converge_rel, fix: "must be in (0, 1)" });
         }
@@ -395,9 +394,7 @@ impl Guards for RunGuards<'_> {
 
 /// The steppers' settings from the `[sim]` table.
 pub(crate) fn adaptive_config(cfg: &SimConfig) -> AdaptiveConfig {
-    let mut ac = AdaptiveConfig::default();
-    ac.rtol = cfg.rtol;
-    ac.atol = cfg.atol;
+    let mut ac = AdaptiveConfig { rtol: cfg.rtol, atol: cfg.atol, ..AdaptiveConfig::default() };
     if let Some(h) = cfg.h_max {
         ac.h_max = h;
     }
@@ -434,11 +431,10 @@ pub fn check_problem(p: &SimProblem, cfg: &SimConfig) -> Result<(), SimError> {
         return Err(SimError::NonFinite { index, value });
     }
     let mode = initial_mode(p.controller, p.t0, p.x0);
-    if let Some(s) = singular_at(p.controller, p.t0, p.x0, &mode) {
-        if !(s.value.abs() > cfg.singular_tol) {
+    if let Some(s) = singular_at(p.controller, p.t0, p.x0, &mode)
+        && !(s.value.abs() > cfg.singular_tol) {
             return Err(SimError::InitialSingular { surface: s.surface, value: s.value });
         }
-    }
     Ok(())
 }
 

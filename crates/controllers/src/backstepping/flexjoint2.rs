@@ -13,11 +13,11 @@
 //! and the torque is (32) **corrected**:
 //! $$\tau = -M_2^TM_1^{-1}(C_1\dot q_1 + K_e(q_1 - q_2) + \Gamma_1 + F_1) + K_e(q_2 - q_1) + F_2
 //! + (M_3 - M_2^TM_1^{-1}M_2)\begin{bmatrix}0\\ \alpha_2\end{bmatrix} + M_3\begin{bmatrix}1\\0\end{bmatrix}v,$$
-//! (the paper prints $M_3[0;\ 1]v$, which would drive $\ddot q_{2,2}$ instead of
-//! $\ddot q_{2,1} = v$; its explicit $\tau_1 = k_1 q_{2,1} - k_1 q_{1,1} + p_5 v$ already uses $[1;\ 0]$).
-//! [`torque`] is the explicit form (the printed $\tau_1, \tau_2$, which are
-//! correct); [`torque_generic`] builds the same torque from
-//! [`nrfl_core::mechanics::partial_feedback`].
+//!   (the paper prints $M_3[0;\ 1]v$, which would drive $\ddot q_{2,2}$ instead of
+//!   $\ddot q_{2,1} = v$; its explicit $\tau_1 = k_1 q_{2,1} - k_1 q_{1,1} + p_5 v$ already uses $[1;\ 0]$).
+//!   [`torque`] is the explicit form (the printed $\tau_1, \tau_2$, which are
+//!   correct); [`torque_generic`] builds the same torque from
+//!   [`nrfl_core::mechanics::partial_feedback`].
 //!
 //! ## The chain (31)/(33), corrected
 //!
@@ -221,7 +221,7 @@ impl FlexJoint2Backstepping {
             }
             alpha_prev = next;
         }
-        alpha_prev = alpha_prev / (e1 * e2);
+        alpha_prev /= e1 * e2;
         (std::array::from_fn(|i| z[i].coeff(0)), alpha_prev.coeff(0))
     }
 

@@ -8,9 +8,9 @@
 //! and $\dot z_6 = v = \alpha(x) + \beta(x) u_2$ (19) with $\beta = \frac{1}{3s}$ and
 //! $$\alpha = -\frac{5}{9}\frac{x_3^2}{x_5} + \frac{50}{27}\frac{x_3 x_6^2}{x_5^{7/3}}
 //! - \frac{2}{3}\frac{x_4 x_6}{x_5^{4/3}} - \frac{80}{81}\frac{x_6^4}{x_5^{11/3}}$$
-//! (the paper prints $x_5^3$ in the second term: errata E001-3). The linear
-//! feedback $v = -Kz$ (24) gives the closed loop (25). Both maps are
-//! singular on $S_D = \{x_5 = 0\}$ (20); the inverse (21) is polynomial.
+//!   (the paper prints $x_5^3$ in the second term: errata E001-3). The linear
+//!   feedback $v = -Kz$ (24) gives the closed loop (25). Both maps are
+//!   singular on $S_D = \{x_5 = 0\}$ (20); the inverse (21) is polynomial.
 
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
 use nrfl_core::{Control, Controller, Error, Jet, Mode, Plant, Scalar, Singular};

@@ -35,7 +35,7 @@ impl HighOrderChained {
             return Err(Error::Dimension { key: "controller.poles".into(), expected: n, got: gains.len() });
         }
         let root = root.unwrap_or(if n % 2 == 1 { n as u32 } else { n as u32 + 1 });
-        if root % 2 == 0 || root == 0 {
+        if root.is_multiple_of(2) || root == 0 {
             return Err(Error::invalid("controller.root", root, "must be odd (an odd root is defined for negative y_l)"));
         }
         let c = HighOrderChained { plant, root, gains };

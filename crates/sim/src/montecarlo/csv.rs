@@ -121,7 +121,7 @@ impl<F: CaseFactory> MonteCarlo<F> {
         self.for_each(start..range.end, |row| -> Result<(), SweepError> {
             writeln!(writer, "{}", self.line(&row)).map_err(|e| SweepError::io(path, e))?;
             written += 1;
-            if written % chunk == 0 {
+            if written.is_multiple_of(chunk) {
                 // each finished chunk reaches the disk: an interrupted sweep loses no finished work
                 writer.flush().map_err(|e| SweepError::io(path, e))?;
             }
@@ -188,8 +188,11 @@ impl Iterator for RowReader {
     }
 }
 
+/// The rows of a samples file with its axis names and certified set names.
+pub type SamplesFile = (Vec<String>, Vec<String>, Vec<Row>);
+
 /// Every row of a samples file, with its axes and set names.
-pub fn read_rows(path: &Path) -> Result<(Vec<String>, Vec<String>, Vec<Row>), SweepError> {
+pub fn read_rows(path: &Path) -> Result<SamplesFile, SweepError> {
     let reader = RowReader::open(path)?;
     let (axes, sets) = (reader.axes.clone(), reader.sets.clone());
     let rows = reader.collect::<Result<Vec<_>, _>>()?;

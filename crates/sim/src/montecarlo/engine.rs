@@ -190,11 +190,10 @@ impl<F: CaseFactory> MonteCarlo<F> {
         run_ordered_batches(range, self.chunk, TASK, &pool, run, |_, row| {
             sink(row)?;
             delivered += 1;
-            if let Some(p) = &self.progress {
-                if delivered % self.chunk == 0 || delivered == total {
+            if let Some(p) = &self.progress
+                && (delivered.is_multiple_of(self.chunk) || delivered == total) {
                     p(delivered);
                 }
-            }
             Ok(())
         })
     }

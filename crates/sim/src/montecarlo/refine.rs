@@ -37,7 +37,7 @@ impl<F: CaseFactory> MonteCarlo<F> {
         }
         let m = (sp.n as f64).sqrt().round() as u64;
         let step = 1u64 << levels;
-        if m.checked_mul(m) != Some(sp.n) || m < 2 || (m - 1) % step != 0 {
+        if m.checked_mul(m) != Some(sp.n) || m < 2 || !(m - 1).is_multiple_of(step) {
             let side = 4 * step + 1;
             return Err(SweepError::Invalid(format!(
                 "`sweep.refine` = {levels}: the grid side m = sqrt(n) must satisfy (m - 1) divisible by 2^{levels}, e.g. n = {}",
