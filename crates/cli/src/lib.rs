@@ -175,9 +175,10 @@ fn run_and_write(sc: scenario::Scenario, out: Option<PathBuf>, plot: Option<Path
     Ok(())
 }
 
-/// `nrfl check`: the plant's structure checks, then whether the controller accepts the plant.
-fn check(file: &std::path::Path, set: &[String], json: Option<&std::path::Path>) -> Result<bool> {
-    let table = scenario::load_table(file, set)?;
+/// The checks of `nrfl check` for a resolved scenario table: the plant's
+/// structure checks, then whether the controller accepts the plant (what
+/// `nrfl check --json` writes).
+pub fn checks(table: &toml::Table) -> Result<Vec<nrfl_models::checks::Check>> {
     let plant_table = table.get("plant").cloned().ok_or_else(|| anyhow::anyhow!("the scenario has no [plant] table"))?;
     let plant: Box<dyn nrfl_core::Plant> =
         plant_table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("plant: {}", e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")))?;
@@ -196,6 +197,13 @@ fn check(file: &std::path::Path, set: &[String], json: Option<&std::path::Path>)
             detail: built.unwrap_or_else(|e| format!("{e:#}")),
         });
     }
+    Ok(checks)
+}
+
+/// `nrfl check`: prints [`checks`], writes them as JSON if asked; whether all hold.
+fn check(file: &std::path::Path, set: &[String], json: Option<&std::path::Path>) -> Result<bool> {
+    let table = scenario::load_table(file, set)?;
+    let checks = checks(&table)?;
     for c in &checks {
         println!("{:5} {:<62} [{}] {}", if c.holds { "holds" } else { "FAILS" }, c.assumption, c.source, c.detail);
     }

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Result};
 use nrfl_sim::montecarlo::{
-    fnv1a, summarize_file, Case, CaseFactory, CsvOptions, InitialGenerator, MonteCarlo, Space, StaticBalance, Summary,
+    fnv1a, summarize_file, Case, CaseFactory, CsvOptions, InitialGenerator, MonteCarlo, Row, Space, StaticBalance, Summary,
+    SummaryBuilder,
 };
 use nrfl_sim::run::check_problem;
 use nrfl_sim::sampling::Sampler;
@@ -267,21 +268,129 @@ fn progress(total: u64, quiet: bool) -> indicatif::ProgressBar {
     pb
 }
 
+/// How a sweep runs besides what it computes (library callers such as the
+/// Python binding; the CLI fills it from its flags).
+#[derive(Clone, Default)]
+pub struct RunControl {
+    /// Worker threads (default: all cores); checked like `--threads`.
+    pub threads: Option<usize>,
+    /// One sample at a time instead of SIMD lanes (same rows).
+    pub no_batch: bool,
+    /// Called with the rows delivered so far, after every chunk.
+    pub progress: Option<std::sync::Arc<dyn Fn(u64) + Send + Sync>>,
+    /// Setting it stops the sweep ([`nrfl_sim::montecarlo::SweepError::Interrupted`]).
+    pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+}
+
+impl Sweep {
+    /// Applies threads, batching, progress and cancellation.
+    pub fn configure(self, ctl: &RunControl) -> Result<Sweep> {
+        if let Some(t) = ctl.threads {
+            if t == 0 || t > nrfl_sim::montecarlo::MAX_THREADS {
+                bail!("--threads {t}: use 1 to {}", nrfl_sim::montecarlo::MAX_THREADS);
+            }
+        }
+        let Sweep { spec, mc, resolved, hash } = self;
+        let mut mc = mc.batched(!ctl.no_batch);
+        if let Some(p) = ctl.progress.clone() {
+            mc = mc.on_progress(move |k| p(k));
+        }
+        if let Some(t) = ctl.threads {
+            mc = mc.threads(t);
+        }
+        if let Some(c) = ctl.cancel.clone() {
+            mc = mc.cancel_on(c);
+        }
+        Ok(Sweep { spec, mc, resolved, hash })
+    }
+
+    /// Refuses what refinement cannot do (resume, shards).
+    pub fn check_options(&self, shard: Option<(u64, u64)>, resume: bool) -> Result<()> {
+        if self.spec.refine.is_some() && (resume || shard.is_some()) {
+            bail!("--resume and --shard are not available with sweep.refine");
+        }
+        Ok(())
+    }
+
+    /// Runs the sweep (or shard `K/N`) to the samples file `out` with its
+    /// sidecar, exactly as `nrfl sweep --out` does; returns the summary
+    /// (`--summary`), with the scenario hash.
+    pub fn to_file(&self, out: &Path, shard: Option<(u64, u64)>, resume: bool, force: bool) -> Result<Summary> {
+        self.check_options(shard, resume)?;
+        let side = sidecar(out);
+        let mut summary = if let Some(levels) = self.spec.refine {
+            if out.exists() && std::fs::metadata(out)?.len() > 0 && !force {
+                bail!("`{}` exists: pass --force to overwrite it", out.display());
+            }
+            let t0 = std::time::Instant::now();
+            let (rows, info) = self.mc.refine(levels).map_err(|e| anyhow!("{e}"))?;
+            crate::output::write_atomic(out, |w| {
+                writeln!(w, "{}", self.mc.header())?;
+                for r in &rows {
+                    writeln!(w, "{}", self.mc.line(r))?;
+                }
+                Ok(())
+            })?;
+            std::fs::write(&side, &self.resolved)?;
+            let mut s = summarize_file(out).map_err(|e| anyhow!("{e}"))?;
+            s.timing(info.simulated, t0.elapsed().as_secs_f64(), self.mc.n_threads());
+            s.refinement = Some(info);
+            s
+        } else {
+            let opts = CsvOptions { shard, resume, force, sidecar: Some((side, self.resolved.clone())) };
+            self.mc.to_csv(out, &opts).map_err(|e| anyhow!("{e}"))?
+        };
+        summary.scenario_hash = format!("{:016x}", self.hash);
+        Ok(summary)
+    }
+
+    /// Runs the sweep (or shard `K/N`) in memory: the rows in index order (with
+    /// `sweep.refine`, the simulated grid points) and the summary that
+    /// [`Sweep::to_file`] would report for them.
+    pub fn rows(&self, shard: Option<(u64, u64)>) -> Result<(Vec<Row>, Summary)> {
+        self.check_options(shard, false)?;
+        let t0 = std::time::Instant::now();
+        let (rows, info) = match self.spec.refine {
+            Some(levels) => {
+                let (rows, info) = self.mc.refine(levels).map_err(|e| anyhow!("{e}"))?;
+                (rows, Some(info))
+            }
+            None => {
+                let range = match shard {
+                    Some((k, n)) => self.mc.space().shard_range(k, n).map_err(|e| anyhow!("{e}"))?,
+                    None => 0..self.spec.n,
+                };
+                (self.mc.collect_range(range).map_err(|e| anyhow!("{e}"))?, None)
+            }
+        };
+        let mut b = SummaryBuilder::new(self.mc.set_names());
+        for r in &rows {
+            b.add(r);
+        }
+        let mut s = b.finish();
+        s.timing(info.as_ref().map_or(rows.len() as u64, |i| i.simulated), t0.elapsed().as_secs_f64(), self.mc.n_threads());
+        s.refinement = info;
+        s.scenario_hash = format!("{:016x}", self.hash);
+        Ok((rows, s))
+    }
+}
+
 /// Runs `nrfl sweep`.
 pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<Summary> {
     let table = scenario::load_table(file, set)?;
     let name = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let sw = Sweep::new(table, &name)?;
-    if let Some(t) = args.threads {
-        if t == 0 || t > nrfl_sim::montecarlo::MAX_THREADS {
-            bail!("--threads {t}: use 1 to {}", nrfl_sim::montecarlo::MAX_THREADS);
-        }
-    }
-    if sw.spec.refine.is_some() && (args.resume || args.shard.is_some()) {
-        bail!("--resume and --shard are not available with sweep.refine");
-    }
+    let pb = progress(sw.spec.n, args.quiet);
+    let pbc = pb.clone();
+    let ctl = RunControl {
+        threads: args.threads,
+        no_batch: args.no_batch,
+        progress: Some(std::sync::Arc::new(move |k| pbc.set_position(k))),
+        cancel: None,
+    };
+    let sw = sw.configure(&ctl)?;
+    sw.check_options(args.shard, args.resume)?;
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("{name}.samples.csv")));
-    let side = sidecar(&out);
     for (what, p) in [("--out", Some(&out)), ("--summary", args.summary.as_ref()), ("--map", args.map.as_ref())] {
         if let Some(p) = p {
             if nrfl_sim::montecarlo::same_file(p, file) {
@@ -289,38 +398,8 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<Summary> {
             }
         }
     }
-    let pb = progress(sw.spec.n, args.quiet);
-    let pbc = pb.clone();
-    let Sweep { spec, mc, resolved, hash } = sw;
-    let mut mc = mc.batched(!args.no_batch).on_progress(move |k| pbc.set_position(k));
-    if let Some(t) = args.threads {
-        mc = mc.threads(t);
-    }
-    let sw = Sweep { spec, mc, resolved, hash };
-    let mut summary = if let Some(levels) = sw.spec.refine {
-        if out.exists() && std::fs::metadata(&out)?.len() > 0 && !args.force {
-            bail!("`{}` exists: pass --force to overwrite it", out.display());
-        }
-        let t0 = std::time::Instant::now();
-        let (rows, info) = sw.mc.refine(levels).map_err(|e| anyhow!("{e}"))?;
-        crate::output::write_atomic(&out, |w| {
-            writeln!(w, "{}", sw.mc.header())?;
-            for r in &rows {
-                writeln!(w, "{}", sw.mc.line(r))?;
-            }
-            Ok(())
-        })?;
-        std::fs::write(&side, &sw.resolved)?;
-        let mut s = summarize_file(&out).map_err(|e| anyhow!("{e}"))?;
-        s.timing(info.simulated, t0.elapsed().as_secs_f64(), sw.mc.n_threads());
-        s.refinement = Some(info);
-        s
-    } else {
-        let opts = CsvOptions { shard: args.shard, resume: args.resume, force: args.force, sidecar: Some((side, sw.resolved.clone())) };
-        sw.mc.to_csv(&out, &opts).map_err(|e| anyhow!("{e}"))?
-    };
+    let summary = sw.to_file(&out, args.shard, args.resume, args.force)?;
     pb.finish_and_clear();
-    summary.scenario_hash = format!("{:016x}", sw.hash);
     if let Some(p) = &args.summary {
         crate::output::write_json(p, &summary)?;
     }
@@ -329,7 +408,6 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<Summary> {
     }
     Ok(summary)
 }
-
 
 /// `nrfl merge`: shards of one sweep into the single-run file.
 pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<u64> {

@@ -1,6 +1,7 @@
 //! [`MonteCarlo`]: a factory, a space and the parallel, ordered runner.
 
 use std::ops::Range;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use super::case::{Case, CaseFactory};
@@ -30,6 +31,7 @@ pub struct MonteCarlo<F> {
     chunk: u64,
     batched: bool,
     progress: Option<Arc<dyn Fn(u64) + Send + Sync>>,
+    cancel: Option<Arc<AtomicBool>>,
 }
 
 impl<F: CaseFactory> MonteCarlo<F> {
@@ -45,7 +47,7 @@ impl<F: CaseFactory> MonteCarlo<F> {
             .and_then(|c| c.controller.certificate().map(|c| c.sets()))
             .unwrap_or_default();
         let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-        Ok(MonteCarlo { factory, space, cube, sets, threads, chunk: 2048, batched: true, progress: None })
+        Ok(MonteCarlo { factory, space, cube, sets, threads, chunk: 2048, batched: true, progress: None, cancel: None })
     }
 
     /// Worker threads (default: all cores; clamped to 1..=[`MAX_THREADS`]).
@@ -70,6 +72,20 @@ impl<F: CaseFactory> MonteCarlo<F> {
     pub fn on_progress(mut self, f: impl Fn(u64) + Send + Sync + 'static) -> Self {
         self.progress = Some(Arc::new(f));
         self
+    }
+
+    /// Stops the sweep once `flag` is set (e.g. from a Ctrl-C handler): the
+    /// rows delivered so far stay delivered (a CSV keeps its finished chunks
+    /// and can be resumed), samples not yet started are skipped, and the run
+    /// returns [`SweepError::Interrupted`].
+    pub fn cancel_on(mut self, flag: Arc<AtomicBool>) -> Self {
+        self.cancel = Some(flag);
+        self
+    }
+
+    /// Whether the cancel flag of [`MonteCarlo::cancel_on`] is set.
+    pub fn cancelled(&self) -> bool {
+        self.cancel.as_ref().is_some_and(|f| f.load(Ordering::Relaxed))
     }
 
     pub fn space(&self) -> &Space {
@@ -144,6 +160,10 @@ impl<F: CaseFactory> MonteCarlo<F> {
     /// samples that share their model run together on SIMD lanes when it is
     /// batchable ([`crate::batch::simulate_many`]), the rest one at a time.
     pub fn run_indices(&self, indices: &[u64]) -> Vec<Row> {
+        if self.cancelled() {
+            // placeholders: never delivered, the sink stops at the flag first
+            return indices.iter().map(|&i| Row::invalid(i, Vec::new())).collect();
+        }
         if !self.batched {
             return indices.iter().map(|&i| self.run_sample(i)).collect();
         }
@@ -188,6 +208,9 @@ impl<F: CaseFactory> MonteCarlo<F> {
         let total = range.end.saturating_sub(range.start);
         let run = |r: Range<u64>| self.run_indices(&r.collect::<Vec<_>>());
         run_ordered_batches(range, self.chunk, TASK, &pool, run, |_, row| {
+            if self.cancelled() {
+                return Err(SweepError::Interrupted.into());
+            }
             sink(row)?;
             delivered += 1;
             if let Some(p) = &self.progress {

@@ -84,6 +84,9 @@ pub enum SweepError {
     File { path: String, reason: String },
     #[error("`{path}`: {source}")]
     Io { path: String, source: std::io::Error },
+    /// The cancel flag of [`MonteCarlo::cancel_on`] was set.
+    #[error("the sweep was interrupted")]
+    Interrupted,
 }
 
 impl SweepError {

@@ -63,6 +63,9 @@ impl<F: CaseFactory> MonteCarlo<F> {
             let mut done = Vec::with_capacity(todo.len());
             let batch = |r: std::ops::Range<u64>| self.run_indices(&todo[r.start as usize..r.end as usize]);
             run_ordered_batches::<_, SweepError, _, _>(0..todo.len() as u64, self.chunk_size(), 64, &pool, batch, |_, r| {
+                if self.cancelled() {
+                    return Err(SweepError::Interrupted);
+                }
                 done.push(r);
                 Ok(())
             })?;
