@@ -163,3 +163,37 @@ fn static_balance_matches_the_closed_form() {
     // a plant that is not mechanical is refused with a reason
     assert!(StaticBalance.complete(&Chained::second_order(), &mut [0.0; 6]).unwrap_err().contains("mechanical"));
 }
+
+/// The cancel flag (Ctrl-C in the Python binding) stops a sweep at a chunk
+/// boundary: the rows delivered are a prefix of the full run, the file keeps
+/// its finished chunks, and resume completes it to the uninterrupted file.
+#[test]
+fn a_cancelled_sweep_stops_at_a_chunk_and_resumes_to_the_full_file() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use nrfl_sim::montecarlo::SweepError;
+    let d = tmp("cancel");
+    let full = d.join("full.csv");
+    chained_sweep(Sampler::Uniform, 300).chunk(32).to_csv(&full, &opts(None, false, "a", &full)).unwrap();
+    let flag = Arc::new(AtomicBool::new(false));
+    let f2 = flag.clone();
+    let mc = chained_sweep(Sampler::Uniform, 300).chunk(32).cancel_on(flag.clone()).on_progress(move |k| {
+        if k >= 64 {
+            f2.store(true, Ordering::Relaxed);
+        }
+    });
+    let part = d.join("part.csv");
+    let err = mc.to_csv(&part, &opts(None, false, "a", &part)).unwrap_err();
+    assert!(matches!(err, SweepError::Interrupted), "{err}");
+    let rows = std::fs::read_to_string(&part).unwrap().lines().count() - 1;
+    assert!((64..300).contains(&rows) && rows % 32 == 0, "{rows} rows");
+    let mut seen = 0;
+    let err = mc.for_each(0..300, |_| -> Result<(), SweepError> {
+        seen += 1;
+        Ok(())
+    });
+    assert!(matches!(err, Err(SweepError::Interrupted)) && seen == 0, "a set flag stops before the first row");
+    flag.store(false, Ordering::Relaxed);
+    let resumed = chained_sweep(Sampler::Uniform, 300).chunk(32);
+    resumed.to_csv(&part, &opts(None, true, "a", &part)).unwrap();
+    assert_eq!(std::fs::read(&part).unwrap(), std::fs::read(&full).unwrap());
+}
