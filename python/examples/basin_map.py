@@ -28,15 +28,24 @@ COLOURS = ["#2ca02c", "#d62728", "#ff7f0e", "#9467bd", "#8c564b", "#7f7f7f", "#e
 
 
 def basin_map(scenario: str, n: int, out: Path) -> nrfl.SweepResult:
-    r = nrfl.sweep(scenario, n=n, sampler="grid")
+    r = nrfl.sweep(scenario, n=n)
     xa, ya = r.axes[:2]
     x, y = r[xa], r[ya]
     code = np.array([OUTCOMES.index(o) for o in r["outcome"]])
     fig, ax = plt.subplots(figsize=(7, 5), dpi=120)
-    ax.scatter(x, y, c=code, cmap=ListedColormap(COLOURS), vmin=-0.5, vmax=len(OUTCOMES) - 0.5, s=6, marker="s", linewidths=0)
-    if "in_w" in r:
-        w = r["in_w"]
-        ax.scatter(x[w], y[w], s=1, c="k", label="start in W (certified)")
+    cmap = ListedColormap(COLOURS)
+    m = int(round(np.sqrt(r.n)))
+    if m * m == r.n and len(r.axes) == 2:
+        # a grid: sample a + b m sits at (x_a, y_b), the first axis fastest
+        extent = [x.min(), x.max(), y.min(), y.max()]
+        ax.imshow(code.reshape(m, m), origin="lower", extent=extent, aspect="auto", cmap=cmap,
+                  vmin=-0.5, vmax=len(OUTCOMES) - 0.5, interpolation="nearest")
+        if "in_w" in r and r["in_w"].any():
+            ax.contour(x.reshape(m, m), y.reshape(m, m), r["in_w"].reshape(m, m).astype(float), levels=[0.5],
+                       colors="k", linewidths=1.0)
+            ax.plot([], [], c="k", label="boundary of W (certified)")
+    else:
+        ax.scatter(x, y, c=code, cmap=cmap, vmin=-0.5, vmax=len(OUTCOMES) - 0.5, s=6, linewidths=0)
     present = [o for o in OUTCOMES if (r["outcome"] == o).any()]
     for o in present:
         ax.scatter([], [], c=COLOURS[OUTCOMES.index(o)], marker="s", label=f"{o} ({(r['outcome'] == o).sum()})")
