@@ -264,3 +264,14 @@ def test_ctrl_c_stops_a_sweep_and_resume_completes_it(tmp_path):
     assert r.n == 25921
     assert np.array_equal(r["index"], np.arange(25921))
     assert r.summary["simulated_this_run"] == 25921 - len(rows)
+
+
+def test_refined_sweep_equals_the_cli_file(cli, tmp_path):
+    cli("sweep", SLICE, "--set", "sweep.n=441", "--set", "sweep.refine=2", "--out", tmp_path / "cli.csv", "--quiet")
+    r = nrfl.sweep(SLICE, n=441, set={"sweep.refine": 2}, out=tmp_path / "py.csv", progress=False)
+    assert (tmp_path / "py.csv").read_bytes() == (tmp_path / "cli.csv").read_bytes()
+    m = nrfl.sweep(SLICE, n=441, set={"sweep.refine": 2})
+    assert m.summary["refinement"]["simulated"] == m.n == r.n < 441
+    np.testing.assert_array_equal(m["index"], r["index"])
+    with pytest.raises(ValueError, match="not available with sweep.refine"):
+        nrfl.sweep(SLICE, n=441, set={"sweep.refine": 2}, shard=(1, 2))
