@@ -151,8 +151,36 @@ fn seed000_figure(out: &Path) -> Result<SummaryFile> {
 }
 
 /// Regenerates the figures of `paper` into `out`.
-pub fn figures(paper: &str, out: &Path) -> Result<Vec<SummaryFile>> {
+/// Regenerates a paper's figures into `out`: drawn into a temporary folder
+/// first, then moved in, so an existing file of the same name is replaced only
+/// with `force` (and a failed run leaves `out` as it was).
+pub fn figures(paper: &str, out: &Path, force: bool) -> Result<Vec<SummaryFile>> {
+    if !matches!(paper, "000" | "001" | "002") {
+        bail!("--paper `{paper}`: choose 000, 001 or 002");
+    }
+    if out.exists() && !out.is_dir() {
+        bail!("--out `{}` is a file: give a folder", out.display());
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
+    let tmp = out.join(format!(".nrfl-figures-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).with_context(|| format!("cannot create `{}`", tmp.display()))?;
+    let result = (|| -> Result<Vec<SummaryFile>> {
+        let summaries = figures_into(paper, &tmp)?;
+        let mut names: Vec<std::ffi::OsString> = std::fs::read_dir(&tmp)?.map(|e| e.map(|e| e.file_name())).collect::<Result<_, _>>()?;
+        names.sort();
+        if !force && let Some(n) = names.iter().find(|n| out.join(n).exists()) {
+            bail!("`{}` exists: pass --force to overwrite the figures in `{}`", out.join(n).display(), out.display());
+        }
+        for n in &names {
+            std::fs::rename(tmp.join(n), out.join(n)).with_context(|| format!("cannot write `{}`", out.join(n).display()))?;
+        }
+        Ok(summaries)
+    })();
+    let _ = std::fs::remove_dir_all(&tmp);
+    result
+}
+
+fn figures_into(paper: &str, out: &Path) -> Result<Vec<SummaryFile>> {
     match paper {
         "001" => Ok(vec![
             ppr_figures(out, "ppr-in-d", 1, "", "PPR robot under (25), printed start", "")?,

@@ -47,6 +47,9 @@ enum Command {
         /// JSON summary: outcome, t_final, switches, final_state, max_abs_input, ...
         #[arg(long)]
         summary: Option<PathBuf>,
+        /// Overwrite existing output files.
+        #[arg(long)]
+        force: bool,
     },
     /// Monte Carlo over initial states and parameters ([sweep] table), streamed to CSV.
     Sweep {
@@ -81,6 +84,9 @@ enum Command {
         /// bit for bit; for comparing speed).
         #[arg(long)]
         no_batch: bool,
+        /// Check everything, time the first samples and estimate the sweep's duration; write nothing.
+        #[arg(long)]
+        dry_run: bool,
     },
     /// Merge shard CSVs of one sweep into the single-run file.
     Merge {
@@ -104,6 +110,9 @@ enum Command {
         plot: Option<PathBuf>,
         #[arg(long)]
         summary: Option<PathBuf>,
+        /// Overwrite existing output files.
+        #[arg(long)]
+        force: bool,
     },
     /// Report which of the papers' structural assumptions hold for the scenario's plant
     /// (exit 0: all hold, 1: some fail, 2: bad input).
@@ -123,13 +132,22 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "figures")]
         out: PathBuf,
+        /// Overwrite the figures of an earlier run in the folder.
+        #[arg(long)]
+        force: bool,
     },
 }
 
 /// Refuses output paths that name an input or each other (an output must never replace an input).
 /// Checked before anything runs, so a bad path fails before any output is written.
-pub(crate) fn distinct_outputs(inputs: &[&std::path::Path], outputs: &[(&str, Option<&PathBuf>)]) -> Result<()> {
-    let given: Vec<(&str, &PathBuf)> = outputs.iter().filter_map(|(k, p)| p.map(|p| (*k, p))).collect();
+/// An existing output is refused unless `overwrite` (the command's `--force`).
+pub(crate) fn distinct_outputs(inputs: &[&std::path::Path], outputs: &[(&str, Option<&PathBuf>, bool)]) -> Result<()> {
+    let given: Vec<(&str, &PathBuf)> = outputs.iter().filter_map(|(k, p, _)| p.map(|p| (*k, p))).collect();
+    for (k, p, overwrite) in outputs.iter().filter_map(|(k, p, o)| p.map(|p| (*k, p, *o))) {
+        if !overwrite && p.exists() && !p.is_dir() {
+            anyhow::bail!("{k} `{}` exists: pass --force to overwrite it", p.display());
+        }
+    }
     for (k, p) in &given {
         if p.is_dir() {
             anyhow::bail!("{k} `{}` is a directory: give a file path", p.display());
@@ -150,8 +168,8 @@ pub(crate) fn distinct_outputs(inputs: &[&std::path::Path], outputs: &[(&str, Op
     Ok(())
 }
 
-fn simulate(file: PathBuf, set: Vec<String>, out: Option<PathBuf>, plot: Option<PathBuf>, summary: Option<PathBuf>) -> Result<()> {
-    distinct_outputs(&[&file], &[("--out", out.as_ref()), ("--plot", plot.as_ref()), ("--summary", summary.as_ref())])?;
+fn simulate(file: PathBuf, set: Vec<String>, out: Option<PathBuf>, plot: Option<PathBuf>, summary: Option<PathBuf>, force: bool) -> Result<()> {
+    distinct_outputs(&[&file], &[("--out", out.as_ref(), force), ("--plot", plot.as_ref(), force), ("--summary", summary.as_ref(), force)])?;
     let sc = scenario::load(&file, &set)?;
     run_and_write(sc, out, plot, summary)
 }
@@ -261,8 +279,9 @@ pub fn run() -> ExitCode {
     }
     let result = match cli.command {
         Command::Check { .. } => unreachable!("handled above"),
-        Command::Simulate { file, set, out, plot, summary } => simulate(file, set, out, plot, summary),
-        Command::Sweep { file, set, out, summary, map, shard, resume, force, threads, quiet, no_batch } => (|| {
+        Command::Simulate { file, set, out, plot, summary, force } => simulate(file, set, out, plot, summary, force),
+        Command::Sweep { file, set, threads, dry_run: true, .. } => sweep::dry_run(&file, &set, threads).map(|s| println!("{s}")),
+        Command::Sweep { file, set, out, summary, map, shard, resume, force, threads, quiet, no_batch, dry_run: false } => (|| {
             let shard = shard.as_deref().map(sweep::parse_shard).transpose()?;
             let s = sweep::sweep(&file, &set, sweep::SweepArgs { out, summary, map, shard, resume, force, threads, quiet, no_batch })?;
             println!(
@@ -283,13 +302,13 @@ pub fn run() -> ExitCode {
             println!("merged {n} samples into {}", out.display());
             Ok(())
         })(),
-        Command::Replay { samples, index, out, plot, summary } => {
+        Command::Replay { samples, index, out, plot, summary, force } => {
             let side = sweep::sidecar(&samples);
-            distinct_outputs(&[&samples, &side], &[("--out", out.as_ref()), ("--plot", plot.as_ref()), ("--summary", summary.as_ref())])
+            distinct_outputs(&[&samples, &side], &[("--out", out.as_ref(), force), ("--plot", plot.as_ref(), force), ("--summary", summary.as_ref(), force)])
                 .and_then(|_| sweep::replay_scenario(&samples, index))
                 .and_then(|sc| run_and_write(sc, out, plot, summary))
         }
-        Command::Figures { paper, out } => figures::figures(&paper, &out).map(|summaries| {
+        Command::Figures { paper, out, force } => figures::figures(&paper, &out, force).map(|summaries| {
             for s in summaries {
                 println!("{}: {} at t = {:.3}, {} switches", s.scenario, s.outcome, s.t_final, s.switches);
             }

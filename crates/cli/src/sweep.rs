@@ -387,7 +387,13 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<Summary> {
     let side = sidecar(&out);
     crate::distinct_outputs(
         &[file],
-        &[("--out", Some(&out)), ("the sidecar (--out + .scenario.toml)", Some(&side)), ("--summary", args.summary.as_ref()), ("--map", args.map.as_ref())],
+        // --out and its sidecar: `to_file` decides (resume or force); the derived files follow --resume too
+        &[
+            ("--out", Some(&out), true),
+            ("the sidecar (--out + .scenario.toml)", Some(&side), true),
+            ("--summary", args.summary.as_ref(), args.force || args.resume),
+            ("--map", args.map.as_ref(), args.force || args.resume),
+        ],
     )?;
     if args.map.is_some() && !(1..=2).contains(&sw.spec.vary.len()) {
         bail!("--map draws 1 or 2 varied coordinates; this sweep varies {}", sw.spec.vary.len());
@@ -410,6 +416,44 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<Summary> {
         crate::map::draw_map(p, &sw, &out, &summary)?;
     }
     Ok(summary)
+}
+
+/// `nrfl sweep --dry-run`: checks the scenario and the sweep,
+/// times the first samples, and says how long the whole sweep will take;
+/// runs nothing else and writes nothing.
+pub fn dry_run(file: &Path, set: &[String], threads: Option<usize>) -> Result<String> {
+    let table = scenario::load_table(file, set)?;
+    let name = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let sw = Sweep::new(table, &name)?;
+    let ctl = RunControl { threads, no_batch: false, progress: None, cancel: None };
+    let sw = sw.configure(&ctl)?;
+    let n = sw.spec.n;
+    // the first samples, on one thread: 64 fill the SIMD lanes a few times over
+    let k = n.min(64);
+    let t0 = std::time::Instant::now();
+    let rows = sw.mc.run_indices(&(0..k).collect::<Vec<_>>());
+    let per = t0.elapsed().as_secs_f64() / k as f64;
+    let threads = sw.mc.n_threads();
+    // (refinement simulates the coarse lattice and the boundary cells: at most the full grid)
+    let estimate = per * n as f64 / threads as f64;
+    let converged = rows.iter().filter(|r| r.verdict.is_success()).count();
+    Ok(format!(
+        "dry run: {n} samples over {} ({:?}{}), {:.3} ms per sample on one thread ({k} timed, {converged} converged): about {} on {threads} threads; nothing written",
+        sw.spec.vary.join(", "),
+        sw.spec.sampler,
+        sw.spec.refine.map(|l| format!(", refine {l}: at most the full grid")).unwrap_or_default(),
+        per * 1e3,
+        human(estimate)
+    ))
+}
+
+fn human(s: f64) -> String {
+    match s {
+        s if s < 120.0 => format!("{s:.0} s"),
+        s if s < 7200.0 => format!("{:.0} min", s / 60.0),
+        s if s < 172_800.0 => format!("{:.1} h", s / 3600.0),
+        s => format!("{:.1} days", s / 86400.0),
+    }
 }
 
 /// `nrfl merge`: shards of one sweep into the single-run file.

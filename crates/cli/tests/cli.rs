@@ -75,6 +75,10 @@ fn figures_for_paper_002() {
     for f in ["fig1_link_positions", "fig2_velocities", "fig3_torques"] {
         assert!(std::fs::metadata(d.join(format!("{f}.png"))).unwrap().len() > 10_000, "{f}");
     }
+    // a second run into the same folder replaces nothing without --force
+    let again = nrfl().args(["figures", "--paper", "002", "--out", d.to_str().unwrap()]).output().unwrap();
+    assert_eq!(again.status.code(), Some(2), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
     let summary = std::fs::read_to_string(d.join("flexjoint2-backstepping.summary.json")).unwrap();
     assert!(summary.contains("\"outcome\": \"converged\"") || summary.contains("\"outcome\":\"converged\""), "the robot reaches q_e: {summary}");
 }
@@ -153,6 +157,21 @@ fn outputs_never_replace_inputs() {
         assert!(!d.join("a.csv").exists(), "{args:?}: nothing is written");
     }
     assert_eq!(std::fs::read(&scen).unwrap(), before, "the scenario is untouched");
+    // an existing output is replaced only with --force
+    let t = d.join("t.csv");
+    let run = |force: bool| {
+        let mut c = nrfl();
+        c.arg("simulate").arg(&scen).arg("--out").arg(&t).args(["--set", "sim.t_end=1"]);
+        if force {
+            c.arg("--force");
+        }
+        c.output().unwrap()
+    };
+    assert!(run(false).status.success());
+    let second = run(false);
+    assert_eq!(second.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&second.stderr).contains("exists: pass --force"), "{}", String::from_utf8_lossy(&second.stderr));
+    assert!(run(true).status.success());
     // a sweep whose summary would land on its own samples file
     let csv = d.join("rows.csv");
     let out = nrfl()
@@ -206,4 +225,27 @@ fn figures_for_paper_000() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("converged"));
     assert!(std::fs::metadata(d.join("fig_seed000_linearizing.png")).unwrap().len() > 10_000);
+}
+
+/// `sweep --dry-run` checks, times a few samples and estimates the duration,
+/// writing nothing; a start beyond the domain is refused by `simulate`.
+#[test]
+fn dry_run_estimates_and_writes_nothing() {
+    let d = tmpdir("dry");
+    let out = nrfl()
+        .current_dir(&d)
+        .args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--dry-run", "--set", "sweep.n=1000000000000"])
+        .output()
+        .unwrap();
+    // a 10^6 x 10^6 grid: the estimate says how long, in days
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains("days"), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    let out = nrfl().current_dir(&d).args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--dry-run"]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("dry run: 25921 samples") && text.contains("nothing written"), "{text}");
+    assert_eq!(std::fs::read_dir(&d).unwrap().count(), 0, "no file written");
+    let far = nrfl().arg("simulate").arg(scenario("chained-in-d.toml")).args(["--set", "initial.x=[1e155,0,0,0,1,0]"]).output().unwrap();
+    let err = String::from_utf8_lossy(&far.stderr);
+    assert!(far.status.code() == Some(2) && err.contains("domain"), "{err}");
 }

@@ -170,6 +170,8 @@ pub enum SimError {
     Inputs { plant: usize, controller: usize },
     #[error("initial state entry {index} is not finite ({value})")]
     NonFinite { index: usize, value: f64 },
+    #[error("the initial state is outside the domain: max |x_i| = {value:e} > sim.domain_limit = {limit:e}")]
+    OutsideDomain { value: f64, limit: f64 },
     #[error("the initial state is on the controller's singular surface {surface} (distance {value:e} <= sim.singular_tol): move it off the surface")]
     InitialSingular { surface: &'static str, value: f64 },
 }
@@ -342,11 +344,19 @@ pub(crate) struct RunGuards<'a> {
 
 /// $\lVert x - x_e \rVert_2$ with $x_e$ the controller's equilibrium (empty: the origin).
 pub(crate) fn distance(x: &[f64], target: &[f64]) -> f64 {
-    if target.is_empty() {
+    let d = if target.is_empty() {
         x.iter().map(|v| v * v).sum::<f64>().sqrt()
     } else {
         x.iter().zip(target).map(|(v, t)| (v - t) * (v - t)).sum::<f64>().sqrt()
+    };
+    if d.is_finite() || x.iter().any(|v| !v.is_finite()) {
+        return d;
     }
+    // the squares overflowed (|x| beyond ~1e154): scale by the largest entry
+    // (only here, so every ordinary result keeps its bits)
+    let diff = |i: usize| x[i] - target.get(i).copied().unwrap_or(0.0);
+    let m = (0..x.len()).fold(0.0f64, |m, i| m.max(diff(i).abs()));
+    m * (0..x.len()).map(|i| (diff(i) / m) * (diff(i) / m)).sum::<f64>().sqrt()
 }
 
 pub(crate) const MON_SINGULAR: usize = 0;
@@ -429,6 +439,10 @@ pub fn check_problem(p: &SimProblem, cfg: &SimConfig) -> Result<(), SimError> {
     }
     if let Some((index, &value)) = p.x0.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         return Err(SimError::NonFinite { index, value });
+    }
+    let largest = p.x0.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if largest > cfg.domain_limit {
+        return Err(SimError::OutsideDomain { value: largest, limit: cfg.domain_limit });
     }
     let mode = initial_mode(p.controller, p.t0, p.x0);
     if let Some(s) = singular_at(p.controller, p.t0, p.x0, &mode)

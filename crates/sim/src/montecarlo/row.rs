@@ -141,6 +141,11 @@ impl Row {
                 row.verdict = Verdict::Singular;
                 row.final_norm = x0.iter().map(|v| v * v).sum::<f64>().sqrt();
             }
+            // a start beyond the domain limit has left it at t = 0
+            Err(SimError::OutsideDomain { .. }) => {
+                row.verdict = Verdict::LeftDomain;
+                row.final_norm = x0.iter().map(|v| v * v).sum::<f64>().sqrt();
+            }
             Err(_) => row.verdict = Verdict::Invalid,
         }
         row
