@@ -482,13 +482,8 @@ mod tests {
     #[test]
     fn jet_path_is_exact_at_every_order() {
         let p = LagrangianPlant(SpringPendulum);
-        let mut seed = 0x2545_F491_4F6C_DD1Du64;
-        let mut next = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rng = crate::test_rng::Rng(0x2545_F491_4F6C_DD1Du64);
+        let mut next = move || rng.next();
         for len in [1, 2, 3, 5, 9, 13, 17] {
             let mut jet = |v0: f64| {
                 let mut c: Vec<f64> = (0..len).map(|_| next()).collect();

@@ -27,3 +27,20 @@ pub mod ppr;
 pub use chained::Chained;
 pub use flexjoint::{FlexJoint, FlexJoint2};
 pub use ppr::PprRobot;
+
+#[cfg(test)]
+pub(crate) mod test_rng {
+    /// Deterministic pseudo-random numbers in [-1, 1] (xorshift64), shared by the unit tests.
+    pub(crate) struct Rng(pub(crate) u64);
+    impl Rng {
+        pub(crate) fn next(&mut self) -> f64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        }
+        pub(crate) fn vec(&mut self, n: usize, scale: f64) -> Vec<f64> {
+            (0..n).map(|_| scale * self.next()).collect()
+        }
+    }
+}

@@ -309,13 +309,8 @@ mod tests {
 
     /// Deterministic pseudo-random states, |q3| < 1.3 (away from pi/2).
     fn states(n: usize) -> Vec<([f64; 6], [f64; 2])> {
-        let mut seed = 0x2545F4914F6CDD1Du64;
-        let mut rnd = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rng = crate::test_rng::Rng(0x2545F4914F6CDD1Du64);
+        let mut rnd = move || rng.next();
         (0..n)
             .map(|_| {
                 let x = [3.0 * rnd(), 3.0 * rnd(), 1.3 * rnd(), 2.0 * rnd(), 2.0 * rnd(), 2.0 * rnd()];
@@ -500,13 +495,8 @@ mod tests {
         use nrfl_core::Jet;
         let p = PprRobot { m1: 0.7, m2: 0.4, m3: 1.3, i3: 0.6, d3: 0.8, l3: 1.5 };
         let derived = LagrangianPlant(PprEnergies(p.clone()));
-        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
-        let mut rnd = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rng = crate::test_rng::Rng(0x9E37_79B9_7F4A_7C15u64);
+        let mut rnd = move || rng.next();
         let check = |what: &str, got: &[Jet], want: &[Jet], len: usize| {
             for k in 0..len {
                 let scale = want.iter().fold(f64::MIN_POSITIVE, |a, w| a.max(w.coeff(k).abs()));

@@ -10,19 +10,7 @@ use nrfl_core::mechanics::{forward_dynamics, partial_feedback, MechanicalDims, M
 use nrfl_core::{Dims, Dynamics};
 use nrfl_core::{Dual64, Jet};
 
-/// Deterministic pseudo-random numbers in [-1, 1].
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    }
-    fn vec(&mut self, n: usize, scale: f64) -> Vec<f64> {
-        (0..n).map(|_| scale * self.next()).collect()
-    }
-}
+use crate::test_rng::Rng;
 
 /// A planar arm with rotors, gravity and friction, n links.
 fn planar(n: usize) -> FlexJoint {
