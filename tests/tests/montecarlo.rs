@@ -11,7 +11,7 @@ use nrfl_controllers::linearizing::chained::ChainedLinearizing;
 use nrfl_core::mechanics::MechanicsOf;
 use nrfl_core::{Controller, Plant};
 use nrfl_models::{Chained, FlexJoint2};
-use nrfl_sim::montecarlo::{merge, Case, CsvOptions, InitialGenerator, MonteCarlo, Space, StateSweep, StaticBalance, Verdict};
+use nrfl_sim::montecarlo::{merge, merge_expecting, Case, CsvOptions, InitialGenerator, MonteCarlo, Space, StateSweep, StaticBalance, Verdict};
 use nrfl_sim::{Sampler, SimConfig};
 
 fn tmp(name: &str) -> PathBuf {
@@ -92,6 +92,12 @@ fn merge_and_resume_refuse_what_would_mix_or_lose_rows() {
     // a missing shard: a gap
     let m = err(merge(&[shards[0].clone(), shards[2].clone()], &out, sidecar, true).unwrap_err());
     assert!(m.contains("missing"), "{m}");
+    // the last shard left out: no gap in the rows, only the total tells
+    assert_eq!(merge(&shards[..2], &out, sidecar, true).unwrap(), 60);
+    let m = err(merge_expecting(&shards[..2], &out, sidecar, true, Some(90)).unwrap_err());
+    assert!(m.contains("samples 60..90 are missing"), "{m}");
+    assert_eq!(merge_expecting(&shards, &out, sidecar, true, Some(90)).unwrap(), 90);
+    std::fs::remove_file(&out).unwrap();
     // a shard twice
     let m = err(merge(&[shards[0].clone(), shards[0].clone(), shards[1].clone(), shards[2].clone()], &out, sidecar, true).unwrap_err());
     assert!(m.contains("twice"), "{m}");

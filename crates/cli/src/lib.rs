@@ -224,8 +224,7 @@ fn run_and_write(sc: scenario::Scenario, out: Option<PathBuf>, plot: Option<Path
 /// `nrfl check --json` writes).
 pub fn checks(table: &toml::Table) -> Result<Vec<nrfl_models::checks::Check>> {
     let plant_table = table.get("plant").cloned().ok_or_else(|| anyhow::anyhow!("the scenario has no [plant] table"))?;
-    let plant: Box<dyn nrfl_core::Plant> =
-        plant_table.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("plant: {}", e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")))?;
+    let plant: Box<dyn nrfl_core::Plant> = scenario::deserialize_named("plant", &plant_table)?;
     let mut checks = nrfl_models::checks::structure_checks(plant.as_ref());
     // the first line is `validate`: on invalid parameters nothing else is evaluated
     let valid = checks.first().is_some_and(|c| c.holds);

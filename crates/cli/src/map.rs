@@ -55,6 +55,36 @@ fn read_points(samples: &Path, d: usize) -> Result<Points> {
     Ok((pts, cls, names))
 }
 
+/// The plotted range of a varied coordinate over `[lo, hi]`: the box itself,
+/// or a small interval around a degenerate (or numerically degenerate) one.
+/// A box whose width overflows f64 cannot be drawn (the chart's tick search
+/// would not end): refused, before the sweep runs, by [`check_axes`].
+pub fn axis_range(name: &str, lo: f64, hi: f64) -> Result<std::ops::Range<f64>> {
+    let scale = lo.abs().max(hi.abs()).max(1.0);
+    // below ~1e-12 of the magnitude, tick labels cannot tell the values apart
+    let (lo, hi) = if hi - lo > 1e-12 * scale {
+        (lo, hi)
+    } else {
+        let (c, pad) = (0.5 * lo + 0.5 * hi, 0.5f64.max(1e-6 * scale));
+        (c - pad, c + pad)
+    };
+    if !(hi - lo).is_finite() {
+        bail!("--map: `{name}` spans [{lo:e}, {hi:e}], wider than an f64 can hold; map a narrower box");
+    }
+    Ok(lo..hi)
+}
+
+/// Checks before a sweep runs that its map can be drawn.
+pub fn check_axes(names: &[String], lower: &[f64], upper: &[f64]) -> Result<()> {
+    if !(1..=2).contains(&names.len()) {
+        bail!("--map draws 1 or 2 varied coordinates; this sweep varies {}", names.len());
+    }
+    for k in 0..names.len() {
+        axis_range(&names[k], lower[k], upper[k])?;
+    }
+    Ok(())
+}
+
 pub fn draw_map(path: &Path, sw: &Sweep, samples: &Path, summary: &SweepSummary) -> Result<()> {
     crate::plot::register_fonts();
     let d = sw.spec.vary.len();
@@ -66,7 +96,7 @@ pub fn draw_map(path: &Path, sw: &Sweep, samples: &Path, summary: &SweepSummary)
             let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
             root.fill(&WHITE).map_err(|e| err(&e))?;
             let (lo, hi) = (&sw.spec.lower, &sw.spec.upper);
-            let pad = |k: usize| if hi[k] > lo[k] { 0.0 } else { 0.5 };
+            let (rx, ry) = (axis_range(&sw.spec.vary[0], lo[0], hi[0])?, axis_range(&sw.spec.vary[1], lo[1], hi[1])?);
             let title = format!(
                 "{}: {} samples, basin {:.1}% [{:.1}, {:.1}]",
                 sw.base().name,
@@ -80,7 +110,7 @@ pub fn draw_map(path: &Path, sw: &Sweep, samples: &Path, summary: &SweepSummary)
                 .margin(15)
                 .x_label_area_size(45)
                 .y_label_area_size(60)
-                .build_cartesian_2d((lo[0] - pad(0))..(hi[0] + pad(0)), (lo[1] - pad(1))..(hi[1] + pad(1)))
+                .build_cartesian_2d(rx, ry)
                 .map_err(|e| err(&e))?;
             chart
                 .configure_mesh()
@@ -158,6 +188,7 @@ pub fn draw_map(path: &Path, sw: &Sweep, samples: &Path, summary: &SweepSummary)
         }
         1 => {
             let (lo, hi) = (sw.spec.lower[0], sw.spec.upper[0]);
+            let range = axis_range(&sw.spec.vary[0], lo, hi)?;
             let bins = (points.len() / 20).clamp(1, 40);
             let mut k = vec![0u64; bins];
             let mut n = vec![0u64; bins];
@@ -177,7 +208,7 @@ pub fn draw_map(path: &Path, sw: &Sweep, samples: &Path, summary: &SweepSummary)
                 .margin(15)
                 .x_label_area_size(45)
                 .y_label_area_size(60)
-                .build_cartesian_2d(lo..(if hi > lo { hi } else { lo + 1.0 }), 0.0..1.05)
+                .build_cartesian_2d(range, 0.0..1.05)
                 .map_err(|e| err(&e))?;
             chart
                 .configure_mesh()

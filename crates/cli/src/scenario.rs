@@ -140,6 +140,38 @@ fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
+/// Deserializes the typed table `key` (`plant`, `controller`) with an error
+/// that names the field.
+///
+/// The tables are internally tagged (`type = ...`); typetag buffers such a
+/// table before it knows the type, and a type error inside the buffer comes
+/// out naming only the table (`expected f64 in plant`). On that error path
+/// the field is found by removal: serde reports a wrong-typed or unknown
+/// entry while it visits the entries, before it checks for missing fields, so
+/// the culprit is the one entry whose removal changes the error.
+pub(crate) fn deserialize_named<T: serde::de::DeserializeOwned>(key: &str, value: &toml::Value) -> Result<T> {
+    let attempt = |v: toml::Value| v.try_into::<T>().map_err(|e: toml::de::Error| one_line(&e.to_string()));
+    let message = match attempt(value.clone()) {
+        Ok(v) => return Ok(v),
+        Err(m) => m,
+    };
+    // toml appends ` in `plant``; the located key replaces it
+    let bare = message.strip_suffix(&format!(" in `{key}`")).unwrap_or(&message).to_string();
+    if let Some(unknown_type) = bare.strip_suffix(" in `type`") {
+        return Err(anyhow!("`{key}.type`: {}", unknown_type.replacen("unknown variant", "unknown type", 1)));
+    }
+    if let toml::Value::Table(t) = value {
+        for field in t.keys().filter(|k| k.as_str() != "type") {
+            let mut without = t.clone();
+            without.remove(field);
+            if attempt(toml::Value::Table(without)).err().as_deref() != Some(message.as_str()) {
+                return Err(anyhow!("`{key}.{field}`: {bare}"));
+            }
+        }
+    }
+    Err(anyhow!("`{key}`: {bare}"))
+}
+
 /// Deserializes and checks a resolved scenario: plant parameters, controller
 /// (against the plant), initial state.
 pub fn build_unchecked(mut table: toml::Table, fallback_name: &str) -> Result<Scenario> {
@@ -155,6 +187,8 @@ pub fn build_unchecked(mut table: toml::Table, fallback_name: &str) -> Result<Sc
             _ => {}
         }
     }
+    // the plant first: an error names its field, not the model's
+    deserialize_named::<Box<dyn Plant>>("plant", &table["plant"])?.validate().map_err(|e| anyhow!("{e}"))?;
     // [controller.model]: plant parameters the controller's internal model uses
     // instead of the simulated plant's (robustness to model mismatch).
     let mut ctable = table.clone();
@@ -172,14 +206,15 @@ pub fn build_unchecked(mut table: toml::Table, fallback_name: &str) -> Result<Sc
                 }
                 pt.insert(k, v);
             }
-            let p: Box<dyn Plant> = toml::Value::Table(pt)
-                .try_into()
-                .map_err(|e: toml::de::Error| anyhow!("controller.model: {}", one_line(&e.to_string())))?;
-            p.validate().map_err(|e| anyhow!("controller.model: {e}"))?;
+            let p: Box<dyn Plant> = deserialize_named("controller.model", &toml::Value::Table(pt))?;
+            // the model's parameters are named as the user wrote them
+            p.validate().map_err(|e| anyhow!("{}", e.to_string().replace("`plant.", "`controller.model.")))?;
             Some(p)
         }
         Some(other) => bail!("`controller.model` must be a table of plant parameters, got `{other}`"),
     };
+    // the typed tables first, so that an error names the field
+    deserialize_named::<Box<dyn ControllerSpec>>("controller", &ctable["controller"])?;
     let file: ScenarioFile = toml::Value::Table(ctable.clone())
         .try_into()
         .map_err(|e: toml::de::Error| anyhow!("scenario: {}", one_line(&e.to_string())))?;

@@ -395,8 +395,8 @@ pub fn sweep(file: &Path, set: &[String], args: SweepArgs) -> Result<Summary> {
             ("--map", args.map.as_ref(), args.force || args.resume),
         ],
     )?;
-    if args.map.is_some() && !(1..=2).contains(&sw.spec.vary.len()) {
-        bail!("--map draws 1 or 2 varied coordinates; this sweep varies {}", sw.spec.vary.len());
+    if args.map.is_some() {
+        crate::map::check_axes(&sw.spec.vary, &sw.spec.lower, &sw.spec.upper)?;
     }
     let pb = progress(sw.spec.n, args.quiet);
     let pbc = pb.clone();
@@ -457,8 +457,19 @@ fn human(s: f64) -> String {
 }
 
 /// `nrfl merge`: shards of one sweep into the single-run file.
+///
+/// The sidecar names the sweep, so the merged file must hold all its `n`
+/// samples (a refined sweep's count is not known in advance: not checked).
 pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<u64> {
-    nrfl_sim::montecarlo::merge(inputs, out, sidecar, force).map_err(|e| anyhow!("{e}"))
+    let expected = match inputs.first().map(|p| std::fs::read_to_string(sidecar(p))) {
+        Some(Ok(text)) => {
+            let table: toml::Table = text.parse().map_err(|e: toml::de::Error| anyhow!("merge: `{}`: {}", sidecar(&inputs[0]).display(), e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")))?;
+            let sw = Sweep::new(table, "merge").map_err(|e| anyhow!("merge: `{}`: {e:#}", sidecar(&inputs[0]).display()))?;
+            if sw.spec.refine.is_none() { Some(sw.spec.n) } else { None }
+        }
+        _ => None,
+    };
+    nrfl_sim::montecarlo::merge_expecting(inputs, out, sidecar, force, expected).map_err(|e| anyhow!("{e}"))
 }
 
 /// `nrfl replay`: rebuilds sample `index` of a samples file from its sidecar.

@@ -117,6 +117,11 @@ fn bad_input_gets_a_one_line_error() {
         (ch.clone(), vec!["sim.converge_rel=2"], "sim.converge_rel"),
         (ch.clone(), vec!["controller.lambda=1e400"], "controller.lambda"),
         (ch.clone(), vec!["plant.a.a.a.a.a.a.a.a.a.a.a=1"], "levels"),
+        // a wrong type inside a tagged table names the field, not only the table
+        (ppr.clone(), vec!["plant.d3=\"abc\""], "`plant.d3`: invalid type"),
+        (ppr.clone(), vec!["controller.lambda=[1]"], "`controller.lambda`: invalid type"),
+        (ppr.clone(), vec!["controller.model.d3=\"abc\""], "`controller.model.d3`: invalid type"),
+        (ppr.clone(), vec!["controller.model.d3=0"], "`controller.model.d3`"),
     ];
     for (file, sets, expect) in cases {
         let mut cmd = nrfl();

@@ -68,6 +68,12 @@ fn thread_count_and_shards_give_identical_bytes() {
     let o = nrfl().arg("merge").args([&shards[2], &shards[0], &shards[1]]).arg("--out").arg(&merged).output().unwrap();
     ok(&o);
     assert_eq!(a, std::fs::read(&merged).unwrap(), "merged shards vs single run");
+    // the last shard left out: the sidecar's n says samples are missing
+    let short = d.join("short.csv");
+    let o = nrfl().arg("merge").args([&shards[0], &shards[1]]).arg("--out").arg(&short).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("160..240 are missing"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!short.exists());
 }
 
 #[test]
@@ -225,4 +231,48 @@ fn bad_sweep_input_is_refused_and_nothing_is_overwritten() {
     let o = nrfl().arg("merge").arg(&existing).arg("--out").arg(&out).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(!out.exists(), "merge of a corrupt file wrote output");
+}
+
+/// Boxes at the edge of f64: a box wider than the largest f64 is sampled
+/// without overflow (every start is a finite number, so the rows say
+/// `left_domain`, not `invalid`), its map is refused before anything is
+/// written, and a box of numerically zero width is drawn. Each command must
+/// end: plotters' tick search loops on an infinite range.
+#[test]
+fn boxes_at_the_edge_of_f64_are_sampled_and_mapped_or_refused() {
+    let d = tmpdir("edge");
+    let slice = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/chained-slice.toml");
+    let run = |out: &Path, map: Option<&Path>, lower: &str, upper: &str| {
+        let mut c = nrfl();
+        c.arg("sweep").arg(&slice).args(["--quiet", "--set", "sweep.n=9", "--set", "sim.t_end=1"]);
+        c.args(["--set", &format!("sweep.lower={lower}"), "--set", &format!("sweep.upper={upper}"), "--out", out.to_str().unwrap()]);
+        if let Some(m) = map {
+            c.arg("--map").arg(m);
+        }
+        c.output().unwrap()
+    };
+    let wide = d.join("wide.csv");
+    ok(&run(&wide, None, "[-1e308,-1e308]", "[1e308,1e308]"));
+    let text = std::fs::read_to_string(&wide).unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    assert_eq!(rows.len(), 9);
+    let start = |r: &str| -> (f64, f64) {
+        let f: Vec<&str> = r.split(',').collect();
+        (f[1].parse().unwrap(), f[2].parse().unwrap())
+    };
+    // the grid (x1 fastest): corners are the bounds, the middle point exactly 0
+    assert_eq!(start(rows[0]), (-1e308, -1e308));
+    assert_eq!(start(rows[4]), (0.0, 0.0));
+    assert_eq!(start(rows[8]), (1e308, 1e308));
+    assert!(rows.iter().all(|r| !r.contains("invalid")), "{text}");
+
+    let (out, map) = (d.join("m.csv"), d.join("m.png"));
+    let o = run(&out, Some(&map), "[-1e308,-1e308]", "[1e308,1e308]");
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--map") && err.contains("x1"), "{err}");
+    assert!(!out.exists() && !map.exists(), "refused before running");
+
+    ok(&run(&out, Some(&map), "[-1e307,-1e-308]", "[1e307,1e-308]"));
+    assert!(std::fs::metadata(&map).unwrap().len() > 1000);
 }

@@ -213,8 +213,23 @@ pub fn summarize_file(path: &Path) -> Result<Summary, SweepError> {
 /// atomically (a temporary file renamed): the headers and the sidecars (what
 /// identifies the sweep, if present) must agree, every row must be whole,
 /// and the indices must be contiguous from 0 with none repeated; otherwise
-/// nothing is written. Returns the number of rows.
+/// nothing is written. Returns the number of rows. A missing last shard
+/// cannot be seen from the rows alone: [`merge_expecting`] also checks the
+/// total.
 pub fn merge(inputs: &[PathBuf], out: &Path, sidecar_of: impl Fn(&Path) -> PathBuf, force: bool) -> Result<u64, SweepError> {
+    merge_expecting(inputs, out, sidecar_of, force, None)
+}
+
+/// [`merge`], checking also that the shards hold exactly `expected_rows` rows
+/// (the sweep's `n`): a left-out last shard is refused, not silently merged
+/// into a shorter file.
+pub fn merge_expecting(
+    inputs: &[PathBuf],
+    out: &Path,
+    sidecar_of: impl Fn(&Path) -> PathBuf,
+    force: bool,
+    expected_rows: Option<u64>,
+) -> Result<u64, SweepError> {
     if inputs.is_empty() {
         return Err(SweepError::Invalid("merge: give at least one shard file".into()));
     }
@@ -292,6 +307,13 @@ pub fn merge(inputs: &[PathBuf], out: &Path, sidecar_of: impl Fn(&Path) -> PathB
             count += 1;
             let (p, r) = &mut files[k];
             heads[k] = next_of(p, r)?;
+        }
+        if let Some(n) = expected_rows.filter(|&n| n != count) {
+            return Err(SweepError::Invalid(if count < n {
+                format!("merge: the shards hold samples 0..{count} of {n}: samples {count}..{n} are missing (the last shard was left out or is unfinished: finish it with --resume)")
+            } else {
+                format!("merge: the shards hold {count} samples, more than the sweep's {n}")
+            }));
         }
         w.flush().map_err(|e| SweepError::io(&tmp, e))?;
         Ok(count)

@@ -64,7 +64,7 @@ mod space;
 mod summary;
 
 pub use case::{Case, CaseFactory, InitialGenerator, StateSweep, StaticBalance};
-pub use csv::{fnv1a, merge, read_rows, same_file, summarize_file, CsvOptions, RowReader};
+pub use csv::{fnv1a, merge, merge_expecting, read_rows, same_file, summarize_file, CsvOptions, RowReader};
 pub use engine::{MonteCarlo, MAX_THREADS};
 pub use parallel::{run_ordered, run_ordered_batches, wilson_interval, Z95};
 pub use refine::Refinement;

@@ -185,9 +185,12 @@ pub(crate) fn parse_line(line: &str, d: usize, n_sets: usize) -> Option<Row> {
     if f.len() != 1 + d + 6 + n_sets {
         return None;
     }
-    let num = |s: &str| if s.is_empty() { Some(f64::NAN) } else { s.parse::<f64>().ok() };
+    // [`line`] writes finite numbers only (undefined ones empty): `inf` or `NaN` text is corrupt
+    let num = |s: &str| if s.is_empty() { Some(f64::NAN) } else { s.parse::<f64>().ok().filter(|v| v.is_finite()) };
     let values: Option<Vec<f64>> = f[1..=d].iter().map(|s| num(s)).collect();
-    let certified: Option<Vec<bool>> = f[7 + d..].iter().map(|s| s.parse::<bool>().ok()).collect();
+    // all empty: a row without certificate (an invalid sample); else every entry a bool
+    let certified: Option<Vec<bool>> =
+        if f[7 + d..].iter().all(|s| s.is_empty()) { Some(Vec::new()) } else { f[7 + d..].iter().map(|s| s.parse::<bool>().ok()).collect() };
     Some(Row {
         index: f[0].parse().ok()?,
         values: values?,
@@ -197,6 +200,102 @@ pub(crate) fn parse_line(line: &str, d: usize, n_sets: usize) -> Option<Row> {
         switches: f[4 + d].parse().ok()?,
         final_norm: num(f[5 + d])?,
         rhs_evals: f[6 + d].parse().ok()?,
-        certified: certified.unwrap_or_default(),
+        certified: certified?,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+
+    /// Any f64 bit pattern: normals, subnormals, ±0, ±inf, NaNs.
+    fn any_f64() -> impl Strategy<Value = f64> {
+        any::<u64>().prop_map(f64::from_bits)
+    }
+
+    fn any_row(d: usize, n_sets: usize) -> impl Strategy<Value = Row> {
+        (
+            any::<u64>(),
+            proptest::collection::vec(any_f64(), d),
+            0..Verdict::ALL.len(),
+            (any_f64(), any_f64(), any::<usize>(), any_f64(), any::<u64>()),
+            proptest::option::of(proptest::collection::vec(any::<bool>(), n_sets)),
+        )
+            .prop_map(|(index, values, v, (t_final, max_abs_input, switches, final_norm, rhs_evals), certified)| Row {
+                index,
+                values,
+                verdict: Verdict::ALL[v],
+                t_final,
+                max_abs_input,
+                switches,
+                final_norm,
+                rhs_evals,
+                certified: certified.unwrap_or_default(),
+            })
+    }
+
+    /// Bitwise equality, with every non-finite value read back as NaN (written empty).
+    fn same(a: f64, b: f64) -> bool {
+        if a.is_finite() { a.to_bits() == b.to_bits() } else { b.is_nan() }
+    }
+
+    proptest! {
+        /// Every row written reads back: finite numbers bit for bit (shortest
+        /// round-trip digits), undefined ones as NaN, counts and sets exactly.
+        #[test]
+        fn a_written_row_reads_back((d, n_sets, row) in (0usize..5, 0usize..4).prop_flat_map(|(d, k)| (Just(d), Just(k), any_row(d, k)))) {
+            let text = line(&row, n_sets);
+            let back = parse_line(&text, d, n_sets).expect("a written line parses");
+            prop_assert_eq!(back.index, row.index);
+            prop_assert_eq!(back.verdict, row.verdict);
+            prop_assert_eq!((back.switches, back.rhs_evals), (row.switches, row.rhs_evals));
+            prop_assert_eq!(&back.certified, &row.certified);
+            for (a, b) in row.values.iter().zip(&back.values) {
+                prop_assert!(same(*a, *b), "{} read as {}", a, b);
+            }
+            for (a, b) in [(row.t_final, back.t_final), (row.max_abs_input, back.max_abs_input), (row.final_norm, back.final_norm)] {
+                prop_assert!(same(a, b), "{} read as {}", a, b);
+            }
+            // what was read writes the same line again
+            prop_assert_eq!(line(&back, n_sets), text);
+        }
+
+        /// A damaged line (a byte changed, dropped or inserted) never panics
+        /// the reader, and what it accepts is a line the writer could have
+        /// written: the damage is either refused or is itself a valid row.
+        #[test]
+        fn a_damaged_line_is_refused_or_valid(
+            row in any_row(2, 2),
+            at in any::<prop::sample::Index>(),
+            byte in prop::sample::select(b"0123456789.,-+eEinfaNtrulsx \t".to_vec()),
+            how in 0u8..3,
+        ) {
+            let mut bytes = line(&row, 2).into_bytes();
+            let i = at.index(bytes.len() + 1);
+            match how {
+                0 if i < bytes.len() => bytes[i] = byte,
+                1 if i < bytes.len() => { bytes.remove(i); }
+                _ => bytes.insert(i, byte),
+            }
+            let damaged = String::from_utf8(bytes).unwrap();
+            if let Some(back) = parse_line(&damaged, 2, 2) {
+                // a valid row: every number finite or undefined, and it writes back to a parseable line
+                prop_assert!(back.values.iter().chain([&back.t_final, &back.max_abs_input, &back.final_norm]).all(|v| v.is_finite() || v.is_nan()));
+                prop_assert!(back.certified.is_empty() || back.certified.len() == 2);
+                prop_assert!(parse_line(&line(&back, 2), 2, 2).is_some());
+            }
+        }
+    }
+
+    #[test]
+    fn non_finite_text_and_partial_sets_are_corrupt() {
+        let row = Row { certified: vec![true, false], ..Row::invalid(3, vec![1.0, 2.0]) };
+        let good = line(&row, 2);
+        assert!(parse_line(&good, 2, 2).is_some());
+        for bad in [good.replacen("1,2", "inf,2", 1), good.replacen("1,2", "NaN,2", 1), good.replace("true", "tru"), good.replace("true", "")] {
+            assert!(parse_line(&bad, 2, 2).is_none(), "accepted `{bad}`");
+        }
+    }
 }

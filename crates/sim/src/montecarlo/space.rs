@@ -76,7 +76,7 @@ impl Space {
     pub(crate) fn values(&self, cube: &UnitCube, i: u64) -> Vec<f64> {
         let mut u = vec![0.0; self.names.len()];
         cube.point(i, &mut u);
-        u.iter().enumerate().map(|(k, &t)| self.lower[k] + t * (self.upper[k] - self.lower[k])).collect()
+        u.iter().enumerate().map(|(k, &t)| lerp(self.lower[k], self.upper[k], t)).collect()
     }
 
     /// The index range of shard `k` of `n_shards` (1-based): contiguous, so the
@@ -88,4 +88,13 @@ impl Space {
         let n = self.n as u128;
         Ok(((n * (k as u128 - 1) / n_shards as u128) as u64)..((n * k as u128 / n_shards as u128) as u64))
     }
+}
+
+/// $\text{lower} + t(\text{upper} - \text{lower})$, also for boxes wider than
+/// the largest f64 (bounds of opposite sign near $\pm 10^{308}$), where the
+/// width overflows to infinity; the usual form otherwise, so that grid values
+/// keep their exact bits.
+pub(crate) fn lerp(lower: f64, upper: f64, t: f64) -> f64 {
+    let width = upper - lower;
+    if width.is_finite() { lower + t * width } else { lower * (1.0 - t) + upper * t }
 }
