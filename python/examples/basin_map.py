@@ -23,8 +23,8 @@ import nrfl  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 OUTCOMES = ["converged", "singular", "horizon", "step_limit", "left_domain", "non_finite",
-            "switch_limit", "chattering", "solver_failure", "invalid"]
-COLOURS = ["#2ca02c", "#d62728", "#ff7f0e", "#9467bd", "#8c564b", "#7f7f7f", "#e377c2", "#bcbd22", "#17becf", "#000000"]
+            "switch_limit", "chattering", "solver_failure", "input_limit", "invalid"]
+COLOURS = ["#2ca02c", "#d62728", "#ff7f0e", "#9467bd", "#8c564b", "#7f7f7f", "#e377c2", "#bcbd22", "#17becf", "#aec7e8", "#000000"]
 
 
 def basin_map(scenario: str, n: int, out: Path) -> nrfl.SweepResult:

@@ -69,3 +69,49 @@ fn the_slice_across_w_is_reported_as_w_predicts() {
     assert!(late > 0, "the slice has starts whose crossing comes after the run converged numerically");
     eprintln!("in W {in_w}, converged {converged}, crossings certified ahead of a numerically converged run {late}, of {}", rows.len());
 }
+
+/// `sim.input_limit`: a run stops as `input_limit` at the first accepted step
+/// whose input exceeds the limit, and is otherwise the unlimited run: the
+/// recorded trajectory is a prefix of the unlimited one, and a limit above
+/// the unlimited run's peak changes nothing, bit for bit. In a sweep (where
+/// the limit turns batching off) each row is the scalar run's.
+#[test]
+fn an_input_limit_ends_the_run_as_its_own_outcome() {
+    use nrfl_sim::{simulate, Outcome, SimProblem};
+    let law = ChainedLinearizing::all_poles_at(1.0).unwrap();
+    let plant = Chained::second_order();
+    let x0 = [21.0, -6.0, 0.01, 0.0, 1.0, 0.01]; // the start in D of chained-in-d.toml
+    let run = |limit: Option<f64>| {
+        let cfg = SimConfig { t_end: 40.0, input_limit: limit, ..SimConfig::default() };
+        let mut trace: Vec<(f64, Vec<f64>)> = Vec::new();
+        let p = SimProblem { plant: &plant, controller: &law, x0: &x0, t0: 0.0 };
+        let s = simulate(&p, &cfg, &mut |r| trace.push((r.t, r.x.to_vec()))).unwrap();
+        (s, trace)
+    };
+    let (free, free_trace) = run(None);
+    assert_eq!(free.outcome, Outcome::Converged);
+    let peak = free.max_abs_input;
+    let (above, above_trace) = run(Some(2.0 * peak));
+    assert_eq!((above.outcome.clone(), above.t_final, above.final_state.clone()), (free.outcome.clone(), free.t_final, free.final_state.clone()));
+    assert_eq!(above_trace, free_trace);
+    let (cut, cut_trace) = run(Some(0.5 * peak));
+    assert_eq!(cut.outcome, Outcome::InputLimit);
+    assert!(cut.max_abs_input > 0.5 * peak && cut.max_abs_input <= peak, "{} vs peak {peak}", cut.max_abs_input);
+    assert!(cut.t_final < free.t_final);
+    assert_eq!(cut_trace[..], free_trace[..cut_trace.len()], "the limited run is a prefix of the free one");
+    assert_eq!(cut_trace.last().unwrap().0, cut.t_final);
+
+    // in a sweep: the same verdicts as the scalar runs, on lanes or not
+    let sim = SimConfig { t_end: 40.0, input_limit: Some(0.5 * peak), ..SimConfig::default() };
+    let f = StateSweep::new(Arc::new(plant.clone()) as Arc<dyn Plant>, Arc::new(law.clone()) as Arc<dyn Controller>, x0.to_vec(), sim.clone()).unwrap();
+    let mc = MonteCarlo::new(f, Space::new(Sampler::Grid, 9).axis("x1", 19.0, 23.0)).unwrap();
+    let rows = mc.collect().unwrap();
+    assert!(rows.iter().any(|r| r.verdict == Verdict::InputLimit), "the sweep meets the limit");
+    for r in rows {
+        let mut x = x0;
+        x[0] = r.values[0];
+        let p = SimProblem { plant: &plant, controller: &law, x0: &x, t0: 0.0 };
+        let s = simulate(&p, &sim, &mut |_| {}).unwrap();
+        assert_eq!((r.verdict, r.t_final), (Verdict::of(&s.outcome), s.t_final));
+    }
+}

@@ -17,6 +17,7 @@ fn outcome_color(o: &str) -> RGBColor {
         "singular" => RGBColor(214, 39, 40),
         "horizon" | "step_limit" => RGBColor(255, 187, 120),
         "left_domain" => RGBColor(148, 103, 189),
+        "input_limit" => RGBColor(227, 119, 194),
         "non_finite" | "solver_failure" => RGBColor(60, 60, 60),
         "switch_limit" | "chattering" => RGBColor(23, 190, 207),
         _ => RGBColor(150, 150, 150),

@@ -51,6 +51,8 @@ pub fn batchable(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig
         && plant.on_lanes().is_some()
         && controller.on_lanes().is_some()
         && controller.switching().is_none()
+        // the lanes do not check an input limit: such sweeps run one sample at a time
+        && cfg.input_limit.is_none()
         && plant.n_states() <= MAX_STATES
         && plant.n_inputs() <= MAX_INPUTS
 }

@@ -67,6 +67,12 @@ pub struct SimConfig {
     /// Most accepted steps per run: a run whose step size collapses (a stiff or
     /// chattering closed loop) ends as `solver_failure` at this cost, not later.
     pub max_steps: usize,
+    /// The largest admissible input, $\lVert u \rVert_\infty$ (a torque or
+    /// force budget, in the plant's units): a run whose input exceeds it at
+    /// the start or at an accepted step's end stops there as `input_limit`.
+    /// None (the default): no limit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input_limit: Option<f64>,
 }
 
 impl Default for SimConfig {
@@ -87,6 +93,7 @@ impl Default for SimConfig {
             chatter_window: 1e-3,
             output_dt: None,
             max_steps: 100_000,
+            input_limit: None,
         }
     }
 }
@@ -129,6 +136,9 @@ impl SimConfig {
                     fix: "gives more than 10^7 output rows over sim.t_end: use a larger output_dt (or none, for every accepted step)",
                 });
             }
+        }
+        if let Some(l) = self.input_limit {
+            pos("sim.input_limit", l)?;
         }
         if self.max_steps == 0 {
             return Err(SimError::Config { key: "sim.max_steps", value: 0.0, fix: "must be at least 1" });
@@ -198,6 +208,10 @@ pub enum Outcome {
     SwitchLimit,
     Chattering,
     SolverFailure { reason: String },
+    /// The input exceeded `sim.input_limit` (checked at the start and at
+    /// every accepted step's end, so `t_final` is the end of the step where
+    /// it first did).
+    InputLimit,
 }
 
 impl Outcome {
@@ -213,6 +227,7 @@ impl Outcome {
             Outcome::SwitchLimit => "switch_limit",
             Outcome::Chattering => "chattering",
             Outcome::SolverFailure { .. } => "solver_failure",
+            Outcome::InputLimit => "input_limit",
         }
     }
 
@@ -473,6 +488,7 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
     let target = controller.equilibrium().filter(|e| e.len() == n).unwrap_or_default();
     let converge_tol = cfg.converge_tol_for(distance(&x_cur, &target));
     let mut ws = EventWorkspace::new(n, n_guards(controller, &mode) + 3);
+    let over_limit = |max_u: f64| cfg.input_limit.is_some_and(|l| max_u > l);
 
     let outcome = 'run: loop {
         // A guard already satisfied on entering a mode fires at once.
@@ -511,22 +527,31 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
         }
         if t_cur == problem.t0 {
             emit(&sys, observer, t_cur, &x_cur, &mut max_abs_input);
+            if over_limit(max_abs_input) {
+                break 'run Outcome::InputLimit;
+            }
             next_output = t_cur + cfg.output_dt.unwrap_or(0.0);
             // a start already within the tolerance has converged (the monitor only sees crossings)
             if switch_log.is_empty() && converge_tol > 0.0 && distance(&x_cur, &target) <= converge_tol {
                 break 'run converged_outcome(controller, t_cur, &x_cur, &mode, &mode_start);
             }
         }
+        // false stops the integration (`Advance::Stopped`): the input limit is exceeded
         let mut on_step = |s: &dyn Stepper| {
             emit_step(&sys, s, cfg, &mut next_output, &mut xbuf, observer, &mut max_abs_input, s.t());
-            true
+            !over_limit(max_abs_input)
         };
         let adv = advance(stepper.as_mut(), &sys, &guards, cfg.t_end, &mut ws, &mut on_step);
         match adv {
-            Advance::Reached { t } | Advance::Stopped { t } => {
+            Advance::Reached { t } => {
                 t_cur = t;
                 x_cur.copy_from_slice(stepper.x());
                 break 'run Outcome::Horizon;
+            }
+            Advance::Stopped { t } => {
+                t_cur = t;
+                x_cur.copy_from_slice(stepper.x());
+                break 'run Outcome::InputLimit;
             }
             Advance::Failed(e) => {
                 t_cur = stepper.t();
@@ -541,6 +566,9 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
                 t_cur = t;
                 x_cur.copy_from_slice(ws.event_state());
                 emit(&sys, observer, t_cur, &x_cur, &mut max_abs_input);
+                if over_limit(max_abs_input) {
+                    break 'run Outcome::InputLimit;
+                }
                 let nc = guards.n_controller;
                 if let Some(sw) = controller.switching().filter(|_| index < nc) {
                     let new = sw.on_guard(t, &x_cur, &mode, index);

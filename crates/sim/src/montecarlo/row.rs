@@ -20,11 +20,12 @@ pub enum Verdict {
     SwitchLimit,
     Chattering,
     SolverFailure,
+    InputLimit,
     Invalid,
 }
 
 impl Verdict {
-    pub const ALL: [Verdict; 10] = [
+    pub const ALL: [Verdict; 11] = [
         Verdict::Converged,
         Verdict::Singular,
         Verdict::Horizon,
@@ -34,6 +35,7 @@ impl Verdict {
         Verdict::SwitchLimit,
         Verdict::Chattering,
         Verdict::SolverFailure,
+        Verdict::InputLimit,
         Verdict::Invalid,
     ];
 
@@ -48,6 +50,7 @@ impl Verdict {
             Outcome::SwitchLimit => Verdict::SwitchLimit,
             Outcome::Chattering => Verdict::Chattering,
             Outcome::SolverFailure { .. } => Verdict::SolverFailure,
+            Outcome::InputLimit => Verdict::InputLimit,
         }
     }
 
@@ -63,6 +66,7 @@ impl Verdict {
             Verdict::SwitchLimit => "switch_limit",
             Verdict::Chattering => "chattering",
             Verdict::SolverFailure => "solver_failure",
+            Verdict::InputLimit => "input_limit",
             Verdict::Invalid => "invalid",
         }
     }
