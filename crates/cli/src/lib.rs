@@ -4,6 +4,7 @@
 //! executes, so a crate that registers its own plants (typetag) gets the
 //! whole CLI from a one-line `main`.
 
+pub mod catalog;
 pub mod figures;
 pub mod map;
 pub mod output;
@@ -123,6 +124,22 @@ enum Command {
         /// Write the report as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+    /// List the plant and controller types a scenario may name; with TYPE, its
+    /// keys, defaults, units and paper equations.
+    List {
+        #[arg(value_name = "TYPE")]
+        name: Option<String>,
+    },
+    /// Write a starting scenario for a plant or controller type (to stdout, or --out).
+    New {
+        #[arg(value_name = "TYPE")]
+        name: String,
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Overwrite an existing --out file.
+        #[arg(long)]
+        force: bool,
     },
     /// Regenerate a paper's figures as PNG.
     Figures {
@@ -261,9 +278,17 @@ pub fn run() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
-            let code = if e.use_stderr() { 2 } else { 0 };
-            let _ = e.print();
-            return ExitCode::from(code);
+            if !e.use_stderr() {
+                // --help, --version
+                let _ = e.print();
+                return ExitCode::SUCCESS;
+            }
+            // a usage error: one line, as every other error (clap adds a blank
+            // line and a hint; the hint is kept on the same line)
+            let text = e.render().to_string();
+            let parts: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with("Usage:")).collect();
+            eprintln!("{}", if parts.is_empty() { "error: bad command line".to_string() } else { parts.join(" ") });
+            return ExitCode::from(2);
         }
     };
     if let Command::Check { file, set, json } = &cli.command {
@@ -279,6 +304,22 @@ pub fn run() -> ExitCode {
     let result = match cli.command {
         Command::Check { .. } => unreachable!("handled above"),
         Command::Simulate { file, set, out, plot, summary, force } => simulate(file, set, out, plot, summary, force),
+        Command::List { name: None } => {
+            print!("{}", catalog::list_all());
+            Ok(())
+        }
+        Command::List { name: Some(name) } => catalog::describe(&name).map(|s| print!("{s}")),
+        Command::New { name, out, force } => (|| {
+            let text = catalog::new_scenario(&name)?;
+            match out {
+                None => print!("{text}"),
+                Some(p) => {
+                    distinct_outputs(&[], &[("--out", Some(&p), force)])?;
+                    output::write_atomic(&p, |w| w.write_all(text.as_bytes()).map_err(Into::into))?;
+                }
+            }
+            Ok(())
+        })(),
         Command::Sweep { file, set, threads, dry_run: true, .. } => sweep::dry_run(&file, &set, threads).map(|s| println!("{s}")),
         Command::Sweep { file, set, out, summary, map, shard, resume, force, threads, quiet, no_batch, dry_run: false } => (|| {
             let shard = shard.as_deref().map(sweep::parse_shard).transpose()?;

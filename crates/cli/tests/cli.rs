@@ -254,3 +254,32 @@ fn dry_run_estimates_and_writes_nothing() {
     let err = String::from_utf8_lossy(&far.stderr);
     assert!(far.status.code() == Some(2) && err.contains("domain"), "{err}");
 }
+
+/// `nrfl list` names every type, `nrfl list TYPE` its keys, `nrfl new TYPE`
+/// writes a scenario that `simulate` runs; usage errors are one line too.
+#[test]
+fn list_and_new_answer_what_to_write() {
+    let out = nrfl().arg("list").output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for t in ["ppr", "flexjoint2", "chained-switching", "triangular-backstepping"] {
+        assert!(text.contains(t), "{t} missing from `nrfl list`:\n{text}");
+    }
+    let out = nrfl().args(["list", "ppr"]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("I3") && text.contains("kg m^2") && text.contains("(30)"), "{text}");
+    let d = tmpdir("new");
+    let file = d.join("ho.toml");
+    assert!(nrfl().args(["new", "chained-high-order", "--out"]).arg(&file).status().unwrap().success());
+    let again = nrfl().args(["new", "chained-high-order", "--out"]).arg(&file).output().unwrap();
+    assert_eq!(again.status.code(), Some(2), "no overwrite without --force");
+    let run = nrfl().arg("simulate").arg(&file).args(["--set", "sim.t_end=1"]).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    for args in [vec!["list", "nope"], vec!["new", "nope"], vec!["simulate"], vec!["sweep", "x.toml", "--thread", "2"]] {
+        let o = nrfl().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.starts_with("error: "), "{args:?}: {err}");
+    }
+}

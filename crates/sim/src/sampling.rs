@@ -146,9 +146,9 @@ pub enum SamplerError {
     NoDimensions,
     #[error("`sweep.n` = {n} is not a full grid over {dim} coordinates: use m^{dim} samples, e.g. {hint}")]
     NotAGrid { n: u64, dim: usize, hint: u64 },
-    #[error("the sobol sampler supports at most {SOBOL_MAX_DIM} varied coordinates, got {0}")]
+    #[error("`sweep.vary`: the sobol sampler supports at most {SOBOL_MAX_DIM} varied coordinates, got {0}")]
     SobolDimension(usize),
-    #[error("the sobol sampler supports at most 2^32 samples")]
+    #[error("`sweep.n`: the sobol sampler supports at most 2^32 samples (use sampler = \"uniform\" or \"lhs\" beyond)")]
     SobolSize,
 }
 
