@@ -5,7 +5,7 @@
 //!     cargo bench -p nrfl-tests --bench chained_kernel
 //!
 //! Compare with the scalar C reference in the same command
-//! (`python3 ../shared/bench/run_c_reference.py`): the machine is noisy.
+//! (`python3 bench/run_chained.py --nrfl target/release/nrfl`, bench/README.md): the machine is noisy.
 
 use nrfl_controllers::linearizing::chained::ChainedLinearizing;
 use nrfl_core::{Control, Dynamics, Mode, LANES};
