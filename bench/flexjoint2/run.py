@@ -37,7 +37,6 @@ regenerating them (--regenerate) needs sympy: python3 -m pip install sympy.
 """
 import argparse
 import json
-import math
 import os
 import random
 import re
