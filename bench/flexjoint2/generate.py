@@ -22,7 +22,8 @@ xi_j' = F_j + G_j xi_{j+1} (xi_9 = v):
                   eta1 eta2, eta1 eta2) xi), as nrfl's `backstepping` controller does;
   --law unscaled: the chain as it stands (couplings eta1 = k2/p3, eta2 = k1/p4), as nrfl's
                   `triangular-backstepping` with scaled = false.
-The derivatives d/dt alpha_{j-1} are taken symbolically along the chain. The generated
+The derivatives d/dt alpha_{j-1} are taken symbolically along the chain, in its
+coordinates X (then X = scale * xi is substituted). The generated
 function evaluates the robot model and the torque, as a closed-loop simulation does (not
 the chain form above); the script checks numerically that the two agree.
 
@@ -58,7 +59,8 @@ def derive(law):
     eta1, eta2 = k2 / p3, k1 / p4  # (31) corrected: eta1 = k2 (d3 - d2^2/d1) = k2/p3
     xi = [q11, w11, q12, w12, q22, w22, q21, w21]
     v_sym = sp.Symbol("v")
-    xi_dot = [w11, q12, w12, rho1 + eta1 * q22, w22, rho2 + eta2 * q21, w21, v_sym]
+    # the first-order chain X_j' = F_j + G_j X_{j+1} (X_9 = v) in its own coordinates
+    # X = scale * xi; F depends on X_1..X_4 = xi_1..xi_4 (scale 1) only
     F = [0, 0, 0, rho1, 0, rho2, 0, 0]
     G = [1, 1, 1, eta1, 1, eta2, 1, 1]
     scale = [1] * 8
@@ -66,15 +68,18 @@ def derive(law):
         scale = [1, 1, 1, 1, eta1, eta1, eta1 * eta2, eta1 * eta2]
         F = [f * s for f, s in zip(F, scale)]
         G = [1] * 7 + [eta1 * eta2]
-    # backstepping, step by step
+    X = xi[:4] + list(sp.symbols("X5:9", real=True))
+    X_dot = [F[j] + G[j] * (X[j + 1] if j < 7 else v_sym) for j in range(8)]
+    # backstepping, step by step; d/dt alpha_{j-1} along the chain, in X (smaller
+    # expressions than in xi: k2 then enters through F and G only)
     alpha, z_prev, G_prev = sp.Integer(0), sp.Integer(0), sp.Integer(0)
     for j in range(8):
-        z = scale[j] * xi[j] - alpha
-        alpha_dot = sum(sp.diff(alpha, s) * d for s, d in zip(xi, xi_dot))
-        assert not alpha_dot.has(v_sym)  # alpha_{j-1} depends on xi_1..xi_{j-1} only
+        z = X[j] - alpha
+        alpha_dot = sum(sp.diff(alpha, s) * d for s, d in zip(X, X_dot))
+        assert not alpha_dot.has(v_sym)  # alpha_{j-1} depends on X_1..X_{j-1} only
         alpha = (-GAIN * z - F[j] + alpha_dot - G_prev * z_prev) / G[j]
         z_prev, G_prev = z, G[j]
-    v = alpha
+    v = alpha.subs({X[k]: scale[k] * xi[k] for k in range(4, 8)})
     # the torque (32), corrected, in the explicit form printed after Table 1
     c12 = sp.cos(q12)
     tau1 = k1 * q21 - k1 * q11 + p5 * v
