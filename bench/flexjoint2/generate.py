@@ -25,7 +25,8 @@ xi_j' = F_j + G_j xi_{j+1} (xi_9 = v):
 The derivatives d/dt alpha_{j-1} are taken symbolically along the chain, in its
 coordinates X (then X = scale * xi is substituted). The generated
 function evaluates the robot model and the torque, as a closed-loop simulation does (not
-the chain form above); the script checks numerically that the two agree.
+the chain form above); the script checks numerically, in 30- to 50-digit arithmetic,
+that the two agree and that V' = -c sum z_j^2 along the generated right-hand side.
 
   python3 bench/flexjoint2/generate.py [--law scaled|unscaled] [--out FILE]
 
@@ -73,13 +74,17 @@ def derive(law):
     # backstepping, step by step; d/dt alpha_{j-1} along the chain, in X (smaller
     # expressions than in xi: k2 then enters through F and G only)
     alpha, z_prev, G_prev = sp.Integer(0), sp.Integer(0), sp.Integer(0)
+    zs = []
     for j in range(8):
         z = X[j] - alpha
         alpha_dot = sum(sp.diff(alpha, s) * d for s, d in zip(X, X_dot))
         assert not alpha_dot.has(v_sym)  # alpha_{j-1} depends on X_1..X_{j-1} only
         alpha = (-GAIN * z - F[j] + alpha_dot - G_prev * z_prev) / G[j]
         z_prev, G_prev = z, G[j]
-    v = alpha.subs({X[k]: scale[k] * xi[k] for k in range(4, 8)})
+        zs.append(z)
+    to_xi = {X[k]: scale[k] * xi[k] for k in range(4, 8)}
+    v = alpha.subs(to_xi)
+    zs = [z.subs(to_xi) for z in zs]
     # the torque (32), corrected, in the explicit form printed after Table 1
     c12 = sp.cos(q12)
     tau1 = k1 * q21 - k1 * q11 + p5 * v
@@ -99,7 +104,7 @@ def derive(law):
     assert sp.simplify(M * sp.Matrix(qdd) - forces) == sp.zeros(4, 1)
     state = [q11, q12, q21, q22, w11, w12, w21, w22]
     rhs = [w11, w12, w21, w22, *qdd]
-    chain = {"qdd": [q12, rho1 + eta1 * q22, v_sym, rho2 + eta2 * q21]}
+    chain = {"qdd": [q12, rho1 + eta1 * q22, v_sym, rho2 + eta2 * q21], "z": zs}
     return state, k2, rhs, [tau1, tau2], v, v_sym, chain
 
 
@@ -118,6 +123,33 @@ def check_closed_loop(state, k2, rhs, v, v_sym, chain):
             worst = max(worst, float(abs(g - w) / max(1, abs(w))))
     if worst > 1e-20:
         sys.exit(f"error: the closed loop does not reduce to the chain (31): relative mismatch {worst:g}")
+    return worst
+
+
+def check_lyapunov(state, k2, rhs, chain):
+    """Third route, the design's claim along the generated closed loop: with
+    V = sum z_j^2 / 2, dV/dt = -c sum z_j^2. dV/dt by a central difference along the
+    generated right-hand side f, V(x + e f) - V(x - e f) over 2e, in 50-digit
+    arithmetic (e = 1e-15: truncation ~1e-30). Returns the largest relative mismatch."""
+    import mpmath
+    mpmath.mp.dps = 50
+    args = [*state, k2]
+    f = sp.lambdify(args, rhs, "mpmath")
+    V = sp.lambdify(args, sum(z**2 for z in chain["z"]) / 2, "mpmath")
+    zsq = sp.lambdify(args, sum(z**2 for z in chain["z"]), "mpmath")
+    rng = random.Random(11)
+    worst = 0.0
+    for _ in range(5):
+        x = [mpmath.mpf(rng.uniform(-1, 1)) for _ in state]
+        kk = mpmath.mpf(rng.uniform(5, 400))
+        fx, e = f(*x, kk), mpmath.mpf("1e-15")
+        xp = [a + e * b for a, b in zip(x, fx)]
+        xm = [a - e * b for a, b in zip(x, fx)]
+        dv = (V(*xp, kk) - V(*xm, kk)) / (2 * e)
+        want = -GAIN * zsq(*x, kk)
+        worst = max(worst, float(abs(dv - want) / abs(want)))
+    if worst > 1e-20:
+        sys.exit(f"error: dV/dt != -c sum z^2 along the generated closed loop: relative mismatch {worst:g}")
     return worst
 
 
@@ -162,10 +194,11 @@ def main():
     t0 = time.time()
     state, k2, rhs, u, v, v_sym, chain = derive(a.law)
     worst = check_closed_loop(state, k2, rhs, v, v_sym, chain)
+    worst_v = check_lyapunov(state, k2, rhs, chain)
     t1 = time.time()
     n_tmp, ops, t_cse = emit(a.law, state, k2, rhs, u, out)
     print(f"{os.path.relpath(out)}: law {a.law}, {n_tmp} cse temporaries, {ops} operations after cse; "
-          f"closed loop = chain (31) to {worst:.1e}; derivation {t1 - t0:.1f} s, cse {t_cse:.1f} s")
+          f"closed loop = chain (31) to {worst:.1e}, dV/dt = -c sum z^2 to {worst_v:.1e}; derivation {t1 - t0:.1f} s, cse {t_cse:.1f} s")
 
 
 if __name__ == "__main__":
