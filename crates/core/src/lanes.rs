@@ -18,8 +18,10 @@ use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssi
 
 use crate::scalar::{Scalar, fast_cbrt};
 
-/// The lane count of the batched simulator: 4 doubles fill one AVX register
-/// (two SSE2 registers) and keep 4 independent dependency chains in flight.
+/// The lane count of the batched simulator: 8 doubles fill two AVX registers
+/// (four SSE2 registers, one AVX-512 register) and keep 8 independent
+/// dependency chains in flight, which hides the latency of the divisions and
+/// cube roots of the closed loops.
 pub const LANES: usize = 8;
 
 /// The batched scalar of the simulator.

@@ -287,11 +287,6 @@ pub fn coupling_j<S: Scalar, L: MechanicsOf<S> + ?Sized>(l: &L, q: &[S]) -> Resu
     Ok(partial_feedback(l, q, &zero)?.j)
 }
 
-/// $R(q, \dot q)$ of (3).
-pub fn drift_r<S: Scalar, L: MechanicsOf<S> + ?Sized>(l: &L, q: &[S], qd: &[S]) -> Result<Vec<S>, Error> {
-    Ok(partial_feedback(l, q, qd)?.r)
-}
-
 /// Whether the symmetric row-major $n \times n$ matrix `a` is positive
 /// definite (a Cholesky factorization succeeds with pivots above
 /// `rel_tol` times the largest diagonal entry).

@@ -52,11 +52,43 @@ fn samples(n: usize, count: usize, scale: f64) -> impl Iterator<Item = Vec<f64>>
 }
 
 /// All checks that apply to `plant`.
+/// The change of coordinates of a normal form checked against its inverse:
+/// $\Phi^{-1}(\Phi(x)) = x$ and $\Psi(x, \Psi^{-1}(x, w)) = w$ at sampled
+/// states where the form is defined (the inverse map is the second route to
+/// the forward one; a wrong branch or a typo in either shows here).
+fn normal_form_inverts(plant: &dyn Plant, form: &dyn nrfl_core::NormalForm) -> Check {
+    let (n, m, nf) = (plant.n_states(), plant.n_inputs(), form.n_form_states());
+    let (mut y, mut back, mut u, mut w2) = (vec![0.0; nf], vec![0.0; n], vec![0.0; m], vec![0.0; m]);
+    let mut used = 0;
+    let result = samples(n, 200, 1.0).enumerate().try_for_each(|(k, x)| {
+        // away from the form's singular set, where both maps are well conditioned
+        if !form.to_form(&x, &mut y) || form.singularity(&x).abs() < 0.1 {
+            return Ok(());
+        }
+        used += 1;
+        // a relative 1e-9: both maps are a few dozen flops of O(1) terms on states of size <= 1
+        let tol = |v: &[f64]| 1e-9 * (1.0 + v.iter().fold(0.0f64, |a, b| a.max(b.abs())));
+        if !form.from_form(&y, &mut back) || back.iter().zip(&x).any(|(a, b)| (a - b).abs() > tol(&x)) {
+            return Err(format!("from_form(to_form(x)) = {back:?} != x = {x:?}"));
+        }
+        let w: Vec<f64> = (0..m).map(|i| ((k * 7 + i * 3) % 11) as f64 / 5.0 - 1.0).collect();
+        if !form.input_to_plant(&x, &w, &mut u) || !form.input_to_form(&x, &u, &mut w2) || w2.iter().zip(&w).any(|(a, b)| (a - b).abs() > tol(&w)) {
+            return Err(format!("input_to_form(x, input_to_plant(x, w)) = {w2:?} != w = {w:?} at x = {x:?}"));
+        }
+        Ok(())
+    });
+    let result = result.and_then(|_| if used > 0 { Ok(format!("at {used} sampled states in [-1, 1]^{n} off the singular set")) } else { Err("no sampled state in [-1, 1]^n where the form is defined".into()) });
+    check(&format!("the {} normal form's maps invert each other", form.form()), "nrfl (second route)", result)
+}
+
 pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
     let mut out = vec![check("parameters are admissible", "nrfl", plant.validate().map(|_| "all keys valid".into()).map_err(|e| e.to_string()))];
     if !out[0].holds {
         // the other checks evaluate the model: on invalid parameters they could index out of range
         return out;
+    }
+    if let Some(form) = plant.normal_form() {
+        out.push(normal_form_inverts(plant, form));
     }
     if let Some(l) = plant.as_lagrangian() {
         let n = l.n_q();

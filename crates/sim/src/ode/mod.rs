@@ -259,9 +259,6 @@ pub trait Stepper {
     }
 }
 
-/// `out = x + h * Σ_j a_j k_j` for `M` stage vectors; `M` is a constant so the
-/// inner loop unrolls, and the re-slicing to `n` lets the bounds checks go.
-#[inline(always)]
 /// Hairer's `hinit` (shared by DOPRI5 and DOP853, `order` 5 or 8): guess $h$
 /// such that an explicit Euler step from $(t, x)$ with slope $f_0$ has local
 /// error ≈ 0.01 in the weighted norm, using one extra rhs call (into `f1`, with
@@ -306,6 +303,9 @@ fn hairer_initial_step(
     if h > 0.0 && h.is_finite() { h } else { 1e-6f64.min(cfg.h_max) }
 }
 
+/// `out = x + h * Σ_j a_j k_j` for `M` stage vectors; `M` is a constant so the
+/// inner loop unrolls, and the re-slicing to `n` lets the bounds checks go.
+#[inline(always)]
 fn lincomb<const M: usize>(out: &mut [f64], x: &[f64], h: f64, terms: [(f64, &[f64]); M]) {
     let n = out.len();
     let x = &x[..n];
