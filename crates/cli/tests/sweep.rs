@@ -98,6 +98,33 @@ fn resume_after_kill_completes_the_file_exactly() {
     assert_eq!(std::fs::read(&full).unwrap(), std::fs::read(&part).unwrap());
 }
 
+/// The job-array line of README.md carries `--resume` so that a scheduler may
+/// rerun (requeue) a task at any point: on a missing shard file it is a plain
+/// run, on a finished one it changes nothing, and a file of another sweep it
+/// refuses untouched.
+#[test]
+fn resume_line_is_safe_to_rerun_on_a_missing_or_finished_shard() {
+    let d = tmpdir("rerun");
+    let args = ["--set", "sweep.n=96", "--shard", "2/3", "--threads", "2"];
+    let plain = d.join("plain.csv");
+    ok(&sweep(&plain, &args));
+    let with_resume: Vec<&str> = ["--resume"].iter().copied().chain(args).collect();
+    let shard = d.join("shard.csv");
+    ok(&sweep(&shard, &with_resume));
+    let bytes = std::fs::read(&plain).unwrap();
+    assert_eq!(bytes, std::fs::read(&shard).unwrap(), "--resume on a missing file vs a plain run");
+    assert_eq!(bytes.iter().filter(|&&b| b == b'\n').count(), 33, "header + 32 rows of shard 2/3 of 96");
+    ok(&sweep(&shard, &with_resume));
+    assert_eq!(bytes, std::fs::read(&shard).unwrap(), "--resume on a finished shard changed it");
+    // another sweep (a longer horizon): refused, the file left as it was
+    let other: Vec<&str> = with_resume.iter().copied().chain(["--set", "sim.t_end=5"]).collect();
+    let o = sweep(&shard, &other);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--resume") && !err.contains("panicked"), "{err}");
+    assert_eq!(bytes, std::fs::read(&shard).unwrap(), "a refused --resume touched the file");
+}
+
 /// The benchmark box lies inside W: every sample converges under (25), and the
 /// analytic certificate says so for every sample.
 #[test]
