@@ -100,9 +100,26 @@ rm -rf "$dir"
 mkdir -p "$dir"/{munge,state,spool,log,pids,work}
 chmod 700 "$dir" "$dir/munge"
 
+# `waiting OUT CMD...`: runs CMD in the background, its stdout to the file OUT,
+# and waits for it: bash runs an INT/TERM trap only once a foreground command
+# has ended, but interrupts `wait` at once. (OUT is an argument, not a
+# redirection of this function, so the traps keep the script's stdout.)
+waiter=""
+waiting() {
+    local out=$1
+    shift
+    "$@" >"$out" &
+    waiter=$!
+    local rc=0
+    wait "$waiter" || rc=$?
+    waiter=""
+    return "$rc"
+}
+
 cleanup() {
     local rc=$?
     set +e
+    if [[ -n $waiter ]]; then kill -TERM "$waiter" 2>/dev/null; fi
     if [[ -n ${SLURM_CONF:-} ]] && [[ -f $dir/pids/slurmctld ]]; then
         scancel --quiet --name=nrfl-sweep 2>/dev/null
     fi
@@ -118,7 +135,7 @@ cleanup() {
     exit "$rc"
 }
 trap cleanup EXIT
-trap 'exit 130' INT TERM
+trap 'say "FAIL: interrupted"; exit 130' INT TERM
 
 # MUNGE: a private key and socket, so a system munged (if any) is untouched.
 sock="$dir/munge/munge.socket"
@@ -225,7 +242,9 @@ sed 's/ --resume//' sweep.sh >plain.sh
 
 t0=$SECONDS
 say "sbatch --array=1-$n_tasks --wait sweep.sh ($samples samples)"
-job="$(sbatch --array=1-"$n_tasks" --wait --parsable sweep.sh)" || fail "the job array failed: $(cat slurm-*.out | head -n 3)"
+waiting job.id sbatch --array=1-"$n_tasks" --wait --parsable sweep.sh ||
+    fail "the job array failed: $(cat slurm-*.out | head -n 3)"
+job="$(cat job.id)"
 t_array=$((SECONDS - t0))
 # The array's span as Slurm recorded it: first task start to last task end
 # (sbatch --wait itself polls, so it returns some seconds later).
@@ -274,7 +293,7 @@ if nrfl merge shard-*.csv --out cut.csv 2>merge-cut.err; then fail "merge accept
 say "merge refuses the cut shard: $(cat merge-cut.err)"
 cp "shard-$k.csv" "shard-$k.cut"
 # Without --resume a rerun refuses the existing file (and leaves it alone).
-if sbatch --array="$k" --wait --quiet plain.sh; then fail "the line without --resume reran over an existing shard"; fi
+if waiting /dev/null sbatch --array="$k" --wait --quiet plain.sh; then fail "the line without --resume reran over an existing shard"; fi
 cmp -s "shard-$k.csv" "shard-$k.cut" || fail "the refused rerun changed shard-$k.csv"
 say "rerun without --resume refused: $(grep -h 'error' slurm-*_"$k".out | tail -n 1)"
 # Preemption as Slurm does it: requeue the array's task $k, which reruns sweep.sh.
