@@ -155,9 +155,12 @@ fn seed000_figure(out: &Path) -> Result<SummaryFile> {
 /// first, then moved in, so an existing file of the same name is replaced only
 /// with `force` (and a failed run leaves `out` as it was).
 pub fn figures(paper: &str, out: &Path, force: bool) -> Result<Vec<SummaryFile>> {
-    if !matches!(paper, "000" | "001" | "002") {
-        bail!("--paper `{paper}`: choose 000, 001 or 002");
-    }
+    let paper = match paper {
+        "000" | "linearization" => "000",
+        "001" | "chained" => "001",
+        "002" | "backstepping" => "002",
+        _ => bail!("--paper `{paper}`: choose linearization (000), chained (001) or backstepping (002)"),
+    };
     if out.exists() && !out.is_dir() {
         bail!("--out `{}` is a file: give a folder", out.display());
     }

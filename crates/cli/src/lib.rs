@@ -143,7 +143,9 @@ enum Command {
     },
     /// Regenerate a paper's figures as PNG.
     Figures {
-        /// Which paper: 000, 001 or 002.
+        /// Which paper: `chained` (001: Ge, Sun, Lee, Spong, chained systems and the
+        /// PPR robot), `backstepping` (002: Sun, Ge, Lee, the flexible-joint robot)
+        /// or `linearization` (000: Ge, Sun, Lee, a 3-link flexible-joint robot).
         #[arg(long)]
         paper: String,
         /// Output folder.
