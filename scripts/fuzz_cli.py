@@ -179,7 +179,7 @@ class Case:
         """A mutated scenario file and --set list."""
         src = self.rng.choice(pool)
         text = src.read_text()
-        sets = ["sim.max_steps=20000", "sim.t_end=2"]  # bounded runs; a mutation may undo this
+        sets = ["sim.max_steps=2000", "sim.t_end=2"]  # bounded runs (the 4-link law costs ~3 ms per rhs); a mutation may undo this
         label = src.name
         table = tomllib.loads(text)
         if "sweep" in table:
