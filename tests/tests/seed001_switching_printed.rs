@@ -136,6 +136,7 @@ fn text_u4_from_the_second_printed_start() {
         let s = simulate(&SimProblem { plant: &Chained::second_order(), controller: &law, x0: &x, t0: 0.0 }, &cfg, &mut |_| {}).unwrap();
         assert_eq!(s.outcome, Outcome::Converged, "({k4}, {k5}) from {x:?}");
         assert!(r.x2_sign_changes_late > 0, "({k4}, {k5}) keeps oscillating: {r:?}");
+        eprintln!("text u^4 ({k4}, {k5}): in D at t = {t:.3} ({t2:.3} with h/2); (25) from there converges");
     }
     // k4 > k5 but too little energy for the wedge of D: a periodic orbit, no settling
     for (k4, k5) in [(2.0, 1.0), (1.0, 0.5)] {
@@ -363,6 +364,7 @@ fn strategy_gains_assigned_freely_break_u5() {
     }
     // near x5 = 0 the x-space run is stiff (x5^{-10/3} terms); 0.05 s covers it
     assert!(t_hit < 30.0 && (t_hit - t).abs() < 0.05, "x5 = 0 at {t_hit}, z3 = 0 at {t}");
+    eprintln!("u^5 with k = 1: x5 = 0 at t = {t_hit:.3} (linear chain: z3 = 0 at {t:.3})");
 }
 
 /// Step 3 (Bhat-Bernstein) with the free gain $k_3$: finite-time convergence of $(x_3, x_4)$

@@ -22,9 +22,9 @@
 //!
 //! With $x_3 \approx c$ in mode 2, $\ddot x_5 = x_3 u_1$ is a double integrator.
 //! In mode 4 $x_3 \approx 0$, so $x_5, x_6$ barely move while $u_1$ steers $x_1$.
-//! $x^*$ is a state, not an equilibrium ($\dot x_1 = x_2 \ne 0$ there): a set-point
-//! law such as the paper's $u^4$ settles where $x_2 = 0$ and never reaches it. So
-//! mode 4 tracks a reference $r(t)$, the cubic Hermite arc from the state at
+//! $x^*$ is a state, not an equilibrium ($\dot x_1 = x_2 \ne 0$ there): the paper's
+//! sign law $u^4$ cannot settle there; it oscillates or slides, and meets D only
+//! for some gains (errata E001-7). So mode 4 tracks a reference $r(t)$, the cubic Hermite arc from the state at
 //! mode entry to $x^*$ in time $T$ (then straight on at velocity $x_2^*$), with
 //! $u_1 = \ddot r - \omega^2 (x_1 - r) - 2\omega(x_2 - \dot r)$; on the double
 //! integrator $\ddot x_1 = u_1$ the tracking error is zero from the start.
