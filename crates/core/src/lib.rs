@@ -68,5 +68,5 @@ pub use scalar::{Dual64, Scalar};
 pub use structure::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf};
 pub use system::{
     initial_mode, mode_name, n_guards, singular_at, Certificate, Control, Controller, ControllerSpec, Coordinates, Crossing,
-    Dims, Dynamics, Mode, NormalForm, Plant, PlantBoilerplate, Singular, SingularSurface, Switching,
+    Dims, Dynamics, Mode, MODE_MEMORY, NormalForm, Plant, PlantBoilerplate, Singular, SingularSurface, Switching,
 };

@@ -119,16 +119,30 @@ impl Clone for Box<dyn Plant> {
 /// The discrete state of a hybrid controller, owned by the simulator.
 ///
 /// `memory` holds values a controller latches at a switch (e.g. a set point
-/// fixed when a phase starts), so the controller itself stays immutable.
+/// fixed when a phase starts, or a planned path's coefficients fixed at the
+/// start), so the controller itself stays immutable.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Mode {
     pub id: u32,
-    pub memory: [f64; 4],
+    pub memory: [f64; MODE_MEMORY],
 }
+
+/// Values a [`Mode`] can latch: 18 holds the start time, the horizon and the 16
+/// coefficients of a backstepping path on the longest chain a [`Jet`] supports.
+pub const MODE_MEMORY: usize = 18;
 
 impl Mode {
     pub fn new(id: u32) -> Self {
-        Mode { id, memory: [0.0; 4] }
+        Mode { id, memory: [0.0; MODE_MEMORY] }
+    }
+
+    /// Mode `id` with `values` latched in the first slots of its memory (the rest 0;
+    /// values past [`MODE_MEMORY`] are dropped).
+    pub fn with_memory(id: u32, values: &[f64]) -> Self {
+        let mut m = Mode::new(id);
+        let k = values.len().min(MODE_MEMORY);
+        m.memory[..k].copy_from_slice(&values[..k]);
+        m
     }
 }
 

@@ -56,7 +56,10 @@
 //! $\dot\alpha_{i-1}(t)$ is the derivative of the series $\alpha_{i-1}(\xi(t))$.
 
 use nrfl_core::mechanics::partial_feedback;
-use nrfl_core::{Control, Controller, Error, Jet, Mode, Plant, Scalar};
+use nrfl_core::{Control, Controller, Error, Jet, Mode, Plant, Scalar, Switching};
+
+use super::design::{self, Regulation};
+use super::triangular::Horizon;
 use nrfl_models::FlexJoint2;
 use serde::{Deserialize, Serialize};
 
@@ -151,6 +154,12 @@ pub struct FlexJoint2Backstepping {
     plant: FlexJoint2,
     /// $c_1..c_8 > 0$.
     gains: [f64; 8],
+    /// The step scales $\sigma_j$ ([`design::step_scales`]; $D$ above when `omega` is 1).
+    sigma: [f64; 8],
+    /// Every scaled coupling ($1$: the unit scaling above).
+    omega: f64,
+    /// The planned path's horizon rule, if the run tracks one.
+    path: Option<Horizon>,
 }
 
 /// Number of Taylor coefficients: orders 0..=7 (the 7th derivative of $\alpha_1$).
@@ -162,6 +171,12 @@ fn derivative_series(a: &Jet) -> Jet {
         d.set_coeff(k, a.coeff(k + 1) * (k + 1) as f64);
     }
     d
+}
+
+/// The first-order couplings of (31): $1, 1, 1, \eta_1, 1, \eta_2, 1$.
+pub fn step_couplings(p: &FlexJoint2) -> [f64; 7] {
+    let (e1, e2) = eta(p);
+    [1.0, 1.0, 1.0, e1, 1.0, e2, 1.0]
 }
 
 impl FlexJoint2Backstepping {
@@ -178,18 +193,57 @@ impl FlexJoint2Backstepping {
                 plant.p4
             )));
         }
-        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains })
+        let s = design::step_scales(&step_couplings(plant), 1.0);
+        let sigma = std::array::from_fn(|i| s[i]);
+        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains, sigma, omega: 1.0, path: None })
+    }
+
+    /// The bandwidth design of [`design`]: scaled couplings $\omega$ (default
+    /// [`design::bandwidth`] of (31): $(\eta_1\eta_2)^{1/8}$), gains $\gamma\omega$.
+    pub fn with_bandwidth(mut self, omega: Option<f64>, gamma: f64) -> Result<Self, Error> {
+        let a = step_couplings(&self.plant);
+        let w = omega.unwrap_or_else(|| design::bandwidth(&a));
+        if !(w.is_finite() && w > 0.0) {
+            return Err(Error::invalid("controller.omega", w, "the bandwidth must be positive and finite"));
+        }
+        if !(gamma.is_finite() && gamma > 0.0) {
+            return Err(Error::invalid("controller.gamma", gamma, "the damping factor must be positive and finite"));
+        }
+        let s = design::step_scales(&a, w);
+        self.sigma = std::array::from_fn(|i| s[i]);
+        self.omega = w;
+        self.gains = [gamma * w; 8];
+        Ok(self)
+    }
+
+    /// Track a planned path ([`design`]) from the run's start instead of a step.
+    pub fn with_path(mut self, horizon: Horizon) -> Result<Self, Error> {
+        match horizon {
+            Horizon::Fixed(t) if !(t.is_finite() && t > 0.0) => {
+                return Err(Error::invalid("controller.horizon", t, "the path's horizon must be positive and finite (seconds)"))
+            }
+            Horizon::Budget(b) if !(b.is_finite() && b > 0.0) => {
+                return Err(Error::invalid("controller.torque_budget", b, "the torque budget must be positive and finite"))
+            }
+            _ => {}
+        }
+        self.path = Some(horizon);
+        Ok(self)
     }
 
     pub fn gains(&self) -> &[f64; 8] {
         &self.gains
     }
 
-    /// $z_1..z_8$ and $v = \alpha_8$ at the plant state $x$.
-    pub fn z_and_v(&self, x: &[f64]) -> ([f64; 8], f64) {
+    /// The bandwidth $\omega$ (1: the unit scaling).
+    pub fn omega(&self) -> f64 {
+        self.omega
+    }
+
+    /// The chain's flow from $x$ with $\xi_8$ held, as series to order 7.
+    fn flow_series(&self, x: &[f64]) -> [Jet; 8] {
         let p = &self.plant;
         let xi0 = chain_state(x);
-        let (e1, e2) = eta(p);
         // Picard iteration: after k sweeps, orders <= k of the flow are exact.
         let mut xi: [Jet; 8] = std::array::from_fn(|i| {
             let mut c = [0.0; ORDER];
@@ -206,22 +260,67 @@ impl FlexJoint2Backstepping {
             }
             xi = next;
         }
+        xi
+    }
+
+    /// The start's Taylor coefficients $q_{1,1}^{(k)}(t_0)/k!$, $k < 8$.
+    pub fn start_taylor(&self, x: &[f64]) -> [f64; 8] {
+        let xi = self.flow_series(x);
+        std::array::from_fn(|k| xi[0].coeff(k))
+    }
+
+    /// The run's start mode: latches the path from the start $x$ at $t_0$ (step regulation: mode 0).
+    pub fn start_mode(&self, t0: f64, x: &[f64]) -> Mode {
+        let Some(h) = self.path else { return Mode::default() };
+        let taylor = self.start_taylor(x);
+        let horizon = match h {
+            Horizon::Fixed(t) => t,
+            Horizon::Budget(b) => {
+                // d tau / d v = (p5, 0) ((32): tau_1 = ... + p5 v); v ~ r^(8) / (eta1 eta2)
+                let (e1, e2) = eta(&self.plant);
+                design::horizon_for_budget(&taylor, 0.0, self.plant.p5.abs() / (e1 * e2).abs(), b)
+            }
+        };
+        design::path_mode(t0, horizon, &design::path_coefficients(&taylor, 0.0, horizon))
+    }
+
+    /// $z_1..z_8$ and $v = \alpha_8$ at the plant state $x$ (step regulation).
+    pub fn z_and_v(&self, x: &[f64]) -> ([f64; 8], f64) {
+        self.z_and_v_at(0.0, x, &Mode::default())
+    }
+
+    /// $z_1..z_8$ and $v = \alpha_8$ at time `t` in `mode`: relative to the mode's
+    /// planned path $r(t)$ for $q_{1,1}$, if it latched one, else to the rest point.
+    pub fn z_and_v_at(&self, t: f64, x: &[f64], mode: &Mode) -> ([f64; 8], f64) {
+        let p = &self.plant;
+        let xi = self.flow_series(x);
         let (r1, r2) = rho(p, &xi);
-        let d = [1.0, 1.0, 1.0, 1.0, e1, e1, e1 * e2, e1 * e2];
-        let xs: [Jet; 8] = std::array::from_fn(|i| xi[i] * d[i]);
+        let sg = self.sigma;
+        let xs: [Jet; 8] = std::array::from_fn(|i| xi[i] * sg[i]);
         let zero = Jet::from_coeffs(&[0.0; ORDER]);
-        let a = [zero, zero, zero, r1, zero, r2 * e1, zero, zero];
+        let f = [zero, zero, zero, r1 * sg[3], zero, r2 * sg[5], zero, zero];
+        let w = self.omega;
         let mut z = [zero; 8];
-        let mut alpha_prev = zero;
+        let (mut alpha_prev, mut alpha_dot) = (zero, zero);
+        if let Some((t0, horizon, q)) = design::latched_path(mode, 8) {
+            let r = design::reference_jet(q, 0.0, t0, horizon, t, ORDER + 1);
+            let mut d = Jet::from_coeffs(&[0.0; ORDER]);
+            for k in 0..ORDER {
+                d.set_coeff(k, r.coeff(k + 1) * (k + 1) as f64);
+            }
+            alpha_dot = d;
+            alpha_prev = Jet::from_coeffs(&r.coeffs()[..ORDER.min(r.len())]);
+        }
         for i in 0..8 {
             z[i] = xs[i] - alpha_prev;
-            let mut next = -a[i] + derivative_series(&alpha_prev) - z[i] * self.gains[i];
+            let da = if i == 0 { alpha_dot } else { derivative_series(&alpha_prev) };
+            let mut next = -f[i] + da - z[i] * self.gains[i];
             if i > 0 {
-                next -= z[i - 1];
+                next -= z[i - 1] * w;
             }
-            alpha_prev = next;
+            // the scaled couplings are w, the last sigma_8 (v unscaled)
+            alpha_prev = next / if i < 7 { w } else { sg[7] };
         }
-        alpha_prev /= e1 * e2;
         (std::array::from_fn(|i| z[i].coeff(0)), alpha_prev.coeff(0))
     }
 
@@ -253,8 +352,8 @@ impl FlexJoint2Backstepping {
 }
 
 impl Control<f64> for FlexJoint2Backstepping {
-    fn control(&self, _t: f64, x: &[f64], _mode: &Mode, u: &mut [f64]) {
-        let v = self.v(x);
+    fn control(&self, t: f64, x: &[f64], mode: &Mode, u: &mut [f64]) {
+        let v = self.z_and_v_at(t, x, mode).1;
         u[..2].copy_from_slice(&torque(&self.plant, x, v));
     }
 }
@@ -271,6 +370,26 @@ impl Controller for FlexJoint2Backstepping {
     }
     fn coordinates(&self) -> Option<&dyn nrfl_core::Coordinates> {
         Some(self)
+    }
+    fn switching(&self) -> Option<&dyn Switching> {
+        self.path.as_ref().map(|_| self as &dyn Switching)
+    }
+}
+
+/// A planned path is latched in the start mode; there are no switches.
+impl Switching for FlexJoint2Backstepping {
+    fn initial_mode(&self, t: f64, x: &[f64]) -> Mode {
+        self.start_mode(t, x)
+    }
+    fn n_guards(&self, _mode: &Mode) -> usize {
+        0
+    }
+    fn guards(&self, _t: f64, _x: &[f64], _mode: &Mode, _out: &mut [f64]) {}
+    fn on_guard(&self, _t: f64, _x: &[f64], mode: &Mode, _index: usize) -> Mode {
+        *mode
+    }
+    fn mode_name(&self, mode: &Mode) -> String {
+        if mode.id == design::MODE_PATH { "path".into() } else { "step".into() }
     }
 }
 
@@ -296,8 +415,16 @@ impl nrfl_core::Coordinates for FlexJoint2Backstepping {
 /// decays ($|q_{1,1}|$ up to 17 rad, ~$10^4$ N m); $c \le 1.5$ leaves any sensible domain.
 pub const DEFAULT_GAIN: f64 = 4.0;
 
-/// Scenario form: `type = "backstepping"`, either `gains = [c1, ..., c8]` or
-/// one `c` for all (default [`DEFAULT_GAIN`]); only for `flexjoint2` plants.
+/// Scenario form: `type = "backstepping"`, only for `flexjoint2` plants.
+///
+/// - Default (no `c`, no `gains`): the bandwidth design of [`design`] (`omega`,
+///   default $(\eta_1\eta_2)^{1/8}$; `gamma`, default [`design::DEFAULT_GAMMA`]), step regulation.
+/// - `gains = [c1, ..., c8]` or one `c` for all ([`DEFAULT_GAIN`] was the former
+///   default): unit couplings as above.
+/// - Either with `regulation = "path"`: track a planned path for $q_{1,1}$ with
+///   horizon `horizon` seconds or the shortest whose predicted feedforward stays
+///   within `torque_budget` (default [`super::triangular::DEFAULT_TORQUE_BUDGET`] N m).
+///   Opt-in: measured, it does not beat the step on spring-loaded starts (see [`design`]).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BacksteppingSpec {
@@ -305,10 +432,21 @@ pub struct BacksteppingSpec {
     pub gains: Option<Vec<f64>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub c: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub omega: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gamma: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub regulation: Option<Regulation>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_budget: Option<f64>,
 }
 
 impl BacksteppingSpec {
-    pub fn gains(&self) -> Result<[f64; 8], Error> {
+    /// The gains given by `gains` or `c` (`None`: the bandwidth design).
+    pub fn gains(&self) -> Result<Option<[f64; 8]>, Error> {
         match (&self.gains, self.c) {
             (Some(_), Some(_)) => Err(Error::invalid("controller.c", self.c.unwrap_or_default(), "give either `gains` or `c`, not both")),
             (Some(g), None) => {
@@ -316,16 +454,45 @@ impl BacksteppingSpec {
                     .as_slice()
                     .try_into()
                     .map_err(|_| Error::Dimension { key: "controller.gains".into(), expected: 8, got: g.len() })?;
-                Ok(g)
+                Ok(Some(g))
             }
             (None, Some(c)) => {
                 if !(c.is_finite() && c > 0.0) {
                     return Err(Error::invalid("controller.c", c, "the backstepping gain must be positive and finite"));
                 }
-                Ok([c; 8])
+                Ok(Some([c; 8]))
             }
-            (None, None) => Ok([DEFAULT_GAIN; 8]),
+            (None, None) => Ok(None),
         }
+    }
+
+    /// The controller for `robot`.
+    pub fn build_for(&self, robot: &FlexJoint2) -> Result<FlexJoint2Backstepping, Error> {
+        let given = self.gains()?;
+        let bandwidth = given.is_none();
+        if !bandwidth && (self.omega.is_some() || self.gamma.is_some()) {
+            return Err(Error::invalid("controller.omega", self.omega.or(self.gamma).unwrap_or_default(), "`omega`/`gamma` set the bandwidth design: give them instead of `c`/`gains`, not with them"));
+        }
+        let mut c = FlexJoint2Backstepping::new(robot, given.unwrap_or([1.0; 8]))?;
+        if bandwidth {
+            c = c.with_bandwidth(self.omega, self.gamma.unwrap_or(design::DEFAULT_GAMMA))?;
+        }
+        match self.regulation.unwrap_or(Regulation::Step) {
+            Regulation::Path => {
+                let h = match (self.horizon, self.torque_budget) {
+                    (Some(t), None) => Horizon::Fixed(t),
+                    (None, b) => Horizon::Budget(b.unwrap_or(super::triangular::DEFAULT_TORQUE_BUDGET)),
+                    (Some(t), Some(_)) => return Err(Error::invalid("controller.horizon", t, "give either `horizon` or `torque_budget`, not both")),
+                };
+                c = c.with_path(h)?;
+            }
+            Regulation::Step => {
+                if let Some(t) = self.horizon.or(self.torque_budget) {
+                    return Err(Error::invalid("controller.horizon", t, "`horizon`/`torque_budget` plan a path: they need `regulation = \"path\"`"));
+                }
+            }
+        }
+        Ok(c)
     }
 }
 
@@ -338,6 +505,6 @@ impl nrfl_core::ControllerSpec for BacksteppingSpec {
                     .into(),
             )
         })?;
-        Ok(Box::new(FlexJoint2Backstepping::new(robot, self.gains()?)?))
+        Ok(Box::new(self.build_for(robot)?))
     }
 }

@@ -10,5 +10,6 @@
 //!   stabilizing backstepping law for the chain with its Lyapunov function
 //!   (`backstepping`).
 
+pub mod design;
 pub mod flexjoint2;
 pub mod triangular;

@@ -69,9 +69,11 @@ use nrfl_core::jet::JET_CAPACITY;
 use nrfl_core::mechanics::is_positive_definite;
 use nrfl_core::{
     Assumption1Of, CascadeDims, CascadeForm, Control, Controller, Coordinates, Error, Jet, Mode, Plant, Scalar,
-    Singular, SingularSurface,
+    Singular, SingularSurface, Switching,
 };
 use serde::{Deserialize, Serialize};
+
+use super::design::{self, Regulation};
 
 /// A level of the chain (20): an unactuated $x_i$ or an actuated $y_j$ (0-based indices).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -443,12 +445,34 @@ pub struct TriangularBackstepping<P: Seed002Plant, D: DesignFunctions = ZeroDesi
     scaled: bool,
     n: usize,
     m: usize,
-    /// $s_k$ per level (1 when unscaled).
+    /// $s_k$ per level (1 when unscaled): the scale of the level's position.
     scale: Vec<f64>,
+    /// $\sigma_j$ per first-order step ([`design::step_scales`]; positions and
+    /// velocities of a level share $s_k$ when `omega` is 1).
+    step_scale: Vec<f64>,
+    /// The scaled couplings at the equilibrium (1 for the unit scaling).
+    omega: f64,
+    /// The planned path, if the run tracks one.
+    path: Option<PathSpec>,
     /// $\bar a_k$: the couplings at the equilibrium.
     nominal: Vec<f64>,
     eq_cascade: Vec<f64>,
     eq_plant: Vec<f64>,
+}
+
+/// A planned path's horizon: fixed, or from a torque budget ([`design::horizon_for_budget`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Horizon {
+    Fixed(f64),
+    Budget(f64),
+}
+
+/// The planned path of a backstepping run ([`design`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathSpec {
+    pub horizon: Horizon,
+    /// $\lVert\partial\tau/\partial v\rVert_\infty$ at the equilibrium (for the budget rule).
+    pub input_gain: f64,
 }
 
 /// The default gain of every step: with it the seed 002 robot's transient peaks at
@@ -534,9 +558,113 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
                 scale[k] = scale[k - 1] * nominal[k - 1];
             }
         }
+        let step_scale = scale.iter().flat_map(|s| [*s, *s]).collect();
         let mut eq_plant = vec![0.0; plant.n_plant_states()];
         plant.from_cascade(&w, &mut eq_plant);
-        Ok(TriangularBackstepping { plant, design, gains, scaled, n, m, scale, nominal, eq_cascade: w, eq_plant })
+        Ok(TriangularBackstepping {
+            plant,
+            design,
+            gains,
+            scaled,
+            n,
+            m,
+            scale,
+            step_scale,
+            omega: 1.0,
+            path: None,
+            nominal,
+            eq_cascade: w,
+            eq_plant,
+        })
+    }
+
+    /// The first-order couplings $\bar A_j$ at the equilibrium, $2N - 1$ of them
+    /// (1 from a position to its velocity, $\bar a_k$ from a velocity to the next level).
+    pub fn step_couplings(&self) -> Vec<f64> {
+        let mut a = Vec::with_capacity(2 * (self.n + self.m) - 1);
+        for &ak in &self.nominal {
+            a.push(1.0);
+            a.push(ak);
+        }
+        a.push(1.0);
+        a
+    }
+
+    /// The bandwidth design of [`design`]: every scaled coupling $\omega$ at the
+    /// equilibrium (default: [`design::bandwidth`] of the chain), gains $\gamma\omega$.
+    pub fn with_bandwidth(mut self, omega: Option<f64>, gamma: f64) -> Result<Self, Error> {
+        let w = omega.unwrap_or_else(|| design::bandwidth(&self.step_couplings()));
+        if !(w.is_finite() && w > 0.0) {
+            return Err(Error::invalid("controller.omega", w, "the bandwidth must be positive and finite"));
+        }
+        if !(gamma.is_finite() && gamma > 0.0) {
+            return Err(Error::invalid("controller.gamma", gamma, "the damping factor must be positive and finite"));
+        }
+        self.step_scale = design::step_scales(&self.step_couplings(), w);
+        self.scale = self.step_scale.iter().step_by(2).copied().collect();
+        self.scaled = true;
+        self.omega = w;
+        self.gains = vec![gamma * w; self.gains.len()];
+        Ok(self)
+    }
+
+    /// Track a planned path ([`design`]) from the run's start instead of a step.
+    pub fn with_path(mut self, horizon: Horizon) -> Result<Self, Error> {
+        match horizon {
+            Horizon::Fixed(t) if !(t.is_finite() && t > 0.0) => {
+                return Err(Error::invalid("controller.horizon", t, "the path's horizon must be positive and finite (seconds)"))
+            }
+            Horizon::Budget(b) if !(b.is_finite() && b > 0.0) => {
+                return Err(Error::invalid("controller.torque_budget", b, "the torque budget must be positive and finite"))
+            }
+            _ => {}
+        }
+        // the input gain d tau / d v at the equilibrium, by a central difference (the
+        // torque is affine in v: exact up to rounding)
+        let tau_of = |v: f64| self.inputs_for_v(&self.eq_plant, v).1;
+        let (tp, tm) = (tau_of(1.0), tau_of(-1.0));
+        let input_gain = tp.iter().zip(&tm).map(|(a, b)| (0.5 * (a - b)).abs()).fold(0.0, f64::max);
+        if !(input_gain.is_finite() && input_gain > 0.0) {
+            return Err(Error::NotApplicable(format!("the plant's input does not reach the chain input v at the equilibrium (d tau / d v = {input_gain})")));
+        }
+        self.path = Some(PathSpec { horizon, input_gain });
+        Ok(self)
+    }
+
+    /// The bandwidth $\omega$ (1 for the unit scaling).
+    pub fn omega(&self) -> f64 {
+        self.omega
+    }
+
+    /// The planned path, if any.
+    pub fn path(&self) -> Option<&PathSpec> {
+        self.path.as_ref()
+    }
+
+    /// The run's start mode: latches the path from the start `state` at `t0` (step regulation: mode 0).
+    pub fn start_mode(&self, t0: f64, state: &[f64]) -> Mode {
+        let Some(p) = &self.path else { return Mode::default() };
+        let taylor = self.start_taylor(state);
+        let rest = self.rest_value();
+        let horizon = match p.horizon {
+            Horizon::Fixed(t) => t,
+            Horizon::Budget(b) => {
+                let prod: f64 = self.step_couplings().iter().product();
+                design::horizon_for_budget(&taylor, rest, p.input_gain / prod.abs(), b)
+            }
+        };
+        design::path_mode(t0, horizon, &design::path_coefficients(&taylor, rest, horizon))
+    }
+
+    /// The rest value of the chain's first coordinate.
+    fn rest_value(&self) -> f64 {
+        chain_from_cascade(&self.eq_cascade, self.n, self.m)[0]
+    }
+
+    /// The start's Taylor coefficients $\xi_1^{(k)}(t_0)/k!$, $k < 2N$.
+    pub fn start_taylor(&self, state: &[f64]) -> Vec<f64> {
+        let xi = self.flow_series(state);
+        (0..2 * (self.n + self.m)).map(|k| xi[0].coeff(k)).collect()
     }
 
     pub fn plant(&self) -> &P {
@@ -614,10 +742,9 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
         (out, t)
     }
 
-    /// $z_1..z_{2N}$ and $v = \alpha_{2N}$ at a plant state.
-    pub fn z_and_v(&self, state: &[f64]) -> (Vec<f64>, f64) {
-        let big_n = self.n + self.m;
-        let ns = 2 * big_n;
+    /// The chain's flow from the plant state with $v = 0$ as series (exact to order $2N - 1$).
+    fn flow_series(&self, state: &[f64]) -> Vec<Jet> {
+        let ns = 2 * (self.n + self.m);
         let order = ns;
         let xi0 = self.chain_state(state);
         let zero = Jet::from_coeffs(&vec![0.0; order]);
@@ -641,30 +768,54 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
             }
             xi = next;
         }
-        let (_, t) = self.chain_field_jets(&xi, &mut w);
+        xi
+    }
+
+    /// $z_1..z_{2N}$ and $v = \alpha_{2N}$ at a plant state (step regulation).
+    pub fn z_and_v(&self, state: &[f64]) -> (Vec<f64>, f64) {
+        self.z_and_v_at(0.0, state, &Mode::default())
+    }
+
+    /// $z_1..z_{2N}$ and $v = \alpha_{2N}$ at time `t` in `mode`: relative to the
+    /// mode's planned path, if it latched one ([`design`]), else to the rest point.
+    pub fn z_and_v_at(&self, t: f64, state: &[f64], mode: &Mode) -> (Vec<f64>, f64) {
+        let big_n = self.n + self.m;
+        let ns = 2 * big_n;
+        let order = ns;
+        let zero = Jet::from_coeffs(&vec![0.0; order]);
+        let xi = self.flow_series(state);
+        let mut w = vec![zero; ns];
+        let (_, t_chain) = self.chain_field_jets(&xi, &mut w);
         // the scaled first-order chain: xi~_j' = F_j + G_j xi~_{j+1}
         let mut xs = Vec::with_capacity(ns);
         let mut ff = Vec::with_capacity(ns);
         let mut gg = Vec::with_capacity(ns);
+        let sg = &self.step_scale;
         for k in 0..big_n {
-            let s = self.scale[k];
-            xs.push(xi[2 * k] * s);
-            xs.push(xi[2 * k + 1] * s);
+            xs.push(xi[2 * k] * sg[2 * k]);
+            xs.push(xi[2 * k + 1] * sg[2 * k + 1]);
             ff.push(Jet::constant(0.0));
-            gg.push(Jet::constant(1.0));
+            gg.push(Jet::constant(self.omega));
             if k + 1 < big_n {
-                ff.push(t.offset[k] * s);
-                gg.push(if self.scaled { t.coupling[k] / self.nominal[k] } else { t.coupling[k] });
+                ff.push(t_chain.offset[k] * sg[2 * k + 1]);
+                gg.push(if self.scaled { t_chain.coupling[k] / self.nominal[k] * self.omega } else { t_chain.coupling[k] });
             } else {
                 ff.push(Jet::constant(0.0));
-                gg.push(Jet::constant(s));
+                gg.push(Jet::constant(sg[2 * k + 1]));
             }
         }
+        // alpha_0: the planned path (scaled by sigma_1 = 1), with its own derivative
+        let (mut alpha, mut alpha_dot) = (zero, zero);
+        if let Some((t0, horizon, q)) = design::latched_path(mode, ns) {
+            let r = design::reference_jet(q, self.rest_value(), t0, horizon, t, order + 1);
+            alpha_dot = derivative_series(&r, order + 1);
+            alpha = Jet::from_coeffs(&r.coeffs()[..order.min(r.len())]);
+        }
         let mut z = vec![zero; ns];
-        let mut alpha = zero;
         for j in 0..ns {
             z[j] = xs[j] - alpha;
-            let mut next = -ff[j] + derivative_series(&alpha, order) - z[j] * self.gains[j];
+            let da = if j == 0 { alpha_dot } else { derivative_series(&alpha, order) };
+            let mut next = -ff[j] + da - z[j] * self.gains[j];
             if j > 0 {
                 next -= gg[j - 1] * z[j - 1];
             }
@@ -694,9 +845,18 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
         -self.z(state).iter().zip(&self.gains).map(|(z, c)| c * z * z).sum::<f64>()
     }
 
-    /// The cascade input $u$ of (19) and the plant input it takes, at a plant state.
+    /// The cascade input $u$ of (19) and the plant input it takes, at a plant state (step regulation).
     pub fn inputs(&self, state: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let v = self.v(state);
+        self.inputs_for_v(state, self.v(state))
+    }
+
+    /// The same at time `t` in `mode` (tracking the mode's path, if any).
+    pub fn inputs_at(&self, t: f64, state: &[f64], mode: &Mode) -> (Vec<f64>, Vec<f64>) {
+        self.inputs_for_v(state, self.z_and_v_at(t, state, mode).1)
+    }
+
+    /// $u$ of (19) and the plant input for chain input $v$.
+    pub fn inputs_for_v(&self, state: &[f64], v: f64) -> (Vec<f64>, Vec<f64>) {
         let u = self.triangulation(state, v).u;
         let mut tau = vec![f64::NAN; self.plant.n_plant_inputs()];
         if !self.plant.plant_input(state, &u, &mut tau) {
@@ -707,8 +867,8 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
 }
 
 impl<P: Seed002Plant, D: DesignFunctions> Control<f64> for TriangularBackstepping<P, D> {
-    fn control(&self, _t: f64, x: &[f64], _mode: &Mode, u: &mut [f64]) {
-        let (_, tau) = self.inputs(x);
+    fn control(&self, t: f64, x: &[f64], mode: &Mode, u: &mut [f64]) {
+        let (_, tau) = self.inputs_at(t, x, mode);
         u[..tau.len()].copy_from_slice(&tau);
     }
 }
@@ -728,6 +888,26 @@ impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<
     }
     fn coordinates(&self) -> Option<&dyn Coordinates> {
         Some(self)
+    }
+    fn switching(&self) -> Option<&dyn Switching> {
+        self.path.as_ref().map(|_| self as &dyn Switching)
+    }
+}
+
+/// A planned path is latched in the start mode; there are no switches.
+impl<P: Seed002Plant, D: DesignFunctions> Switching for TriangularBackstepping<P, D> {
+    fn initial_mode(&self, t: f64, x: &[f64]) -> Mode {
+        self.start_mode(t, x)
+    }
+    fn n_guards(&self, _mode: &Mode) -> usize {
+        0
+    }
+    fn guards(&self, _t: f64, _x: &[f64], _mode: &Mode, _out: &mut [f64]) {}
+    fn on_guard(&self, _t: f64, _x: &[f64], mode: &Mode, _index: usize) -> Mode {
+        *mode
+    }
+    fn mode_name(&self, mode: &Mode) -> String {
+        if mode.id == design::MODE_PATH { "path".into() } else { "step".into() }
     }
 }
 
@@ -754,12 +934,18 @@ impl<P: Seed002Plant, D: DesignFunctions> Coordinates for TriangularBackstepping
     }
 }
 
-/// Scenario form: `type = "triangular-backstepping"`, either `gains` ($2(n + m)$
-/// values, one per step, top of the chain first) or one `c` for all (default
-/// [`default_gain`]); `scaled` (default true) scales the chain to unit couplings
-/// at the equilibrium. Plants: `flexjoint2` and `flexjoint` (any $n$ with
-/// $m_{i,i+1} \ne 0$, $2n \le 8$); other seed 002 cascades through the library
-/// ([`TriangularBackstepping::new`] on a [`Cascade`]).
+/// Scenario form: `type = "triangular-backstepping"`.
+///
+/// - Default (no `c`, no `gains`): the bandwidth design of [`design`]: every
+///   scaled coupling $\omega$ at the equilibrium (`omega`, default the chain's
+///   [`design::bandwidth`]), gains $\gamma\omega$ (`gamma`, default
+///   [`design::DEFAULT_GAMMA`]), step regulation.
+/// - `gains` ($2(n + m)$ values, one per step, top of the chain first) or one `c`
+///   for all: the former design, unit couplings (`scaled`, default true).
+/// - Either design with `regulation = "path"`: track a planned path whose
+///   horizon is `horizon` seconds or the shortest that keeps the predicted
+///   feedforward within `torque_budget` (default [`DEFAULT_TORQUE_BUDGET`]).
+///   Opt-in: measured, it does not beat the step on spring-loaded starts (see [`design`]).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TriangularBacksteppingSpec {
@@ -769,32 +955,75 @@ pub struct TriangularBacksteppingSpec {
     pub c: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scaled: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub omega: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gamma: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub regulation: Option<Regulation>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_budget: Option<f64>,
 }
 
+/// The default torque budget of the horizon rule (N m for the robots).
+pub const DEFAULT_TORQUE_BUDGET: f64 = 200.0;
+
 impl TriangularBacksteppingSpec {
-    /// The gains for a chain of `steps` first-order steps.
-    pub fn gains(&self, steps: usize) -> Result<Vec<f64>, Error> {
+    /// The gains for a chain of `steps` first-order steps, if given by `c` or `gains`
+    /// (`None`: the bandwidth design).
+    pub fn gains(&self, steps: usize) -> Result<Option<Vec<f64>>, Error> {
         match (&self.gains, self.c) {
             (Some(_), Some(c)) => Err(Error::invalid("controller.c", c, "give either `gains` or `c`, not both")),
             (Some(g), None) => {
                 if g.len() != steps {
                     return Err(Error::Dimension { key: "controller.gains".into(), expected: steps, got: g.len() });
                 }
-                Ok(g.clone())
+                Ok(Some(g.clone()))
             }
             (None, Some(c)) => {
                 if !(c.is_finite() && c > 0.0) {
                     return Err(Error::invalid("controller.c", c, "the backstepping gain must be positive and finite"));
                 }
-                Ok(vec![c; steps])
+                Ok(Some(vec![c; steps]))
             }
-            (None, None) => Ok(vec![default_gain(steps); steps]),
+            (None, None) => Ok(None),
         }
     }
 
     fn build_for<P: Seed002Plant>(&self, p: &P) -> Result<Box<dyn Controller>, Error> {
         let (n, m) = (p.form().n_x(), p.form().n_y());
-        Ok(Box::new(TriangularBackstepping::new(p.clone(), self.gains(2 * (n + m))?, self.scaled.unwrap_or(true))?))
+        let steps = 2 * (n + m);
+        let given = self.gains(steps)?;
+        let bandwidth = given.is_none();
+        if !bandwidth && (self.omega.is_some() || self.gamma.is_some()) {
+            return Err(Error::invalid("controller.omega", self.omega.or(self.gamma).unwrap_or_default(), "`omega`/`gamma` set the bandwidth design: give them instead of `c`/`gains`, not with them"));
+        }
+        if bandwidth && self.scaled == Some(false) {
+            return Err(Error::invalid("controller.scaled", 0.0, "the bandwidth design scales the chain: `scaled = false` needs `c` or `gains`"));
+        }
+        let mut c = TriangularBackstepping::new(p.clone(), given.unwrap_or_else(|| vec![1.0; steps]), self.scaled.unwrap_or(true))?;
+        if bandwidth {
+            c = c.with_bandwidth(self.omega, self.gamma.unwrap_or(design::DEFAULT_GAMMA))?;
+        }
+        let regulation = self.regulation.unwrap_or(Regulation::Step);
+        match regulation {
+            Regulation::Path => {
+                let h = match (self.horizon, self.torque_budget) {
+                    (Some(t), None) => Horizon::Fixed(t),
+                    (None, b) => Horizon::Budget(b.unwrap_or(DEFAULT_TORQUE_BUDGET)),
+                    (Some(t), Some(_)) => return Err(Error::invalid("controller.horizon", t, "give either `horizon` or `torque_budget`, not both")),
+                };
+                c = c.with_path(h)?;
+            }
+            Regulation::Step => {
+                if let Some(t) = self.horizon.or(self.torque_budget) {
+                    return Err(Error::invalid("controller.horizon", t, "`horizon`/`torque_budget` plan a path: they need `regulation = \"path\"`"));
+                }
+            }
+        }
+        Ok(Box::new(c))
     }
 }
 

@@ -139,13 +139,13 @@ impl ChainedSwitching {
 
     /// Mode 4 latches its start: time, $x_1$, $x_2$ and $s = x_5^{1/3}$.
     fn enter_place(&self, t: f64, x: &[f64]) -> Mode {
-        Mode { id: mode::PLACE_X1, memory: [t, x[0], x[1], x[4].cbrt()] }
+        Mode::with_memory(mode::PLACE_X1, &[t, x[0], x[1], x[4].cbrt()])
     }
 
     /// Mode 4's reference $(r, \dot r, \ddot r)$ at time `t`: the cubic Hermite
     /// arc from the latched start to $x^*$, then constant velocity.
     pub fn place_reference(&self, t: f64, m: &Mode) -> (f64, f64, f64) {
-        let [t4, p0, v0, s] = m.memory;
+        let [t4, p0, v0, s] = [m.memory[0], m.memory[1], m.memory[2], m.memory[3]];
         let l = self.p.lambda;
         let (p1, v1) = (21.0 * s / (l * l), -6.0 * s / l);
         let tt = self.t_place;
