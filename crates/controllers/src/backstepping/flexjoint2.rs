@@ -33,6 +33,9 @@
 //!
 //! ## Backstepping (our design: the paper prints no gains)
 //!
+//! The scenario default is the bandwidth design of [`super::design`]:
+//! $\omega = (\eta_1\eta_2)^{1/8} = 3.87$ (Table 1), every scaled coupling $\omega$,
+//! $c_j = 2\omega$. Below, the unit scaling ($\omega = 1$) that `c`/`gains` select.
 //! The chain is first scaled to unit gains, $\tilde\xi = D\xi$ with
 //! $D = \mathrm{diag}(1, 1, 1, 1, \eta_1, \eta_1, \eta_1\eta_2, \eta_1\eta_2)$, $\tilde v = \eta_1\eta_2 v$:
 //! $\dot{\tilde\xi}_i = a_i(\tilde\xi_1..\tilde\xi_i) + \tilde\xi_{i+1}$, $\tilde\xi_9 = \tilde v$,
@@ -407,7 +410,7 @@ impl nrfl_core::Coordinates for FlexJoint2Backstepping {
 }
 
 
-/// The default gain $c$ of every step. From $q(0) = [0, \pi/4, 0, \pi/8]$,
+/// The former default gain $c$ of every step (unit couplings; now `c = 4`). From $q(0) = [0, \pi/4, 0, \pi/8]$,
 /// $\dot q(0) = 0$ (Table 1; `tests/tests/seed002_backstepping.rs`): $c = 4$ peaks at
 /// $|\tau_1| \approx 13$, $|\tau_2| \approx 120$ N m (gravity alone needs $p_7 = 50$),
 /// with $|q_{1,1}| \le 0.27$ rad, and is within $10^{-3}$ of $q_e$ after ~5 s;

@@ -43,7 +43,9 @@
 //!
 //! ## Backstepping (our design: the paper prints no gains)
 //!
-//! As in [`super::flexjoint2`], the chain is scaled first: level $k$ by
+//! The scenario default is the bandwidth design of [`super::design`] (every
+//! scaled coupling $\omega$, gains $\gamma\omega$); below the unit scaling ($\omega = 1$) that
+//! `c`/`gains` select. As in [`super::flexjoint2`], the chain is scaled first: level $k$ by
 //! $s_k$, $s_1 = 1$, $s_{k+1} = s_k\bar a_k$, $\bar a_k$ the coupling at the
 //! closed-loop equilibrium, so the scaled couplings $\tilde a_k = a_k/\bar a_k$
 //! are 1 where the couplings are constant (the flexible-joint robots) and
@@ -480,8 +482,9 @@ pub struct PathSpec {
 /// [`super::flexjoint2::DEFAULT_GAIN`]; `tests/tests/seed002_triangular.rs` reports the peaks).
 pub const DEFAULT_GAIN: f64 = 4.0;
 
-/// The default uniform gain for a chain of `steps` first-order steps: [`DEFAULT_GAIN`]
-/// up to 8 steps (n + m = 4); 8 beyond. Measured (`seed002_triangular.rs::peak_torques_by_gain`):
+/// The former default uniform gain (unit couplings) for a chain of `steps` first-order
+/// steps: [`DEFAULT_GAIN`] up to 8 steps (n + m = 4); 8 beyond. The spec's default is now
+/// the bandwidth design of [`design`]; `c = default_gain(steps)` restores this one. Measured (`seed002_triangular.rs::peak_torques_by_gain`):
 /// on the 3-link arm (12 steps) from q11 offset by 0.01 rad, c = 4 swings the state up to
 /// 250 away from the rest point with 2.7e3 N m peaks, c = 8 stays within 3.2 with 28 N m.
 /// Longer chains amplify transients more (the map to z has coefficients ~(2c)^(2N-1)).
