@@ -59,6 +59,13 @@ const SUN_BACKSTEPPING: &str = "Sun, Ge, Lee, \"Stabilization of underactuated m
 
 const POLES: Param = p("poles", "1/s", "closed-loop poles as [re, im] pairs (conjugates paired, all re < 0); overrides lambda");
 
+// the backstepping design from the plant (nrfl_controllers::backstepping::design)
+const OMEGA: Param = p("omega", "1/s", "bandwidth: every step's coupling at the equilibrium scaled to omega; default |prod couplings|^(1/2N)");
+const GAMMA: Param = p("gamma", "-", "gains c_j = gamma omega (default 2: poles omega(-gamma +- 2i cos(k pi/(2N+1))))");
+const REGULATION: Param = p("regulation", "-", "\"step\" (default) or \"path\": track a planned path of the chain's first coordinate to rest");
+const HORIZON: Param = p("horizon", "s", "duration of the planned path (regulation = \"path\"); default from torque_budget");
+const TORQUE_BUDGET: Param = p("torque_budget", "N m", "the planned path's shortest horizon whose predicted feedforward fits this (default 200)");
+
 /// The shipped types.
 pub static TYPES: &[TypeDoc] = &[
     TypeDoc {
@@ -175,7 +182,15 @@ pub static TYPES: &[TypeDoc] = &[
         name: "backstepping",
         summary: "the 2-link robot's nonregular backstepping as printed (corrected (31)-(32)), Lyapunov function V = sum z_i^2 / 2",
         source: "section 4, eq. (24)-(33)",
-        params: &[p("c", "1/s", "one gain for all 8 steps (dV/dt = -c sum z_i^2)"), p("gains", "1/s", "the 8 gains c1..c8")],
+        params: &[
+            p("c", "1/s", "one gain for all 8 steps of the unit-coupling design (dV/dt = -c sum z_i^2)"),
+            p("gains", "1/s", "the 8 gains c1..c8 of the unit-coupling design"),
+            OMEGA,
+            GAMMA,
+            REGULATION,
+            HORIZON,
+            TORQUE_BUDGET,
+        ],
         example: include_str!("../../../scenarios/flexjoint2-backstepping.toml"),
     },
     TypeDoc {
@@ -184,9 +199,14 @@ pub static TYPES: &[TypeDoc] = &[
         summary: "Theorem 1's triangulating feedback for the class (6)-(7) with m >= n under Assumption 1, then integrator backstepping on the chain (20)",
         source: "section 3, Theorem 1, eq. (6)-(20)",
         params: &[
-            p("c", "1/s", "one gain for all 2(n + m) steps"),
-            p("gains", "1/s", "the 2(n + m) gains"),
-            p("scaled", "-", "backstep on the scaled chain (default true)"),
+            p("c", "1/s", "one gain for all 2(n + m) steps of the unit-coupling design"),
+            p("gains", "1/s", "the 2(n + m) gains of the unit-coupling design"),
+            p("scaled", "-", "unit-coupling design on the scaled chain (default true)"),
+            OMEGA,
+            GAMMA,
+            REGULATION,
+            HORIZON,
+            TORQUE_BUDGET,
         ],
         example: include_str!("../../../scenarios/flexjoint2-triangular.toml"),
     },
