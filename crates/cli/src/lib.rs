@@ -4,6 +4,7 @@
 //! executes, so a crate that registers its own plants (typetag) gets the
 //! whole CLI from a one-line `main`.
 
+pub mod animate;
 pub mod figures;
 pub mod map;
 pub mod output;
@@ -47,7 +48,43 @@ enum Command {
         /// JSON summary: outcome, t_final, switches, final_state, max_abs_input, ...
         #[arg(long)]
         summary: Option<PathBuf>,
+        /// Animated GIF of the mechanism (defaults of `nrfl animate`).
+        #[arg(long)]
+        animate: Option<PathBuf>,
         /// Overwrite existing output files.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Animated GIF of the mechanism (PPR robot, flexible-joint arm) along a trajectory CSV.
+    Animate {
+        /// Trajectory CSV written by `simulate --out` or `replay --out`.
+        traj: PathBuf,
+        /// The GIF to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// The scenario whose [plant] made the trajectory (its geometry); without it the
+        /// plant is guessed from the CSV's columns with default parameters.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Frames per second (GIF delays are whole 1/100 s: at most 50).
+        #[arg(long, default_value_t = 15.0)]
+        fps: f64,
+        /// Simulated seconds per second of animation.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// At most this many frames: a longer animation is sped up to fit.
+        #[arg(long, default_value_t = 300)]
+        max_frames: usize,
+        /// Frame size in pixels.
+        #[arg(long, value_name = "WxH", default_value = "480x360")]
+        size: String,
+        /// Start of the simulated time window (default: the first row).
+        #[arg(long)]
+        from: Option<f64>,
+        /// End of the simulated time window (default: the last row).
+        #[arg(long)]
+        to: Option<f64>,
+        /// Overwrite an existing GIF.
         #[arg(long)]
         force: bool,
     },
@@ -110,6 +147,9 @@ enum Command {
         plot: Option<PathBuf>,
         #[arg(long)]
         summary: Option<PathBuf>,
+        /// Animated GIF of the mechanism.
+        #[arg(long)]
+        animate: Option<PathBuf>,
         /// Overwrite existing output files.
         #[arg(long)]
         force: bool,
@@ -168,13 +208,33 @@ pub(crate) fn distinct_outputs(inputs: &[&std::path::Path], outputs: &[(&str, Op
     Ok(())
 }
 
-fn simulate(file: PathBuf, set: Vec<String>, out: Option<PathBuf>, plot: Option<PathBuf>, summary: Option<PathBuf>, force: bool) -> Result<()> {
-    distinct_outputs(&[&file], &[("--out", out.as_ref(), force), ("--plot", plot.as_ref(), force), ("--summary", summary.as_ref(), force)])?;
-    let sc = scenario::load(&file, &set)?;
-    run_and_write(sc, out, plot, summary)
+/// The files `simulate` and `replay` write.
+struct Outputs {
+    out: Option<PathBuf>,
+    plot: Option<PathBuf>,
+    summary: Option<PathBuf>,
+    animate: Option<PathBuf>,
 }
 
-fn run_and_write(sc: scenario::Scenario, out: Option<PathBuf>, plot: Option<PathBuf>, summary: Option<PathBuf>) -> Result<()> {
+impl Outputs {
+    fn check(&self, inputs: &[&std::path::Path], force: bool) -> Result<()> {
+        distinct_outputs(
+            inputs,
+            &[("--out", self.out.as_ref(), force), ("--plot", self.plot.as_ref(), force), ("--summary", self.summary.as_ref(), force), ("--animate", self.animate.as_ref(), force)],
+        )
+    }
+}
+
+fn simulate(file: PathBuf, set: Vec<String>, outputs: Outputs, force: bool) -> Result<()> {
+    outputs.check(&[&file], force)?;
+    let sc = scenario::load(&file, &set)?;
+    run_and_write(sc, outputs)
+}
+
+fn run_and_write(sc: scenario::Scenario, outputs: Outputs) -> Result<()> {
+    let Outputs { out, plot, summary, animate } = outputs;
+    // a plant with no drawing fails before the run
+    let mech = animate.as_ref().map(|_| animate::mechanism(sc.plant.as_ref())).transpose()?;
     let (r, traj) = output::run(&sc)?;
     let mut s = output::summary_file(&sc, &r);
     s.undefined = output::undefined_columns(&traj);
@@ -205,6 +265,10 @@ fn run_and_write(sc: scenario::Scenario, out: Option<PathBuf>, plot: Option<Path
             },
         ];
         plot::draw(p, &format!("{}: {} at t = {:.3}", sc.name, s.outcome, s.t_final), &panels)?;
+    }
+    if let (Some(p), Some(m)) = (&animate, &mech) {
+        let w = animate::animate(&traj, m, p, &animate::Options { title: sc.name.clone(), ..Default::default() })?;
+        println!("{}: {} frames at {:.2} fps, {:.3} simulated s per s, {} bytes", p.display(), w.frames, w.fps, w.speed, w.bytes);
     }
     println!(
         "{}: {}{} at t = {:.4}, {} switches, |x| = {:.3e}, max |u| = {:.4}",
@@ -279,7 +343,16 @@ pub fn run() -> ExitCode {
     }
     let result = match cli.command {
         Command::Check { .. } => unreachable!("handled above"),
-        Command::Simulate { file, set, out, plot, summary, force } => simulate(file, set, out, plot, summary, force),
+        Command::Simulate { file, set, out, plot, summary, animate, force } => simulate(file, set, Outputs { out, plot, summary, animate }, force),
+        Command::Animate { traj, out, scenario, fps, speed, max_frames, size, from, to, force } => (|| {
+            let inputs: Vec<&std::path::Path> = std::iter::once(traj.as_path()).chain(scenario.as_deref()).collect();
+            distinct_outputs(&inputs, &[("--out", Some(&out), force)])?;
+            let (width, height) = animate::parse_size(&size)?;
+            let o = animate::Options { fps, speed, max_frames, width, height, from, to, title: String::new() };
+            let w = animate::animate_file(&traj, scenario.as_deref(), &out, &o)?;
+            println!("{}: {} frames at {:.2} fps, {:.3} simulated s per s, {} bytes", out.display(), w.frames, w.fps, w.speed, w.bytes);
+            Ok(())
+        })(),
         Command::Sweep { file, set, threads, dry_run: true, .. } => sweep::dry_run(&file, &set, threads).map(|s| println!("{s}")),
         Command::Sweep { file, set, out, summary, map, shard, resume, force, threads, quiet, no_batch, dry_run: false } => (|| {
             let shard = shard.as_deref().map(sweep::parse_shard).transpose()?;
@@ -302,11 +375,13 @@ pub fn run() -> ExitCode {
             println!("merged {n} samples into {}", out.display());
             Ok(())
         })(),
-        Command::Replay { samples, index, out, plot, summary, force } => {
+        Command::Replay { samples, index, out, plot, summary, animate, force } => {
             let side = sweep::sidecar(&samples);
-            distinct_outputs(&[&samples, &side], &[("--out", out.as_ref(), force), ("--plot", plot.as_ref(), force), ("--summary", summary.as_ref(), force)])
+            let outputs = Outputs { out, plot, summary, animate };
+            outputs
+                .check(&[&samples, &side], force)
                 .and_then(|_| sweep::replay_scenario(&samples, index))
-                .and_then(|sc| run_and_write(sc, out, plot, summary))
+                .and_then(|sc| run_and_write(sc, outputs))
         }
         Command::Figures { paper, out, force } => figures::figures(&paper, &out, force).map(|summaries| {
             for s in summaries {

@@ -249,3 +249,135 @@ fn dry_run_estimates_and_writes_nothing() {
     let err = String::from_utf8_lossy(&far.stderr);
     assert!(far.status.code() == Some(2) && err.contains("domain"), "{err}");
 }
+
+/// Decodes a GIF: (width, height, frames as RGBA buffers, delays in 1/100 s).
+fn decode_gif(path: &Path) -> (u16, u16, Vec<Vec<u8>>, Vec<u16>) {
+    let mut opts = gif::DecodeOptions::new();
+    opts.set_color_output(gif::ColorOutput::RGBA);
+    let mut d = opts.read_info(std::fs::File::open(path).unwrap()).unwrap();
+    let (w, h) = (d.width(), d.height());
+    let (mut frames, mut delays) = (Vec::new(), Vec::new());
+    while let Some(f) = d.read_next_frame().unwrap() {
+        assert_eq!((f.width, f.height), (w, h), "every frame is a full frame");
+        frames.push(f.buffer.to_vec());
+        delays.push(f.delay);
+    }
+    (w, h, frames, delays)
+}
+
+fn assert_one_line_error(out: &std::process::Output, expect: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
+    assert!(err.contains(expect), "`{err}` lacks `{expect}`");
+}
+
+/// `animate` resamples the trajectory at the GIF's rate: at 10 fps and speed 1
+/// a frame every 0.1 simulated s up to the last output row (t = 0.99: the
+/// output grid stops before the horizon t = 1), each 10/100 s, of the size asked.
+#[test]
+fn animate_writes_a_gif_of_the_asked_frames_and_refuses_overwrite() {
+    let d = tmpdir("animate");
+    let (csv, gif) = (d.join("fj3.csv"), d.join("fj3.gif"));
+    let scen = scenario("flexjoint3-linearizing.toml");
+    let out = nrfl().arg("simulate").arg(&scen).args(["--set", "sim.t_end=1", "--out", csv.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let animate = |extra: &[&str]| {
+        let fps = if extra.contains(&"--fps") { &[][..] } else { &["--fps", "10"][..] };
+        nrfl()
+            .arg("animate")
+            .arg(&csv)
+            .arg("--scenario")
+            .arg(&scen)
+            .args(["--out", gif.to_str().unwrap(), "--size", "320x240"])
+            .args(fps)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let out = animate(&[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (w, h, frames, delays) = decode_gif(&gif);
+    assert_eq!((w, h), (320, 240));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let t_last: f64 = text.lines().last().unwrap().split(',').next().unwrap().parse().unwrap();
+    let expected = (t_last / 0.1 + 1e-9).floor() as usize + 1;
+    assert!(expected >= 10, "t_last = {t_last}");
+    assert_eq!(frames.len(), expected);
+    assert!(delays.iter().all(|&x| x == 10), "{delays:?}");
+    // the arm moves: the first and last frames differ
+    assert_ne!(frames[0], frames[expected - 1]);
+    // an existing GIF is kept without --force, replaced with it
+    let before = std::fs::read(&gif).unwrap();
+    assert_one_line_error(&animate(&["--fps", "5"]), "--force");
+    assert_eq!(std::fs::read(&gif).unwrap(), before);
+    let out = animate(&["--fps", "5", "--force"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // 5 fps: a frame every 0.2 s
+    assert_eq!(decode_gif(&gif).2.len(), (t_last / 0.2 + 1e-9).floor() as usize + 1);
+    // the frame cap speeds the animation up rather than cutting its end
+    let out = animate(&["--force", "--max-frames", "4"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(decode_gif(&gif).2.len(), 4);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("4 frames"));
+}
+
+/// `simulate --animate` draws the PPR robot; with no scenario, `animate` guesses it from the columns.
+#[test]
+fn simulate_animates_the_ppr_robot() {
+    let d = tmpdir("animate-ppr");
+    let (csv, gif, gif2) = (d.join("p.csv"), d.join("p.gif"), d.join("q.gif"));
+    let out = nrfl()
+        .arg("simulate")
+        .arg(scenario("ppr-switching.toml"))
+        .args(["--set", "sim.t_end=2", "--out", csv.to_str().unwrap(), "--animate", gif.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (w, h, frames, _) = decode_gif(&gif);
+    // defaults: 480x360, 15 fps asked = 7/100 s per frame, 2 s at speed 1: t = 0, 0.07, ..., 1.96
+    assert_eq!((w, h, frames.len()), (480, 360, 29));
+    let out = nrfl().arg("animate").arg(&csv).args(["--out", gif2.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(decode_gif(&gif2).2.len(), 29);
+}
+
+#[test]
+fn animate_refuses_chained_plants_and_bad_input() {
+    let d = tmpdir("animate-bad");
+    let (csv, gif) = (d.join("c.csv"), d.join("c.gif"));
+    let ch = scenario("chained-in-d.toml");
+    // simulate --animate refuses the chained plant before it runs, writing nothing
+    let out = nrfl().arg("simulate").arg(&ch).args(["--set", "sim.t_end=1", "--out", csv.to_str().unwrap(), "--animate", gif.to_str().unwrap()]).output().unwrap();
+    assert_one_line_error(&out, "no mechanism drawing");
+    assert!(!csv.exists() && !gif.exists());
+    let out = nrfl().arg("simulate").arg(&ch).args(["--set", "sim.t_end=1", "--out", csv.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let animate = |args: &[&str]| nrfl().arg("animate").args(args).args(["--out", gif.to_str().unwrap()]).output().unwrap();
+    let (c, s) = (csv.to_str().unwrap(), ch.to_str().unwrap());
+    assert_one_line_error(&animate(&[c, "--scenario", s]), "no mechanism drawing");
+    assert_one_line_error(&animate(&[c]), "no mechanism drawing");
+    let fj = scenario("flexjoint3-linearizing.toml");
+    let f = fj.to_str().unwrap();
+    assert_one_line_error(&animate(&[c, "--scenario", f]), "no column `q1_1`");
+    let missing = d.join("missing.csv");
+    assert_one_line_error(&animate(&[missing.to_str().unwrap()]), "cannot read trajectory");
+    let bad = d.join("bad.csv");
+    std::fs::write(&bad, "t,q1_1,q2_1\n0,1,x\n").unwrap();
+    assert_one_line_error(&animate(&[bad.to_str().unwrap()]), "not a number");
+    std::fs::write(&bad, "t,q1_1,q2_1\n1,0,0\n0,0,0\n").unwrap();
+    assert_one_line_error(&animate(&[bad.to_str().unwrap()]), "back in time");
+    let ppr = d.join("p.csv");
+    let out = nrfl().arg("simulate").arg(scenario("ppr-in-d.toml")).args(["--set", "sim.t_end=1", "--out", ppr.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success());
+    let p = ppr.to_str().unwrap();
+    assert_one_line_error(&animate(&[p, "--fps", "0"]), "--fps");
+    assert_one_line_error(&animate(&[p, "--fps", "60"]), "--fps");
+    assert_one_line_error(&animate(&[p, "--speed=-1"]), "--speed");
+    assert_one_line_error(&animate(&[p, "--size", "10x10"]), "--size");
+    assert_one_line_error(&animate(&[p, "--to", "5"]), "time window");
+    let onto_input = nrfl().args(["animate", p, "--out", p, "--force"]).output().unwrap();
+    assert_one_line_error(&onto_input, "is the input");
+    assert!(!gif.exists(), "no GIF from bad input");
+}
