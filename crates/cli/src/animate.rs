@@ -65,14 +65,14 @@ pub fn mechanism(plant: &dyn Plant) -> Result<Mechanism> {
             let n = p.n_links();
             Ok(match &p.links {
                 nrfl_models::flexjoint::LinkInertia::PlanarArm { lengths, .. } if lengths.len() == n => {
-                    Mechanism::Arm { lengths: lengths.clone(), note: format!("{n}-link flexible-joint arm (19), planar, lengths from the plant") }
+                    Mechanism::Arm { lengths: lengths.clone(), note: format!("{n}-link flexible-joint arm (19), planar") }
                 }
-                _ => Mechanism::Arm { lengths: vec![1.0; n], note: format!("{n}-link flexible-joint arm (19); constant M1 has no lengths: unit lengths, schematic") },
+                _ => Mechanism::Arm { lengths: vec![1.0; n], note: format!("{n}-link arm (19), constant M1: unit lengths (schematic)") },
             })
         }
         "flexjoint2" => Ok(Mechanism::Arm {
             lengths: vec![1.0; 2],
-            note: "2-link flexible-joint robot (22); the model has no link lengths: unit lengths, joint angles drawn as a planar chain".into(),
+            note: "2-link robot (22), no lengths in the model: unit lengths (schematic)".into(),
         }),
         "chained" => bail!("plant `chained` is the chained form (16), not a mechanism: no mechanism drawing exists (animate draws ppr, flexjoint, flexjoint2)"),
         other => bail!("plant `{other}` has no mechanism drawing (animate draws ppr, flexjoint, flexjoint2)"),
@@ -85,11 +85,11 @@ pub fn mechanism_from_header(header: &[String]) -> Result<Mechanism> {
     let has = |c: &str| header.iter().any(|h| h == c);
     if ["q1", "q2", "q3", "Fx", "Fy"].iter().all(|c| has(c)) {
         let l3 = nrfl_models::PprRobot::default().l3;
-        return Ok(Mechanism::Ppr { l3, note: format!("PPR robot (30), l3 = {l3} m (Table 1: no --scenario given)") });
+        return Ok(Mechanism::Ppr { l3, note: format!("PPR robot (30), Table 1 (no --scenario), l3 = {l3} m") });
     }
     let n = (1..).take_while(|i| has(&format!("q1_{i}")) && has(&format!("q2_{i}"))).count();
     if n >= 1 {
-        return Ok(Mechanism::Arm { lengths: vec![1.0; n], note: format!("{n}-link flexible-joint arm; no --scenario: unit lengths, schematic") });
+        return Ok(Mechanism::Arm { lengths: vec![1.0; n], note: format!("{n}-link arm, no --scenario: unit lengths (schematic)") });
     }
     if has("x1") && !has("q1") {
         bail!("the CSV's columns are a chained-form state (x1, x2, ...): no mechanism drawing exists (animate draws ppr, flexjoint, flexjoint2)");
@@ -409,7 +409,7 @@ pub fn animate(traj: &Trajectory, mech: &Mechanism, path: &Path, o: &Options) ->
                         &top,
                         &[
                             format!("{}   t = {t:.2} s{mode}", o.title),
-                            format!("{note}; arrows Fx (red), Fy (green), 1 m = {:.3} N", if fscale > 0.0 { 1.0 / fscale } else { 0.0 }),
+                            format!("{note}; arrows Fx red, Fy green: 1 m = {:.3} N", if fscale > 0.0 { 1.0 / fscale } else { 0.0 }),
                         ],
                     )?;
                     let mut chart = ChartBuilder::on(&body)
