@@ -200,17 +200,28 @@ fn lyapunov_derivative_matches_the_design() {
     }
 }
 
-/// Peak torques for a few gains (printed; the default is chosen from this table).
+/// The unit-coupling gains the table of peaks was made from: every gain of
+/// the table converges to q_e, the torque settles on the gravity hold
+/// $\tau = (0, p_7)$, and c = 4 (the value the shipped scenarios set) has the
+/// smallest peak of $|\tau_2|$ (c = 2 peaks an order of magnitude higher).
 #[test]
-fn peak_torques_by_gain() {
+fn unit_coupling_gains_converge_and_four_peaks_lowest() {
     let plant = FlexJoint2::default();
+    let mut peaks = Vec::new();
     for c in [2.0, 3.0, 4.0] {
         let ctl = FlexJoint2Backstepping::new(&plant, [c; 8]).unwrap();
         let r = run(&ctl, 40.0);
         let xe = ctl.equilibrium();
         let peak = |k: usize| r.u.iter().map(|u| u[k].abs()).fold(0.0, f64::max);
         let err = dist(&r.summary.final_state, &xe);
-        println!("c = {c}: peak |tau1| = {:.1}, |tau2| = {:.1}, final err {err:.2e}, n_steps {}", peak(0), peak(1), r.summary.n_steps);
+        // 40 s at rate >= 2: the error is at the integration tolerance (~1e-12)
+        assert!(err < 1e-9, "c = {c}: final error {err:e}");
+        let last = r.u.last().unwrap();
+        assert!(last[0].abs() < 1e-6 && (last[1] - plant.p7).abs() < 1e-6, "c = {c}: final torque {last:?}");
+        peaks.push((c, peak(1)));
     }
+    let lowest = peaks.iter().copied().fold((0.0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+    assert_eq!(lowest.0, 4.0, "peaks of |tau2|: {peaks:?}");
+    assert!(peaks[0].1 > 10.0 * lowest.1, "c = 2 peaks far higher: {peaks:?}");
 }
 

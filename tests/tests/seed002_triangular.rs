@@ -517,7 +517,7 @@ fn flexjoint2_converges_with_monotone_lyapunov_function() {
 /// toy cascade (n = 2, m = 4, state-dependent couplings) from random starts.
 /// The starts are small (arm: 0.01 around the rest point, default c = 8; toy: 0.02, c = 2):
 /// with 12 first-order steps and uniform gains the design's transient amplification is large
-/// (arm with c = 4: x up to ~2.5e4 times the initial offset, see `peak_torques_by_gain`; the
+/// (arm with c = 4: x up to ~2.5e4 times the initial offset, see `unit_coupling_gains_reach_the_equilibrium_with_bounded_excursions`; the
 /// toy peaks at |u1| ~ 1e4 even so, and leaves the domain from 0.1 with c = 8), so larger
 /// offsets give absurd transients, though V still decreases. Not tuned further.
 #[test]
@@ -620,27 +620,34 @@ fn plants_outside_the_class_are_refused_with_a_clear_error() {
     assert_eq!((c.n_states(), c.n_inputs(), c.coordinates().map_or(0, |k| k.names().len())), (12, 3, 13));
 }
 
-/// Peak torques of a few uniform gains on the section 4 robot and the 3-link arm
-/// (printed; the defaults are chosen from this table).
+/// Uniform unit-coupling gains: on the section 4 robot every gain of the
+/// table reaches q_e with torques below 200 N m; on the 3-link arm from a
+/// 0.01 rad offset c = 8 keeps the excursion an order of magnitude below
+/// c = 4's (why c = 8 was the unit-coupling default for 12-step chains).
 #[test]
-fn peak_torques_by_gain() {
+fn unit_coupling_gains_reach_the_equilibrium_with_bounded_excursions() {
     let p2 = FlexJoint2::default();
     let x0 = [0.0, PI / 4.0, 0.0, PI / 8.0, 0.0, 0.0, 0.0, 0.0];
     for g in [3.0, 4.0, 6.0] {
         let c = TriangularBackstepping::new(p2.clone(), vec![g; 8], true).unwrap();
         let r = run(&p2, &c, &x0, 15.0, 1e-10);
-        let peaks: Vec<f64> = (0..2).map(|k| r.u.iter().map(|u| u[k].abs()).fold(0.0, f64::max)).collect();
-        println!("flexjoint2 c = {g}: {:?}, peak |tau| = {peaks:.1?}, final err {:.1e}", r.summary.outcome, dist(&r.summary.final_state, c.equilibrium_state()));
+        let peak = (0..2).map(|k| r.u.iter().map(|u| u[k].abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
+        let err = dist(&r.summary.final_state, c.equilibrium_state());
+        // 15 s at rate >= 3: at the integration tolerance
+        assert!(err < 1e-9, "flexjoint2 c = {g}: final error {err:e}");
+        assert!(peak < 200.0, "flexjoint2 c = {g}: peak |tau| {peak}");
     }
     let p3 = arm(3, 9.81);
+    let mut excursion = Vec::new();
     for g in [4.0, 8.0] {
         let c = TriangularBackstepping::new(p3.clone(), vec![g; 12], true).unwrap();
         let mut x0 = c.equilibrium_state().to_vec();
         x0[0] += 0.01;
         let r = run(&p3, &c, &x0, 15.0, 1e-9);
-        let peaks: Vec<f64> = (0..3).map(|k| r.u.iter().map(|u| u[k].abs()).fold(0.0, f64::max)).collect();
-        let xmax = r.x.iter().map(|x| dist(x, c.equilibrium_state())).fold(0.0, f64::max);
-        println!("3-link, q11(0) = q11e + 0.01, c = {g}: largest |x - x_e| {xmax:.2e}, {:?}, peak |tau| = {peaks:.1?}, final err {:.1e}", r.summary.outcome, dist(&r.summary.final_state, c.equilibrium_state()));
+        let err = dist(&r.summary.final_state, c.equilibrium_state());
+        assert!(err < 1e-8, "3-link c = {g}: final error {err:e}");
+        excursion.push(r.x.iter().map(|x| dist(x, c.equilibrium_state())).fold(0.0, f64::max));
     }
+    assert!(excursion[1] * 10.0 < excursion[0], "largest |x - x_e| for c = 4, 8: {excursion:?}");
 }
 

@@ -484,7 +484,7 @@ pub const DEFAULT_GAIN: f64 = 4.0;
 
 /// The former default uniform gain (unit couplings) for a chain of `steps` first-order
 /// steps: [`DEFAULT_GAIN`] up to 8 steps (n + m = 4); 8 beyond. The spec's default is now
-/// the bandwidth design of [`design`]; `c = default_gain(steps)` restores this one. Measured (`seed002_triangular.rs::peak_torques_by_gain`):
+/// the bandwidth design of [`design`]; `c = default_gain(steps)` restores this one. Measured (`seed002_triangular.rs::unit_coupling_gains_reach_the_equilibrium_with_bounded_excursions`):
 /// on the 3-link arm (12 steps) from q11 offset by 0.01 rad, c = 4 swings the state up to
 /// 250 away from the rest point with 2.7e3 N m peaks, c = 8 stays within 3.2 with 28 N m.
 /// Longer chains amplify transients more (the map to z has coefficients ~(2c)^(2N-1)).
