@@ -168,7 +168,7 @@ fn cascade_linearizing_spec_drives_both_robots_to_their_rest_points() {
     use nrfl_controllers::linearizing::cascade::CascadeLinearizingSpec;
     use nrfl_core::ControllerSpec;
     use nrfl_models::FlexJoint2;
-    let spec = CascadeLinearizingSpec { lambda: 4.0, poles: None };
+    let spec = CascadeLinearizingSpec { lambda: Some(4.0), ..Default::default() };
 
     let robot = FlexJoint2::default();
     let c = spec.build(&robot).unwrap();

@@ -244,12 +244,93 @@ pub fn checks(table: &toml::Table) -> Result<Vec<nrfl_models::checks::Check>> {
     Ok(checks)
 }
 
+/// Formats poles as `a+bi` with 4 significant digits, conjugates once (`a±bi`).
+fn fmt_poles(p: &[(f64, f64)]) -> String {
+    let mut out = Vec::new();
+    for &(re, im) in p {
+        if im < 0.0 {
+            continue;
+        }
+        out.push(if im == 0.0 { format!("{re:.4}") } else { format!("{re:.4}±{im:.4}i") });
+    }
+    out.join(", ")
+}
+
+/// The `design` lines of `nrfl check` for the linearizing controllers of Ge,
+/// Sun, Lee (`flexjoint-linearizing`, `cascade-linearizing`): how the gains were
+/// chosen, the spectrum of the open-loop field $X$ at rest, the poles, the
+/// closed loop's own linearization (second route), and what it predicts from
+/// the scenario's start; `warning:` lines when the prediction leaves
+/// `sim.domain_limit` or exceeds a torque limit (`controller.max_torque` or
+/// `sim.max_torque`, if given). `None` for other controllers or a scenario
+/// that does not build.
+pub fn design_report(table: &toml::Table) -> Option<Vec<String>> {
+    let ctable = table.get("controller")?.as_table()?;
+    let kind = ctable.get("type")?.as_str()?.to_string();
+    if kind != "flexjoint-linearizing" && kind != "cascade-linearizing" {
+        return None;
+    }
+    let scenario = scenario::build_unchecked(table.clone(), "check").ok()?;
+    let mut spec_table = ctable.clone();
+    for k in ["type", "model", "max_torque"] {
+        spec_table.remove(k);
+    }
+    let spec = toml::Value::Table(spec_table);
+    let plant = scenario.plant.as_ref();
+    let design = if kind == "flexjoint-linearizing" {
+        let s: nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec = spec.try_into().ok()?;
+        s.build_with_design(plant).map(|(_, d)| d)
+    } else {
+        let s: nrfl_controllers::linearizing::cascade::CascadeLinearizingSpec = spec.try_into().ok()?;
+        s.build_with_design(plant).map(|(_, d)| d)
+    };
+    let mut lines = Vec::new();
+    let d = match design {
+        Ok(d) => d,
+        Err(e) => return Some(vec![format!("design  {kind}: {e}")]),
+    };
+    lines.push(format!("design  {kind}: {}", d.rule));
+    lines.push(format!("design  spectrum of X linearized at rest (u1 = 0): {}", fmt_poles(&d.spectrum)));
+    lines.push(format!("design  closed-loop poles: {}", fmt_poles(&d.poles)));
+    match nrfl_controllers::linearizing::predict(plant, scenario.controller.as_ref(), &d, &scenario.x0) {
+        Err(e) => lines.push(format!("design  prediction failed: {e}")),
+        Ok(p) => {
+            lines.push(format!(
+                "design  closed loop linearized at rest by central differences: poles {} the design (largest relative distance {:.1e})",
+                if p.mismatch < 1e-3 { "match" } else { "DIFFER FROM" },
+                p.mismatch
+            ));
+            if let (Some(z0), Some(h)) = (p.z0_max, p.peak_h) {
+                lines.push(format!("design  from the start: max |z_k(0)| = {z0:.3e}; the chain (25) gives peak |z1| = {h:.3e}"));
+            }
+            lines.push(format!(
+                "design  linearized closed loop from the start over {:.1} s: peak |x| = {:.3e}, peak |tau| = {:.3e}",
+                p.horizon, p.peak_state, p.peak_torque
+            ));
+            let limit = scenario.sim.domain_limit;
+            if !(p.peak_state <= limit) {
+                lines.push(format!("warning: the predicted peak |x| = {:.3e} exceeds sim.domain_limit = {limit:e}", p.peak_state));
+            }
+            let tmax = ["controller", "sim"].iter().find_map(|t| table.get(*t)?.get("max_torque")?.as_float());
+            if let Some(tm) = tmax
+                && !(p.peak_torque <= tm)
+            {
+                lines.push(format!("warning: the predicted peak |tau| = {:.3e} exceeds max_torque = {tm:e}", p.peak_torque));
+            }
+        }
+    }
+    Some(lines)
+}
+
 /// `nrfl check`: prints [`checks`], writes them as JSON if asked; whether all hold.
 fn check(file: &std::path::Path, set: &[String], json: Option<&std::path::Path>) -> Result<bool> {
     let table = scenario::load_table(file, set)?;
     let checks = checks(&table)?;
     for c in &checks {
         println!("{:5} {:<62} [{}] {}", if c.holds { "holds" } else { "FAILS" }, c.assumption, c.source, c.detail);
+    }
+    for line in design_report(&table).unwrap_or_default() {
+        println!("{line}");
     }
     if let Some(p) = json {
         output::write_json(p, &checks)?;

@@ -47,6 +47,7 @@
 //! simulates and sweeps them; `nrfl-models` and `nrfl-controllers` hold the
 //! papers' instances.
 
+pub mod design;
 pub mod dual_jet;
 pub mod error;
 pub mod hurwitz;

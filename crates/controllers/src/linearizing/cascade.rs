@@ -97,6 +97,17 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
         &self.plant
     }
 
+    /// $\partial X/\partial w$ at rest ($u_1 = 0$) in cascade coordinates,
+    /// row-major $4n \times 4n$, by first-order jets through the backward solution (9).
+    pub fn open_loop_jacobian(&self) -> Vec<f64> {
+        let n = self.n;
+        let mut w = vec![0.0; 4 * n];
+        if let Some(xe) = self.equilibrium() {
+            self.plant.to_cascade(&xe, &mut w);
+        }
+        nrfl_core::design::jacobian(|x, out| self.field(x, nrfl_core::Jet::constant(0.0), out), &w)
+    }
+
     /// Assumption 3 at cascade state `w`: $Mg$ strictly upper triangular with
     /// $(Mg)_{i,i+1} \ne 0$, $Mp$ upper triangular with $(Mp)_{ii} \ne 0$, $M_{nn} \ne 0$.
     pub fn check_structure(&self, w: &[f64]) -> Result<(), Error> {
@@ -266,32 +277,48 @@ impl<P: Seed002Plant> Coordinates for CascadeLinearizing<P> {
     }
 }
 
-/// Scenario form: `type = "cascade-linearizing"`, `lambda` (default 1: all $4n$
-/// poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`): seed 000's generic
+/// Scenario form: `type = "cascade-linearizing"` with, by default, the
+/// automatic design of [`nrfl_core::design`] (optional `damping`, `min_decay`),
+/// or `lambda` (all $4n$ poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`): seed 000's generic
 /// construction on the flexible-joint robots `flexjoint` (n links) and
 /// `flexjoint2` (seed 002's robot, which is in seed 000's class too). User
 /// cascades use [`CascadeLinearizing`] through the library.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CascadeLinearizingSpec {
-    #[serde(default = "super::default_lambda")]
-    pub lambda: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lambda: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub poles: Option<Vec<[f64; 2]>>,
+    /// $\zeta$ of the automatic rule (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damping: Option<f64>,
+    /// $\sigma_{\min}$ of the automatic rule, 1/s (default 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_decay: Option<f64>,
 }
 
 impl CascadeLinearizingSpec {
-    fn build_for<P: Seed002Plant>(&self, p: &P) -> Result<Box<dyn nrfl_core::Controller>, Error> {
-        let gains = super::spec_gains(self.lambda, self.poles.as_deref(), 4 * p.form().n_x())?;
-        let c = CascadeLinearizing::new(p.clone(), gains)?;
-        Ok(Box::new(c))
+    fn build_for<P: Seed002Plant>(&self, p: &P) -> Result<(CascadeLinearizing<P>, super::Design), Error> {
+        let r = 4 * p.form().n_x();
+        let mut c = CascadeLinearizing::new(p.clone(), vec![1.0; r])?;
+        let auto = super::AutoKeys { damping: self.damping, min_decay: self.min_decay };
+        let d = super::design_gains(self.lambda, self.poles.as_deref(), auto, &c.open_loop_jacobian(), r)?;
+        c.gains = d.gains.clone();
+        Ok((c, d))
+    }
+
+    /// The controller (boxed) and how its gains were chosen.
+    pub fn build_with_design(&self, plant: &dyn nrfl_core::Plant) -> Result<(Box<dyn nrfl_core::Controller>, super::Design), Error> {
+        plant.validate()?;
+        let (c, d) = self.build_for(&PlantCascade::new(plant, "cascade-linearizing")?)?;
+        Ok((Box::new(c), d))
     }
 }
 
 #[typetag::serde(name = "cascade-linearizing")]
 impl nrfl_core::ControllerSpec for CascadeLinearizingSpec {
     fn build(&self, plant: &dyn nrfl_core::Plant) -> Result<Box<dyn nrfl_core::Controller>, Error> {
-        plant.validate()?;
-        self.build_for(&PlantCascade::new(plant, "cascade-linearizing")?)
+        Ok(self.build_with_design(plant)?.0)
     }
 }

@@ -78,6 +78,28 @@ impl FlexJointLinearizing {
         Self::new(plant, gains)
     }
 
+    /// The gains from the spectrum of $X$ at rest by the default rule of
+    /// [`nrfl_core::design`] (`auto` keys unset) and the design record.
+    pub fn auto(plant: FlexJoint, auto: super::AutoKeys) -> Result<(Self, super::Design), Error> {
+        let n = plant.n_links();
+        let mut c = Self::new(plant, vec![1.0; 4 * n])?;
+        let d = super::design_gains(None, None, auto, &c.open_loop_jacobian(), 4 * n)?;
+        c.gains = d.gains.clone();
+        Ok((c, d))
+    }
+
+    /// The rest point of [`Controller::equilibrium`], the origin when that is `None`.
+    pub fn rest(&self) -> Vec<f64> {
+        self.equilibrium().unwrap_or_else(|| vec![0.0; 4 * self.n()])
+    }
+
+    /// $\partial X/\partial x$ at rest ($u_1 = 0$), row-major $4n \times 4n$, by
+    /// first-order jets through the backward solution (23). Its characteristic
+    /// polynomial is the one of $L_X^{4n}h = -\sum a_i z_i$ linearized.
+    pub fn open_loop_jacobian(&self) -> Vec<f64> {
+        nrfl_core::design::jacobian(|x, out| self.field(x, nrfl_core::Jet::constant(0.0), out), &self.rest())
+    }
+
     pub fn plant(&self) -> &FlexJoint {
         &self.plant
     }
@@ -199,34 +221,48 @@ impl nrfl_core::Coordinates for FlexJointLinearizing {
 }
 
 
-/// Scenario form: `type = "flexjoint-linearizing"`, `lambda` (default 1: all
-/// $4n$ poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`).
+/// Scenario form: `type = "flexjoint-linearizing"` with, by default, the
+/// automatic design of [`nrfl_core::design`] (optional `damping`, `min_decay`);
+/// or `lambda` (all $4n$ poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`).
 ///
-/// All poles at one $-\lambda$ suits n = 2, 3; for n = 4 it produces a huge
-/// transient ($z_k(0) \sim \omega^{k-1}|x(0)|$ with spring modes $\omega$ up to
-/// ~40 rad/s, turned into slow motion by the chain: $|x| \sim 10^3$-$10^5$ from
-/// starts of size 0.1): give `poles` near the spectrum of $X$ linearized at rest,
-/// mirrored into the left half-plane (docs/errata.md, seed 000, n = 4;
-/// `scenarios/flexjoint4-linearizing.toml`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// All poles at one $-\lambda$ turns a spring-loaded start into a peaking
+/// transient ($z_k(0) \sim \omega^{k-1}\delta$ with spring modes $\omega$ up to
+/// ~40 rad/s; errata, Ge-Sun-Lee, n = 4); the automatic rule keeps the poles at
+/// the spectrum of $X$ linearized at rest, mirrored and damped.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FlexJointLinearizingSpec {
-    #[serde(default = "super::default_lambda")]
-    pub lambda: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lambda: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub poles: Option<Vec<[f64; 2]>>,
+    /// $\zeta$ of the automatic rule (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damping: Option<f64>,
+    /// $\sigma_{\min}$ of the automatic rule, 1/s (default 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_decay: Option<f64>,
 }
 
-#[typetag::serde(name = "flexjoint-linearizing")]
-impl nrfl_core::ControllerSpec for FlexJointLinearizingSpec {
-    fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
+impl FlexJointLinearizingSpec {
+    /// The controller and how its gains were chosen.
+    pub fn build_with_design(&self, plant: &dyn Plant) -> Result<(FlexJointLinearizing, super::Design), Error> {
         let fj = plant.as_any().downcast_ref::<FlexJoint>().ok_or_else(|| {
             Error::NotApplicable("controller `flexjoint-linearizing` needs a `flexjoint` plant".into())
         })?;
         fj.validate()?;
         let n = fj.n_links();
-        let gains = super::spec_gains(self.lambda, self.poles.as_deref(), 4 * n)?;
-        Ok(Box::new(FlexJointLinearizing::new(fj.clone(), gains)?))
+        let mut c = FlexJointLinearizing::new(fj.clone(), vec![1.0; 4 * n])?;
+        let d = super::design_gains(self.lambda, self.poles.as_deref(), super::AutoKeys { damping: self.damping, min_decay: self.min_decay }, &c.open_loop_jacobian(), 4 * n)?;
+        c.gains = d.gains.clone();
+        Ok((c, d))
+    }
+}
+
+#[typetag::serde(name = "flexjoint-linearizing")]
+impl nrfl_core::ControllerSpec for FlexJointLinearizingSpec {
+    fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
+        Ok(Box::new(self.build_with_design(plant)?.0))
     }
 }
 
@@ -237,13 +273,13 @@ mod tests {
 
     #[test]
     fn spec_defaults_and_pole_count() {
-        let s = FlexJointLinearizingSpec { lambda: 1.0, poles: None };
+        let s = FlexJointLinearizingSpec { lambda: Some(1.0), ..Default::default() };
         let plant = FlexJoint::default();
         let c = s.build(&plant).unwrap();
         assert_eq!((c.n_states(), c.n_inputs(), c.coordinates().map_or(0, |k| k.names().len())), (8, 2, 8));
         let poles: Vec<[f64; 2]> = (0..8).map(|i| [-1.0 - i as f64 * 0.1, 0.0]).collect();
-        assert!(FlexJointLinearizingSpec { lambda: 1.0, poles: Some(poles) }.build(&plant).is_ok());
-        let short = FlexJointLinearizingSpec { lambda: 1.0, poles: Some(vec![[-1.0, 0.0]; 7]) };
+        assert!(FlexJointLinearizingSpec { poles: Some(poles), ..Default::default() }.build(&plant).is_ok());
+        let short = FlexJointLinearizingSpec { poles: Some(vec![[-1.0, 0.0]; 7]), ..Default::default() };
         assert!(matches!(short.build(&plant), Err(Error::Dimension { .. })));
     }
 

@@ -11,6 +11,7 @@ pub mod chained;
 pub mod flexjoint;
 pub mod high_order;
 
+use nrfl_core::design::{eigenvalues, place_from_spectrum, PoleRule};
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
 use nrfl_core::jet::factorial;
 use nrfl_core::lie::{flow_jets, MAX_ORDER};
@@ -34,6 +35,67 @@ pub(crate) fn spec_gains(lambda: f64, poles: Option<&[[f64; 2]]>, r: usize) -> R
         }
         None => gains_all_at(lambda, r).map_err(|e| Error::invalid("controller.lambda", lambda, e.to_string())),
     }
+}
+
+/// How the gains of $v = -Lz$ were chosen ([`design_gains`]), for `nrfl check`
+/// and for tests that compare the closed loop's linearization with the design.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Design {
+    /// `"auto (...)"`, `"lambda = ..."` or `"poles"`.
+    pub rule: String,
+    /// The spectrum of the field $X$ ($u_1 = 0$) linearized at the equilibrium:
+    /// the open-loop characteristic polynomial the chain starts from.
+    pub spectrum: Vec<(f64, f64)>,
+    /// The closed-loop poles (roots of $s^r + l_r s^{r-1} + \dots + l_1$).
+    pub poles: Vec<(f64, f64)>,
+    /// $l_1..l_r$.
+    pub gains: Vec<f64>,
+}
+
+/// The scenario keys of the automatic design, shared by the linearizing specs.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AutoKeys {
+    /// $\zeta$ of [`nrfl_core::design::place_from_spectrum`] (default 0).
+    pub damping: Option<f64>,
+    /// $\sigma_{\min}$ in 1/s (default 2).
+    pub min_decay: Option<f64>,
+}
+
+/// The gains from a spec: `poles` as given, `lambda` (all at $-\lambda$), or,
+/// when neither is given, the automatic rule of [`nrfl_core::design`] on
+/// `spectrum` (the open-loop $X$ linearized at the equilibrium, row-major
+/// Jacobian `a`, $r \times r$). `damping`/`min_decay` only go with the automatic rule.
+pub(crate) fn design_gains(lambda: Option<f64>, poles: Option<&[[f64; 2]]>, auto: AutoKeys, a: &[f64], r: usize) -> Result<Design, Error> {
+    let spectrum = eigenvalues(a, r).map_err(|e| Error::NotApplicable(format!("the linearization at the equilibrium: {e}")))?;
+    let manual = lambda.is_some() || poles.is_some();
+    if lambda.is_some() && poles.is_some() {
+        return Err(Error::invalid("controller.lambda", lambda.unwrap_or(0.0), "give `lambda` or `poles`, not both"));
+    }
+    if manual && (auto.damping.is_some() || auto.min_decay.is_some()) {
+        return Err(Error::invalid(
+            "controller.damping",
+            format!("{:?}", (auto.damping, auto.min_decay)),
+            "`damping` and `min_decay` set the automatic design; they do not go with `lambda` or `poles`",
+        ));
+    }
+    let (rule, placed) = match (lambda, poles) {
+        (_, Some(p)) => ("poles".to_string(), p.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>()),
+        (Some(l), None) => (format!("lambda = {l}"), vec![(-l, 0.0); r]),
+        (None, None) => {
+            let d = PoleRule::default();
+            let rule = PoleRule { damping: auto.damping.unwrap_or(d.damping), min_decay: auto.min_decay.unwrap_or(d.min_decay) };
+            rule.validate().map_err(|e| Error::invalid("controller.damping/min_decay", format!("{:?}", (rule.damping, rule.min_decay)), e))?;
+            (
+                format!("auto (spectrum of X at rest: mirrored, damping >= {}, decay >= {} 1/s)", rule.damping, rule.min_decay),
+                place_from_spectrum(&spectrum, &rule),
+            )
+        }
+    };
+    let gains = match (lambda, poles) {
+        (Some(l), None) => spec_gains(l, None, r)?,
+        _ => spec_gains(1.0, Some(&placed.iter().map(|p| [p.0, p.1]).collect::<Vec<_>>()), r)?,
+    };
+    Ok(Design { rule, spectrum, poles: placed, gains })
 }
 
 /// Checks that relative degree `r` fits the Lie engine and that `gains` are `r` finite numbers.
@@ -79,5 +141,135 @@ pub(crate) fn linearization_of(field: impl Fn(&[Jet], Jet, &mut [Jet]), w: &[f64
             gamma1: (h1.coeff(r) - h0.coeff(r)) * factorial(r),
         },
         _ => Linearization { z: vec![f64::NAN; r], lf_r: f64::NAN, gamma1: f64::NAN },
+    }
+}
+
+/// What the linearized closed loop predicts from a start ([`predict`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    /// The eigenvalues of the closed loop linearized at rest, by central
+    /// differences of the plant under the controller's torque (a second route
+    /// to the design: they should be [`Design::poles`]).
+    pub achieved: Vec<(f64, f64)>,
+    /// [`nrfl_core::design::spectrum_distance`] from the designed poles to `achieved`.
+    pub mismatch: f64,
+    /// $\max_t \lVert x(t)\rVert_\infty$ of the linearized closed loop from the start.
+    pub peak_state: f64,
+    /// $\max_t \lVert\tau(t)\rVert_\infty$ of the linearized torque along it.
+    pub peak_torque: f64,
+    /// $\lVert z(0)\rVert_\infty$ and $\max_t |z_1(t) |$ of the exact chain (25)
+    /// from $z(0)$ (`None` when the controller has no coordinates).
+    pub z0_max: Option<f64>,
+    pub peak_h: Option<f64>,
+    /// The horizon of the prediction, s.
+    pub horizon: f64,
+}
+
+/// Step of the five-point central difference for the closed loop's Jacobian,
+/// relative to $\max(1, |x_{e,j}|)$: truncation $\sim h^4 |f^{(5)}|$ stays near
+/// 1e-12 and rounding $\sim \epsilon\,C|f|/h$ (cancellation $C \sim 10^3$ in the
+/// torque) near 1e-10, so the entries are good to ~1e-10 and a double pole
+/// splits by only $\sim\sqrt{10^{-10}}$.
+const FD_STEP: f64 = 1e-3;
+
+/// The closed loop linearized at rest by five-point central differences (the real `f64`
+/// plant and controller, not the design's formulas), its eigenvalues, and a
+/// linear run from `x0` (RK4, 200 steps per fastest time constant, over
+/// $10/\sigma$ of the slowest pole, at most 60 s), plus the exact chain
+/// $\dot z = [z_2, \dots, z_r, -Lz]$ from $z(0) = \Phi(x_0)$.
+pub fn predict(plant: &dyn nrfl_core::Plant, c: &dyn nrfl_core::Controller, design: &Design, x0: &[f64]) -> Result<Prediction, Error> {
+    let n = plant.n_states();
+    let m = plant.n_inputs();
+    let xe = c.equilibrium().unwrap_or_else(|| vec![0.0; n]);
+    let mode = nrfl_core::Mode::default();
+    let torque = |x: &[f64], u: &mut [f64]| c.control(0.0, x, &mode, u);
+    let field = |x: &[f64], out: &mut [f64]| {
+        let mut u = vec![0.0; m];
+        torque(x, &mut u);
+        nrfl_core::Dynamics::<f64>::xdot(plant, 0.0, x, &u, out);
+    };
+    let mut a = vec![0.0; n * n];
+    let mut kt = vec![0.0; m * n];
+    let (mut f_, mut u_) = (vec![0.0; n], vec![0.0; m]);
+    for j in 0..n {
+        let h = FD_STEP * xe[j].abs().max(1.0);
+        let mut x = xe.clone();
+        // f'(x) = (-f(x+2h) + 8 f(x+h) - 8 f(x-h) + f(x-2h)) / 12h
+        for (k, w) in [(2.0, -1.0), (1.0, 8.0), (-1.0, -8.0), (-2.0, 1.0)] {
+            x[j] = xe[j] + k * h;
+            field(&x, &mut f_);
+            torque(&x, &mut u_);
+            for i in 0..n {
+                a[i * n + j] += w * f_[i] / (12.0 * h);
+            }
+            for i in 0..m {
+                kt[i * n + j] += w * u_[i] / (12.0 * h);
+            }
+        }
+    }
+    let achieved = nrfl_core::design::eigenvalues(&a, n).map_err(|e| Error::NotApplicable(format!("the closed loop linearized at rest: {e}")))?;
+    let mismatch = nrfl_core::design::spectrum_distance(&design.poles, &achieved);
+    let mut ue = vec![0.0; m];
+    torque(&xe, &mut ue);
+    let fastest = design.poles.iter().map(|p| p.0.hypot(p.1)).fold(1e-3, f64::max);
+    let slowest = design.poles.iter().map(|p| -p.0).fold(f64::INFINITY, f64::min).max(1e-3);
+    let horizon = (10.0 / slowest).min(60.0);
+    let dt = 1.0 / (200.0 * fastest);
+    let steps = ((horizon / dt).ceil() as usize).min(2_000_000);
+    let dt = horizon / steps as f64;
+    // x' = A dx and tau = ue + K dx
+    let mut dx: Vec<f64> = x0.iter().zip(&xe).map(|(a, b)| a - b).collect();
+    let lin = |v: &[f64], out: &mut [f64]| {
+        for i in 0..n {
+            out[i] = (0..n).map(|j| a[i * n + j] * v[j]).sum();
+        }
+    };
+    let tau_peak = |v: &[f64]| (0..m).map(|i| (ue[i] + (0..n).map(|j| kt[i * n + j] * v[j]).sum::<f64>()).abs()).fold(0.0, f64::max);
+    let norm = |v: &[f64]| v.iter().zip(&xe).map(|(d, e)| (d + e).abs()).fold(0.0, f64::max);
+    let (mut peak_state, mut peak_torque) = (norm(&dx), tau_peak(&dx));
+    for _ in 0..steps {
+        rk4(&lin, &mut dx, dt);
+        peak_state = peak_state.max(norm(&dx));
+        peak_torque = peak_torque.max(tau_peak(&dx));
+        if !peak_state.is_finite() {
+            break;
+        }
+    }
+    let (z0_max, peak_h) = match c.coordinates() {
+        Some(k) if k.names().len() == design.gains.len() => {
+            let r = design.gains.len();
+            let mut z = vec![0.0; r];
+            k.transform(x0, &mut z);
+            let z0 = z.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+            let g = &design.gains;
+            let chain = |v: &[f64], out: &mut [f64]| {
+                out[..r - 1].copy_from_slice(&v[1..]);
+                out[r - 1] = -(0..r).map(|i| g[i] * v[i]).sum::<f64>();
+            };
+            let mut ph = z[0].abs();
+            for _ in 0..steps {
+                rk4(&chain, &mut z, dt);
+                ph = ph.max(z[0].abs());
+            }
+            (Some(z0), Some(ph))
+        }
+        _ => (None, None),
+    };
+    Ok(Prediction { achieved, mismatch, peak_state, peak_torque, z0_max, peak_h, horizon })
+}
+
+fn rk4(f: &impl Fn(&[f64], &mut [f64]), x: &mut [f64], dt: f64) {
+    let n = x.len();
+    let (mut k1, mut k2, mut k3, mut k4) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut y = vec![0.0; n];
+    f(x, &mut k1);
+    y.iter_mut().zip(x.iter()).zip(&k1).for_each(|((y, x), k)| *y = x + 0.5 * dt * k);
+    f(&y, &mut k2);
+    y.iter_mut().zip(x.iter()).zip(&k2).for_each(|((y, x), k)| *y = x + 0.5 * dt * k);
+    f(&y, &mut k3);
+    y.iter_mut().zip(x.iter()).zip(&k3).for_each(|((y, x), k)| *y = x + dt * k);
+    f(&y, &mut k4);
+    for i in 0..n {
+        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
 }

@@ -1,0 +1,154 @@
+//! The automatic pole design of the linearizing controllers (Ge, Sun, Lee,
+//! "Nonregular feedback linearization for a class of second-order nonlinear
+//! systems", (22)-(26); rule in `nrfl_core::design`) on the shipped 3- and
+//! 4-link flexible-joint scenarios: spring-loaded starts converge with small
+//! torques, and the closed loop's own linearization has the designed poles.
+
+use std::path::{Path, PathBuf};
+
+use nrfl_cli::scenario;
+use nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec;
+use nrfl_controllers::linearizing::{predict, Design};
+use nrfl_sim::{simulate, Outcome, RunSummary};
+
+fn scenario_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios").join(name)
+}
+
+/// xorshift64: a fixed sequence of starts.
+struct Rng(u64);
+impl Rng {
+    fn uniform(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// A spring-loaded start: motors at the scenario's shipped positions, each
+/// link 0.1-0.3 rad off its motor, random sign, at rest.
+fn spring_loaded(r: &mut Rng, q_motor: &[f64]) -> Vec<f64> {
+    let n = q_motor.len();
+    let mut q = vec![0.0; 2 * n];
+    for i in 0..n {
+        let d = (0.1 + 0.2 * r.uniform()) * if r.uniform() < 0.5 { -1.0 } else { 1.0 };
+        q[i] = q_motor[i] + d;
+        q[n + i] = q_motor[i];
+    }
+    q
+}
+
+fn set_q(q: &[f64]) -> String {
+    format!("initial.q=[{}]", q.iter().map(|v| format!("{v}")).collect::<Vec<_>>().join(","))
+}
+
+/// One run of the scenario file from `q` (at rest) with the default design,
+/// at `rtol` (the shipped 1e-10 costs ~3x the steps of 1e-8 and changes no
+/// outcome here: the closed loop is exponentially stable).
+fn run(file: &str, q: &[f64], rtol: f64) -> RunSummary {
+    let s = scenario::load(&scenario_path(file), &[set_q(q), format!("sim.rtol={rtol}"), format!("sim.atol={}", rtol * 1e-2)]).unwrap();
+    simulate(&s.problem(), &s.sim, &mut |_| {}).unwrap()
+}
+
+fn design_of(file: &str) -> (scenario::Scenario, Design) {
+    let s = scenario::load(&scenario_path(file), &[]).unwrap();
+    let (_, d) = FlexJointLinearizingSpec::default().build_with_design(s.plant.as_ref()).unwrap();
+    (s, d)
+}
+
+/// The shipped 3- and 4-link scenarios give neither `lambda` nor `poles`: the
+/// automatic design is in force, its poles are stable, and the closed loop
+/// linearized at rest by central differences of the real plant and torque (not
+/// the design's formulas) has exactly those poles.
+#[test]
+fn closed_loop_linearization_has_the_designed_poles() {
+    for file in ["flexjoint3-linearizing.toml", "flexjoint4-linearizing.toml"] {
+        let t = scenario::load_table(&scenario_path(file), &[]).unwrap();
+        let c = t["controller"].as_table().unwrap();
+        assert!(!c.contains_key("lambda") && !c.contains_key("poles"), "{file}: the default design must be in force");
+        let (s, d) = design_of(file);
+        assert!(d.rule.starts_with("auto"), "{}", d.rule);
+        assert!(d.poles.iter().all(|p| p.0 <= -nrfl_core::design::DEFAULT_MIN_DECAY + 1e-12), "{:?}", d.poles);
+        let p = predict(s.plant.as_ref(), s.controller.as_ref(), &d, &s.x0).unwrap();
+        // MISMATCH_TOL: see the constant
+        assert!(p.mismatch < MISMATCH_TOL, "{file}: designed {:?} vs achieved {:?} ({:e})", d.poles, p.achieved, p.mismatch);
+    }
+}
+
+/// Five-point central differences with relative step 1e-3 give the Jacobian
+/// entries to ~1e-10; the designed poles include double pairs (the mirrored
+/// quadruples +-a +-bi of the spring modes), which split by ~sqrt(1e-10) ~ 1e-5
+/// under such a perturbation. 1e-3 is two orders above that and far below the
+/// spacing of distinct poles (>= 0.05 relative).
+const MISMATCH_TOL: f64 = 1e-3;
+
+/// Spring-loaded starts of the 3-link scenario (the issue's example and one
+/// random one; ~30 s each at opt-level 1) converge under the default design
+/// with peak |tau| < 500 N m (measured: 67 N m for the example, where all poles
+/// at -6 peak at 5.2e4 N m).
+#[test]
+fn three_link_spring_loaded_starts_converge_with_small_torque() {
+    let mut r = Rng(0x5eed_0003);
+    let mut starts = vec![vec![0.6, 0.0, 0.1, 0.3, -0.2, 0.1]];
+    starts.extend((0..1).map(|_| spring_loaded(&mut r, &[0.3, -0.2, 0.1])));
+    for q in starts {
+        let s = run("flexjoint3-linearizing.toml", &q, 1e-8);
+        assert_eq!(s.outcome, Outcome::Converged, "{q:?}: {s:?}");
+        assert!(s.max_abs_input < 500.0, "{q:?}: peak |tau| = {}", s.max_abs_input);
+    }
+}
+
+/// The 4-link scenario without hand-written poles converges from its shipped
+/// start and from one link 0.1 rad off its motor with peak |tau| < 500 N m
+/// (measured 0.95 and 217 N m). Not met: a link 0.3 rad off converges but
+/// peaks at 8.8e3 N m, all four links ~0.2 rad off leave the domain.
+#[test]
+#[ignore = "~2 min at opt-level 1"]
+fn four_link_starts_converge_with_small_torque() {
+    for q in [vec![0.05, -0.03, 0.02, -0.02, 0.05, -0.03, 0.02, -0.02], vec![0.15, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05]] {
+        let s = run("flexjoint4-linearizing.toml", &q, 1e-8);
+        assert_eq!(s.outcome, Outcome::Converged, "{q:?}: {s:?}");
+        assert!(s.max_abs_input < 500.0, "{q:?}: peak |tau| = {}", s.max_abs_input);
+    }
+}
+
+/// `lambda` with `poles`, or the automatic design's keys with either, are refused in one line.
+#[test]
+fn design_keys_conflict_clearly() {
+    let f = scenario_path("flexjoint3-linearizing.toml");
+    for (set, word) in [
+        (vec!["controller.lambda=2", "controller.poles=[[-1,0]]"], "not both"),
+        (vec!["controller.lambda=2", "controller.damping=0.3"], "automatic design"),
+        (vec!["controller.min_decay=-1"], "min_decay"),
+    ] {
+        let set: Vec<String> = set.into_iter().map(String::from).collect();
+        let e = scenario::load(&f, &set).unwrap_err().to_string();
+        assert!(e.contains(word) && !e.contains('\n'), "{set:?}: {e}");
+    }
+}
+
+/// Spring-loaded starts of both scenarios, 20 each, in release:
+/// `cargo test --release -p nrfl-cli --test design -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn measure_twenty_spring_loaded_starts() {
+    for (file, motors, seed) in [
+        ("flexjoint3-linearizing.toml", vec![0.3, -0.2, 0.1], 11u64),
+        ("flexjoint4-linearizing.toml", vec![-0.02, 0.05, -0.03, 0.02], 12),
+    ] {
+        let mut r = Rng(seed);
+        let (mut conv, mut worst, mut tmax) = (0, 0.0f64, 0.0f64);
+        for _ in 0..20 {
+            let q = spring_loaded(&mut r, &motors);
+            let s = run(file, &q, 1e-10);
+            if s.outcome == Outcome::Converged {
+                conv += 1;
+            }
+            worst = worst.max(s.max_abs_input);
+            tmax = tmax.max(s.t_final);
+            println!("{file} {q:?}: {:?} t = {:.2} peak |tau| = {:.1}", s.outcome, s.t_final, s.max_abs_input);
+        }
+        println!("{file}: {conv}/20 converged, worst peak |tau| = {worst:.1} N m, latest convergence {tmax:.2} s");
+    }
+}

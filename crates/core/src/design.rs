@@ -1,0 +1,233 @@
+//! Automatic pole design for a Brunovsky chain from the plant's spectrum.
+//!
+//! A nonregular linearizing controller (Ge, Sun, Lee, "Nonregular feedback
+//! linearization for a class of second-order nonlinear systems", (10)-(12) and
+//! (22)-(26)) turns the closed loop into the chain $z^{(r)} = v$ with
+//! $z = [h, L_X h, \dots, L_X^{r-1} h]$ and $v = -\sum_i l_i z_i$. Linearized at
+//! the equilibrium, the field $X$ (the closed loop with $u_1 = 0$) is
+//! $\dot x = A x$ and, since $z = T x$ with the observability matrix $T$ of
+//! $(A, \partial h)$, $L_X^r h = -\sum_i a_i z_i$ where
+//! $s^r + a_r s^{r-1} + \dots + a_1 = \det(sI - A)$. The input then has to supply
+//! $$\gamma_1 u_1 = v - L_X^r h = -\sum_i (l_i - a_i) z_i:$$
+//! the difference between the desired and the open-loop characteristic
+//! polynomials, weighted by $z$. A spring-loaded start has
+//! $z_k(0) \sim \omega^{k-1}\delta$ for a spring mode $\omega$ and a deflection
+//! $\delta$ (seed-000 errata), so poles far from $\operatorname{spec} A$ (e.g.
+//! all at one $-\lambda$) multiply these huge $z_k$ by large $l_k - a_k$: the
+//! transient peaks. Poles *at* the spectrum cost nothing, but the spectrum of a
+//! conservative arm lies on or mirrored about the imaginary axis.
+//!
+//! **The rule** ([`place_from_spectrum`]): every open-loop mode $\mu$ of $A$ keeps
+//! its frequency $\operatorname{Im}\mu$ and gets the decay rate
+//! $$\sigma(\mu) = \max\big(|\operatorname{Re}\mu|,\ \zeta|\mu|,\ \sigma_{\min}\big),\qquad p = -\sigma(\mu) + i\operatorname{Im}\mu:$$
+//! unstable modes are mirrored into the left half-plane (same $|\mu|$ when
+//! $|\operatorname{Re}\mu|$ wins), undamped spring modes get the damping ratio
+//! about $\zeta$, and slow or rigid modes (the double zero of a horizontal arm)
+//! decay at least at $\sigma_{\min}$. The characteristic polynomial then differs
+//! from the open loop's only by the added damping, so $l_k - a_k$ stays of the
+//! order of the spring modes' own coefficients.
+//!
+//! The eigenvalues come from faer's dense eigendecomposition ([`eigenvalues`]).
+
+use crate::jet::Jet;
+
+/// Damping floor $\zeta$ of the default rule: none. The decay floor alone
+/// damps an undamped spring mode $\pm i\omega$ to $-\sigma_{\min} \pm i\omega$
+/// (ratio $\sigma_{\min}/\omega \approx 0.05$ at 40 rad/s), adding only
+/// $2\sigma_{\min} s$ to its factor $s^2 + \omega^2$. Measured on the 4-link
+/// arm from a start with all links ~0.2 rad off their motors, the linearized
+/// closed loop's peak torque grows with $\zeta$: 446 N m at $\zeta \le 0.05$,
+/// 840 at 0.1, 1660 at 0.2, 3760 at 0.4 (`nrfl check --set controller.damping=...`).
+pub const DEFAULT_DAMPING: f64 = 0.0;
+
+/// Decay floor $\sigma_{\min}$ (1/s) of the default rule: the slowest mode
+/// settles in about $4/\sigma_{\min} = 2$ s; the unit couplings
+/// $\ddot q_{1,i} = q_{1,i+1}$ of (8) set a time scale of about 1 s, and a
+/// smaller floor trades torque for time (4-link arm, same start: 220 N m at 1/s,
+/// 446 at 2, 685 at 3).
+pub const DEFAULT_MIN_DECAY: f64 = 2.0;
+
+/// Parameters of [`place_from_spectrum`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoleRule {
+    /// $\zeta$, in $[0, 1)$.
+    pub damping: f64,
+    /// $\sigma_{\min} > 0$.
+    pub min_decay: f64,
+}
+
+impl Default for PoleRule {
+    fn default() -> Self {
+        PoleRule { damping: DEFAULT_DAMPING, min_decay: DEFAULT_MIN_DECAY }
+    }
+}
+
+impl PoleRule {
+    /// Checks $0 \le \zeta < 1$ and $\sigma_{\min} > 0$ (finite).
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.damping >= 0.0 && self.damping < 1.0) {
+            return Err(format!("damping = {} must be in [0, 1)", self.damping));
+        }
+        if !(self.min_decay > 0.0 && self.min_decay.is_finite()) {
+            return Err(format!("min_decay = {} must be positive and finite", self.min_decay));
+        }
+        Ok(())
+    }
+}
+
+/// Relative size below which an eigenvalue's imaginary part is rounding
+/// (a real eigenvalue of a 16x16 matrix with entries ~1e3 comes out with
+/// $|\operatorname{Im}| \lesssim 10^{-12}|\mu|$; a repeated one with
+/// $\sqrt{\epsilon}$-size splitting, still far below this).
+const REAL_TOL: f64 = 1e-6;
+
+/// The eigenvalues $(\operatorname{Re}, \operatorname{Im})$ of the row-major
+/// $n \times n$ matrix `a`, by faer's dense eigendecomposition, sorted by
+/// decreasing modulus (then real part, then imaginary part). Complex ones come
+/// in exact conjugate pairs. Errors on a wrong length, non-finite entries or a
+/// failed iteration.
+pub fn eigenvalues(a: &[f64], n: usize) -> Result<Vec<(f64, f64)>, String> {
+    if a.len() != n * n || n == 0 {
+        return Err(format!("eigenvalues: a {n}x{n} matrix needs {} entries, got {}", n * n, a.len()));
+    }
+    if let Some(i) = a.iter().position(|v| !v.is_finite()) {
+        return Err(format!("eigenvalues: entry ({}, {}) = {} is not finite", i / n + 1, i % n + 1, a[i]));
+    }
+    let m = faer::Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
+    let ev = m.eigenvalues().map_err(|e| format!("eigenvalues: the QR iteration did not converge ({e:?})"))?;
+    // Make conjugates exact and real ones real: pair each Im > 0 with its partner.
+    let mut out: Vec<(f64, f64)> = Vec::with_capacity(n);
+    let mut upper: Vec<(f64, f64)> = Vec::new();
+    for c in &ev {
+        let (re, im) = (c.re, c.im);
+        if im.abs() <= REAL_TOL * re.hypot(im) {
+            out.push((re, 0.0));
+        } else if im > 0.0 {
+            upper.push((re, im));
+        }
+    }
+    if out.len() + 2 * upper.len() != n {
+        return Err(format!("eigenvalues: the {n} eigenvalues do not form conjugate pairs: {ev:?}"));
+    }
+    for (re, im) in upper {
+        out.push((re, im));
+        out.push((re, -im));
+    }
+    sort_poles(&mut out);
+    Ok(out)
+}
+
+/// Sorts by decreasing modulus, then by real part and imaginary part (a fixed order for printing and comparing).
+pub fn sort_poles(p: &mut [(f64, f64)]) {
+    p.sort_by(|a, b| {
+        let (ma, mb) = (a.0.hypot(a.1), b.0.hypot(b.1));
+        mb.total_cmp(&ma).then(a.0.total_cmp(&b.0)).then(b.1.total_cmp(&a.1))
+    });
+}
+
+/// The poles of the rule in the module doc: $p = -\max(|\operatorname{Re}\mu|, \zeta|\mu|, \sigma_{\min}) + i\operatorname{Im}\mu$
+/// for each $\mu$ of `spectrum` (conjugate pairs stay pairs).
+pub fn place_from_spectrum(spectrum: &[(f64, f64)], rule: &PoleRule) -> Vec<(f64, f64)> {
+    let mut p: Vec<(f64, f64)> = spectrum
+        .iter()
+        .map(|&(re, im)| {
+            let sigma = re.abs().max(rule.damping * re.hypot(im)).max(rule.min_decay);
+            (-sigma, im)
+        })
+        .collect();
+    sort_poles(&mut p);
+    p
+}
+
+/// The row-major Jacobian $\partial F/\partial x$ at `x` of a field written over
+/// a generic scalar, by first-order Taylor jets $x + t e_j$ (one column per
+/// pass, exact to rounding; jets because every plant and cascade form offers
+/// them, duals not always).
+pub fn jacobian(field: impl Fn(&[Jet], &mut [Jet]), x: &[f64]) -> Vec<f64> {
+    let n = x.len();
+    let mut a = vec![0.0; n * n];
+    let mut xj: Vec<Jet> = x.iter().map(|&v| Jet::from_coeffs(&[v, 0.0])).collect();
+    let mut out = vec![Jet::constant(0.0); n];
+    for j in 0..n {
+        xj[j] = Jet::from_coeffs(&[x[j], 1.0]);
+        field(&xj, &mut out);
+        for i in 0..n {
+            a[i * n + j] = out[i].coeff(1);
+        }
+        xj[j] = Jet::from_coeffs(&[x[j], 0.0]);
+    }
+    a
+}
+
+/// The largest distance from a pole of `a` to its nearest unused partner in
+/// `b`, relative to $\max(1, |p|)$ (greedy matching in `a`'s order; `a` and
+/// `b` of equal length). For comparing designed and achieved spectra.
+pub fn spectrum_distance(a: &[(f64, f64)], b: &[(f64, f64)]) -> f64 {
+    if a.len() != b.len() {
+        return f64::INFINITY;
+    }
+    let mut used = vec![false; b.len()];
+    let mut worst = 0.0f64;
+    for &(ra, ia) in a {
+        let mut best: Option<(usize, f64)> = None;
+        for (j, &(rb, ib)) in b.iter().enumerate() {
+            if !used[j] {
+                let d = (ra - rb).hypot(ia - ib);
+                if best.is_none_or(|(_, bd)| d < bd) {
+                    best = Some((j, d));
+                }
+            }
+        }
+        let (j, d) = best.expect("equal lengths");
+        used[j] = true;
+        worst = worst.max(d / ra.hypot(ia).max(1.0));
+    }
+    worst
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scalar::Scalar;
+
+    #[test]
+    fn eigenvalues_of_known_matrices() {
+        // rotation generator with decay: -1 +- 2i, and a real -3
+        let a = [-1.0, 2.0, 0.0, -2.0, -1.0, 0.0, 0.0, 0.0, -3.0];
+        let e = eigenvalues(&a, 3).unwrap();
+        assert_eq!(e.len(), 3);
+        // 1e-12: a 3x3 well-conditioned problem, QR to rounding
+        assert!(spectrum_distance(&e, &[(-1.0, 2.0), (-1.0, -2.0), (-3.0, 0.0)]) < 1e-12, "{e:?}");
+        // a companion matrix of (s + 1)(s + 2)(s^2 + 4): s^4 + 3 s^3 + 6 s^2 + 12 s + 8
+        let c = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, -8.0, -12.0, -6.0, -3.0];
+        let e = eigenvalues(&c, 4).unwrap();
+        assert!(spectrum_distance(&e, &[(0.0, 2.0), (0.0, -2.0), (-1.0, 0.0), (-2.0, 0.0)]) < 1e-10, "{e:?}");
+        assert!(eigenvalues(&[1.0, f64::NAN, 0.0, 1.0], 2).is_err());
+        assert!(eigenvalues(&[1.0; 3], 2).is_err());
+    }
+
+    #[test]
+    fn rule_mirrors_damps_and_floors() {
+        let r = PoleRule { damping: 0.2, min_decay: 2.0 };
+        let spec = [(5.0, 19.0), (5.0, -19.0), (0.0, 39.0), (0.0, -39.0), (0.0, 0.0), (-0.5, 0.0), (-30.0, 0.0)];
+        let p = place_from_spectrum(&spec, &r);
+        let want = [(-30.0, 0.0), (-7.8, 39.0), (-7.8, -39.0), (-5.0, 19.0), (-5.0, -19.0), (-2.0, 0.0), (-2.0, 0.0)];
+        assert!(spectrum_distance(&p, &want) < 1e-12, "{p:?}");
+        assert!(p.iter().all(|q| q.0 < 0.0));
+        assert!(PoleRule { damping: 1.0, min_decay: 1.0 }.validate().is_err());
+        assert!(PoleRule { damping: 0.2, min_decay: 0.0 }.validate().is_err());
+    }
+
+    #[test]
+    fn jacobian_by_jets() {
+        let f = |x: &[Jet], out: &mut [Jet]| {
+            out[0] = x[1];
+            out[1] = -x[0].sin() * x[1];
+        };
+        let a = jacobian(f, &[0.5, 2.0]);
+        let want = [0.0, 1.0, -0.5f64.cos() * 2.0, -0.5f64.sin()];
+        for (x, y) in a.iter().zip(want) {
+            assert!((x - y).abs() < 1e-15);
+        }
+    }
+}
