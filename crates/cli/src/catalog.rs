@@ -59,6 +59,10 @@ const SUN_BACKSTEPPING: &str = "Sun, Ge, Lee, \"Stabilization of underactuated m
 
 const POLES: Param = p("poles", "1/s", "closed-loop poles as [re, im] pairs (conjugates paired, all re < 0); overrides lambda");
 
+// the linearizing controllers' automatic pole design (nrfl_core::design, docs/pole-design.md)
+const DAMPING: Param = p("damping", "-", "automatic design: each pole's decay at least damping |mu| (default 0)");
+const MIN_DECAY: Param = p("min_decay", "1/s", "automatic design: each pole's decay at least this (default 2)");
+
 // the backstepping design from the plant (nrfl_controllers::backstepping::design)
 const OMEGA: Param = p("omega", "1/s", "bandwidth: every step's coupling at the equilibrium scaled to omega; default |prod couplings|^(1/2N)");
 const GAMMA: Param = p("gamma", "-", "gains c_j = gamma omega (default 2: poles omega(-gamma +- 2i cos(k pi/(2N+1))))");
@@ -166,7 +170,7 @@ pub static TYPES: &[TypeDoc] = &[
         name: "flexjoint-linearizing",
         summary: "global nonregular linearizing controller for the n-link flexible-joint robot (partial feedback (20), u2..un by the backward solution (23), v = -Lz)",
         source: "section 3, eq. (20)-(27)",
-        params: &[p("lambda", "1/s", "all 4n poles at -lambda"), POLES],
+        params: &[p("lambda", "1/s", "all 4n poles at -lambda (default: the automatic design)"), POLES, DAMPING, MIN_DECAY],
         example: include_str!("../../../scenarios/flexjoint3-linearizing.toml"),
     },
     TypeDoc {
@@ -174,7 +178,7 @@ pub static TYPES: &[TypeDoc] = &[
         name: "cascade-linearizing",
         summary: "Theorem 1 for any cascade (4) in the class (flexjoint, flexjoint2): u2..un solved backwards (9), z (11) and u1 (12) by the Lie engine",
         source: "section 2, Theorem 1, Remark 1, eq. (4)-(12)",
-        params: &[p("lambda", "1/s", "all 4n poles at -lambda"), POLES],
+        params: &[p("lambda", "1/s", "all 4n poles at -lambda (default: the automatic design)"), POLES, DAMPING, MIN_DECAY],
         example: include_str!("../../../scenarios/flexjoint2-cascade-linearizing.toml"),
     },
     TypeDoc {
