@@ -3,7 +3,7 @@ colours (PNG, Agg backend).
 
     python python/examples/basin_map.py [SCENARIO] [--n 6561] [--out basin.png]
 
-The default is ``scenarios/chained-slice.toml``: seed 001's controller (25) on
+The default is ``scenarios/chained-slice.toml``: the chained-form paper's controller (25) on
 a slice of the chained system's initial states (x1, x2), 81 x 81 starts.
 """
 

@@ -57,9 +57,9 @@ pub fn brunovsky_solution(z0: &[f64], lambda: f64, t: f64) -> Vec<f64> {
     out
 }
 
-/// The planar test arm of the flexible-joint tests (seeds 000 and 002), n <= 5
+/// The planar test arm of the flexible-joint tests (the linearization and backstepping papers), n <= 5
 /// links: rotors on the previous link, so $M_2$ is strictly upper triangular with
-/// $m_{i,i+1} = I_{r,i+1} \ne 0$ (seed 000 Assumption 4) and $M_1$ is full.
+/// $m_{i,i+1} = I_{r,i+1} \ne 0$ (the linearization paper's Assumption 4) and $M_1$ is full.
 pub fn planar_arm(n: usize, gravity: f64) -> nrfl_models::FlexJoint {
     let masses = [1.0, 0.8, 0.6, 0.5, 0.4];
     let lengths = [0.6, 0.5, 0.4, 0.3, 0.3];

@@ -21,7 +21,7 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-/// Seed 001's (16) under (25) on a box across W's boundary: every outcome kind of a slice.
+/// The chained-form paper's (16) under (25) on a box across W's boundary: every outcome kind of a slice.
 fn chained_sweep(sampler: Sampler, n: u64) -> MonteCarlo<StateSweep> {
     let plant: Arc<dyn Plant> = Arc::new(Chained::second_order());
     let law: Arc<dyn Controller> = Arc::new(ChainedLinearizing::all_poles_at(1.0).unwrap());
@@ -147,7 +147,7 @@ fn a_closure_factory_sweeps_controller_parameters() {
     assert!(rows[1..].iter().any(|r| r.verdict.is_success()) && rows[1..].iter().any(|r| !r.verdict.is_success()), "{rows:?}");
 }
 
-/// Static balance on seed 002's robot: by Newton on $N_{unact}(q, 0) = 0$ it
+/// Static balance on the backstepping paper's robot: by Newton on $N_{unact}(q, 0) = 0$ it
 /// must reproduce the closed form $q_2 = q_1 + K_e^{-1}G_1(q_1)$ with
 /// $G_1 = (0, p_7\cos q_{1,2})$, and leave the links with zero acceleration
 /// under the motor torque that holds the motors.

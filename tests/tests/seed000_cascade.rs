@@ -1,4 +1,4 @@
-//! Seed 000 Theorem 1 / Remark 1, the generic construction
+//! The linearization paper's Theorem 1 / Remark 1, the generic construction
 //! (`nrfl_controllers::linearizing::cascade`): on a user cascade (4) it
 //! linearizes (z(t) is the Brunovsky chain's solution), on the flexible-joint
 //! robot it reproduces the robot's own controller (27), and plants outside the
@@ -159,10 +159,10 @@ fn cascades_outside_the_class_are_refused() {
     assert!(e.contains("8"), "{e}");
 }
 
-/// The scenario form on both robots: the rest point is the paper's (seed 002:
-/// q_e = [0, 0, 0, p7/k2]; seed 000's robot: the same as its own controller's,
+/// The scenario form on both robots: the rest point is the paper's (the backstepping paper:
+/// q_e = [0, 0, 0, p7/k2]; the linearization paper's robot: the same as its own controller's,
 /// springs holding gravity), the torque there holds the robot still, and seed
-/// 002's robot converges from seed 002's start under seed 000's controller.
+/// 002's robot converges from the backstepping paper's start under the linearization paper's controller.
 #[test]
 fn cascade_linearizing_spec_drives_both_robots_to_their_rest_points() {
     use nrfl_controllers::linearizing::cascade::CascadeLinearizingSpec;
@@ -188,7 +188,7 @@ fn cascade_linearizing_spec_drives_both_robots_to_their_rest_points() {
     let cfg = SimConfig { t_end: 30.0, rtol: 1e-10, atol: 1e-12, converge_tol: Some(1e-6), ..SimConfig::default() };
     let s = simulate(&SimProblem { plant: &robot, controller: c.as_ref(), x0: &x0, t0: 0.0 }, &cfg, &mut |_| {}).unwrap();
     assert_eq!(s.outcome, Outcome::Converged, "{s:?}");
-    // lambda = 4: converged at 8.1 s with a peak of 114 N m (cf. seed 002's backstepping: 120 N m)
+    // lambda = 4: converged at 8.1 s with a peak of 114 N m (cf. the backstepping paper's backstepping: 120 N m)
     assert!(s.max_abs_input < 200.0, "peak torque {}", s.max_abs_input);
 
     let arm2 = arm(2, 9.81);

@@ -1,4 +1,4 @@
-//! Seed 000, section 3: the global nonregular linearizing controller (20)-(27)
+//! The linearization paper, section 3: the global nonregular linearizing controller (20)-(27)
 //! (corrected) for the n-link flexible-joint robot (19) under Assumption 4.
 
 use nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing;
@@ -332,7 +332,7 @@ fn engine_vs_double_double(c: &FlexJointLinearizing, x: &[f64]) -> (f64, f64, f6
 /// visits: against double-double, z and $L_X^{4n}h$ agree to 1e-11 relative and $\gamma_1$
 /// to 1e-8 (measured 1e-10 for n = 4) at random states of size 1 (n = 2, 3, 4). What degrades is the state size: at the
 /// velocities of 1e3-1e5 rad/s that the peaking transient of all poles at -6 produces
-/// (docs/errata.md, seed 000, "n = 4"), the same comparison gave z errors up to 2e-5
+/// (docs/errata.md, the linearization paper, "n = 4"), the same comparison gave z errors up to 2e-5
 /// (measured along that run; rounding grows with the powers of the velocities that
 /// cancel in $\eta_k$), while at size 1 the measured worst z error is ~1e-14.
 #[test]
@@ -362,7 +362,7 @@ fn engine_jets_match_double_double() {
 /// solution), mirrored into the left half-plane, the slow pairs moved to $|\mathrm{Re}| \ge 2$,
 /// the spring pair $\pm 39.13i$ damped to $-8 \pm 38.3i$ and the double zero placed at $-3$.
 /// Keeping the fast poles at the spring frequencies is what avoids the peaking of all
-/// poles at $-6$ (errata, seed 000, n = 4): $z_k(0) \sim \omega^{k-1}|x(0)|$ with
+/// poles at $-6$ (errata, the linearization paper, n = 4): $z_k(0) \sim \omega^{k-1}|x(0)|$ with
 /// $\omega$ up to 39 rad/s, and a chain with slow poles turns that into $|x| \sim 10^3$-$10^5$.
 pub const N4_POLES: [(f64, f64); 16] = [
     (-5.3, 19.4), (-5.3, -19.4), (-5.3, 19.4), (-5.3, -19.4),

@@ -1,4 +1,4 @@
-//! Seed 001 section 3: every transcribed formula checked by a second route.
+//! The chained-form paper's section 3: every transcribed formula checked by a second route.
 
 use nrfl_controllers::certificates::chained::{printed_d_inequalities, Certificate};
 use nrfl_controllers::linearizing::chained::{

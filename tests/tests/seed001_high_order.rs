@@ -1,4 +1,4 @@
-//! Seed 001 section 4: the high-order controller (29) built by the
+//! The chained-form paper's section 4: the high-order controller (29) built by the
 //! Lie-derivative engine, with no hand-derived formula.
 
 use nrfl_controllers::linearizing::chained::ChainedLinearizing;

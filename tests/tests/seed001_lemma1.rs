@@ -1,4 +1,4 @@
-//! Seed 001 section 2: Lemma 1 and its proof, (6)-(13), applied to the chained
+//! The chained-form paper's section 2: Lemma 1 and its proof, (6)-(13), applied to the chained
 //! system (16) and checked by Taylor-mode automatic differentiation (errata
 //! E001-12 to E001-14).
 //!

@@ -1,4 +1,4 @@
-//! Seed 001: the paper's printed claims checked against its own definitions
+//! The chained-form paper: the paper's printed claims checked against its own definitions
 //! (docs/errata.md). Where the paper and the check disagree, the check wins.
 
 use nrfl_controllers::certificates::chained::Certificate;

@@ -1,4 +1,4 @@
-//! Seed 001: the repaired switching controller (27) drives any initial state
+//! The chained-form paper: the repaired switching controller (27) drives any initial state
 //! into D and then to the origin, with at most four switches; the PPR robot
 //! follows through its chained form (32)-(33).
 

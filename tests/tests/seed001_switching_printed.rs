@@ -1,4 +1,4 @@
-//! Seed 001 section 3: the switching strategy (27) as printed, phase by phase,
+//! The chained-form paper's section 3: the switching strategy (27) as printed, phase by phase,
 //! integrated literally (errata E001-7, E001-15 to E001-18). nrfl's controller is
 //! the repaired strategy of `crates/controllers/src/switching/chained.rs`; these
 //! tests run the paper's laws on (16) directly.

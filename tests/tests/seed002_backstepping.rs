@@ -1,4 +1,4 @@
-//! Seed 002, section 4: the 2-link flexible-joint robot (22) under the
+//! The backstepping paper, section 4: the 2-link flexible-joint robot (22) under the
 //! triangulating feedback (32) (corrected) and integrator backstepping on the
 //! chain (31)/(33) (corrected).
 

@@ -1,4 +1,4 @@
-//! Seed 002, Theorem 1, generic: the triangulating feedback (10), (17)-(19),
+//! The backstepping paper, Theorem 1, generic: the triangulating feedback (10), (17)-(19),
 //! the chain (20) and backstepping on it (`backstepping::triangular`),
 //! checked against the 2-link closed forms of section 4, (28)-(33), against
 //! the true plant dynamics, and in closed loop.
@@ -597,7 +597,7 @@ fn plants_outside_the_class_are_refused_with_a_clear_error() {
     assert!(m.contains("upper triangular") && m.contains("H0[1][0]"), "{m}");
     let m = err_of(TriangularBackstepping::new(Cascade(Toy { g12: 0.0, ..Toy::good(3) }), vec![1.0; 10], true));
     assert!(m.contains("g_{1,2}"), "{m}");
-    // not a seed 002 plant at all
+    // not the backstepping paper's plant at all
     let m = err_of(dflt.build(&PprRobot::default()));
     assert!(m.contains("cascade form"), "{m}");
     // too long a chain for the Taylor order (n = 5: 20 steps)

@@ -1,4 +1,4 @@
-//! Verdicts right by default, on seed 001's slice across W's boundary: the
+//! Verdicts right by default, on the chained-form paper's slice across W's boundary: the
 //! chained system (16) under (25) with all poles at -1, x3 = x4 = x6 = 0,
 //! x5 = 1, x1, x2 on a grid, and only `t_end = 40` set (every other run
 //! setting at its default). The simulated verdict of each start is checked

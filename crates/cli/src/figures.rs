@@ -56,7 +56,7 @@ fn panel(t: &Trajectory, s: &SummaryFile, title: &str, y: &str, cols: &[(&str, &
     }
 }
 
-/// Figures 1-3 (or 4-6) of seed 001 for one PPR scenario.
+/// Figures 1-3 (or 4-6) of the chained-form paper for one PPR scenario.
 fn ppr_figures(out: &Path, name: &str, first: usize, suffix: &str, heading: &str, note: &str) -> Result<SummaryFile> {
     let sc = scenario::from_str(scenario_text(name), name, &[])?;
     let (r, traj) = run(&sc)?;
@@ -75,14 +75,14 @@ fn ppr_figures(out: &Path, name: &str, first: usize, suffix: &str, heading: &str
     ];
     for (k, (file, what, y, cols)) in figs.iter().enumerate() {
         let n = first + k;
-        let caption = format!("Seed 001, Fig. {n}{suffix}: {heading}, {what}\n{start}\n{}{note}", status(&summary));
+        let caption = format!("The chained-form paper, Fig. {n}{suffix}: {heading}, {what}\n{start}\n{}{note}", status(&summary));
         let p = panel(&traj, &summary, what, y, cols);
         draw(&out.join(format!("fig{n}{suffix}_{file}.png")), &caption, &[p])?;
     }
     Ok(summary)
 }
 
-/// Figures 1-3 of seed 002: the 2-link flexible-joint robot (22) under (32)
+/// Figures 1-3 of the backstepping paper: the 2-link flexible-joint robot (22) under (32)
 /// (corrected) and backstepping on the chain (31), from $q(0) = [0, \pi/4, 0, \pi/8]$.
 fn flexjoint_figures(out: &Path, name: &str) -> Result<SummaryFile> {
     let sc = scenario::from_str(scenario_text(name), name, &[])?;
@@ -121,14 +121,14 @@ fn flexjoint_figures(out: &Path, name: &str) -> Result<SummaryFile> {
     ];
     for (k, (file, what, y, cols)) in figs.iter().enumerate() {
         let n = 1 + k;
-        let caption = format!("Seed 002, Fig. {n}: flexible-joint robot (22) under (32) and backstepping, {what}\n{start}\n{end}");
+        let caption = format!("The backstepping paper, Fig. {n}: flexible-joint robot (22) under (32) and backstepping, {what}\n{start}\n{end}");
         let p = panel(&traj, &summary, what, y, cols);
         draw(&out.join(format!("fig{n}_{file}.png")), &caption, &[p])?;
     }
     Ok(summary)
 }
 
-/// Seed 000 (it prints no simulation): the global nonregular linearizing
+/// The linearization paper's (it prints no simulation): the global nonregular linearizing
 /// controller (27) on the 3-link flexible-joint robot of `flexjoint3-linearizing.toml`.
 fn seed000_figure(out: &Path) -> Result<SummaryFile> {
     let name = "flexjoint3-linearizing";
@@ -138,7 +138,7 @@ fn seed000_figure(out: &Path) -> Result<SummaryFile> {
     write_csv(&out.join(format!("{name}.csv")), &traj)?;
     write_json(&out.join(format!("{name}.summary.json")), &summary)?;
     let caption = format!(
-        "Seed 000: 3-link flexible-joint robot under the global linearizing controller (27)\nlinearizing output q1,1 (relative degree 12), v = -Lz, scenario {name}.toml\noutcome: {} at t = {:.2} s, |x - x_e| = {:.1e}; max |tau| = {:.2} N m",
+        "The linearization paper: 3-link flexible-joint robot under the global linearizing controller (27)\nlinearizing output q1,1 (relative degree 12), v = -Lz, scenario {name}.toml\noutcome: {} at t = {:.2} s, |x - x_e| = {:.1e}; max |tau| = {:.2} N m",
         summary.outcome, summary.t_final, summary.final_norm, summary.max_abs_input
     );
     let panels = [

@@ -52,7 +52,7 @@ pub struct SummaryFile {
     pub final_norm: f64,
     pub max_abs_input: f64,
     /// Membership of the initial state in the controller's certified sets
-    /// (`in_d`, `in_w` for seed 001's (25)), and when the theory says the run
+    /// (`in_d`, `in_w` for the chained-form paper's (25)), and when the theory says the run
     /// reaches the singular surface (`singular_time`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub certificate: Option<BTreeMap<String, serde_json::Value>>,

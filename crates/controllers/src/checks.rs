@@ -1,12 +1,12 @@
 //! The structural checks of the cascade controllers, for `nrfl check`: any
 //! plant that offers [`nrfl_core::Plant::cascade_form`] gets them.
 //!
-//! - seed 000 Assumptions 1-3 (the class of Theorem 1 / Remark 1: $m = n$,
+//! - the linearization paper's Assumptions 1-3 (the class of Theorem 1 / Remark 1: $m = n$,
 //!   $Mp$ upper triangular with nonzero diagonal, $Mg$ strictly upper
 //!   triangular with $(Mg)_{i,i+1} \ne 0$);
-//! - seed 000 Assumption 4 (flexible joints: $Mg = -M_2$ constant);
-//! - the relative degree $4n$ of $h = x_1$ (seed 000 Theorem 1, (10)-(12));
-//! - seed 002 Assumption 1 ($P > 0$, $H_0$ upper, $G_0$ strictly upper
+//! - the linearization paper's Assumption 4 (flexible joints: $Mg = -M_2$ constant);
+//! - the relative degree $4n$ of $h = x_1$ (the linearization paper's Theorem 1, (10)-(12));
+//! - the backstepping paper's Assumption 1 ($P > 0$, $H_0$ upper, $G_0$ strictly upper
 //!   triangular with nonzero (super)diagonals, $m \ge n$).
 
 use nrfl_core::{Assumption1Of, Plant};
@@ -35,7 +35,7 @@ pub fn cascade_checks(plant: &dyn Plant) -> Vec<Check> {
     let form = p.form();
     let (n, m) = (form.n_x(), form.n_y());
     let mut out = Vec::new();
-    // seed 000: structure and relative degree, by building the controller with all poles at -1
+    // the linearization paper: structure and relative degree, by building the controller with all poles at -1
     let built = CascadeLinearizing::all_poles_at(p.clone(), 1.0);
     let (structure, degree) = match &built {
         Ok(_) => (Ok(format!("n = m = {n}, at the origin and 3 sampled states")), Ok(format!("decoupling coefficient nonzero at a probe state (4n = {})", 4 * n))),
@@ -44,7 +44,7 @@ pub fn cascade_checks(plant: &dyn Plant) -> Vec<Check> {
         }
         Err(e) => (Err(e.to_string()), Err("not checked: the structure fails".into())),
     };
-    out.push(check("cascade (4) in the class of Theorem 1: Mp upper, Mg strictly upper triangular, (Mg)_{i,i+1} != 0", "seed 000 Assumptions 1-3", structure));
+    out.push(check("cascade (4) in the class of Theorem 1: Mp upper, Mg strictly upper triangular, (Mg)_{i,i+1} != 0", "the linearization paper's Assumptions 1-3", structure));
     // Assumption 4: G0 = Mg constant over sampled states
     let states: Vec<Vec<f64>> = (0..8).map(|k| (0..2 * n).map(|i| 0.7 * (((i * 5 + k * 3) % 7) as f64 / 3.0 - 1.0)).collect()).collect();
     let g0_at = |w: &[f64]| {
@@ -61,11 +61,11 @@ pub fn cascade_checks(plant: &dyn Plant) -> Vec<Check> {
             None => Ok(()),
         }
     });
-    out.push(check("Mg = -M2 constant (flexible joints)", "seed 000 Assumption 4", constant.map(|_| "at 8 sampled states".into())));
-    out.push(check(&format!("output x1 has relative degree {} under the backward solution (9)", 4 * n), "seed 000 Theorem 1", degree));
+    out.push(check("Mg = -M2 constant (flexible joints)", "the linearization paper's Assumption 4", constant.map(|_| "at 8 sampled states".into())));
+    out.push(check(&format!("output x1 has relative degree {} under the backward solution (9)", 4 * n), "the linearization paper's Theorem 1", degree));
     out.push(check(
         "P > 0, H0 upper triangular, G0 strictly upper triangular, g_{i,i+1} != 0, m >= n",
-        "seed 002 Assumption 1",
+        "the backstepping paper's Assumption 1",
         check_assumption_1(form).map(|_| format!("n = {n}, m = {m}, at sampled states")).map_err(|e| e.to_string()),
     ));
     out

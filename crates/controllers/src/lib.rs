@@ -4,11 +4,11 @@
 //! scalar where it can be), its scenario spec (typetag name in brackets), and
 //! its certificates.
 //! - [`backstepping`]: integrator backstepping after a triangulating feedback
-//!   (`backstepping`, seed 002 flexible-joint robot);
+//!   (`backstepping`, the backstepping paper's flexible-joint robot);
 //! - [`linearizing`]: nonregular feedback linearization (`chained-linearizing`,
 //!   `chained-high-order`);
 //! - [`switching`]: logic-based switching into the set D (`chained-switching`);
-//! - [`certificates`]: the sets D and W of seed 001;
+//! - [`certificates`]: the sets D and W of the chained-form paper;
 //! - [`via_form`]: driving a plant through its normal form (PPR robot).
 
 pub mod backstepping;

@@ -9,7 +9,7 @@
 //! Written by hand: the only Taylor-mode crate found (echidna, first released
 //! 2026) is young and fixes the order at compile time, while the Lie-derivative
 //! engine wants a runtime order (cost adapts to the relative degree) and real
-//! odd roots of negative numbers ($x_5^{1/3}$ of seed 001).
+//! odd roots of negative numbers ($x_5^{1/3}$ of the chained-form paper).
 
 use std::fmt;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};

@@ -12,7 +12,7 @@
 //!
 //! From these, generically for any $n_q$ and scalar:
 //! - [`forward_dynamics`]: $\ddot q = M^{-1}(B\tau - N)$;
-//! - [`partial_feedback`]: the partial-feedback form of seed 002, (2)-(3):
+//! - [`partial_feedback`]: the partial-feedback form of the backstepping paper, (2)-(3):
 //!   the torque $\tau(q, \dot q, u)$ under which $\ddot q_2 = u$ and
 //!   $\ddot q_1 = J(q)\,u + R(q, \dot q)$.
 //!
@@ -23,7 +23,7 @@
 //! $n_u = n_2$ and $A_2$ invertible, $\ddot q_2 = u$ is solved by
 //! $$\tau = A_2^{-1}(u + b_2),\qquad
 //! \ddot q_1 = \underbrace{A_1 A_2^{-1}}_{J(q)}\,u + \underbrace{A_1 A_2^{-1} b_2 - b_1}_{R(q,\dot q)}.$$
-//! In the collocated case of seed 002 (1), $B = [0;\ \Lambda]$ with
+//! In the collocated case of the backstepping paper's (1), $B = [0;\ \Lambda]$ with
 //! $M = \begin{bmatrix} M_1 & M_2 \\ M_2^T & M_3\end{bmatrix}$, the block inverse
 //! $[M^{-1}]_{22} = \bar M^{-1}$, $[M^{-1}]_{21} = -\bar M^{-1}M_2^T M_1^{-1}$,
 //! $\bar M = M_3 - M_2^T M_1^{-1} M_2$, turns this into
@@ -174,7 +174,7 @@ pub fn lagrangian_xdot<S: Scalar, L: MechanicsOf<S> + ?Sized>(l: &L, x: &[S], u:
     }
 }
 
-/// The partial-feedback form of seed 002 (2)-(3) at one state $(q, \dot q)$:
+/// The partial-feedback form of the backstepping paper's (2)-(3) at one state $(q, \dot q)$:
 /// $\tau = \tau_0 + T u$ gives $\ddot q_2 = u$ and $\ddot q_1 = J u + R$.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PartialFeedback<S> {
@@ -213,7 +213,7 @@ fn not_applicable(what: String) -> Error {
     Error::NotApplicable(what)
 }
 
-/// The partial-feedback form (seed 002 (2)-(3)) at $(q, \dot q)$, by the
+/// The partial-feedback form (the backstepping paper's (2)-(3)) at $(q, \dot q)$, by the
 /// general route of the module docs. Errors: the number of inputs differs
 /// from the number of actuated coordinates, or $M$ or $A_2 = [M^{-1}B]_2$ is
 /// singular at this state.

@@ -1,9 +1,9 @@
 //! Structural capabilities a plant can offer ([`crate::Plant::cascade_form`]):
-//! the second-order cascade of seed 000 (4) and seed 002 (6)-(7),
+//! the second-order cascade of the linearization paper's (4) and the backstepping paper's (6)-(7),
 //! $$\ddot x = f(x, \dot x) + H(x, \dot x)\,y + G(x, \dot x)\,u,\qquad \ddot y = u,$$
-//! $x \in \mathbb R^n$, $y, u \in \mathbb R^m$ (seed 000 has $m = n$ and
-//! names $H$, $G$ as $p$, $g$). The structural assumptions (seed 000
-//! Assumptions 1-3, seed 002 Assumption 1: triangular $H_0$, strictly
+//! $x \in \mathbb R^n$, $y, u \in \mathbb R^m$ (the linearization paper has $m = n$ and
+//! names $H$, $G$ as $p$, $g$). The structural assumptions (the linearization paper
+//! Assumptions 1-3, the backstepping paper's Assumption 1: triangular $H_0$, strictly
 //! triangular $G_0$) are the controllers' to check; the form only fixes
 //! the shape.
 //!
@@ -23,9 +23,9 @@ pub trait CascadeDims {
 pub trait CascadeOf<S: Scalar>: CascadeDims {
     /// $f(x, \dot x)$.
     fn drift(&self, x: &[S], xd: &[S], out: &mut [S]);
-    /// $H(x, \dot x)$ (seed 000: $p$).
+    /// $H(x, \dot x)$ (the linearization paper: $p$).
     fn coupling(&self, x: &[S], xd: &[S], out: &mut [S]);
-    /// $G(x, \dot x)$ (seed 000: $g$).
+    /// $G(x, \dot x)$ (the linearization paper: $g$).
     fn input_gain(&self, x: &[S], xd: &[S], out: &mut [S]);
 }
 
@@ -44,12 +44,12 @@ pub fn cascade_acceleration<S: Scalar, C: CascadeOf<S> + ?Sized>(c: &C, x: &[S],
     }
 }
 
-/// Seed 002, Assumption 1: a positive definite $P(x, \dot x)$ with
+/// The backstepping paper, Assumption 1: a positive definite $P(x, \dot x)$ with
 /// $H = P H_0$, $G = P G_0$, $H_0$ upper triangular with $h_{i,i} \ne 0$ (8)
 /// and $G_0$ strictly upper triangular with $g_{i,i+1} \ne 0$ (9). Rewritten as (11),
 /// $$P^{-1}(\bar x)\,(\ddot x - f(\bar x)) = H_0(\bar x)\,y + G_0(\bar x)\,u,$$
 /// which is all Theorem 1's construction reads: $f$, $P^{-1}$, $H_0$, $G_0$.
-/// Seed 000's Assumption 3 is the same structure with $M = P^{-1}$,
+/// The linearization paper's Assumption 3 is the same structure with $M = P^{-1}$,
 /// $Mp = H_0$, $Mg = G_0$.
 ///
 /// The default is $P = I$ ($H_0 = H$, $G_0 = G$), for cascades whose $H$, $G$
@@ -76,7 +76,7 @@ pub trait Assumption1Of<S: Scalar>: CascadeOf<S> {
 ///
 /// A mechanical plant with state $[q_1, q_2, \dot q_1, \dot q_2]$ ($q_1$
 /// unactuated) reorders the state and applies $u$ through its partial
-/// feedback (seed 002 (2)); a plant that *is* a cascade uses the identity.
+/// feedback (the backstepping paper's (2)); a plant that *is* a cascade uses the identity.
 pub trait CascadeForm: Assumption1Of<f64> + Assumption1Of<Jet> + Send + Sync {
     /// $w = [x, \dot x, y, \dot y]$ from the plant state.
     fn to_cascade(&self, state: &[f64], w: &mut [f64]);

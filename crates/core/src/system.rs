@@ -27,7 +27,7 @@ pub trait Dynamics<S: Scalar> {
 }
 
 /// A change of coordinates $y = \Phi(x)$ and of inputs $w = \Psi(x, u)$ that
-/// brings a plant into a normal form (e.g. the chained form of seed 001 (16)),
+/// brings a plant into a normal form (e.g. the chained form of the chained-form paper's (16)),
 /// so a controller written for the form drives the plant.
 pub trait NormalForm: Send + Sync {
     /// The name of the form the coordinates belong to (e.g. `"chained"`).
@@ -63,12 +63,12 @@ pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + Plant
         Ok(())
     }
     /// The plant's own transformation into a normal form, if it has one
-    /// (the PPR robot into the chained form (16) of seed 001).
+    /// (the PPR robot into the chained form (16) of the chained-form paper).
     fn normal_form(&self) -> Option<&dyn NormalForm> {
         None
     }
     /// The chain orders $(r_1, \dots, r_l)$ if the plant *is* a chained system
-    /// (14) of seed 001 in its own state (`[2, 2, 2]`: the system (16)).
+    /// (14) of the chained-form paper in its own state (`[2, 2, 2]`: the system (16)).
     fn chained_orders(&self) -> Option<Vec<usize>> {
         None
     }
@@ -76,7 +76,7 @@ pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + Plant
     fn as_lagrangian(&self) -> Option<&dyn crate::mechanics::Lagrangian> {
         None
     }
-    /// The second-order cascade form of seed 000 (4) / seed 002 (6)-(7), with
+    /// The second-order cascade form of the linearization paper's (4) / the backstepping paper's (6)-(7), with
     /// the map between the plant's state and the cascade state
     /// ([`crate::structure::CascadeForm`]): what `cascade-linearizing` and
     /// `triangular-backstepping` need.
@@ -180,7 +180,7 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     fn n_states(&self) -> usize;
     fn n_inputs(&self) -> usize;
     /// The state the closed loop is designed to reach, if it is not the origin
-    /// (seed 002's robot rests at $q_e = [0, 0, 0, p_7/k_2]$). Convergence and the
+    /// (the backstepping paper's robot rests at $q_e = [0, 0, 0, p_7/k_2]$). Convergence and the
     /// final error are measured from it.
     fn equilibrium(&self) -> Option<Vec<f64>> {
         None
@@ -202,11 +202,11 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     fn switching(&self) -> Option<&dyn Switching> {
         None
     }
-    /// The surface where the feedback is undefined (seed 001: $x_5 = 0$).
+    /// The surface where the feedback is undefined (the chained-form paper: $x_5 = 0$).
     fn singular_surface(&self) -> Option<&dyn SingularSurface> {
         None
     }
-    /// Sets of initial states the theory certifies (seed 001: D and W of (25)).
+    /// Sets of initial states the theory certifies (the chained-form paper: D and W of (25)).
     fn certificate(&self) -> Option<&dyn Certificate> {
         None
     }
@@ -238,7 +238,7 @@ pub trait Switching: Send + Sync {
 /// Where a controller's feedback is undefined ([`Controller::singular_surface`]).
 pub trait SingularSurface: Send + Sync {
     /// A function of the state whose zero set is the singular surface in
-    /// `mode` (seed 001: $z_3 = x_5^{1/3}$, relative to $\lVert z\rVert$), scaled
+    /// `mode` (the chained-form paper: $z_3 = x_5^{1/3}$, relative to $\lVert z\rVert$), scaled
     /// so that $|s| \le$ the simulator's `singular_tol` means "reached";
     /// `None` where the mode has none.
     fn singular(&self, t: f64, x: &[f64], mode: &Mode) -> Option<Singular>;
@@ -250,7 +250,7 @@ pub trait SingularSurface: Send + Sync {
 }
 
 /// Named sets of initial states with a guarantee from the theory
-/// ([`Controller::certificate`]): seed 001's D (sufficient) and W (exact) for
+/// ([`Controller::certificate`]): the chained-form paper's D (sufficient) and W (exact) for
 /// (25); another controller may certify a Lyapunov sublevel set.
 pub trait Certificate: Send + Sync {
     /// The sets' names (sweep columns are `in_<name>` in lower case).
@@ -258,7 +258,7 @@ pub trait Certificate: Send + Sync {
     /// Membership of `x` in each set, in the order of [`Certificate::sets`].
     fn contains(&self, x: &[f64], out: &mut [bool]);
     /// When the closed loop from `x` reaches the singular surface, if the theory
-    /// says (seed 001 (26): the first zero of $z_3(t)$).
+    /// says (the chained-form paper's (26): the first zero of $z_3(t)$).
     fn singular_time(&self, _x: &[f64]) -> Option<f64> {
         None
     }

@@ -1,8 +1,8 @@
-//! The second-order cascade of seed 000 (4) and seed 002 (6)-(7):
+//! The second-order cascade of the linearization paper's (4) and the backstepping paper's (6)-(7):
 //! $$\ddot x = f(x, \dot x) + H(x, \dot x)\,y + G(x, \dot x)\,u,\qquad \ddot y = u,$$
-//! $x \in \mathbb R^n$, $y, u \in \mathbb R^m$ (seed 000 has $m = n$ and
-//! names $H$, $G$ as $p$, $g$). The structural assumptions (seed 000
-//! Assumptions 1-3, seed 002 Assumption 1: triangular $H_0$, strictly
+//! $x \in \mathbb R^n$, $y, u \in \mathbb R^m$ (the linearization paper has $m = n$ and
+//! names $H$, $G$ as $p$, $g$). The structural assumptions (the linearization paper
+//! Assumptions 1-3, the backstepping paper's Assumption 1: triangular $H_0$, strictly
 //! triangular $G_0$) are the controllers' to check; the family only fixes
 //! the form.
 //!
@@ -25,7 +25,7 @@
 //! Cascade(Mine).xdot(0.0, &[0.5, 0.0, 1.0, 0.0], &[2.0], &mut xi_dot);
 //! assert_eq!(xi_dot, [0.0, 1.0 - 0.5f64.sin(), 0.0, 2.0]);
 //! ```
-//! The flexible-joint robots are instances through seed 000 (21)
+//! The flexible-joint robots are instances through the linearization paper's (21)
 //! ([`crate::flexjoint`]).
 
 use nrfl_core::{Dims, Dynamics, Jet, Scalar};
@@ -33,7 +33,7 @@ use nrfl_core::{Dims, Dynamics, Jet, Scalar};
 pub use nrfl_core::structure::{cascade_acceleration, Assumption1Of, CascadeDims, CascadeForm, CascadeOf};
 
 /// The cascade as a state-space system, with the state ordered as in the
-/// proof of seed 000 Theorem 1: $\xi = [x, \dot x, y, \dot y]$.
+/// proof of the linearization paper's Theorem 1: $\xi = [x, \dot x, y, \dot y]$.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cascade<C>(pub C);
 

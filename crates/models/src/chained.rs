@@ -1,4 +1,4 @@
-//! Chained systems of seed 001.
+//! Chained systems of the chained-form paper.
 //!
 //! The high-order single chained system (the special case of (14) listed in
 //! section 2):

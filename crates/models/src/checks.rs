@@ -4,14 +4,14 @@
 //! - every plant: its parameters (`validate`);
 //! - Lagrangian plants: $M(q)$ positive definite (origin and 200 samples of
 //!   $q \in [-\pi, \pi]^{n}$); for inputs acting on the actuated coordinates only
-//!   (seed 002 class (1)), the partial-feedback form (2)-(3)
+//!   (the backstepping paper's class (1)), the partial-feedback form (2)-(3)
 //!   defined ($M_1$ and the actuated block invertible), and $m \ge n$
-//!   (actuated $\ge$ unactuated, seed 002 Theorem 1);
+//!   (actuated $\ge$ unactuated, the backstepping paper's Theorem 1);
 //! - chained plants (`Plant::chained_orders`): the relative degree $n$ of $h = x_1$ under
-//!   $u_1 = y_l^{1/q}$ (seed 001 (15), (28) corrected), by the Lie-derivative
+//!   $u_1 = y_l^{1/q}$ (the chained-form paper's (15), (28) corrected), by the Lie-derivative
 //!   engine at 50 sampled states.
 //!
-//! The cascade plants' lines (seed 000 Assumptions 1-4, seed 002 Assumption 1,
+//! The cascade plants' lines (the linearization paper's Assumptions 1-4, the backstepping paper's Assumption 1,
 //! the relative degree $4n$) are the controllers' structure checks, listed by
 //! `nrfl_controllers::checks`.
 
@@ -99,7 +99,7 @@ pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
         });
         out.push(check("mass matrix M(q) is positive definite", "Lagrangian mechanics", pd.map(|_| "at q = 0 and 200 sampled q in [-pi, pi]^n".into())));
         let split = l.split();
-        // Seed 002's class (1): the inputs act on the actuated coordinates only (B1 = 0).
+        // The backstepping paper's class (1): the inputs act on the actuated coordinates only (B1 = 0).
         // Plants driven otherwise (the PPR robot's end-effector forces) are outside it.
         let nu = l.n_u();
         let mut b = vec![0.0; n * nu];
@@ -110,7 +110,7 @@ pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
         }
         out.push(check(
             "at least as many actuated as unactuated coordinates (m >= n)",
-            "seed 002 Theorem 1",
+            "the backstepping paper's Theorem 1",
             if split.n2() >= split.n1() {
                 Ok(format!("n = {} unactuated, m = {} actuated", split.n1(), split.n2()))
             } else {
@@ -120,7 +120,7 @@ pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
         let pf = std::iter::once(vec![0.0; n]).chain(samples(n, 50, 1.5)).try_for_each(|q| {
             partial_feedback::<f64, _>(l, &q, &vec![0.0; n]).map(|_| ()).map_err(|e| format!("{e} at q = {q:?}"))
         });
-        out.push(check("partial-feedback form (2)-(3) is defined", "seed 002 (2)-(3)", pf.map(|_| "at q = 0 and 50 sampled q".into())));
+        out.push(check("partial-feedback form (2)-(3) is defined", "the backstepping paper's (2)-(3)", pf.map(|_| "at q = 0 and 50 sampled q".into())));
     }
     if let Some(orders) = plant.chained_orders() {
         let ch = &Chained { orders };
@@ -142,7 +142,7 @@ pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
         });
         out.push(check(
             &format!("output x1 has relative degree {n} under u1 = y_l^(1/{q})"),
-            "seed 001 (15), (28)",
+            "the chained-form paper's (15), (28)",
             rd.map(|_| "decoupling coefficient nonzero at 50 sampled states off y_l = 0".into()),
         ));
     }

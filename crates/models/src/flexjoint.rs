@@ -1,6 +1,6 @@
 //! Flexible-joint robots with constant link–rotor coupling.
 //!
-//! Seed 000 (17)-(19) (Tomei 1991, De Luca 1998b): $n$ links driven through
+//! The linearization paper's (17)-(19) (Tomei 1991, De Luca 1998b): $n$ links driven through
 //! linear torsional springs by $n$ motors, with $q_1$ the link and $q_2$ the
 //! motor positions. Under Assumption 4 ($M_2$ constant, strictly upper
 //! triangular) the model (17) reduces to
@@ -18,12 +18,12 @@
 //!   $M_2$, $M_3$, stiffnesses and viscous friction $F_1 = D_1\dot q_1$,
 //!   $F_2 = D_2\dot q_2$. [`FlexJoint::planar_with_rotors`] builds the
 //!   physically consistent $M_2$, $M_3$ of rotors mounted on the previous link.
-//! - [`FlexJoint2`] (`flexjoint2`): the 2-link robot of seed 002, section 4,
+//! - [`FlexJoint2`] (`flexjoint2`): the 2-link robot of the backstepping paper, section 4,
 //!   with $M_1 = \mathrm{diag}(p_1 + p_2\cos^2 q_{1,2},\ p_3)$,
 //!   $M_2 = \begin{bmatrix}0 & p_4\\0&0\end{bmatrix}$, $M_3 = \mathrm{diag}(p_5, p_6)$,
 //!   $\Gamma_1 = (0,\ p_7\cos q_{1,2})$, no friction, Table 1 as defaults.
 //!
-//! Both are also instances of the cascade (4) of seed 000 through its (21)
+//! Both are also instances of the cascade (4) of the linearization paper through its (21)
 //! ([`crate::cascade::CascadeOf`]): $x = q_1$, $y = q_2$,
 //! $f = -M_1^{-1}(C_1\dot q_1 + K_e q_1 + G_1 + F_1)$, $p = M_1^{-1}K_e$,
 //! $g = -M_1^{-1}M_2$.
@@ -66,7 +66,7 @@ pub enum LinkInertia {
     Constant { m1: Vec<Vec<f64>> },
 }
 
-/// The n-link flexible-joint robot of seed 000 (19); defaults: a 2-link
+/// The n-link flexible-joint robot of the linearization paper's (19); defaults: a 2-link
 /// vertical planar arm with rotors on the previous link.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -98,13 +98,13 @@ impl Default for FlexJoint {
 /// your robot's parameter struct and call [`flexible_joint!`](crate::flexible_joint)
 /// on the type: it gets the dynamics on every scalar, the mechanical structure
 /// ([`Lagrangian`]: $M$, $N$, $B$, $q_1$ unactuated) and the cascade form of
-/// seed 000 (21) / seed 002 (6)-(7) ([`CascadeForm`]: $x = q_1$, $y = q_2$,
+/// the linearization paper's (21) / the backstepping paper's (6)-(7) ([`CascadeForm`]: $x = q_1$, $y = q_2$,
 /// $P = M_1^{-1}$, $H_0 = K_e$, $G_0 = -M_2$), so `cascade-linearizing`,
 /// `triangular-backstepping` and `nrfl check` work on it. What remains is the
 /// [`Plant`] impl with its typetag name, names and `validate`
 /// (see `examples/custom-plant`).
 ///
-/// $M_2$ is constant (seed 000 Assumption 4; the controllers check that it is
+/// $M_2$ is constant (the linearization paper's Assumption 4; the controllers check that it is
 /// strictly upper triangular with $m_{i,i+1} \ne 0$), $K_e = \mathrm{diag}(k)$.
 pub trait FlexJointModel {
     /// Number of links $n$ (the state has $4n$ entries, $[q_1, q_2, \dot q_1, \dot q_2]$).
@@ -359,7 +359,7 @@ pub fn check_mass_matrix<F: FlexJointModel>(f: &F, m1_key: &str, coupling_key: &
     Ok(())
 }
 
-/// The cascade (4) of seed 000 through (21): $f$, $p = M_1^{-1}K_e$, $g = -M_1^{-1}M_2$.
+/// The cascade (4) of the linearization paper through (21): $f$, $p = M_1^{-1}K_e$, $g = -M_1^{-1}M_2$.
 pub fn flex_cascade_drift<S: Scalar, F: FlexJointModel>(f: &F, x: &[S], xd: &[S], out: &mut [S]) {
     let n = f.n();
     f.link_bias(x, xd, out);
@@ -388,7 +388,7 @@ pub fn flex_cascade_gain<S: Scalar, F: FlexJointModel>(f: &F, x: &[S], out: &mut
     solve_link(f, x, out, n);
 }
 
-/// Seed 002 Assumption 1 for (19)/(25): $P = M_1^{-1}$ (positive definite),
+/// The backstepping paper's Assumption 1 for (19)/(25): $P = M_1^{-1}$ (positive definite),
 /// $H_0 = K_e$ (diagonal, $h_{i,i} = k_i \ne 0$), $G_0 = -M_2$ (strictly upper
 /// triangular; $g_{i,i+1} = -m_{i,i+1}$ must not vanish, which the controller checks).
 /// Exact, without the solve by $M_1$ that $H$ and $G$ need.
@@ -449,7 +449,7 @@ impl FlexJoint {
         self.stiffness.len()
     }
 
-    /// Assumption 4 of seed 000: $m_{i,i+1} \ne 0$ (the linearizing
+    /// Assumption 4 of the linearization paper: $m_{i,i+1} \ne 0$ (the linearizing
     /// controller needs it; the model itself does not).
     pub fn check_assumption_4(&self) -> Result<(), Error> {
         for i in 0..self.n_links().saturating_sub(1) {
@@ -700,7 +700,7 @@ impl Plant for FlexJoint {
                     return Err(Error::invalid(
                         format!("plant.m2[{i}][{j}]"),
                         self.m2[i][j],
-                        "M2 must be strictly upper triangular (seed 000 (18)): entries on and below the diagonal are 0",
+                        "M2 must be strictly upper triangular (the linearization paper's (18)): entries on and below the diagonal are 0",
                     ));
                 }
             }
@@ -748,7 +748,7 @@ fn check_square(key: &str, m: &[Vec<f64>], n: usize, symmetric: bool) -> Result<
     Ok(())
 }
 
-/// The 2-link robot of seed 002, section 4 (22)-(23); defaults are Table 1.
+/// The 2-link robot of the backstepping paper, section 4 (22)-(23); defaults are Table 1.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FlexJoint2 {

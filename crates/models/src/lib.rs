@@ -3,16 +3,16 @@
 //! Plants. Each is a plain parameter struct (defaults from the paper), its
 //! physics written once over a generic scalar, registered with typetag under
 //! the scenario name given in brackets:
-//! - [`chained::Chained`] (`chained`): the chained systems of seed 001, (16) and (14);
-//! - [`ppr::PprRobot`] (`ppr`): the PPR robot of seed 001, (30)-(33);
-//! - [`flexjoint::FlexJoint`] (`flexjoint`): the n-link flexible-joint robot of seed 000, (17)-(19);
-//! - [`flexjoint::FlexJoint2`] (`flexjoint2`): the 2-link robot of seed 002, section 4, Table 1.
+//! - [`chained::Chained`] (`chained`): the chained systems of the chained-form paper, (16) and (14);
+//! - [`ppr::PprRobot`] (`ppr`): the PPR robot of the chained-form paper, (30)-(33);
+//! - [`flexjoint::FlexJoint`] (`flexjoint`): the n-link flexible-joint robot of the linearization paper, (17)-(19);
+//! - [`flexjoint::FlexJoint2`] (`flexjoint2`): the 2-link robot of the backstepping paper, section 4, Table 1.
 //!
 //! Model families a user instantiates from their own functions (generic over
 //! the scalar, not scenario types):
 //! - [`energy::LagrangianPlant`]: a mechanical plant from $T$, $V$, friction
 //!   and input map alone, $M$ and $N$ derived by automatic differentiation;
-//! - [`cascade::Cascade`]: the second-order cascade of seed 000 (4) / seed 002 (6)-(7).
+//! - [`cascade::Cascade`]: the second-order cascade of the linearization paper's (4) / the backstepping paper's (6)-(7).
 
 #[doc(hidden)]
 pub use nrfl_core as __core;

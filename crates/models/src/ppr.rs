@@ -1,4 +1,4 @@
-//! The planar PPR robot of seed 001, section 5: two prismatic joints and a
+//! The planar PPR robot of the chained-form paper, section 5: two prismatic joints and a
 //! passive revolute joint, steered only by the Cartesian forces
 //! $F = [F_x, F_y]^T$ at the end effector (De Luca, Mattone, Oriolo 1998).
 //!
@@ -22,7 +22,7 @@ use nrfl_core::mechanics::{Lagrangian, MechanicalDims, MechanicsOf, Split};
 use nrfl_core::{Dims, Dynamics, Error, NormalForm, Plant, Scalar};
 use serde::{Deserialize, Serialize};
 
-/// PPR robot parameters; defaults are Table 1 of seed 001.
+/// PPR robot parameters; defaults are Table 1 of the chained-form paper.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PprRobot {
@@ -99,7 +99,7 @@ impl PprRobot {
 
 /// (30) as a mechanical system: $M$ and $H$ from `PprRobot::terms`, input
 /// map $B = J^T(q_3)$, $q_3$ (the passive joint) unactuated. $B$ has no zero
-/// row, so the printed collocated form (2) of seed 002 does not apply; the
+/// row, so the printed collocated form (2) of the backstepping paper does not apply; the
 /// general partial-feedback route of [`nrfl_core::mechanics`] does.
 impl MechanicalDims for PprRobot {
     fn n_q(&self) -> usize {

@@ -608,7 +608,7 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
 /// controller's certificate says that the closed loop from `mode_start` (the
 /// state where the current mode began: the start, for a controller that does
 /// not switch) reaches the singular surface ([`nrfl_core::Certificate::singular_time`]).
-/// Under seed 001's (25) a start just outside W crosses $z_3 = 0$ only when
+/// Under the chained-form paper's (25) a start just outside W crosses $z_3 = 0$ only when
 /// $\lVert x\rVert$ is already tiny, late (up to ~$10^3$ s), where the
 /// integrator no longer resolves $x_5 \sim z_3^3$, and the integrated state
 /// fixes the crossing only to the integration tolerance; the exact linear

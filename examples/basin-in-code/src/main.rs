@@ -3,11 +3,11 @@
 //!
 //!     cargo run --release -p nrfl-example-basin-in-code -- /tmp/basin
 //!
-//! 1. seed 001's chained system (16) under the linearizing controller (25):
+//! 1. the chained-form paper's chained system (16) under the linearizing controller (25):
 //!    a Sobol sweep summarized in memory, the same sweep as two shards merged
 //!    into exactly the single-run file, an interrupted shard resumed, and a
 //!    refined 2-D grid near the basin boundary;
-//! 2. seed 002's flexible-joint robot under the generic triangulating
+//! 2. the backstepping paper's flexible-joint robot under the generic triangulating
 //!    backstepping, link angles swept with the motors at the static balance.
 
 use std::error::Error;
@@ -72,7 +72,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         refined.len()
     );
 
-    // --- 2. the flexible-joint robot of seed 002, motors at the static balance ---
+    // --- 2. the flexible-joint robot of the backstepping paper, motors at the static balance ---
     let robot = FlexJoint2::default();
     let backstepping = TriangularBackstepping::new(robot.clone(), vec![4.0; 8], true)?;
     let factory = StateSweep::new(Arc::new(robot), Arc::new(backstepping), vec![0.0; 8], SimConfig { t_end: 30.0, ..SimConfig::default() })?

@@ -2,13 +2,13 @@
 //! [`nrfl_models::flexjoint::FlexJointModel`]: the user gives $M_1(q_1)$, the
 //! link-side bias $C_1\dot q_1 + G_1$, $M_2$, $M_3$ and the stiffnesses,
 //! generic over the scalar; [`nrfl_models::flexible_joint!`] derives the
-//! dynamics, the mechanical structure and the cascade form (seed 000 (21)),
+//! dynamics, the mechanical structure and the cascade form (the linearization paper's (21)),
 //! so `cascade-linearizing`, `triangular-backstepping` and `nrfl check` work
 //! on it from scenario files (`flex3-*.toml`).
 //!
 //! $M_1 = \mathrm{diag}(3, 2, 1.5) + w w^T$ with a constant $w$ (so
 //! $C_1 = 0$), gravity-like $G_1 = (g_1\sin q_{1,1},\ g_2\sin q_{1,2},\ 0)$,
-//! $M_2$ with $m_{12}, m_{23} \ne 0$ (seed 000 Assumption 4), $M_3$ diagonal.
+//! $M_2$ with $m_{12}, m_{23} \ne 0$ (the linearization paper's Assumption 4), $M_3$ diagonal.
 
 use nrfl_core::{CascadeForm, Error, Plant, Scalar};
 use nrfl_models::flexjoint::{self, FlexJointModel};

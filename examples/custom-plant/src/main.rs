@@ -3,13 +3,13 @@
 //! $$\ddot y_1 = u_1,\quad \ddot y_2 = u_2,\quad \ddot y_3 = a\, y_2 u_1,$$
 //! which the coordinate change $x = (y_1, \dot y_1, y_2, \dot y_2, y_3/a, \dot y_3/a)$
 //! brings into the chained form (16). Implementing [`NormalForm`] is all it
-//! takes for the seed 001 controllers (`chained-linearizing`,
+//! takes for the chained-form paper's controllers (`chained-linearizing`,
 //! `chained-switching`) to drive it; registering it with typetag makes
 //! `type = "scaled-chained"` valid in scenario files; and `main` is one line.
 //!
 //! The second plant, [`flex3::Flex3`] (`type = "flex3"`), is a 3-link
 //! flexible-joint robot from the building block `FlexJointModel`: it runs
-//! under seed 000's and seed 002's generic controllers and `nrfl check`.
+//! under the linearization paper's and the backstepping paper's generic controllers and `nrfl check`.
 
 mod flex3;
 

@@ -41,7 +41,7 @@ fn the_external_flexible_joint_robot_runs_under_the_generic_controllers() {
         let out = Command::new(bin).args(["check", &scen]).output().unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert_eq!(out.status.code(), Some(0), "{file}: {stdout}");
-        for line in ["seed 000 Assumptions 1-3", "seed 000 Assumption 4", "seed 000 Theorem 1", "seed 002 Assumption 1", "controller can be built"] {
+        for line in ["the linearization paper's Assumptions 1-3", "the linearization paper's Assumption 4", "the linearization paper's Theorem 1", "the backstepping paper's Assumption 1", "controller can be built"] {
             assert!(stdout.lines().any(|l| l.starts_with("holds") && l.contains(line)), "{file}: no passing `{line}` line in {stdout}");
         }
     }

@@ -1,4 +1,4 @@
-//! Seed 002, section 4: the 2-link flexible-joint robot (22)-(23) stabilized
+//! The backstepping paper, section 4: the 2-link flexible-joint robot (22)-(23) stabilized
 //! by a nonregular triangulating feedback and integrator backstepping.
 //!
 //! ## The triangulating feedback
@@ -504,7 +504,7 @@ impl nrfl_core::ControllerSpec for BacksteppingSpec {
     fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
         let robot = plant.as_any().downcast_ref::<FlexJoint2>().ok_or_else(|| {
             Error::NotApplicable(
-                "the `backstepping` controller is built for the 2-link flexible-joint robot of seed 002 only (`plant.type = \"flexjoint2\"`)"
+                "the `backstepping` controller is built for the 2-link flexible-joint robot of the backstepping paper only (`plant.type = \"flexjoint2\"`)"
                     .into(),
             )
         })?;

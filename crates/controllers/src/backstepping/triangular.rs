@@ -1,4 +1,4 @@
-//! Seed 002, Theorem 1, generic: the nonregular triangulating feedback
+//! The backstepping paper, Theorem 1, generic: the nonregular triangulating feedback
 //! (10), (17)-(19) for the class (6)-(7) under Assumption 1 with $m \ge n$,
 //! the chain (20) it produces, and integrator backstepping on that chain.
 //!
@@ -272,11 +272,11 @@ fn sample_states(dim: usize) -> Vec<Vec<f64>> {
 pub fn check_assumption_1<C: Assumption1Of<f64> + ?Sized>(c: &C) -> Result<(), Error> {
     let (n, m) = (c.n_x(), c.n_y());
     if n == 0 {
-        return Err(Error::NotApplicable("seed 002 Theorem 1 needs at least one unactuated coordinate (n >= 1)".into()));
+        return Err(Error::NotApplicable("the backstepping paper's Theorem 1 needs at least one unactuated coordinate (n >= 1)".into()));
     }
     if m < n {
         return Err(Error::NotApplicable(format!(
-            "seed 002 Theorem 1 needs at least as many actuated as unactuated coordinates (m >= n); this plant has n = {n} unactuated and m = {m} actuated"
+            "the backstepping paper's Theorem 1 needs at least as many actuated as unactuated coordinates (m >= n); this plant has n = {n} unactuated and m = {m} actuated"
         )));
     }
     for w in sample_states(2 * n) {
@@ -297,7 +297,7 @@ pub fn check_assumption_1<C: Assumption1Of<f64> + ?Sized>(c: &C) -> Result<(), E
         let symmetric = (0..n).all(|i| (0..i).all(|j| (d[i * n + j] - d[j * n + i]).abs() <= STRUCT_TOL * dscale));
         if !symmetric || !is_positive_definite(&d, n, 1e-12) {
             return Err(Error::NotApplicable(format!(
-                "Assumption 1 (seed 002) needs P positive definite; P^-1 = {d:?} is not symmetric positive definite {}",
+                "Assumption 1 (the backstepping paper) needs P positive definite; P^-1 = {d:?} is not symmetric positive definite {}",
                 at()
             )));
         }
@@ -360,8 +360,8 @@ pub fn check_assumption_1<C: Assumption1Of<f64> + ?Sized>(c: &C) -> Result<(), E
 }
 
 /// A plant the cascade controllers can drive, known at compile time or
-/// behind `dyn Plant`: its seed 002 form (6)-(7) ([`Seed002Plant::Form`],
-/// seed 000's class (4) is the same structure) and the map between its state
+/// behind `dyn Plant`: its the backstepping paper's form (6)-(7) ([`Seed002Plant::Form`],
+/// the linearization paper's class (4) is the same structure) and the map between its state
 /// and the cascade state $w = [x, \dot x, y, \dot y]$.
 ///
 /// Every [`CascadeForm`] that is `Clone + Debug` is one (the flexible-joint
@@ -422,7 +422,7 @@ impl PlantCascade {
                 plant.n_inputs()
             ))),
             None => Err(Error::NotApplicable(format!(
-                "the `{controller}` controller needs a plant in the cascade form of seed 000 (4) / seed 002 (6)-(7): this plant does not offer one (implement `Plant::cascade_form`, e.g. with `nrfl_models::flexible_joint!` for a flexible-joint robot)"
+                "the `{controller}` controller needs a plant in the cascade form of the linearization paper's (4) / the backstepping paper's (6)-(7): this plant does not offer one (implement `Plant::cascade_form`, e.g. with `nrfl_models::flexible_joint!` for a flexible-joint robot)"
             ))),
         }
     }
@@ -436,7 +436,7 @@ impl Seed002Plant for PlantCascade {
     }
 }
 
-/// Integrator backstepping on the chain (20) of a seed 002 plant, applied
+/// Integrator backstepping on the chain (20) of the backstepping paper's plant, applied
 /// through the triangulating feedback (19) (and the plant's own partial
 /// feedback (2), for mechanical plants).
 #[derive(Debug, Clone)]
@@ -477,7 +477,7 @@ pub struct PathSpec {
     pub input_gain: f64,
 }
 
-/// The default gain of every step: with it the seed 002 robot's transient peaks at
+/// The default gain of every step: with it the backstepping paper's robot's transient peaks at
 /// $|\tau_1| \approx 13$, $|\tau_2| \approx 120$ N m from the section 4 start (the same law as
 /// [`super::flexjoint2::DEFAULT_GAIN`]; `tests/tests/seed002_triangular.rs` reports the peaks).
 pub const DEFAULT_GAIN: f64 = 4.0;

@@ -1,4 +1,4 @@
-//! Certificates of the closed loop (16) + (25): the set D of seed 001
+//! Certificates of the closed loop (16) + (25): the set D of the chained-form paper
 //! section 3 and the exact set W of initial states whose $z_3(t)$ never
 //! reaches zero.
 //!
@@ -105,7 +105,7 @@ impl Certificate {
     }
 }
 
-/// Seed 001's sets for (25): `D` (the sufficient condition $z_3(0)a_i > 0$) and
+/// The chained-form paper's sets for (25): `D` (the sufficient condition $z_3(0)a_i > 0$) and
 /// `W` (exact: $z_3(t) \ne 0$ for all $t > 0$, by Sturm counting on (26)).
 impl nrfl_core::Certificate for Certificate {
     fn sets(&self) -> Vec<String> {
@@ -156,7 +156,7 @@ fn singular_ratio(z3: f64, norm: f64) -> f64 {
     if norm == 0.0 { 1.0 } else { z3 / norm }
 }
 
-/// The set D exactly as printed in seed 001 section 3 (five inequalities),
+/// The set D exactly as printed in the chained-form paper's section 3 (five inequalities),
 /// kept to document the misprints (errata E001-5): returns which of the five
 /// printed inequalities hold.
 pub fn printed_d_inequalities(x: &[f64], lambda: f64) -> [bool; 5] {

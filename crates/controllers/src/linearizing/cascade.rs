@@ -1,4 +1,4 @@
-//! Seed 000, Theorem 1 with Remark 1: the nonregular static feedback
+//! The linearization paper, Theorem 1 with Remark 1: the nonregular static feedback
 //! linearization of the second-order cascade (4),
 //! $$\ddot x = f(x, \dot x) + p(x, \dot x)\,y + g(x, \dot x)\,u,\qquad \ddot y = u,
 //! \qquad x, y, u \in \mathbb R^n,$$
@@ -6,7 +6,7 @@
 //! nonsingular, $g$ strictly upper triangular of rank $n - 1$) or the relaxed
 //! Assumption 3 (a positive definite $M(x, \dot x)$ with $Mp$ upper and $Mg$
 //! strictly upper triangular). The plant supplies $f$, $M$, $Mp$, $Mg$
-//! through [`Seed002Plant`] (seed 002's Assumption 1 is the same structure;
+//! through [`Seed002Plant`] (the backstepping paper's Assumption 1 is the same structure;
 //! Assumptions 1-2 are $M = I$).
 //!
 //! **Backward solution (7)-(9).** Ask $\ddot x_i = x_{i+1}$ for $i < n$ and let
@@ -37,7 +37,7 @@ use crate::backstepping::triangular::{PlantCascade, Seed002Plant};
 
 pub use super::Linearization;
 
-/// Seed 000's linearizing controller for a cascade plant in the class of Theorem 1 / Remark 1.
+/// The linearization paper's linearizing controller for a cascade plant in the class of Theorem 1 / Remark 1.
 #[derive(Debug, Clone)]
 pub struct CascadeLinearizing<P: Seed002Plant> {
     plant: P,
@@ -56,7 +56,7 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
         let form = plant.form();
         let (n, m) = (form.n_x(), form.n_y());
         if m != n {
-            return Err(Error::NotApplicable(format!("seed 000's class (4) has as many inputs as links (m = n); this cascade has n = {n}, m = {m}")));
+            return Err(Error::NotApplicable(format!("the linearization paper's class (4) has as many inputs as links (m = n); this cascade has n = {n}, m = {m}")));
         }
         if n < 1 {
             return Err(Error::NotApplicable("a cascade needs at least one link".into()));
@@ -121,21 +121,21 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
             for j in 0..n {
                 let (h, g) = (h0[i * n + j], g0[i * n + j]);
                 if j < i && h.abs() > STRUCTURE_TOL * sh {
-                    return Err(Error::NotApplicable(format!("seed 000 Assumption 1/3: (Mp)[{}][{}] = {h:e} below the diagonal {at}", i + 1, j + 1)));
+                    return Err(Error::NotApplicable(format!("the linearization paper's Assumption 1/3: (Mp)[{}][{}] = {h:e} below the diagonal {at}", i + 1, j + 1)));
                 }
                 if j <= i && g.abs() > STRUCTURE_TOL * sg {
-                    return Err(Error::NotApplicable(format!("seed 000 Assumption 2/3: (Mg)[{}][{}] = {g:e} on or below the diagonal {at}", i + 1, j + 1)));
+                    return Err(Error::NotApplicable(format!("the linearization paper's Assumption 2/3: (Mg)[{}][{}] = {g:e} on or below the diagonal {at}", i + 1, j + 1)));
                 }
             }
             if h0[i * n + i].abs() <= STRUCTURE_TOL * sh {
-                return Err(Error::NotApplicable(format!("seed 000 Assumption 1/3: (Mp)[{0}][{0}] = 0 {at}", i + 1)));
+                return Err(Error::NotApplicable(format!("the linearization paper's Assumption 1/3: (Mp)[{0}][{0}] = 0 {at}", i + 1)));
             }
             if i + 1 < n && g0[i * n + i + 1].abs() <= STRUCTURE_TOL * sg {
-                return Err(Error::NotApplicable(format!("seed 000 Assumption 2/3: (Mg)[{}][{}] = 0 (rank n - 1 fails) {at}", i + 1, i + 2)));
+                return Err(Error::NotApplicable(format!("the linearization paper's Assumption 2/3: (Mg)[{}][{}] = 0 (rank n - 1 fails) {at}", i + 1, i + 2)));
             }
         }
         if minv[n * n - 1] == 0.0 || minv[n * n - 1].is_nan() {
-            return Err(Error::NotApplicable(format!("seed 000 Assumption 3: M[n][n] = 0 {at}")));
+            return Err(Error::NotApplicable(format!("the linearization paper's Assumption 3: M[n][n] = 0 {at}")));
         }
         Ok(())
     }
@@ -279,9 +279,9 @@ impl<P: Seed002Plant> Coordinates for CascadeLinearizing<P> {
 
 /// Scenario form: `type = "cascade-linearizing"` with, by default, the
 /// automatic design of [`nrfl_core::design`] (optional `damping`, `min_decay`),
-/// or `lambda` (all $4n$ poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`): seed 000's generic
+/// or `lambda` (all $4n$ poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`): the linearization paper's generic
 /// construction on the flexible-joint robots `flexjoint` (n links) and
-/// `flexjoint2` (seed 002's robot, which is in seed 000's class too). User
+/// `flexjoint2` (the backstepping paper's robot, which is in the linearization paper's class too). User
 /// cascades use [`CascadeLinearizing`] through the library.
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]

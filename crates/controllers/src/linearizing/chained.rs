@@ -1,5 +1,5 @@
 //! Nonregular feedback linearization of the second-order chained system (16),
-//! seed 001 section 3.
+//! the chained-form paper's section 3.
 //!
 //! With $u_1 = \phi(x) = x_5^{1/3}$ (17) and output $h = x_1$, write
 //! $s = x_5^{1/3}$. The coordinates (18) are

@@ -1,4 +1,4 @@
-//! The global nonregular linearizing controller of seed 000, section 3,
+//! The global nonregular linearizing controller of the linearization paper, section 3,
 //! (20)-(27), for the $n$-link flexible-joint robot [`FlexJoint`] under
 //! Assumption 4 ($M_2$ constant, strictly upper triangular, $m_{i,i+1} \ne 0$).
 //!
@@ -55,7 +55,7 @@ impl FlexJointLinearizing {
         plant.validate()?;
         plant
             .check_assumption_4()
-            .map_err(|e| Error::NotApplicable(format!("seed 000 Assumption 4 fails, the output q1_1 has no relative degree 4n: {e}")))?;
+            .map_err(|e| Error::NotApplicable(format!("the linearization paper's Assumption 4 fails, the output q1_1 has no relative degree 4n: {e}")))?;
         let n = plant.n_links();
         super::check_gains(&gains, 4 * n)?;
         let c = FlexJointLinearizing { plant, gains };

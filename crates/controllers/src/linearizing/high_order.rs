@@ -1,4 +1,4 @@
-//! Nonregular linearization of high-order chained systems, seed 001
+//! Nonregular linearization of high-order chained systems, the chained-form paper
 //! section 4, (28)-(29), with no hand-derived formula: the coordinates
 //! $z = T(x) = [h, L_{f_0} h, \dots, L_{f_0}^{n-1} h]$ and the decoupling
 //! coefficient $L_{g_0} L_{f_0}^{n-1} h$ come from the Taylor-mode

@@ -1,10 +1,10 @@
 //! Nonregular feedback linearizing controllers.
 //!
-//! - [`chained`]: the second-order chained system (16), seed 001 section 3, (17)-(25);
-//! - [`high_order`]: high-order chained systems (14), seed 001 section 4, (28)-(29),
+//! - [`chained`]: the second-order chained system (16), the chained-form paper's section 3, (17)-(25);
+//! - [`high_order`]: high-order chained systems (14), the chained-form paper's section 4, (28)-(29),
 //!   with the coordinates computed by the Lie-derivative engine;
-//! - [`cascade`]: seed 000 Theorem 1 / Remark 1 for any cascade (4) in the class;
-//! - [`flexjoint`]: the n-link flexible-joint robot, seed 000 section 3, (20)-(27).
+//! - [`cascade`]: the linearization paper's Theorem 1 / Remark 1 for any cascade (4) in the class;
+//! - [`flexjoint`]: the n-link flexible-joint robot, the linearization paper's section 3, (20)-(27).
 
 pub mod cascade;
 pub mod chained;
@@ -117,7 +117,7 @@ pub(crate) fn check_gains(gains: &[f64], r: usize) -> Result<(), Error> {
 /// The output derivatives and the decoupling coefficient at one state.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Linearization {
-    /// $z = [h, L_X h, \dots, L_X^{r-1} h]$ (seed 000 (11), (22)).
+    /// $z = [h, L_X h, \dots, L_X^{r-1} h]$ (the linearization paper's (11), (22)).
     pub z: Vec<f64>,
     /// $L_X^{r} h$.
     pub lf_r: f64,

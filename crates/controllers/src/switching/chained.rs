@@ -1,5 +1,5 @@
 //! Logic-based switching for the chained system (16): drive any initial
-//! state into the set D, then apply (25). Seed 001 section 3, (27), repaired.
+//! state into the set D, then apply (25). The chained-form paper's section 3, (27), repaired.
 //!
 //! The printed strategy (27) has defects (errata E001-7): phase $u^1$ leaves
 //! $x_4 \ne 0$, so $x_3$ drifts during $u^2$ and can cross zero; $u^2$ and

@@ -102,7 +102,7 @@ fn compare_mechanics<A: Lagrangian, B: Lagrangian>(what: &str, a: &A, b: &B, rng
 
 /// The hand-written $M$ and bias (19) equal the Euler-Lagrange derivation
 /// from the energies written from the geometry, for planar arms n = 2, 3, 4,
-/// a user coupling, a constant M1, and the seed 002 robot (whose energies
+/// a user coupling, a constant M1, and the backstepping paper's robot (whose energies
 /// are the printed M and gravity: the derivation checks the printed C1).
 #[test]
 fn hand_written_terms_match_the_lagrangian_derivation() {
@@ -115,7 +115,7 @@ fn hand_written_terms_match_the_lagrangian_derivation() {
     compare_mechanics("flexjoint2", &two, &LagrangianPlant(two.clone()), &mut rng);
 }
 
-/// The printed Christoffel form of $C_1$ (seed 000, section 3.1),
+/// The printed Christoffel form of $C_1$ (the linearization paper, section 3.1),
 /// $C_{1,ij} = \frac12[\dot q_1^T \partial_{q_1} M_{1,ij} + (\partial_{q_{1,j}} M_1^i - \partial_{q_{1,i}} M_1^j)\dot q_1]$,
 /// with $\partial M_1$ from duals, against the hand-written Coriolis vector.
 #[test]
@@ -157,7 +157,7 @@ fn printed_c1_is_the_christoffel_matrix_of_m1() {
     }
 }
 
-/// The printed (20)-(21) of seed 000 (= (24)-(27) of seed 002):
+/// The printed (20)-(21) of the linearization paper's (= (24)-(27) of the backstepping paper):
 /// $\tau = M_2^T(N + M_1^{-1}K_e q_2) + K_e(q_2 - q_1) + F_2 + \bar M u$,
 /// $\ddot q_1 = N + M_1^{-1}(K_e q_2 - M_2 u)$, $N = -M_1^{-1}(C_1\dot q_1 + K_e q_1 + G_1 + F_1)$.
 fn printed_partial_feedback<F: FlexJointModel>(f: &F, q: &[f64], qd: &[f64], u: &[f64]) -> (Vec<f64>, Vec<f64>) {
@@ -195,9 +195,9 @@ fn printed_partial_feedback<F: FlexJointModel>(f: &F, q: &[f64], qd: &[f64], u: 
 }
 
 /// Under the partial-feedback torque, the forward dynamics give
-/// $\ddot q_2 = u$ and $\ddot q_1 = J u + R$ (seed 002 (3)) for n = 2, 3, 4
-/// and the seed 002 robot; the torque and $\ddot q_1$ equal the printed
-/// (20)-(21) of seed 000; and $J = -M_1^{-1}M_2$.
+/// $\ddot q_2 = u$ and $\ddot q_1 = J u + R$ (the backstepping paper's (3)) for n = 2, 3, 4
+/// and the backstepping paper's robot; the torque and $\ddot q_1$ equal the printed
+/// (20)-(21) of the linearization paper; and $J = -M_1^{-1}M_2$.
 #[test]
 fn partial_feedback_reproduces_the_forward_dynamics() {
     let mut rng = Rng(0xDEAD_BEEF);
@@ -402,7 +402,7 @@ gravity = 9.81
     assert!(p.cascade_form().is_some(), "the flexible-joint robot offers its cascade form");
 }
 
-/// Seed 002, section 4: at rest at $q_e = [0, 0, 0, p_7/k_2]$ the torque
+/// The backstepping paper, section 4: at rest at $q_e = [0, 0, 0, p_7/k_2]$ the torque
 /// $\tau = (0, p_7)$ ("the steady state of $\tau_2$ is equal to $p_7$") holds
 /// the robot still.
 #[test]
@@ -534,7 +534,7 @@ fn jet_path_of_the_lagrangian_equals_the_hand_written_terms() {
 /// Lie derivatives of order 0..=16 of a closed loop under a smooth feedback
 /// $u = u_0 - Kx$ (random $K$, $u_0$), for a linear output $h = q_{1,1}$ and a
 /// nonlinear one, through [`LagrangianPlant`] equal those through the
-/// hand-written plant: seed 002's robot, the default 2-link arm and a 3-link
+/// hand-written plant: the backstepping paper's robot, the default 2-link arm and a 3-link
 /// arm (`planar_with_rotors`, gravity, friction), three random states each.
 ///
 /// Values grow like $\omega^k$ (to ~1e36 at order 16); each is compared with

@@ -64,7 +64,7 @@ impl<F: Fn(&dyn Plant, &mut [f64]) -> Result<(), String> + Send + Sync> InitialG
 /// unactuated and $n_2 = n_1$ actuated coordinates, solves
 /// $N_{\text{unact}}(q_{\text{unact}}, q_{\text{act}}, 0) = 0$ for $q_{\text{act}}$
 /// by Newton's method (Jacobian by dual numbers). For a flexible-joint robot
-/// (seed 000 (19)) this is $q_2 = q_1 + K_e^{-1}G_1(q_1)$: the springs carry
+/// (the linearization paper's (19)) this is $q_2 = q_1 + K_e^{-1}G_1(q_1)$: the springs carry
 /// gravity and the links start at rest, so sweeping a link angle does not
 /// load the springs. Velocities are left as the sample set them.
 #[derive(Debug, Clone, Copy, Default)]
