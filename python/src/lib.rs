@@ -12,18 +12,18 @@
 //! `KeyboardInterrupt` once the chunk in flight is done.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use anyhow::{anyhow, bail, Result};
+use anyhow::{Result, anyhow, bail};
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use nrfl_cli::{output, scenario, sweep};
-use nrfl_sim::montecarlo::{read_rows, summarize_file, Row, Summary, Verdict};
+use nrfl_sim::montecarlo::{Row, Summary, Verdict, read_rows, summarize_file};
 
 // Link the crates that register plants and controllers with typetag: a crate
 // that is never referenced is not linked and its tags silently vanish.
@@ -297,7 +297,8 @@ fn interruptible<T: Send>(
             (Some(e), _) => Err(e),
             (None, Ok(v)) => Ok(v),
             (None, Err(p)) => {
-                let msg = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
+                let msg =
+                    p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
                 Err(PyRuntimeError::new_err(format!("nrfl panicked: {msg}")))
             }
         }

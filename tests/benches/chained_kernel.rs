@@ -8,9 +8,9 @@
 //! (`python3 bench/run_chained.py --nrfl target/release/nrfl`, bench/README.md): the machine is noisy.
 
 use nrfl_controllers::linearizing::chained::ChainedLinearizing;
-use nrfl_core::{Control, Dynamics, Mode, LANES};
+use nrfl_core::{Control, Dynamics, LANES, Mode};
 use nrfl_models::Chained;
-use nrfl_sim::{simulate, Method, SimConfig, SimProblem};
+use nrfl_sim::{Method, SimConfig, SimProblem, simulate};
 use nrfl_tests::Rng;
 
 fn main() {

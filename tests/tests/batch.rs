@@ -4,11 +4,11 @@
 //! Every test runs for both batched methods, DOPRI5 and DOP853.
 
 use nrfl_controllers::linearizing::chained::ChainedLinearizing;
-use nrfl_core::{Controller, Plant, LANES};
+use nrfl_core::{Controller, LANES, Plant};
 use nrfl_models::Chained;
 use nrfl_sim::batch::{batchable, simulate_many};
 use nrfl_sim::run::check_problem;
-use nrfl_sim::{simulate, Method, SimConfig, SimProblem};
+use nrfl_sim::{Method, SimConfig, SimProblem, simulate};
 use nrfl_tests::Rng;
 
 /// The methods with a batched path.
@@ -76,10 +76,7 @@ fn batch_equals_scalar_for_every_outcome() {
         let cfg = SimConfig { t_end: 30.0, converge_tol: Some(1e-3), domain_limit: 50.0, method, ..SimConfig::default() };
         let outcomes = assert_batch_equals_scalar(&x0s, &cfg, &format!("{method:?}: mixed outcomes"));
         for must in ["converged", "singular", "left_domain", "error"] {
-            assert!(
-                outcomes.iter().any(|o| o == must),
-                "{method:?}: no `{must}` among {outcomes:?}: the test lost its coverage"
-            );
+            assert!(outcomes.iter().any(|o| o == must), "{method:?}: no `{must}` among {outcomes:?}: the test lost its coverage");
         }
         // A step budget that ends runs (`step_limit`), at different rounds.
         let tight = SimConfig { max_steps: 150, ..cfg.clone() };

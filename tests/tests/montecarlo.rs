@@ -11,7 +11,9 @@ use nrfl_controllers::linearizing::chained::ChainedLinearizing;
 use nrfl_core::mechanics::MechanicsOf;
 use nrfl_core::{Controller, Plant};
 use nrfl_models::{Chained, FlexJoint2};
-use nrfl_sim::montecarlo::{merge, merge_expecting, Case, CsvOptions, InitialGenerator, MonteCarlo, Space, StateSweep, StaticBalance, Verdict};
+use nrfl_sim::montecarlo::{
+    Case, CsvOptions, InitialGenerator, MonteCarlo, Space, StateSweep, StaticBalance, Verdict, merge, merge_expecting,
+};
 use nrfl_sim::{Sampler, SimConfig};
 
 fn tmp(name: &str) -> PathBuf {
@@ -38,7 +40,8 @@ fn debug_rows(mc: &MonteCarlo<StateSweep>) -> Vec<String> {
 #[test]
 fn rows_do_not_depend_on_threads_chunks_or_batching() {
     let reference = debug_rows(&chained_sweep(Sampler::Sobol, 300).threads(1).batched(false));
-    let verdicts: std::collections::BTreeSet<String> = reference.iter().map(|r| r.split("verdict: ").nth(1).unwrap().split(',').next().unwrap().to_string()).collect();
+    let verdicts: std::collections::BTreeSet<String> =
+        reference.iter().map(|r| r.split("verdict: ").nth(1).unwrap().split(',').next().unwrap().to_string()).collect();
     assert!(verdicts.len() >= 2, "the box must cross W's boundary: {verdicts:?}");
     for (threads, chunk, batched) in [(2, 2048, true), (3, 7, true), (2, 64, false), (1, 1, true)] {
         let rows = debug_rows(&chained_sweep(Sampler::Sobol, 300).threads(threads).chunk(chunk).batched(batched));
@@ -131,7 +134,12 @@ fn a_closure_factory_sweeps_controller_parameters() {
     let plant: Arc<dyn Plant> = Arc::new(Chained::second_order());
     let factory = move |v: &[f64]| -> Result<Case, String> {
         let law = ChainedLinearizing::all_poles_at(v[0]).map_err(|e| e.to_string())?;
-        Ok(Case { plant: plant.clone(), controller: Arc::new(law), x0: vec![48.5, -8.4375, 0.0, 0.0, 1.0, 0.0], sim: SimConfig { t_end: 60.0, ..SimConfig::default() } })
+        Ok(Case {
+            plant: plant.clone(),
+            controller: Arc::new(law),
+            x0: vec![48.5, -8.4375, 0.0, 0.0, 1.0, 0.0],
+            sim: SimConfig { t_end: 60.0, ..SimConfig::default() },
+        })
     };
     let mc = MonteCarlo::new(factory, Space::new(Sampler::Grid, 5).axis("lambda", 0.0, 2.0)).unwrap();
     let rows = mc.collect().unwrap();
@@ -175,8 +183,8 @@ fn static_balance_matches_the_closed_form() {
 /// its finished chunks, and resume completes it to the uninterrupted file.
 #[test]
 fn a_cancelled_sweep_stops_at_a_chunk_and_resumes_to_the_full_file() {
-    use std::sync::atomic::{AtomicBool, Ordering};
     use nrfl_sim::montecarlo::SweepError;
+    use std::sync::atomic::{AtomicBool, Ordering};
     let d = tmp("cancel");
     let full = d.join("full.csv");
     chained_sweep(Sampler::Uniform, 300).chunk(32).to_csv(&full, &opts(None, false, "a", &full)).unwrap();

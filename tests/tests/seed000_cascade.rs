@@ -7,10 +7,10 @@
 use nrfl_controllers::linearizing::cascade::CascadeLinearizing;
 use nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing;
 use nrfl_core::{Control, Controller, Dims, Dynamics, Mode, Plant, Scalar};
-use nrfl_models::cascade::{Assumption1Of, Cascade, CascadeDims, CascadeOf};
 use nrfl_models::FlexJoint;
-use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
-use nrfl_tests::{brunovsky_solution, Rng};
+use nrfl_models::cascade::{Assumption1Of, Cascade, CascadeDims, CascadeOf};
+use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
+use nrfl_tests::{Rng, brunovsky_solution};
 use serde::{Deserialize, Serialize};
 
 /// A 2-link cascade in the class of Assumptions 1-2 ($M = I$): $p$ upper

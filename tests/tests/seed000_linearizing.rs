@@ -2,15 +2,15 @@
 //! (corrected) for the n-link flexible-joint robot (19) under Assumption 4.
 
 use nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing;
-use nrfl_core::linalg::solve_in_place;
-use nrfl_core::mechanics::{partial_feedback, MechanicsOf};
-use nrfl_core::{Control, Controller, ControllerSpec, Dynamics, Error, Mode};
-use nrfl_models::FlexJoint;
-use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
 use nrfl_core::Scalar;
 use nrfl_core::hurwitz::gains_from_poles;
-use nrfl_tests::ddjet::{dd_factorial, dd_flow_jets, ChainSolution, Dd, DdJet};
-use nrfl_tests::{brunovsky_solution, Rng};
+use nrfl_core::linalg::solve_in_place;
+use nrfl_core::mechanics::{MechanicsOf, partial_feedback};
+use nrfl_core::{Control, Controller, ControllerSpec, Dynamics, Error, Mode};
+use nrfl_models::FlexJoint;
+use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
+use nrfl_tests::ddjet::{ChainSolution, Dd, DdJet, dd_factorial, dd_flow_jets};
+use nrfl_tests::{Rng, brunovsky_solution};
 
 fn arm(n: usize, gravity: f64) -> FlexJoint {
     nrfl_tests::planar_arm(n, gravity)
@@ -150,7 +150,8 @@ fn brunovsky_run(n: usize, lambda: f64, gravity: f64, seed: u64) -> (nrfl_sim::R
     let mut z0 = vec![0.0; 4 * n];
     nrfl_core::Coordinates::transform(&c, &x0, &mut z0);
     let d0 = dx.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let cfg = SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: Some(1e-6 * d0), output_dt: Some(0.25), ..Default::default() };
+    let cfg =
+        SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: Some(1e-6 * d0), output_dt: Some(0.25), ..Default::default() };
     let mut worst = 0.0f64;
     let mut z = vec![0.0; 4 * n];
     // relative to the initial |z| (the solution decays: relative to |z(t)| the
@@ -347,7 +348,10 @@ fn engine_jets_match_double_double() {
             let (ez, el, eg) = engine_vs_double_double(&c, &x);
             worst = (worst.0.max(ez), worst.1.max(el), worst.2.max(eg));
         }
-        println!("n = {n}: engine vs double-double, worst relative error: z {:.1e}, L^4n h {:.1e}, gamma1 {:.1e}", worst.0, worst.1, worst.2);
+        println!(
+            "n = {n}: engine vs double-double, worst relative error: z {:.1e}, L^4n h {:.1e}, gamma1 {:.1e}",
+            worst.0, worst.1, worst.2
+        );
         // z, L^4n h: 4n passes of O(n^4) jet products in f64, measured <= 2.5e-13; 1e-11.
         // gamma1 is the difference of the order-4n coefficients of two flows (u1 = 1 and 0),
         // which cancel: measured 2.4e-13, 1.2e-12, 1.0e-10 for n = 2, 3, 4; 1e-8 (u1 then
@@ -365,10 +369,22 @@ fn engine_jets_match_double_double() {
 /// poles at $-6$ (errata, the linearization paper, n = 4): $z_k(0) \sim \omega^{k-1}|x(0)|$ with
 /// $\omega$ up to 39 rad/s, and a chain with slow poles turns that into $|x| \sim 10^3$-$10^5$.
 pub const N4_POLES: [(f64, f64); 16] = [
-    (-5.3, 19.4), (-5.3, -19.4), (-5.3, 19.4), (-5.3, -19.4),
-    (-2.5, 1.0), (-2.5, -1.0), (-2.5, 1.0), (-2.5, -1.0),
-    (-2.0, 2.0), (-2.0, -2.0), (-2.0, 2.0), (-2.0, -2.0),
-    (-3.0, 0.0), (-3.0, 0.0), (-8.0, 38.3), (-8.0, -38.3),
+    (-5.3, 19.4),
+    (-5.3, -19.4),
+    (-5.3, 19.4),
+    (-5.3, -19.4),
+    (-2.5, 1.0),
+    (-2.5, -1.0),
+    (-2.5, 1.0),
+    (-2.5, -1.0),
+    (-2.0, 2.0),
+    (-2.0, -2.0),
+    (-2.0, 2.0),
+    (-2.0, -2.0),
+    (-3.0, 0.0),
+    (-3.0, 0.0),
+    (-8.0, 38.3),
+    (-8.0, -38.3),
 ];
 
 /// One closed-loop run of the n-link arm (gravity 0) under the gains of `poles` from a
@@ -388,7 +404,8 @@ fn chain_run(n: usize, poles: &[(f64, f64)], seed: u64) -> (nrfl_sim::RunSummary
     let mut z0 = vec![0.0; 4 * n];
     nrfl_core::Coordinates::transform(&c, &x0, &mut z0);
     let d0 = x0.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let cfg = SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: Some(1e-6 * d0), output_dt: Some(0.25), ..Default::default() };
+    let cfg =
+        SimConfig { t_end: 40.0, rtol: 1e-11, atol: 1e-13, converge_tol: Some(1e-6 * d0), output_dt: Some(0.25), ..Default::default() };
     let norm = z0.iter().map(|v| v * v).sum::<f64>().sqrt();
     let mut exact = ChainSolution::new(&z0, &gains);
     let (mut worst, mut xmax) = (0.0f64, 0.0f64);
@@ -403,7 +420,12 @@ fn chain_run(n: usize, poles: &[(f64, f64)], seed: u64) -> (nrfl_sim::RunSummary
     .unwrap();
     println!(
         "n = {n}, poles {:?}...: {:?} at t = {:.2}, final |x| = {:.2e} (start {d0:.2e}), max |x| {xmax:.2e}, worst rel z error {worst:.2e}, max |tau| {:.3}, {} steps",
-        &poles[..2], s.outcome, s.t_final, s.final_norm, s.max_abs_input, s.n_steps
+        &poles[..2],
+        s.outcome,
+        s.t_final,
+        s.final_norm,
+        s.max_abs_input,
+        s.n_steps
     );
     (s, worst, xmax)
 }

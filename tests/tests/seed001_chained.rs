@@ -1,14 +1,14 @@
 //! The chained-form paper's section 3: every transcribed formula checked by a second route.
 
-use nrfl_controllers::certificates::chained::{printed_d_inequalities, Certificate};
+use nrfl_controllers::certificates::chained::{Certificate, printed_d_inequalities};
 use nrfl_controllers::linearizing::chained::{
-    feedback_25_as_printed, inputs_from_z, inverse_transform, transform, v_terms, ChainedLinearizing,
+    ChainedLinearizing, feedback_25_as_printed, inputs_from_z, inverse_transform, transform, v_terms,
 };
 use nrfl_core::lie::{closed_loop_lie_derivatives, decoupling};
 use nrfl_core::{Control, Jet, Mode, Scalar};
 use nrfl_models::Chained;
-use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
-use nrfl_tests::{brunovsky_solution, Rng};
+use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
+use nrfl_tests::{Rng, brunovsky_solution};
 
 fn random_states(n: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut r = Rng::new(seed);
@@ -135,11 +135,17 @@ fn coefficients_26_match_the_linear_solution() {
                 l * z[2] + z[3],
                 0.5 * (l * l * z[2] + 2.0 * l * z[3] + z[4]),
                 (l.powi(3) * z[2] + 3.0 * l * l * z[3] + 3.0 * l * z[4] + z[5]) / 6.0,
-                -(l.powi(6) * z[0] + 6.0 * l.powi(5) * z[1] + 14.0 * l.powi(4) * z[2] + 16.0 * l.powi(3) * z[3]
+                -(l.powi(6) * z[0]
+                    + 6.0 * l.powi(5) * z[1]
+                    + 14.0 * l.powi(4) * z[2]
+                    + 16.0 * l.powi(3) * z[3]
                     + 9.0 * l * l * z[4]
                     + 2.0 * l * z[5])
                     / 24.0,
-                (l.powi(7) * z[0] + 5.0 * l.powi(6) * z[1] + 10.0 * l.powi(5) * z[2] + 10.0 * l.powi(4) * z[3]
+                (l.powi(7) * z[0]
+                    + 5.0 * l.powi(6) * z[1]
+                    + 10.0 * l.powi(5) * z[2]
+                    + 10.0 * l.powi(4) * z[3]
                     + 5.0 * l.powi(3) * z[4]
                     + l * l * z[5])
                     / 120.0,

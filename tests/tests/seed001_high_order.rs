@@ -6,8 +6,8 @@ use nrfl_controllers::linearizing::high_order::HighOrderChained;
 use nrfl_core::hurwitz::gains_all_at;
 use nrfl_core::{Control, Mode};
 use nrfl_models::Chained;
-use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
-use nrfl_tests::{brunovsky_solution, Rng};
+use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
+use nrfl_tests::{Rng, brunovsky_solution};
 
 /// With r = (2, 2, 2) and phi = y3^(1/3), the engine-built (29) is the hand-derived (25).
 #[test]

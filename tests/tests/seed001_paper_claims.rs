@@ -7,7 +7,7 @@ use nrfl_controllers::via_form::on_chained_form;
 use nrfl_core::lie::decoupling;
 use nrfl_core::{Jet, NormalForm, Scalar};
 use nrfl_models::{Chained, PprRobot};
-use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
+use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
 use nrfl_tests::Rng;
 use std::f64::consts::PI;
 
@@ -107,8 +107,8 @@ fn printed_input_maps_against_the_dynamics() {
         let v1 = (a4 * a4 - a1 * a3) * a4 * c3 * dq3s / rho1
             + (a4 * a1 * l3 * s3 * s3 + a4 * a4 * c3 * c3 - a1 * a3) / rho1 * f[0]
             + (a4 - a1 * l3) * a4 * s3 * c3 / rho1 * f[1];
-        let v2 = (a2 - a1) * a4 * a4 * s3 * c3 * dq3s / rho2 + (a2 * l3 - a4) * a1 * s3 / rho2 * f[0]
-            + (a4 - a1 * l3) * a2 * c3 / rho2 * f[1];
+        let v2 =
+            (a2 - a1) * a4 * a4 * s3 * c3 * dq3s / rho2 + (a2 * l3 - a4) * a1 * s3 / rho2 * f[0] + (a4 - a1 * l3) * a2 * c3 / rho2 * f[1];
         let acc = p.accelerations(&x, &f);
         assert!((v1 - acc[1]).abs() < 1e-11 * (1.0 + v1.abs()) && (v2 - acc[2]).abs() < 1e-11 * (1.0 + v2.abs()));
 
@@ -119,7 +119,8 @@ fn printed_input_maps_against_the_dynamics() {
             let u1 = (a4 * a4 - a1 * a3) * a7 * c3 * dq3s / (a5 * rho2)
                 + ((a4 * a4 * c3 * c3 - a1 * a3) * a5 + a1 * a9 * s3 * s3) / (a5 * rho2) * f[0]
                 + (s3 * c3 * a7 * a4 - a1 * l3) / (a5 * rho2) * f[1];
-            let u2 = a5 * a4 * a4 * c3 * s3 * (a2 - a1) * dq3s / (c3 * c3 * rho2) + 2.0 * a5 * s3 / c3.powi(3) * dq3s
+            let u2 = a5 * a4 * a4 * c3 * s3 * (a2 - a1) * dq3s / (c3 * c3 * rho2)
+                + 2.0 * a5 * s3 / c3.powi(3) * dq3s
                 + a1 * a5 * a8 * s3 / rho2 * f[0]
                 + a2 * c3 / rho2 * f[1];
             [u1, u2]
@@ -146,7 +147,8 @@ fn remark_4_and_the_listed_u4_targets() {
     let l = 0.5;
     let cert = Certificate::new(l);
     let x = [21.0 / (l * l), -6.0 / l, 0.0, 0.0, 1.0, 0.3];
-    let condition = 6.0 * l * x[5].abs() / x[4].abs() + 5.0 * l * l * x[2].abs() / x[4].powf(2.0 / 3.0)
+    let condition = 6.0 * l * x[5].abs() / x[4].abs()
+        + 5.0 * l * l * x[2].abs() / x[4].powf(2.0 / 3.0)
         + 2.0 * l.powi(3) * x[3].abs() / x[4].powf(2.0 / 3.0);
     assert!(condition < 1.0);
     assert!(!cert.classify(&x).in_d, "Remark 4 claims x* in D");

@@ -3,11 +3,11 @@
 //! follows through its chained form (32)-(33).
 
 use nrfl_controllers::certificates::chained::Certificate;
-use nrfl_controllers::switching::chained::{mode, ChainedSwitching, SwitchingParams};
+use nrfl_controllers::switching::chained::{ChainedSwitching, SwitchingParams, mode};
 use nrfl_controllers::via_form::on_chained_form;
 use nrfl_core::{Controller, NormalForm, Plant};
 use nrfl_models::{Chained, PprRobot};
-use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
+use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
 use nrfl_tests::Rng;
 
 fn cfg() -> SimConfig {
@@ -28,7 +28,7 @@ fn chained_system_converges_from_any_initial_state() {
     let mut r = Rng::new(11);
     let mut specials = vec![
         vec![0.0; 6].into_iter().enumerate().map(|(i, _)| if i == 0 { 1.0 } else { 0.0 }).collect::<Vec<_>>(), // x5 = 0, x3 = 0
-        vec![0.0, 0.0, 0.0, 0.0, 2.0, 0.0], // only x5
+        vec![0.0, 0.0, 0.0, 0.0, 2.0, 0.0],                                                                    // only x5
         vec![1.0, 1.0, 0.0, 0.0, 0.0, 1.0], // on the singular surface, moving
         vec![0.0, 0.0, 0.714, 0.0, 4.949, 0.0],
     ];

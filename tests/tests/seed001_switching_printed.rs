@@ -4,10 +4,10 @@
 //! tests run the paper's laws on (16) directly.
 
 use nrfl_controllers::certificates::chained::Certificate;
-use nrfl_controllers::linearizing::chained::{feedback_25_as_printed, transform, ChainedLinearizing};
+use nrfl_controllers::linearizing::chained::{ChainedLinearizing, feedback_25_as_printed, transform};
 use nrfl_core::hurwitz::{char_poly_from_gains, gains_all_at, is_hurwitz};
 use nrfl_models::Chained;
-use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
+use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
 
 const PRINTED_X0_2: [f64; 6] = [0.029, 0.0, 0.714, 0.0, 4.949, 0.0];
 
@@ -213,8 +213,9 @@ fn remark_4_epsilon_does_not_keep_x_star_in_d() {
         let s = x5.cbrt();
         [21.0 / (l * l) * s, -6.0 / l * s, p[0], p[1], x5, p[2]]
     };
-    let condition =
-        |l: f64, x: &[f64; 6]| 6.0 * l * x[5].abs() / x[4].abs() + (5.0 * l * l * x[2].abs() + 2.0 * l.powi(3) * x[3].abs()) / x[4].abs().powf(2.0 / 3.0);
+    let condition = |l: f64, x: &[f64; 6]| {
+        6.0 * l * x[5].abs() / x[4].abs() + (5.0 * l * l * x[2].abs() + 2.0 * l.powi(3) * x[3].abs()) / x[4].abs().powf(2.0 / 3.0)
+    };
     let printed_eps = |l: f64, x5: f64| 1.0 / (6.0 * l.sqrt().max(l.powf(1.5)) * x5.abs().sqrt().max(x5.abs().cbrt()));
     let derived_eps = |l: f64, x5: f64| (6.0 * l / x5.abs() + (5.0 * l * l + 2.0 * l.powi(3)) / x5.abs().powf(2.0 / 3.0)).powi(-2);
     // printed epsilon, lambda = 1: outside D for most of the sphere at x5 = 1, all of it at x5 = 0.01

@@ -5,14 +5,12 @@
 use std::f64::consts::PI;
 
 use nrfl_controllers::backstepping::flexjoint2::{
-    chain_rhs, chain_state, eta, eta1_as_printed, rho, torque, torque_32_as_printed, torque_generic,
-    DEFAULT_GAIN,
-    FlexJoint2Backstepping,
+    DEFAULT_GAIN, FlexJoint2Backstepping, chain_rhs, chain_state, eta, eta1_as_printed, rho, torque, torque_32_as_printed, torque_generic,
 };
 use nrfl_core::mechanics::forward_dynamics;
 use nrfl_core::{Control, ControllerSpec, Error};
 use nrfl_models::{FlexJoint2, PprRobot};
-use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
+use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
 use nrfl_tests::Rng;
 
 const X0: [f64; 8] = [0.0, PI / 4.0, 0.0, PI / 8.0, 0.0, 0.0, 0.0, 0.0];
@@ -224,4 +222,3 @@ fn unit_coupling_gains_converge_and_four_peaks_lowest() {
     assert_eq!(lowest.0, 4.0, "peaks of |tau2|: {peaks:?}");
     assert!(peaks[0].1 > 10.0 * lowest.1, "c = 2 peaks far higher: {peaks:?}");
 }
-

@@ -9,7 +9,7 @@ use nrfl_controllers::backstepping::flexjoint2::{BacksteppingSpec, FlexJoint2Bac
 use nrfl_controllers::backstepping::triangular::{Horizon, TriangularBackstepping, TriangularBacksteppingSpec};
 use nrfl_core::{Control, Controller, ControllerSpec, Dynamics, Mode};
 use nrfl_models::FlexJoint2;
-use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
+use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
 
 /// The Sobol box run of the issue with the shipped `flexjoint2-stiffness.toml` settings.
 fn box_cfg() -> SimConfig {
@@ -105,10 +105,25 @@ fn box_starts_lost_by_c4_converge_by_default() {
     let old = FlexJoint2Backstepping::new(&p, [4.0; 8]).unwrap();
     let new = BacksteppingSpec::default().build_for(&p).unwrap();
     for x0 in [
-        plant_state(0.7091370932757854, -2.1467012255452573, 1.365050870552659, 1.0536955066025255, -1.0806345287710428, -0.15864364802837372),
-        plant_state(-1.5408629067242146, -2.8967012255452573, -1.0849491294473408, -0.6963044933974742, 0.4193654712289572, 0.3413563519716263),
+        plant_state(
+            0.7091370932757854,
+            -2.1467012255452573,
+            1.365050870552659,
+            1.0536955066025255,
+            -1.0806345287710428,
+            -0.15864364802837372,
+        ),
+        plant_state(
+            -1.5408629067242146,
+            -2.8967012255452573,
+            -1.0849491294473408,
+            -0.6963044933974742,
+            0.4193654712289572,
+            0.3413563519716263,
+        ),
     ] {
-        let run = |c: &dyn Controller| simulate(&SimProblem { plant: &p, controller: c, x0: &x0, t0: 0.0 }, &box_cfg(), &mut |_| {}).unwrap();
+        let run =
+            |c: &dyn Controller| simulate(&SimProblem { plant: &p, controller: c, x0: &x0, t0: 0.0 }, &box_cfg(), &mut |_| {}).unwrap();
         let (a, b) = (run(&old), run(&new));
         assert_eq!(a.outcome, Outcome::LeftDomain, "{x0:?}");
         assert_eq!(b.outcome, Outcome::Converged, "{x0:?}");
@@ -125,8 +140,14 @@ fn box_starts_lost_by_c4_converge_by_default() {
 fn planned_path_starts_and_stays_at_zero_error() {
     let p = FlexJoint2::default();
     let x0 = [0.0, std::f64::consts::FRAC_PI_4, 0.0, std::f64::consts::FRAC_PI_8, 0.0, 0.0, 0.0, 0.0];
-    let f2 = BacksteppingSpec { regulation: Some(design::Regulation::Path), horizon: Some(2.0), ..Default::default() }.build_for(&p).unwrap();
-    let tri = TriangularBackstepping::new(p.clone(), vec![1.0; 8], true).unwrap().with_bandwidth(None, 2.0).unwrap().with_path(Horizon::Fixed(2.0)).unwrap();
+    let f2 =
+        BacksteppingSpec { regulation: Some(design::Regulation::Path), horizon: Some(2.0), ..Default::default() }.build_for(&p).unwrap();
+    let tri = TriangularBackstepping::new(p.clone(), vec![1.0; 8], true)
+        .unwrap()
+        .with_bandwidth(None, 2.0)
+        .unwrap()
+        .with_path(Horizon::Fixed(2.0))
+        .unwrap();
     let v_step: f64 = f2.z(&x0).iter().map(|z| z * z).sum::<f64>() * 0.5;
     let m0 = f2.switching().unwrap().initial_mode(0.0, &x0);
     assert_eq!(m0.id, MODE_PATH);

@@ -7,13 +7,13 @@ use std::f64::consts::PI;
 
 use nrfl_controllers::backstepping::flexjoint2::{self as fj2, FlexJoint2Backstepping};
 use nrfl_controllers::backstepping::triangular::{
-    chain_from_cascade, check_assumption_1, triangulate, default_gain, Seed002Plant, TriangularBackstepping, ZeroDesign, DEFAULT_GAIN,
+    DEFAULT_GAIN, Seed002Plant, TriangularBackstepping, ZeroDesign, chain_from_cascade, check_assumption_1, default_gain, triangulate,
 };
 use nrfl_core::mechanics::MechanicsOf;
 use nrfl_core::{Control, Controller, ControllerSpec, Dims, Dynamics, Error, Mode, Plant, Scalar};
 use nrfl_models::cascade::{Assumption1Of, Cascade, CascadeDims, CascadeOf};
 use nrfl_models::{FlexJoint, FlexJoint2, PprRobot};
-use nrfl_sim::{simulate, Outcome, SimConfig, SimProblem};
+use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
 use nrfl_tests::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -345,14 +345,17 @@ fn printed_29_31_32_against_the_generic_construction_with_full_m1() {
         let t = c.triangulation(&x, v);
         let s = 1.0 + alpha2.abs().max(rho1.abs()).max(rho2.abs());
         // a 2x2 inverse and a few products on O(1e3) numbers: 1e-11 relative
-        for (g, w, what) in [(t.u[1], alpha2, "(29)"), (t.kappa, rho1, "rho1"), (t.l, eta1, "eta1"), (t.c[0], rho2, "rho2"), (t.e[0], eta2, "eta2")] {
+        for (g, w, what) in
+            [(t.u[1], alpha2, "(29)"), (t.kappa, rho1, "rho1"), (t.l, eta1, "eta1"), (t.c[0], rho2, "rho2"), (t.e[0], eta2, "eta2")]
+        {
             assert!(close(g, w, 1e-11 * s), "{what}: generic {g} vs printed {w} at {x:?}");
         }
         // (32) with M3 [1; 0] v: tau = N2 - M2^T M1^-1 N1 + Mbar [0; alpha2] + M3 [1; 0] v
         let m2 = [[0.0, m12], [0.0, 0.0]];
         let m3 = &plant.m3;
         let minv_n1 = [d1 * nb[0] + d2 * nb[1], d2 * nb[0] + d3 * nb[1]];
-        let minv_m2: Vec<[f64; 2]> = (0..2).map(|i| [d[2 * i] * m2[0][0] + d[2 * i + 1] * m2[1][0], d[2 * i] * m2[0][1] + d[2 * i + 1] * m2[1][1]]).collect();
+        let minv_m2: Vec<[f64; 2]> =
+            (0..2).map(|i| [d[2 * i] * m2[0][0] + d[2 * i + 1] * m2[1][0], d[2 * i] * m2[0][1] + d[2 * i + 1] * m2[1][1]]).collect();
         let mut tau_p = [0.0; 2];
         for r in 0..2 {
             let m2t_minv_n1 = m2[0][r] * minv_n1[0] + m2[1][r] * minv_n1[1];
@@ -650,4 +653,3 @@ fn unit_coupling_gains_reach_the_equilibrium_with_bounded_excursions() {
     }
     assert!(excursion[1] * 10.0 < excursion[0], "largest |x - x_e| for c = 4, 8: {excursion:?}");
 }
-

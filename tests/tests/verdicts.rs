@@ -77,7 +77,7 @@ fn the_slice_across_w_is_reported_as_w_predicts() {
 /// the limit turns batching off) each row is the scalar run's.
 #[test]
 fn an_input_limit_ends_the_run_as_its_own_outcome() {
-    use nrfl_sim::{simulate, Outcome, SimProblem};
+    use nrfl_sim::{Outcome, SimProblem, simulate};
     let law = ChainedLinearizing::all_poles_at(1.0).unwrap();
     let plant = Chained::second_order();
     let x0 = [21.0, -6.0, 0.01, 0.0, 1.0, 0.01]; // the start in D of chained-in-d.toml
@@ -92,7 +92,10 @@ fn an_input_limit_ends_the_run_as_its_own_outcome() {
     assert_eq!(free.outcome, Outcome::Converged);
     let peak = free.max_abs_input;
     let (above, above_trace) = run(Some(2.0 * peak));
-    assert_eq!((above.outcome.clone(), above.t_final, above.final_state.clone()), (free.outcome.clone(), free.t_final, free.final_state.clone()));
+    assert_eq!(
+        (above.outcome.clone(), above.t_final, above.final_state.clone()),
+        (free.outcome.clone(), free.t_final, free.final_state.clone())
+    );
     assert_eq!(above_trace, free_trace);
     let (cut, cut_trace) = run(Some(0.5 * peak));
     assert_eq!(cut.outcome, Outcome::InputLimit);
@@ -103,7 +106,9 @@ fn an_input_limit_ends_the_run_as_its_own_outcome() {
 
     // in a sweep: the same verdicts as the scalar runs, on lanes or not
     let sim = SimConfig { t_end: 40.0, input_limit: Some(0.5 * peak), ..SimConfig::default() };
-    let f = StateSweep::new(Arc::new(plant.clone()) as Arc<dyn Plant>, Arc::new(law.clone()) as Arc<dyn Controller>, x0.to_vec(), sim.clone()).unwrap();
+    let f =
+        StateSweep::new(Arc::new(plant.clone()) as Arc<dyn Plant>, Arc::new(law.clone()) as Arc<dyn Controller>, x0.to_vec(), sim.clone())
+            .unwrap();
     let mc = MonteCarlo::new(f, Space::new(Sampler::Grid, 9).axis("x1", 19.0, 23.0)).unwrap();
     let rows = mc.collect().unwrap();
     assert!(rows.iter().any(|r| r.verdict == Verdict::InputLimit), "the sweep meets the limit");

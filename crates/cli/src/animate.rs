@@ -15,9 +15,9 @@
 
 use std::path::Path;
 
-use anyhow::{anyhow, bail, Context, Result};
-use plotters::coord::types::RangedCoordf64;
+use anyhow::{Context, Result, anyhow, bail};
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -74,7 +74,9 @@ pub fn mechanism(plant: &dyn Plant) -> Result<Mechanism> {
             lengths: vec![1.0; 2],
             note: "2-link robot (22), no lengths in the model: unit lengths (schematic)".into(),
         }),
-        "chained" => bail!("plant `chained` is the chained form (16), not a mechanism: no mechanism drawing exists (animate draws ppr, flexjoint, flexjoint2)"),
+        "chained" => bail!(
+            "plant `chained` is the chained form (16), not a mechanism: no mechanism drawing exists (animate draws ppr, flexjoint, flexjoint2)"
+        ),
         other => bail!("plant `{other}` has no mechanism drawing (animate draws ppr, flexjoint, flexjoint2)"),
     }
 }
@@ -92,18 +94,22 @@ pub fn mechanism_from_header(header: &[String]) -> Result<Mechanism> {
         return Ok(Mechanism::Arm { lengths: vec![1.0; n], note: format!("{n}-link arm, no --scenario: unit lengths (schematic)") });
     }
     if has("x1") && !has("q1") {
-        bail!("the CSV's columns are a chained-form state (x1, x2, ...): no mechanism drawing exists (animate draws ppr, flexjoint, flexjoint2)");
+        bail!(
+            "the CSV's columns are a chained-form state (x1, x2, ...): no mechanism drawing exists (animate draws ppr, flexjoint, flexjoint2)"
+        );
     }
-    bail!("the CSV's columns ({}) match no drawable plant: pass --scenario FILE", header.iter().take(6).cloned().collect::<Vec<_>>().join(", "))
+    bail!(
+        "the CSV's columns ({}) match no drawable plant: pass --scenario FILE",
+        header.iter().take(6).cloned().collect::<Vec<_>>().join(", ")
+    )
 }
 
 /// Reads a trajectory CSV as `simulate --out` writes it: a `t` column first,
 /// numbers (empty = undefined), an optional `mode` column of names.
 pub fn read_trajectory(path: &Path) -> Result<Trajectory> {
-    let mut r = csv::ReaderBuilder::new()
-        .from_path(path)
-        .with_context(|| format!("cannot read trajectory `{}`", path.display()))?;
-    let header: Vec<String> = r.headers().with_context(|| format!("`{}`: no CSV header", path.display()))?.iter().map(String::from).collect();
+    let mut r = csv::ReaderBuilder::new().from_path(path).with_context(|| format!("cannot read trajectory `{}`", path.display()))?;
+    let header: Vec<String> =
+        r.headers().with_context(|| format!("`{}`: no CSV header", path.display()))?.iter().map(String::from).collect();
     if header.first().map(String::as_str) != Some("t") {
         bail!("`{}` is not a trajectory CSV: the first column must be `t` (as `nrfl simulate --out` writes)", path.display());
     }
@@ -135,9 +141,10 @@ pub fn read_trajectory(path: &Path) -> Result<Trajectory> {
             bail!("`{}` line {line}: t is not a finite number", path.display());
         }
         if let Some(prev) = rows.last().map(|r: &Vec<f64>| r[0])
-            && t < prev {
-                bail!("`{}` line {line}: t = {t} goes back in time (previous row t = {prev})", path.display());
-            }
+            && t < prev
+        {
+            bail!("`{}` line {line}: t = {t} goes back in time (previous row t = {prev})", path.display());
+        }
         rows.push(row);
     }
     if rows.is_empty() {
@@ -266,7 +273,12 @@ pub fn arm_points(lengths: &[f64], q1: &[f64]) -> Vec<(f64, f64)> {
 fn indices(t: &Trajectory, names: &[String], what: &str) -> Result<Vec<usize>> {
     names
         .iter()
-        .map(|n| t.header.iter().position(|h| h == n).ok_or_else(|| anyhow!("the trajectory has no column `{n}` of the {what}: is it this plant's trajectory?")))
+        .map(|n| {
+            t.header
+                .iter()
+                .position(|h| h == n)
+                .ok_or_else(|| anyhow!("the trajectory has no column `{n}` of the {what}: is it this plant's trajectory?"))
+        })
         .collect()
 }
 
@@ -324,7 +336,10 @@ fn arrow(chart: &mut Chart, from: (f64, f64), d: (f64, f64), head: f64, colour: 
     let style = colour.stroke_width(2);
     chart.draw_series(std::iter::once(PathElement::new(vec![from, back], style))).map_err(draw_err)?;
     chart
-        .draw_series(std::iter::once(Polygon::new(vec![to, (back.0 - wing * uy, back.1 + wing * ux), (back.0 + wing * uy, back.1 - wing * ux)], colour.filled())))
+        .draw_series(std::iter::once(Polygon::new(
+            vec![to, (back.0 - wing * uy, back.1 + wing * ux), (back.0 + wing * uy, back.1 - wing * ux)],
+            colour.filled(),
+        )))
         .map_err(draw_err)?;
     Ok(())
 }
@@ -394,7 +409,12 @@ pub fn animate(traj: &Trajectory, mech: &Mechanism, path: &Path, o: &Options) ->
                 let (x0, x1, y0, y1) = fit(b, 0.08, plot_px);
                 let view = (x1 - x0).max(y1 - y0);
                 // forces: one linear scale, the largest |F| of the window a quarter of the view
-                let fmax = rows.iter().filter(in_window).flat_map(|r| f_cols.iter().map(move |&j| r[j].abs())).filter(|v| v.is_finite()).fold(0.0, f64::max);
+                let fmax = rows
+                    .iter()
+                    .filter(in_window)
+                    .flat_map(|r| f_cols.iter().map(move |&j| r[j].abs()))
+                    .filter(|v| v.is_finite())
+                    .fold(0.0, f64::max);
                 let fscale = if fmax > 0.0 { 0.25 * view / fmax } else { 0.0 };
                 // interpolated samples cannot exceed fmax; the clip only guards a non-finite entry
                 let fclip = 0.25 * view;
@@ -428,8 +448,12 @@ pub fn animate(traj: &Trajectory, mech: &Mechanism, path: &Path, o: &Options) ->
                         .map_err(draw_err)?;
                     let (joint, ee) = ppr_points(*l3, [q[0], q[1], q[2]]);
                     // rail 1 (fixed, vertical), carriage 1 on it, beam 2 (moves with q1), carriage 2 on the beam
-                    chart.draw_series(std::iter::once(PathElement::new(vec![(rail_x, y0), (rail_x, y1)], STEEL.stroke_width(4)))).map_err(draw_err)?;
-                    chart.draw_series(std::iter::once(PathElement::new(vec![(rail_x, joint.1), (x1, joint.1)], STEEL.stroke_width(3)))).map_err(draw_err)?;
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(vec![(rail_x, y0), (rail_x, y1)], STEEL.stroke_width(4))))
+                        .map_err(draw_err)?;
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(vec![(rail_x, joint.1), (x1, joint.1)], STEEL.stroke_width(3))))
+                        .map_err(draw_err)?;
                     let c = 7.0 * px;
                     chart
                         .draw_series([
@@ -437,7 +461,8 @@ pub fn animate(traj: &Trajectory, mech: &Mechanism, path: &Path, o: &Options) ->
                             Rectangle::new([(joint.0 - 1.6 * c, joint.1 - c), (joint.0 + 1.6 * c, joint.1 + c)], INK.filled()),
                         ])
                         .map_err(draw_err)?;
-                    let upto: Vec<(f64, f64)> = trace.iter().take_while(|(tr, _)| *tr <= t).map(|(_, p)| *p).chain(std::iter::once(ee)).collect();
+                    let upto: Vec<(f64, f64)> =
+                        trace.iter().take_while(|(tr, _)| *tr <= t).map(|(_, p)| *p).chain(std::iter::once(ee)).collect();
                     chart.draw_series(std::iter::once(PathElement::new(upto, TRACE.stroke_width(1)))).map_err(draw_err)?;
                     chart.draw_series(std::iter::once(PathElement::new(vec![joint, ee], LINK.stroke_width(4)))).map_err(draw_err)?;
                     chart
@@ -485,7 +510,10 @@ pub fn animate(traj: &Trajectory, mech: &Mechanism, path: &Path, o: &Options) ->
                         &top,
                         &[
                             format!("{}   t = {t:.2} s{mode}", o.title),
-                            format!("{note}; q1-q2 (mrad): {}", twist.iter().map(|d| format!("{:.1}", 1e3 * d)).collect::<Vec<_>>().join(", ")),
+                            format!(
+                                "{note}; q1-q2 (mrad): {}",
+                                twist.iter().map(|d| format!("{:.1}", 1e3 * d)).collect::<Vec<_>>().join(", ")
+                            ),
                         ],
                     )?;
                     let mut chart = ChartBuilder::on(&body)
@@ -508,10 +536,13 @@ pub fn animate(traj: &Trajectory, mech: &Mechanism, path: &Path, o: &Options) ->
                     chart
                         .draw_series(std::iter::once(Polygon::new(vec![(0.0, 0.0), (-g, -1.6 * g), (g, -1.6 * g)], STEEL.filled())))
                         .map_err(draw_err)?;
-                    let upto: Vec<(f64, f64)> = trace.iter().take_while(|(tr, _)| *tr <= t).map(|(_, p)| *p).chain(std::iter::once(p[n])).collect();
+                    let upto: Vec<(f64, f64)> =
+                        trace.iter().take_while(|(tr, _)| *tr <= t).map(|(_, p)| *p).chain(std::iter::once(p[n])).collect();
                     chart.draw_series(std::iter::once(PathElement::new(upto, TRACE.stroke_width(1)))).map_err(draw_err)?;
                     for i in 0..n {
-                        chart.draw_series(std::iter::once(PathElement::new(vec![p[i], p[i + 1]], LINK.stroke_width(4)))).map_err(draw_err)?;
+                        chart
+                            .draw_series(std::iter::once(PathElement::new(vec![p[i], p[i + 1]], LINK.stroke_width(4))))
+                            .map_err(draw_err)?;
                     }
                     let mut prev = 0.0;
                     for i in 0..n {
@@ -572,7 +603,8 @@ pub fn animate_file(csv: &Path, scenario: Option<&Path>, out: &Path, o: &Options
         }
         None => {
             let mut r = csv::ReaderBuilder::new().from_path(csv).with_context(|| format!("cannot read trajectory `{}`", csv.display()))?;
-            let header: Vec<String> = r.headers().with_context(|| format!("`{}`: no CSV header", csv.display()))?.iter().map(String::from).collect();
+            let header: Vec<String> =
+                r.headers().with_context(|| format!("`{}`: no CSV header", csv.display()))?.iter().map(String::from).collect();
             (mechanism_from_header(&header)?, stem(csv))
         }
     };
@@ -607,7 +639,13 @@ mod tests {
                 let (ep, em) = (ppr_points(robot.l3, qp).1, ppr_points(robot.l3, qm).1);
                 let d = ((ep.0 - em.0) / (2.0 * h), (ep.1 - em.1) / (2.0 * h));
                 // central differences of sin/cos with h = 1e-6: error ~ h^2 l3 + rounding 1e-16/h ~ 1e-10
-                assert!((d.0 - b[2 * i]).abs() < 1e-8 && (d.1 - b[2 * i + 1]).abs() < 1e-8, "q = {q:?}, dq{}: drawn {d:?}, model ({}, {})", i + 1, b[2 * i], b[2 * i + 1]);
+                assert!(
+                    (d.0 - b[2 * i]).abs() < 1e-8 && (d.1 - b[2 * i + 1]).abs() < 1e-8,
+                    "q = {q:?}, dq{}: drawn {d:?}, model ({}, {})",
+                    i + 1,
+                    b[2 * i],
+                    b[2 * i + 1]
+                );
             }
         }
     }
@@ -652,7 +690,11 @@ mod tests {
         let (_, times, speed) = plan(0.0, 10.0, &capped).unwrap();
         assert_eq!(times.len(), 11);
         assert!((times[10] - 10.0).abs() < 1e-9 && speed > 2.0);
-        for bad in [Options { fps: 0.0, ..Default::default() }, Options { fps: 60.0, ..Default::default() }, Options { speed: -1.0, ..Default::default() }] {
+        for bad in [
+            Options { fps: 0.0, ..Default::default() },
+            Options { fps: 60.0, ..Default::default() },
+            Options { speed: -1.0, ..Default::default() },
+        ] {
             assert!(plan(0.0, 1.0, &bad).is_err());
         }
     }

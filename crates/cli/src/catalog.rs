@@ -10,7 +10,7 @@
 //! a test checks that every registered type and every accepted key of the
 //! shipped ones is documented.
 
-use anyhow::{anyhow, bail, Result};
+use anyhow::{Result, anyhow, bail};
 
 use nrfl_core::{ControllerSpec, Plant};
 
@@ -54,8 +54,10 @@ const fn p(name: &'static str, unit: &'static str, meaning: &'static str) -> Par
 }
 
 const GE_2001_CHAINED: &str = "Ge, Sun, Lee, Spong, \"Feedback linearization and stabilization of second-order non-holonomic chained systems\", Int. J. Control (2001)";
-const GE_2001_NONREGULAR: &str = "Ge, Sun, Lee, \"Nonregular feedback linearization for a class of second-order nonlinear systems\", Automatica (2001)";
-const SUN_BACKSTEPPING: &str = "Sun, Ge, Lee, \"Stabilization of underactuated mechanical systems: a non-regular backstepping approach\", Int. J. Control";
+const GE_2001_NONREGULAR: &str =
+    "Ge, Sun, Lee, \"Nonregular feedback linearization for a class of second-order nonlinear systems\", Automatica (2001)";
+const SUN_BACKSTEPPING: &str =
+    "Sun, Ge, Lee, \"Stabilization of underactuated mechanical systems: a non-regular backstepping approach\", Int. J. Control";
 
 const POLES: Param = p("poles", "1/s", "closed-loop poles as [re, im] pairs (conjugates paired, all re < 0); overrides lambda");
 
@@ -64,11 +66,14 @@ const DAMPING: Param = p("damping", "-", "automatic design: each pole's decay at
 const MIN_DECAY: Param = p("min_decay", "1/s", "automatic design: each pole's decay at least this (default 2)");
 
 // the backstepping design from the plant (nrfl_controllers::backstepping::design)
-const OMEGA: Param = p("omega", "1/s", "bandwidth: every step's coupling at the equilibrium scaled to omega; default |prod couplings|^(1/2N)");
+const OMEGA: Param =
+    p("omega", "1/s", "bandwidth: every step's coupling at the equilibrium scaled to omega; default |prod couplings|^(1/2N)");
 const GAMMA: Param = p("gamma", "-", "gains c_j = gamma omega (default 2: poles omega(-gamma +- 2i cos(k pi/(2N+1))))");
-const REGULATION: Param = p("regulation", "-", "\"step\" (default) or \"path\": track a planned path of the chain's first coordinate to rest");
+const REGULATION: Param =
+    p("regulation", "-", "\"step\" (default) or \"path\": track a planned path of the chain's first coordinate to rest");
 const HORIZON: Param = p("horizon", "s", "duration of the planned path (regulation = \"path\"); default from torque_budget");
-const TORQUE_BUDGET: Param = p("torque_budget", "N m", "the planned path's shortest horizon whose predicted feedforward fits this (default 200)");
+const TORQUE_BUDGET: Param =
+    p("torque_budget", "N m", "the planned path's shortest horizon whose predicted feedforward fits this (default 200)");
 
 /// The shipped types.
 pub static TYPES: &[TypeDoc] = &[
@@ -101,7 +106,11 @@ pub static TYPES: &[TypeDoc] = &[
         summary: "n-link flexible-joint robot with constant link-rotor coupling M2 (states [q1, q2, dq1, dq2], q1 links, q2 motors, torques on the motors)",
         source: "section 3, eq. (17)-(19) and Assumption 4",
         params: &[
-            p("links", "table", "M1(q1): `kind = \"planar-arm\"` with masses [kg], lengths [m], inertias [kg m^2], gravity [m/s^2]; or `kind = \"constant\"` with m1 rows"),
+            p(
+                "links",
+                "table",
+                "M1(q1): `kind = \"planar-arm\"` with masses [kg], lengths [m], inertias [kg m^2], gravity [m/s^2]; or `kind = \"constant\"` with m1 rows",
+            ),
             p("m2", "kg m^2", "M2, constant, strictly upper triangular (rows)"),
             p("m3", "kg m^2", "M3, the motor inertia, symmetric positive definite (rows)"),
             p("stiffness", "N m/rad", "joint stiffnesses k_1..k_n (Ke = diag k); fixes n"),
@@ -342,7 +351,10 @@ fn kind_of(name: &str) -> Result<Kind> {
 
 fn example_table(doc: &TypeDoc) -> Result<toml::Table> {
     let t: toml::Table = doc.example.parse().map_err(|e| anyhow!("the example of `{}`: {e}", doc.name))?;
-    t.get(doc.kind.table()).and_then(|v| v.as_table()).cloned().ok_or_else(|| anyhow!("the example of `{}` has no [{}]", doc.name, doc.kind.table()))
+    t.get(doc.kind.table())
+        .and_then(|v| v.as_table())
+        .cloned()
+        .ok_or_else(|| anyhow!("the example of `{}` has no [{}]", doc.name, doc.kind.table()))
 }
 
 /// Every key of type `name` with its default (found by removing it from the
@@ -411,8 +423,16 @@ pub fn describe(name: &str) -> Result<String> {
 /// `nrfl new TYPE`: a scenario using the type, with its keys listed as comments.
 pub fn new_scenario(name: &str) -> Result<String> {
     kind_of(name)?;
-    let d = doc(name).ok_or_else(|| anyhow!("`{name}` has no shipped example: write [{}] type = \"{name}\" with the keys `nrfl list {name}` shows", kind_of(name).map(|k| k.table()).unwrap_or("plant")))?;
-    let mut s = format!("# A starting scenario for `{name}` (nrfl new {name}); run it with\n#   nrfl simulate THIS.toml --out traj.csv --summary run.json\n# and `nrfl check THIS.toml`. Keys of [{}] (`nrfl list {name}`):\n", d.kind.table());
+    let d = doc(name).ok_or_else(|| {
+        anyhow!(
+            "`{name}` has no shipped example: write [{}] type = \"{name}\" with the keys `nrfl list {name}` shows",
+            kind_of(name).map(|k| k.table()).unwrap_or("plant")
+        )
+    })?;
+    let mut s = format!(
+        "# A starting scenario for `{name}` (nrfl new {name}); run it with\n#   nrfl simulate THIS.toml --out traj.csv --summary run.json\n# and `nrfl check THIS.toml`. Keys of [{}] (`nrfl list {name}`):\n",
+        d.kind.table()
+    );
     for k in keys(name)?.1 {
         let default = &k.default;
         s.push_str(&format!("#   {} ({}; default {default}): {}\n", k.name, if k.unit.is_empty() { "-" } else { k.unit }, k.meaning));

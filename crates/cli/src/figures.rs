@@ -2,10 +2,10 @@
 
 use std::path::Path;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result, bail};
 
-use crate::output::{run, summary_file, write_csv, write_json, SummaryFile, Trajectory};
-use crate::plot::{draw, Panel};
+use crate::output::{SummaryFile, Trajectory, run, summary_file, write_csv, write_json};
+use crate::plot::{Panel, draw};
 use crate::scenario;
 
 /// The scenarios shipped with nrfl, by name (embedded so `figures` runs anywhere).
@@ -28,7 +28,10 @@ fn status(s: &SummaryFile) -> String {
         Some(c) => {
             let sets: Vec<String> = c
                 .iter()
-                .filter_map(|(k, v)| k.strip_prefix("in_").map(|n| format!("{} {}", if v.as_bool() == Some(true) { "in" } else { "not in" }, n.to_uppercase())))
+                .filter_map(|(k, v)| {
+                    k.strip_prefix("in_")
+                        .map(|n| format!("{} {}", if v.as_bool() == Some(true) { "in" } else { "not in" }, n.to_uppercase()))
+                })
                 .collect();
             let t = c.get("singular_time").and_then(|v| v.as_f64());
             format!("x0 {}{}", sets.join(", "), t.map(|t| format!(" (linear z3(t) = 0 at t = {t:.3} s)")).unwrap_or_default())
@@ -66,7 +69,12 @@ fn ppr_figures(out: &Path, name: &str, first: usize, suffix: &str, heading: &str
     let q0 = &sc.x0;
     let start = format!(
         "q0 = ({:.3}, {:.3}, {:.4} pi), qdot0 = ({:.2}, {:.2}, {:.2})",
-        q0[0], q0[1], q0[2] / std::f64::consts::PI, q0[3], q0[4], q0[5]
+        q0[0],
+        q0[1],
+        q0[2] / std::f64::consts::PI,
+        q0[3],
+        q0[4],
+        q0[5]
     );
     let figs = [
         ("coordinates", "generalized coordinates", "q (m, m, rad)", vec![("q1", "q1 (m)"), ("q2", "q2 (m)"), ("q3", "q3 (rad)")]),
@@ -105,12 +113,7 @@ fn flexjoint_figures(out: &Path, name: &str) -> Result<SummaryFile> {
         summary.outcome, summary.t_final, fin[0], fin[1], fin[2], fin[3], summary.max_abs_input
     );
     let figs = [
-        (
-            "link_positions",
-            "link positions",
-            "q1 (rad)",
-            vec![("q1_1", "q1,1"), ("q1_2", "q1,2")],
-        ),
+        ("link_positions", "link positions", "q1 (rad)", vec![("q1_1", "q1,1"), ("q1_2", "q1,2")]),
         (
             "velocities",
             "link and motor velocities",
@@ -121,7 +124,8 @@ fn flexjoint_figures(out: &Path, name: &str) -> Result<SummaryFile> {
     ];
     for (k, (file, what, y, cols)) in figs.iter().enumerate() {
         let n = 1 + k;
-        let caption = format!("The backstepping paper, Fig. {n}: flexible-joint robot (22) under (32) and backstepping, {what}\n{start}\n{end}");
+        let caption =
+            format!("The backstepping paper, Fig. {n}: flexible-joint robot (22) under (32) and backstepping, {what}\n{start}\n{end}");
         let p = panel(&traj, &summary, what, y, cols);
         draw(&out.join(format!("fig{n}_{file}.png")), &caption, &[p])?;
     }

@@ -212,9 +212,10 @@ pub(crate) fn distinct_outputs(inputs: &[&std::path::Path], outputs: &[(&str, Op
             anyhow::bail!("{k} `{}` is a directory: give a file path", p.display());
         }
         if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty())
-            && !dir.is_dir() {
-                anyhow::bail!("{k} `{}`: the directory `{}` does not exist", p.display(), dir.display());
-            }
+            && !dir.is_dir()
+        {
+            anyhow::bail!("{k} `{}`: the directory `{}` does not exist", p.display(), dir.display());
+        }
         if let Some(i) = inputs.iter().find(|i| nrfl_sim::montecarlo::same_file(p, i) || p.as_path() == **i) {
             anyhow::bail!("{k} `{}` is the input `{}`: choose another path", p.display(), i.display());
         }
@@ -239,7 +240,12 @@ impl Outputs {
     fn check(&self, inputs: &[&std::path::Path], force: bool) -> Result<()> {
         distinct_outputs(
             inputs,
-            &[("--out", self.out.as_ref(), force), ("--plot", self.plot.as_ref(), force), ("--summary", self.summary.as_ref(), force), ("--animate", self.animate.as_ref(), force)],
+            &[
+                ("--out", self.out.as_ref(), force),
+                ("--plot", self.plot.as_ref(), force),
+                ("--summary", self.summary.as_ref(), force),
+                ("--animate", self.animate.as_ref(), force),
+            ],
         )
     }
 }
@@ -392,7 +398,8 @@ pub fn design_report(table: &toml::Table) -> Option<Vec<String>> {
             if !(p.peak_state <= limit) {
                 lines.push(format!("warning: the predicted peak |x| = {:.3e} exceeds sim.domain_limit = {limit:e}", p.peak_state));
             }
-            let tmax = table.get("sim").and_then(|t| t.get("input_limit")).and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)));
+            let tmax =
+                table.get("sim").and_then(|t| t.get("input_limit")).and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)));
             if let Some(tm) = tmax
                 && !(p.peak_torque <= tm)
             {
@@ -449,7 +456,9 @@ pub fn run() -> ExitCode {
     }
     let result = match cli.command {
         Command::Check { .. } => unreachable!("handled above"),
-        Command::Simulate { file, set, out, plot, summary, animate, force } => simulate(file, set, Outputs { out, plot, summary, animate }, force),
+        Command::Simulate { file, set, out, plot, summary, animate, force } => {
+            simulate(file, set, Outputs { out, plot, summary, animate }, force)
+        }
         Command::Animate { traj, out, scenario, fps, speed, max_frames, size, from, to, force } => (|| {
             let inputs: Vec<&std::path::Path> = std::iter::once(traj.as_path()).chain(scenario.as_deref()).collect();
             distinct_outputs(&inputs, &[("--out", Some(&out), force)])?;
@@ -484,7 +493,13 @@ pub fn run() -> ExitCode {
                 s.n, s.basin_fraction, s.basin_wilson95.0, s.basin_wilson95.1, s.n_counterexamples, s.traj_per_s, s.threads, s.outcomes
             );
             if let Some(r) = &s.refinement {
-                println!("refinement: {} simulations instead of {} ({:.1}%), basin area {:.4}", r.simulated, r.full_grid, 100.0 * r.simulated as f64 / r.full_grid as f64, r.basin_area_fraction);
+                println!(
+                    "refinement: {} simulations instead of {} ({:.1}%), basin area {:.4}",
+                    r.simulated,
+                    r.full_grid,
+                    100.0 * r.simulated as f64 / r.full_grid as f64,
+                    r.basin_area_fraction
+                );
             }
             Ok(())
         })(),

@@ -5,8 +5,8 @@
 
 use std::path::Path;
 
-use anyhow::{anyhow, bail, Result};
-use nrfl_sim::montecarlo::{wilson_interval, Summary as SweepSummary, Z95};
+use anyhow::{Result, anyhow, bail};
+use nrfl_sim::montecarlo::{Summary as SweepSummary, Z95, wilson_interval};
 use plotters::prelude::*;
 
 use crate::sweep::Sweep;
@@ -121,7 +121,13 @@ pub fn draw_map(path: &Path, sw: &Sweep, samples: &Path, summary: &SweepSummary)
                 .axis_desc_style(("sans-serif", 18))
                 .draw()
                 .map_err(|e| err(&e))?;
-            let size = if points.len() > 40_000 { 1 } else if points.len() > 5_000 { 2 } else { 4 };
+            let size = if points.len() > 40_000 {
+                1
+            } else if points.len() > 5_000 {
+                2
+            } else {
+                4
+            };
             for (k, name) in outcome_names.iter().enumerate() {
                 let c = outcome_color(name);
                 let pts: Vec<(f64, f64)> =
@@ -205,7 +211,10 @@ pub fn draw_map(path: &Path, sw: &Sweep, samples: &Path, summary: &SweepSummary)
             let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
             root.fill(&WHITE).map_err(|e| err(&e))?;
             let mut chart = ChartBuilder::on(&root)
-                .caption(format!("{}: basin fraction against {} ({} samples)", sw.base().name, sw.spec.vary[0], points.len()), ("sans-serif", 22))
+                .caption(
+                    format!("{}: basin fraction against {} ({} samples)", sw.base().name, sw.spec.vary[0], points.len()),
+                    ("sans-serif", 22),
+                )
                 .margin(15)
                 .x_label_area_size(45)
                 .y_label_area_size(60)

@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 
-use nrfl_sim::{simulate, RunSummary};
+use nrfl_sim::{RunSummary, simulate};
 use serde::Serialize;
 
 use crate::scenario::Scenario;
@@ -181,10 +181,7 @@ fn certificate(c: &dyn nrfl_core::Controller, x0: &[f64]) -> Option<BTreeMap<Str
 /// Writes `value` to `path` through a temporary file, so a failed write never
 /// leaves a truncated output.
 pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_default()
-    ));
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_default()));
     let result = (|| {
         let f = std::fs::File::create(&tmp).with_context(|| format!("cannot create `{}`", tmp.display()))?;
         let mut w = std::io::BufWriter::new(f);

@@ -4,11 +4,11 @@
 
 use std::path::Path;
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{Context, Result, anyhow, bail};
 use std::sync::Arc;
 
 use nrfl_core::{Controller, ControllerSpec, Plant};
-use nrfl_sim::run::{check_problem, SimConfig, SimProblem};
+use nrfl_sim::run::{SimConfig, SimProblem, check_problem};
 use serde::Deserialize;
 
 /// The `[initial]` table of a scenario: `q` and `qdot` (default zero) for
@@ -31,9 +31,14 @@ pub fn initial_state(plant: &dyn Plant, init: &InitialSpec) -> Result<Vec<f64>> 
         Some(l) => {
             let nq = l.n_q();
             if init.x.is_some() {
-                bail!("`initial.x` is not used by this mechanical plant: give `initial.q` ({nq} positions) and `initial.qdot` (default zero)");
+                bail!(
+                    "`initial.x` is not used by this mechanical plant: give `initial.q` ({nq} positions) and `initial.qdot` (default zero)"
+                );
             }
-            let q = init.q.as_ref().ok_or_else(|| anyhow!("`initial.q` is missing: give the {nq} positions ({})", plant.state_names()[..nq].join(", ")))?;
+            let q = init
+                .q
+                .as_ref()
+                .ok_or_else(|| anyhow!("`initial.q` is missing: give the {nq} positions ({})", plant.state_names()[..nq].join(", ")))?;
             vector("initial.q", q, nq)?;
             let zero = vec![0.0; nq];
             let qd = init.qdot.as_ref().unwrap_or(&zero);
@@ -44,7 +49,9 @@ pub fn initial_state(plant: &dyn Plant, init: &InitialSpec) -> Result<Vec<f64>> 
             if init.q.is_some() || init.qdot.is_some() {
                 bail!("`initial.q`/`initial.qdot` are for mechanical plants: give `initial.x` ({} states)", plant.n_states());
             }
-            let x = init.x.as_ref().ok_or_else(|| anyhow!("`initial.x` is missing: give the {} states of the plant ({})", plant.n_states(), plant.state_names().join(", ")))?;
+            let x = init.x.as_ref().ok_or_else(|| {
+                anyhow!("`initial.x` is missing: give the {} states of the plant ({})", plant.n_states(), plant.state_names().join(", "))
+            })?;
             vector("initial.x", x, plant.n_states())?;
             Ok(x.clone())
         }
@@ -96,9 +103,8 @@ fn parse_value(raw: &str) -> toml::Value {
 
 /// Applies `KEY=VALUE` with a dotted key, creating tables as needed.
 pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
-    let (key, raw) = assignment
-        .split_once('=')
-        .ok_or_else(|| anyhow!("--set `{assignment}`: expected KEY=VALUE, e.g. --set controller.lambda=2"))?;
+    let (key, raw) =
+        assignment.split_once('=').ok_or_else(|| anyhow!("--set `{assignment}`: expected KEY=VALUE, e.g. --set controller.lambda=2"))?;
     let key = key.trim();
     let parts: Vec<&str> = key.split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {
@@ -107,19 +113,24 @@ pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
     // scenario tables nest a few levels (controller.model.d3): a deeper key is a typo
     const MAX_DEPTH: usize = 8;
     if parts.len() > MAX_DEPTH {
-        bail!("--set `{}...`: the key has {} levels; scenario keys have at most {MAX_DEPTH}", key.chars().take(40).collect::<String>(), parts.len());
+        bail!(
+            "--set `{}...`: the key has {} levels; scenario keys have at most {MAX_DEPTH}",
+            key.chars().take(40).collect::<String>(),
+            parts.len()
+        );
     }
     let raw_value = raw.trim();
     if let Ok(v) = raw_value.parse::<f64>()
-        && !v.is_finite() && !raw_value.to_ascii_lowercase().contains("inf") && !raw_value.to_ascii_lowercase().contains("nan") {
-            bail!("--set `{key}={raw_value}`: the number is out of the f64 range (|x| < 1.8e308)");
-        }
+        && !v.is_finite()
+        && !raw_value.to_ascii_lowercase().contains("inf")
+        && !raw_value.to_ascii_lowercase().contains("nan")
+    {
+        bail!("--set `{key}={raw_value}`: the number is out of the f64 range (|x| < 1.8e308)");
+    }
     let mut cur = table;
     for (i, part) in parts[..parts.len() - 1].iter().enumerate() {
         let entry = cur.entry(part.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        cur = entry
-            .as_table_mut()
-            .ok_or_else(|| anyhow!("--set `{assignment}`: `{}` is not a table", parts[..=i].join(".")))?;
+        cur = entry.as_table_mut().ok_or_else(|| anyhow!("--set `{assignment}`: `{}` is not a table", parts[..=i].join(".")))?;
     }
     cur.insert(parts[parts.len() - 1].to_string(), parse_value(raw.trim()));
     Ok(())
@@ -192,10 +203,7 @@ pub fn build_unchecked(mut table: toml::Table, fallback_name: &str) -> Result<Sc
     // [controller.model]: plant parameters the controller's internal model uses
     // instead of the simulated plant's (robustness to model mismatch).
     let mut ctable = table.clone();
-    let model_overrides = ctable
-        .get_mut("controller")
-        .and_then(|c| c.as_table_mut())
-        .and_then(|c| c.remove("model"));
+    let model_overrides = ctable.get_mut("controller").and_then(|c| c.as_table_mut()).and_then(|c| c.remove("model"));
     let model_plant: Option<Box<dyn Plant>> = match model_overrides {
         None => None,
         Some(toml::Value::Table(over)) => {
@@ -215,9 +223,8 @@ pub fn build_unchecked(mut table: toml::Table, fallback_name: &str) -> Result<Sc
     };
     // the typed tables first, so that an error names the field
     deserialize_named::<Box<dyn ControllerSpec>>("controller", &ctable["controller"])?;
-    let file: ScenarioFile = toml::Value::Table(ctable.clone())
-        .try_into()
-        .map_err(|e: toml::de::Error| anyhow!("scenario: {}", one_line(&e.to_string())))?;
+    let file: ScenarioFile =
+        toml::Value::Table(ctable.clone()).try_into().map_err(|e: toml::de::Error| anyhow!("scenario: {}", one_line(&e.to_string())))?;
     if let Some(s) = sweep {
         table.insert("sweep".into(), s);
     }

@@ -5,10 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Result};
+use anyhow::{Result, anyhow, bail};
 use nrfl_sim::montecarlo::{
-    fnv1a, summarize_file, Case, CaseFactory, CsvOptions, InitialGenerator, MonteCarlo, Row, Space, StaticBalance, Summary,
-    SummaryBuilder,
+    Case, CaseFactory, CsvOptions, InitialGenerator, MonteCarlo, Row, Space, StaticBalance, Summary, SummaryBuilder, fnv1a, summarize_file,
 };
 use nrfl_sim::run::check_problem;
 use nrfl_sim::sampling::Sampler;
@@ -148,7 +147,9 @@ impl Sweep {
             .get("sweep")
             .cloned()
             .ok_or_else(|| anyhow!("the scenario has no [sweep] table: add n, vary, lower, upper (or --set sweep.n=...)"))?;
-        let spec: SweepSpec = raw.try_into().map_err(|e: toml::de::Error| anyhow!("sweep: {}", e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")))?;
+        let spec: SweepSpec = raw
+            .try_into()
+            .map_err(|e: toml::de::Error| anyhow!("sweep: {}", e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")))?;
         if spec.chunk == 0 || spec.chunk > MAX_CHUNK {
             bail!("`sweep.chunk` = {}: use 1 to {MAX_CHUNK} samples per chunk", spec.chunk);
         }
@@ -170,7 +171,9 @@ impl Sweep {
                 let exists = path.iter().try_fold(toml::Value::Table(table.clone()), |cur, p| cur.get(p).cloned()).is_some();
                 let in_model = path.first().is_some_and(|p| p == "controller") && path.get(1).is_some_and(|p| p == "model");
                 if !exists && !in_model {
-                    bail!("`sweep.vary` names `{v}`, which the scenario does not set: vary a key it has (e.g. controller.lambda), or set it in the file first");
+                    bail!(
+                        "`sweep.vary` names `{v}`, which the scenario does not set: vary a key it has (e.g. controller.lambda), or set it in the file first"
+                    );
                 }
                 targets.push(Target::Key(path));
             } else if let Some(i) = states.iter().position(|s| s == v) {
@@ -463,7 +466,9 @@ fn human(s: f64) -> String {
 pub fn merge(inputs: &[PathBuf], out: &Path, force: bool) -> Result<u64> {
     let expected = match inputs.first().map(|p| std::fs::read_to_string(sidecar(p))) {
         Some(Ok(text)) => {
-            let table: toml::Table = text.parse().map_err(|e: toml::de::Error| anyhow!("merge: `{}`: {}", sidecar(&inputs[0]).display(), e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")))?;
+            let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+                anyhow!("merge: `{}`: {}", sidecar(&inputs[0]).display(), e.to_string().split_whitespace().collect::<Vec<_>>().join(" "))
+            })?;
             let sw = Sweep::new(table, "merge").map_err(|e| anyhow!("merge: `{}`: {e:#}", sidecar(&inputs[0]).display()))?;
             if sw.spec.refine.is_none() { Some(sw.spec.n) } else { None }
         }

@@ -31,10 +31,7 @@ fn simulate_writes_trajectory_summary_and_plot() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = std::fs::read_to_string(&csv).unwrap();
     let header = text.lines().next().unwrap();
-    assert_eq!(
-        header,
-        "t,q1,q2,q3,dq1,dq2,dq3,Fx,Fy,x1,x2,x3,x4,x5,x6,z1,z2,z3,z4,z5,z6,mode"
-    );
+    assert_eq!(header, "t,q1,q2,q3,dq1,dq2,dq3,Fx,Fy,x1,x2,x3,x4,x5,x6,z1,z2,z3,z4,z5,z6,mode");
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     for key in ["outcome", "t_final", "switches", "final_state", "max_abs_input"] {
         assert!(s.get(key).is_some(), "summary lacks {key}");
@@ -62,7 +59,9 @@ fn figures_for_paper_001() {
     let d = tmpdir("fig");
     let out = nrfl().args(["figures", "--paper", "001", "--out", d.to_str().unwrap()]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    for f in ["fig1_coordinates", "fig2_velocities", "fig3_forces", "fig1b_coordinates", "fig4_coordinates", "fig5_velocities", "fig6_forces"] {
+    for f in
+        ["fig1_coordinates", "fig2_velocities", "fig3_forces", "fig1b_coordinates", "fig4_coordinates", "fig5_velocities", "fig6_forces"]
+    {
         assert!(std::fs::metadata(d.join(format!("{f}.png"))).unwrap().len() > 10_000, "{f}");
     }
 }
@@ -80,7 +79,10 @@ fn figures_for_paper_002() {
     assert_eq!(again.status.code(), Some(2), "{}", String::from_utf8_lossy(&again.stderr));
     assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
     let summary = std::fs::read_to_string(d.join("flexjoint2-backstepping.summary.json")).unwrap();
-    assert!(summary.contains("\"outcome\": \"converged\"") || summary.contains("\"outcome\":\"converged\""), "the robot reaches q_e: {summary}");
+    assert!(
+        summary.contains("\"outcome\": \"converged\"") || summary.contains("\"outcome\":\"converged\""),
+        "the robot reaches q_e: {summary}"
+    );
 }
 
 /// Each bad input: exit code 2, one line on stderr naming what to fix, no panic.
@@ -145,7 +147,13 @@ fn outputs_never_replace_inputs() {
     let scen = d.join("s.toml");
     std::fs::copy(scenario("chained-in-d.toml"), &scen).unwrap();
     let before = std::fs::read(&scen).unwrap();
-    for args in [vec!["--out", "S"], vec!["--summary", "S"], vec!["--out", "X/none/t.csv"], vec!["--out", "D"], vec!["--out", "A.csv", "--summary", "A.csv"]] {
+    for args in [
+        vec!["--out", "S"],
+        vec!["--summary", "S"],
+        vec!["--out", "X/none/t.csv"],
+        vec!["--out", "D"],
+        vec!["--out", "A.csv", "--summary", "A.csv"],
+    ] {
         let args: Vec<String> = args
             .iter()
             .map(|a| match *a {
@@ -190,15 +198,30 @@ fn outputs_never_replace_inputs() {
     assert!(!csv.exists());
     // bad [sim] settings, refinement levels, thread counts and dotted keys fail before the sweep runs
     for (set, expect) in [("sim.rtol=0", "sim.rtol"), ("sweep.refine=31", "sweep.refine"), ("sweep.chunk=0", "sweep.chunk")] {
-        let out = nrfl().args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--set", set, "--quiet", "--out"]).arg(&csv).output().unwrap();
+        let out = nrfl()
+            .args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--set", set, "--quiet", "--out"])
+            .arg(&csv)
+            .output()
+            .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{set}: {err}");
         assert!(err.contains(expect) && !csv.exists(), "{set}: {err}");
     }
-    let out = nrfl().args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--threads", "100000", "--quiet", "--out"]).arg(&csv).output().unwrap();
+    let out = nrfl()
+        .args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--threads", "100000", "--quiet", "--out"])
+        .arg(&csv)
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let out = nrfl()
-        .args(["sweep", scenario("chained-slice.toml").to_str().unwrap(), "--set", "sweep.vary=[\"controller.lamda\",\"x2\"]", "--quiet", "--out"])
+        .args([
+            "sweep",
+            scenario("chained-slice.toml").to_str().unwrap(),
+            "--set",
+            "sweep.vary=[\"controller.lamda\",\"x2\"]",
+            "--quiet",
+            "--out",
+        ])
         .arg(&csv)
         .output()
         .unwrap();
@@ -383,7 +406,12 @@ fn animate_refuses_chained_plants_and_bad_input() {
     let (csv, gif) = (d.join("c.csv"), d.join("c.gif"));
     let ch = scenario("chained-in-d.toml");
     // simulate --animate refuses the chained plant before it runs, writing nothing
-    let out = nrfl().arg("simulate").arg(&ch).args(["--set", "sim.t_end=1", "--out", csv.to_str().unwrap(), "--animate", gif.to_str().unwrap()]).output().unwrap();
+    let out = nrfl()
+        .arg("simulate")
+        .arg(&ch)
+        .args(["--set", "sim.t_end=1", "--out", csv.to_str().unwrap(), "--animate", gif.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert_one_line_error(&out, "no mechanism drawing");
     assert!(!csv.exists() && !gif.exists());
     let out = nrfl().arg("simulate").arg(&ch).args(["--set", "sim.t_end=1", "--out", csv.to_str().unwrap()]).output().unwrap();
@@ -403,7 +431,12 @@ fn animate_refuses_chained_plants_and_bad_input() {
     std::fs::write(&bad, "t,q1_1,q2_1\n1,0,0\n0,0,0\n").unwrap();
     assert_one_line_error(&animate(&[bad.to_str().unwrap()]), "back in time");
     let ppr = d.join("p.csv");
-    let out = nrfl().arg("simulate").arg(scenario("ppr-in-d.toml")).args(["--set", "sim.t_end=1", "--out", ppr.to_str().unwrap()]).output().unwrap();
+    let out = nrfl()
+        .arg("simulate")
+        .arg(scenario("ppr-in-d.toml"))
+        .args(["--set", "sim.t_end=1", "--out", ppr.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(out.status.success());
     let p = ppr.to_str().unwrap();
     assert_one_line_error(&animate(&[p, "--fps", "0"]), "--fps");

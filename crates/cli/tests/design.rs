@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 
 use nrfl_cli::scenario;
 use nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec;
-use nrfl_controllers::linearizing::{predict, Design};
-use nrfl_sim::{simulate, Outcome, RunSummary};
+use nrfl_controllers::linearizing::{Design, predict};
+use nrfl_sim::{Outcome, RunSummary, simulate};
 
 fn scenario_path(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios").join(name)
@@ -143,10 +143,9 @@ fn design_keys_conflict_clearly() {
 #[test]
 #[ignore]
 fn measure_twenty_spring_loaded_starts() {
-    for (file, motors, seed) in [
-        ("flexjoint3-linearizing.toml", vec![0.3, -0.2, 0.1], 11u64),
-        ("flexjoint4-linearizing.toml", vec![-0.02, 0.05, -0.03, 0.02], 12),
-    ] {
+    for (file, motors, seed) in
+        [("flexjoint3-linearizing.toml", vec![0.3, -0.2, 0.1], 11u64), ("flexjoint4-linearizing.toml", vec![-0.02, 0.05, -0.03, 0.02], 12)]
+    {
         let mut r = Rng(seed);
         let (mut conv, mut worst, mut tmax) = (0, 0.0f64, 0.0f64);
         for _ in 0..20 {

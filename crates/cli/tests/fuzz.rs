@@ -94,7 +94,8 @@ fn bound_runs(t: &mut toml::Table) {
 
 fn scenarios() -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
-    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "toml")).collect();
+    let mut v: Vec<PathBuf> =
+        std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "toml")).collect();
     v.sort();
     v
 }
@@ -128,72 +129,79 @@ fn mutated_scenarios_never_panic_hang_or_write_silent_nan() {
     let next = std::sync::atomic::AtomicU64::new(0);
     std::thread::scope(|s| {
         for _ in 0..2 {
-            s.spawn(|| loop {
-                let case = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                if case >= CASES {
-                    break;
-                }
-                let mut rng = Rng(0x9E37_79B9_7F4A_7C15 ^ (case + 1).wrapping_mul(0x2545_F491_4F6C_DD1D));
-                let command = *rng.pick(&["simulate", "simulate", "check", "sweep"]);
-                // sweeps from the scenarios that have a [sweep] table
-                let pool: Vec<PathBuf> =
-                    if command == "sweep" { files.iter().filter(|f| std::fs::read_to_string(f).unwrap().contains("[sweep]")).cloned().collect() } else { files.clone() };
-                let file = rng.pick(&pool).clone();
-                let mut table: toml::Table = std::fs::read_to_string(&file).unwrap().parse().unwrap();
-                let mut paths = Vec::new();
-                leaves(&table, &mut Vec::new(), &mut paths);
-                let mut what = Vec::new();
-                for _ in 0..1 + rng.next() % 2 {
-                    let path = rng.pick(&paths).clone();
-                    if rng.next().is_multiple_of(4) {
-                        what.push(format!("delete {}", path.join(".")));
-                        set_path(&mut table, &path, None);
-                    } else {
-                        let v = rng.pick(&values).clone();
-                        what.push(format!("{} = {v}", path.join(".")));
-                        set_path(&mut table, &path, Some(v));
+            s.spawn(|| {
+                loop {
+                    let case = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if case >= CASES {
+                        break;
                     }
-                }
-                bound_runs(&mut table);
-                if command == "sweep"
-                    && let Some(sw) = table.get_mut("sweep").and_then(|v| v.as_table_mut()) {
+                    let mut rng = Rng(0x9E37_79B9_7F4A_7C15 ^ (case + 1).wrapping_mul(0x2545_F491_4F6C_DD1D));
+                    let command = *rng.pick(&["simulate", "simulate", "check", "sweep"]);
+                    // sweeps from the scenarios that have a [sweep] table
+                    let pool: Vec<PathBuf> = if command == "sweep" {
+                        files.iter().filter(|f| std::fs::read_to_string(f).unwrap().contains("[sweep]")).cloned().collect()
+                    } else {
+                        files.clone()
+                    };
+                    let file = rng.pick(&pool).clone();
+                    let mut table: toml::Table = std::fs::read_to_string(&file).unwrap().parse().unwrap();
+                    let mut paths = Vec::new();
+                    leaves(&table, &mut Vec::new(), &mut paths);
+                    let mut what = Vec::new();
+                    for _ in 0..1 + rng.next() % 2 {
+                        let path = rng.pick(&paths).clone();
+                        if rng.next().is_multiple_of(4) {
+                            what.push(format!("delete {}", path.join(".")));
+                            set_path(&mut table, &path, None);
+                        } else {
+                            let v = rng.pick(&values).clone();
+                            what.push(format!("{} = {v}", path.join(".")));
+                            set_path(&mut table, &path, Some(v));
+                        }
+                    }
+                    bound_runs(&mut table);
+                    if command == "sweep"
+                        && let Some(sw) = table.get_mut("sweep").and_then(|v| v.as_table_mut())
+                    {
                         // small: grids of 1 or 2 axes stay grids
                         let n = sw.get("n").and_then(|v| v.as_integer()).unwrap_or(16);
                         if n > 16 {
                             sw.insert("n".into(), toml::Value::Integer(16));
                         }
                     }
-                let scen = dir.join(format!("case{case}.toml"));
-                std::fs::write(&scen, toml::to_string(&table).unwrap_or_default()).unwrap();
-                let (csv, json) = (dir.join(format!("case{case}.csv")), dir.join(format!("case{case}.json")));
-                let mut cmd = Command::new(env!("CARGO_BIN_EXE_nrfl"));
-                cmd.arg(command).arg(&scen);
-                match command {
-                    "simulate" => {
-                        cmd.arg("--out").arg(&csv).arg("--summary").arg(&json);
-                    }
-                    "sweep" => {
-                        cmd.args(["--quiet", "--threads", "1", "--force", "--out"]).arg(&csv).arg("--summary").arg(&json);
-                    }
-                    _ => {}
-                }
-                let (code, err, took) = run(&mut cmd);
-                let label = format!("case {case} ({command} {} with {what:?})", file.file_name().unwrap().to_string_lossy());
-                let fail = |m: String| failures.lock().unwrap().push(format!("{label}: {m}"));
-                match code {
-                    None => fail(format!("no exit after {took:?}")),
-                    Some(c) if err.contains("panicked") || !(0..=2).contains(&c) => fail(format!("exit {c:?}: {err}")),
-                    Some(2) => {
-                        if err.trim_end().lines().count() != 1 || !err.starts_with("error: ") {
-                            fail(format!("not one error line: {err}"));
+                    let scen = dir.join(format!("case{case}.toml"));
+                    std::fs::write(&scen, toml::to_string(&table).unwrap_or_default()).unwrap();
+                    let (csv, json) = (dir.join(format!("case{case}.csv")), dir.join(format!("case{case}.json")));
+                    let mut cmd = Command::new(env!("CARGO_BIN_EXE_nrfl"));
+                    cmd.arg(command).arg(&scen);
+                    match command {
+                        "simulate" => {
+                            cmd.arg("--out").arg(&csv).arg("--summary").arg(&json);
                         }
+                        "sweep" => {
+                            cmd.args(["--quiet", "--threads", "1", "--force", "--out"]).arg(&csv).arg("--summary").arg(&json);
+                        }
+                        _ => {}
                     }
-                    Some(_) => {
-                        // CSV fields: never NaN or infinite (undefined entries are written empty)
-                        if let Ok(text) = std::fs::read_to_string(&csv)
-                            && let Some(l) = text.lines().find(|l| l.split(',').any(|f| matches!(f, "NaN" | "inf" | "-inf"))) {
+                    let (code, err, took) = run(&mut cmd);
+                    let label = format!("case {case} ({command} {} with {what:?})", file.file_name().unwrap().to_string_lossy());
+                    let fail = |m: String| failures.lock().unwrap().push(format!("{label}: {m}"));
+                    match code {
+                        None => fail(format!("no exit after {took:?}")),
+                        Some(c) if err.contains("panicked") || !(0..=2).contains(&c) => fail(format!("exit {c:?}: {err}")),
+                        Some(2) => {
+                            if err.trim_end().lines().count() != 1 || !err.starts_with("error: ") {
+                                fail(format!("not one error line: {err}"));
+                            }
+                        }
+                        Some(_) => {
+                            // CSV fields: never NaN or infinite (undefined entries are written empty)
+                            if let Ok(text) = std::fs::read_to_string(&csv)
+                                && let Some(l) = text.lines().find(|l| l.split(',').any(|f| matches!(f, "NaN" | "inf" | "-inf")))
+                            {
                                 fail(format!("`{}` holds NaN or inf: {l}", csv.display()));
                             }
+                        }
                     }
                 }
             });

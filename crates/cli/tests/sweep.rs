@@ -147,7 +147,9 @@ fn no_sample_in_w_fails_on_the_benchmark_box() {
     assert_eq!(s["in_w"], 200);
     assert_eq!(s["n_counterexamples"], 0, "{s}");
     assert_eq!(s["outcomes"]["converged"], 200);
-    for key in ["basin_fraction", "basin_wilson95", "in_d", "counterexamples", "wall_time_s", "traj_per_s", "threads", "version", "scenario_hash"] {
+    for key in
+        ["basin_fraction", "basin_wilson95", "in_d", "counterexamples", "wall_time_s", "traj_per_s", "threads", "version", "scenario_hash"]
+    {
         assert!(s.get(key).is_some(), "summary lacks {key}");
     }
 }
@@ -206,7 +208,15 @@ upper = [40.0, 0.0]
     ok(&nrfl().arg("sweep").arg(&scen).args(["--quiet", "--out"]).arg(&full).arg("--summary").arg(&fj).output().unwrap());
     let refined = d.join("ref.csv");
     let rj = d.join("ref.json");
-    let o = nrfl().arg("sweep").arg(&scen).args(["--quiet", "--set", "sweep.refine=3", "--out"]).arg(&refined).arg("--summary").arg(&rj).output().unwrap();
+    let o = nrfl()
+        .arg("sweep")
+        .arg(&scen)
+        .args(["--quiet", "--set", "sweep.refine=3", "--out"])
+        .arg(&refined)
+        .arg("--summary")
+        .arg(&rj)
+        .output()
+        .unwrap();
     ok(&o);
     let f: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&fj).unwrap()).unwrap();
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&rj).unwrap()).unwrap();

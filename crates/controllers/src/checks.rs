@@ -12,7 +12,7 @@
 use nrfl_core::{Assumption1Of, Plant};
 use nrfl_models::checks::Check;
 
-use crate::backstepping::triangular::{check_assumption_1, PlantCascade, Seed002Plant};
+use crate::backstepping::triangular::{PlantCascade, Seed002Plant, check_assumption_1};
 use crate::linearizing::cascade::CascadeLinearizing;
 
 fn check(assumption: &str, source: &str, result: Result<String, String>) -> Check {
@@ -38,13 +38,20 @@ pub fn cascade_checks(plant: &dyn Plant) -> Vec<Check> {
     // the linearization paper: structure and relative degree, by building the controller with all poles at -1
     let built = CascadeLinearizing::all_poles_at(p.clone(), 1.0);
     let (structure, degree) = match &built {
-        Ok(_) => (Ok(format!("n = m = {n}, at the origin and 3 sampled states")), Ok(format!("decoupling coefficient nonzero at a probe state (4n = {})", 4 * n))),
+        Ok(_) => (
+            Ok(format!("n = m = {n}, at the origin and 3 sampled states")),
+            Ok(format!("decoupling coefficient nonzero at a probe state (4n = {})", 4 * n)),
+        ),
         Err(e) if e.to_string().contains("relative degree") => {
             (Ok(format!("n = m = {n}, at the origin and 3 sampled states")), Err(e.to_string()))
         }
         Err(e) => (Err(e.to_string()), Err("not checked: the structure fails".into())),
     };
-    out.push(check("cascade (4) in the class of Theorem 1: Mp upper, Mg strictly upper triangular, (Mg)_{i,i+1} != 0", "the linearization paper's Assumptions 1-3", structure));
+    out.push(check(
+        "cascade (4) in the class of Theorem 1: Mp upper, Mg strictly upper triangular, (Mg)_{i,i+1} != 0",
+        "the linearization paper's Assumptions 1-3",
+        structure,
+    ));
     // Assumption 4: G0 = Mg constant over sampled states
     let states: Vec<Vec<f64>> = (0..8).map(|k| (0..2 * n).map(|i| 0.7 * (((i * 5 + k * 3) % 7) as f64 / 3.0 - 1.0)).collect()).collect();
     let g0_at = |w: &[f64]| {
@@ -61,8 +68,16 @@ pub fn cascade_checks(plant: &dyn Plant) -> Vec<Check> {
             None => Ok(()),
         }
     });
-    out.push(check("Mg = -M2 constant (flexible joints)", "the linearization paper's Assumption 4", constant.map(|_| "at 8 sampled states".into())));
-    out.push(check(&format!("output x1 has relative degree {} under the backward solution (9)", 4 * n), "the linearization paper's Theorem 1", degree));
+    out.push(check(
+        "Mg = -M2 constant (flexible joints)",
+        "the linearization paper's Assumption 4",
+        constant.map(|_| "at 8 sampled states".into()),
+    ));
+    out.push(check(
+        &format!("output x1 has relative degree {} under the backward solution (9)", 4 * n),
+        "the linearization paper's Theorem 1",
+        degree,
+    ));
     out.push(check(
         "P > 0, H0 upper triangular, G0 strictly upper triangular, g_{i,i+1} != 0, m >= n",
         "the backstepping paper's Assumption 1",

@@ -3,8 +3,7 @@
 //! (the PPR robot by (32)-(33)).
 
 use nrfl_core::{
-    Certificate, Control, Controller, Coordinates, Crossing, Error, Mode, NormalForm, Plant, Singular, SingularSurface,
-    Switching,
+    Certificate, Control, Controller, Coordinates, Crossing, Error, Mode, NormalForm, Plant, Singular, SingularSurface, Switching,
 };
 
 /// `inner` written for the form's coordinates, applied to the plant:
@@ -137,9 +136,7 @@ pub fn on_chained_form<C: Controller + 'static>(plant: &dyn Plant, law: C, name:
         )));
     }
     match plant.normal_form() {
-        Some(f) if f.form() == "chained" && f.n_form_states() == 6 => {
-            Ok(Box::new(OnNormalForm { model: plant.clone_box(), inner: law }))
-        }
+        Some(f) if f.form() == "chained" && f.n_form_states() == 6 => Ok(Box::new(OnNormalForm { model: plant.clone_box(), inner: law })),
         _ => Err(Error::NotApplicable(format!(
             "controller `{name}` needs the chained system (16) or a plant with a chained normal form (e.g. `ppr`); this plant has neither"
         ))),

@@ -45,10 +45,7 @@ impl fmt::Display for HurwitzError {
                 write!(f, "pole {index} = {re} + {im}i has Re >= 0")
             }
             HurwitzError::Unpaired { index, re, im } => {
-                write!(
-                    f,
-                    "complex pole {index} = {re} + {im}i has no conjugate partner"
-                )
+                write!(f, "complex pole {index} = {re} + {im}i has no conjugate partner")
             }
             HurwitzError::Overflow => write!(f, "gains overflow f64"),
         }
@@ -148,11 +145,7 @@ pub fn gains_all_at(lambda: f64, n: usize) -> Result<Vec<f64>, HurwitzError> {
         return Err(HurwitzError::NonFinite { index: 0 });
     }
     if lambda <= 0.0 {
-        return Err(HurwitzError::Unstable {
-            index: 0,
-            re: -lambda,
-            im: 0.0,
-        });
+        return Err(HurwitzError::Unstable { index: 0, re: -lambda, im: 0.0 });
     }
     let mut k = Vec::with_capacity(n);
     let mut binom = 1.0_f64; // C(n, j), exact while below 2^53
@@ -261,14 +254,7 @@ mod tests {
         for lambda in [0.5, 1.0, 2.0, 7.5] {
             let k = gains_all_at(lambda, 6).unwrap();
             let l = lambda;
-            let want = [
-                l.powi(6),
-                6.0 * l.powi(5),
-                15.0 * l.powi(4),
-                20.0 * l.powi(3),
-                15.0 * l * l,
-                6.0 * l,
-            ];
+            let want = [l.powi(6), 6.0 * l.powi(5), 15.0 * l.powi(4), 20.0 * l.powi(3), 15.0 * l * l, 6.0 * l];
             for (a, b) in k.iter().zip(&want) {
                 assert!((a - b).abs() <= 1e-14 * b.abs(), "{k:?} {want:?}");
             }
@@ -289,8 +275,7 @@ mod tests {
         assert_eq!(k, vec![15.0, 11.0, 5.0]);
         assert!(is_hurwitz(&char_poly_from_gains(&k)));
         // a conjugate off by rounding still pairs
-        let k2 =
-            gains_from_poles(&[(-1.0, 2.0), (-1.0 + 1e-13, -2.0 - 1e-13), (-3.0, 0.0)]).unwrap();
+        let k2 = gains_from_poles(&[(-1.0, 2.0), (-1.0 + 1e-13, -2.0 - 1e-13), (-3.0, 0.0)]).unwrap();
         for (a, b) in k.iter().zip(&k2) {
             assert!((a - b).abs() < 1e-11);
         }
@@ -311,14 +296,7 @@ mod tests {
 
     #[test]
     fn round_trip_complex_poles() {
-        let poles = [
-            (-1.0, 2.0),
-            (-1.0, -2.0),
-            (-0.3, 4.0),
-            (-0.3, -4.0),
-            (-2.0, 0.0),
-            (-6.0, 0.0),
-        ];
+        let poles = [(-1.0, 2.0), (-1.0, -2.0), (-0.3, 4.0), (-0.3, -4.0), (-2.0, 0.0), (-6.0, 0.0)];
         let k = gains_from_poles(&poles).unwrap();
         let c = char_poly_from_gains(&k);
         assert_eq!(c.len(), 7);
@@ -364,10 +342,7 @@ mod tests {
         // its coefficients are still all positive, so only the Routh rows catch it
         let k = gains_from_poles(&[(-1.0, 2.0), (-1.0, -2.0), (-3.0, 0.0), (-1.0, 0.0)]).unwrap();
         assert!(is_hurwitz(&char_poly_from_gains(&k)));
-        let bad = Poly::new(vec![4.01, -0.2, 1.0])
-            .unwrap()
-            .mul(&Poly::from_roots(&[-3.0, -1.0]).unwrap())
-            .unwrap();
+        let bad = Poly::new(vec![4.01, -0.2, 1.0]).unwrap().mul(&Poly::from_roots(&[-3.0, -1.0]).unwrap()).unwrap();
         assert!(bad.coeffs().iter().all(|&x| x > 0.0));
         assert!(!is_hurwitz(bad.coeffs()));
         // every gain vector from random stable poles passes
@@ -393,82 +368,21 @@ mod tests {
     #[test]
     fn errors() {
         assert_eq!(gains_from_poles(&[]), Err(HurwitzError::Empty));
-        assert_eq!(
-            gains_from_poles(&[(-1.0, 0.0), (f64::NAN, 0.0)]),
-            Err(HurwitzError::NonFinite { index: 1 })
-        );
-        assert_eq!(
-            gains_from_poles(&[(-1.0, 0.0), (-1.0, f64::INFINITY)]),
-            Err(HurwitzError::NonFinite { index: 1 })
-        );
-        assert_eq!(
-            gains_from_poles(&[(-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)]),
-            Err(HurwitzError::Unstable {
-                index: 1,
-                re: 0.0,
-                im: 1.0
-            })
-        );
-        assert_eq!(
-            gains_from_poles(&[(-1.0, 0.0), (0.2, 0.0)]),
-            Err(HurwitzError::Unstable {
-                index: 1,
-                re: 0.2,
-                im: 0.0
-            })
-        );
-        assert_eq!(
-            gains_from_poles(&[(-2.0, 0.0), (-1.0, 1.0)]),
-            Err(HurwitzError::Unpaired {
-                index: 1,
-                re: -1.0,
-                im: 1.0
-            })
-        );
+        assert_eq!(gains_from_poles(&[(-1.0, 0.0), (f64::NAN, 0.0)]), Err(HurwitzError::NonFinite { index: 1 }));
+        assert_eq!(gains_from_poles(&[(-1.0, 0.0), (-1.0, f64::INFINITY)]), Err(HurwitzError::NonFinite { index: 1 }));
+        assert_eq!(gains_from_poles(&[(-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)]), Err(HurwitzError::Unstable { index: 1, re: 0.0, im: 1.0 }));
+        assert_eq!(gains_from_poles(&[(-1.0, 0.0), (0.2, 0.0)]), Err(HurwitzError::Unstable { index: 1, re: 0.2, im: 0.0 }));
+        assert_eq!(gains_from_poles(&[(-2.0, 0.0), (-1.0, 1.0)]), Err(HurwitzError::Unpaired { index: 1, re: -1.0, im: 1.0 }));
         // partner exists but with the wrong real part
-        assert_eq!(
-            gains_from_poles(&[(-1.0, 1.0), (-1.1, -1.0)]),
-            Err(HurwitzError::Unpaired {
-                index: 0,
-                re: -1.0,
-                im: 1.0
-            })
-        );
+        assert_eq!(gains_from_poles(&[(-1.0, 1.0), (-1.1, -1.0)]), Err(HurwitzError::Unpaired { index: 0, re: -1.0, im: 1.0 }));
         // two poles with the same sign of Im cannot pair with each other
-        assert_eq!(
-            gains_from_poles(&[(-1.0, 1.0), (-1.0, 1.0)]),
-            Err(HurwitzError::Unpaired {
-                index: 0,
-                re: -1.0,
-                im: 1.0
-            })
-        );
+        assert_eq!(gains_from_poles(&[(-1.0, 1.0), (-1.0, 1.0)]), Err(HurwitzError::Unpaired { index: 0, re: -1.0, im: 1.0 }));
         assert_eq!(gains_all_at(1.0, 0), Err(HurwitzError::Empty));
-        assert_eq!(
-            gains_all_at(f64::NAN, 3),
-            Err(HurwitzError::NonFinite { index: 0 })
-        );
-        assert!(matches!(
-            gains_all_at(0.0, 3),
-            Err(HurwitzError::Unstable { .. })
-        ));
-        assert!(matches!(
-            gains_all_at(-1.0, 3),
-            Err(HurwitzError::Unstable { .. })
-        ));
+        assert_eq!(gains_all_at(f64::NAN, 3), Err(HurwitzError::NonFinite { index: 0 }));
+        assert!(matches!(gains_all_at(0.0, 3), Err(HurwitzError::Unstable { .. })));
+        assert!(matches!(gains_all_at(-1.0, 3), Err(HurwitzError::Unstable { .. })));
         assert_eq!(gains_all_at(1e300, 3), Err(HurwitzError::Overflow));
-        assert_eq!(
-            gains_from_poles(&[(-1e200, 0.0), (-1e200, 0.0)]),
-            Err(HurwitzError::Overflow)
-        );
-        assert!(
-            !HurwitzError::Unpaired {
-                index: 3,
-                re: -1.0,
-                im: 2.0
-            }
-            .to_string()
-            .is_empty()
-        );
+        assert_eq!(gains_from_poles(&[(-1e200, 0.0), (-1e200, 0.0)]), Err(HurwitzError::Overflow));
+        assert!(!HurwitzError::Unpaired { index: 3, re: -1.0, im: 2.0 }.to_string().is_empty());
     }
 }

@@ -319,11 +319,7 @@ impl Scalar for Jet {
             2 => self.sqrt(),
             _ => {
                 let a0 = self.c[0];
-                let y0 = if n % 2 == 1 && a0 < 0.0 {
-                    -(-a0).powf(1.0 / n as f64)
-                } else {
-                    a0.powf(1.0 / n as f64)
-                };
+                let y0 = if n % 2 == 1 && a0 < 0.0 { -(-a0).powf(1.0 / n as f64) } else { a0.powf(1.0 / n as f64) };
                 self.pow_with_value(1.0 / n as f64, y0)
             }
         }
@@ -424,10 +420,7 @@ mod tests {
         for k in 0..N {
             let e = expected(k);
             let got = j.coeff(k);
-            assert!(
-                (got - e).abs() <= 1e-12 * (1.0 + e.abs()),
-                "{what}: coefficient {k}: got {got}, expected {e}"
-            );
+            assert!((got - e).abs() <= 1e-12 * (1.0 + e.abs()), "{what}: coefficient {k}: got {got}, expected {e}");
         }
     }
 

@@ -220,8 +220,7 @@ mod tests {
         fn g<S: Scalar>(x: S, y: S) -> S {
             let c = x.cbrt();
             let ic = c.recip();
-            (y * ic * ic - x * 3.0) / (y.powi(3) + 2.0) + x.root(5) * y.sin() - (y * 0.5).exp().sqrt()
-                + x.pow_ratio(2, 3)
+            (y * ic * ic - x * 3.0) / (y.powi(3) + 2.0) + x.root(5) * y.sin() - (y * 0.5).exp().sqrt() + x.pow_ratio(2, 3)
         }
         let xs = [-2.7, 0.31, 1e-300, 5.5];
         let ys = [1.5, -0.2, 3.0, -4.4];

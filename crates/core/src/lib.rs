@@ -64,10 +64,10 @@ pub mod system;
 pub use dual_jet::DualJet;
 pub use error::Error;
 pub use jet::Jet;
-pub use lanes::{Batch, Lanes, LANES};
+pub use lanes::{Batch, LANES, Lanes};
 pub use scalar::{Dual64, Scalar};
 pub use structure::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf};
 pub use system::{
-    initial_mode, mode_name, n_guards, singular_at, Certificate, Control, Controller, ControllerSpec, Coordinates, Crossing,
-    Dims, Dynamics, Mode, MODE_MEMORY, NormalForm, Plant, PlantBoilerplate, Singular, SingularSurface, Switching,
+    Certificate, Control, Controller, ControllerSpec, Coordinates, Crossing, Dims, Dynamics, MODE_MEMORY, Mode, NormalForm, Plant,
+    PlantBoilerplate, Singular, SingularSurface, Switching, initial_mode, mode_name, n_guards, singular_at,
 };

@@ -11,7 +11,7 @@
 //! is $r!$ times the difference of the order-$r$ coefficients at $w = 1$ and
 //! $w = 0$: exact (it is affine in $w$), with no finite difference.
 
-use crate::jet::{factorial, Jet, JET_CAPACITY};
+use crate::jet::{JET_CAPACITY, Jet, factorial};
 use crate::system::Plant;
 
 /// Highest supported derivative order.
@@ -67,9 +67,10 @@ fn closed_loop_field<'a>(
         let mut u = vec![Jet::constant(0.0); plant.n_inputs()];
         feedback(x, &mut u);
         if let Some((j, w)) = input
-            && let Some(uj) = u.get_mut(j) {
-                *uj += w;
-            }
+            && let Some(uj) = u.get_mut(j)
+        {
+            *uj += w;
+        }
         plant.xdot(0.0, x, &u, out);
     }
 }

@@ -222,9 +222,7 @@ pub fn partial_feedback<S: Scalar, L: MechanicsOf<S> + ?Sized>(l: &L, q: &[S], q
     let split = l.split();
     let (n1, n2) = (split.n1(), split.n2());
     if m != n2 || split.n_q() != n {
-        return Err(not_applicable(format!(
-            "the partial-feedback form needs as many inputs ({m}) as actuated coordinates ({n2} of {n})"
-        )));
+        return Err(not_applicable(format!("the partial-feedback form needs as many inputs ({m}) as actuated coordinates ({n2} of {n})")));
     }
     let mut mass = vec![S::zero(); n * n];
     l.mass_matrix(q, &mut mass);

@@ -155,13 +155,7 @@ impl Poly {
 
     /// $p'(t)$.
     pub fn derivative(&self) -> Result<Poly, PolyError> {
-        let d: Vec<f64> = self
-            .c
-            .iter()
-            .enumerate()
-            .skip(1)
-            .map(|(i, &ci)| ci * i as f64)
-            .collect();
+        let d: Vec<f64> = self.c.iter().enumerate().skip(1).map(|(i, &ci)| ci * i as f64).collect();
         Poly::new(d)
     }
 
@@ -198,11 +192,7 @@ impl Poly {
     /// Explicit and opt-in: it changes the root set (removes huge roots).
     /// A non-finite or negative `rel` trims exact zeros only.
     pub fn trimmed(&self, rel: f64) -> Poly {
-        let rel = if rel.is_finite() && rel > 0.0 {
-            rel
-        } else {
-            0.0
-        };
+        let rel = if rel.is_finite() && rel > 0.0 { rel } else { 0.0 };
         let scale = max_abs(&self.c);
         let mut c = self.c.clone();
         while let Some(&last) = c.last() {
@@ -329,12 +319,7 @@ fn build_chain(p: &[f64]) -> Vec<Vec<f64>> {
     if chain[0].len() == 1 {
         return chain;
     }
-    let mut p1: Vec<f64> = chain[0]
-        .iter()
-        .enumerate()
-        .skip(1)
-        .map(|(i, &c)| c * i as f64)
-        .collect();
+    let mut p1: Vec<f64> = chain[0].iter().enumerate().skip(1).map(|(i, &c)| c * i as f64).collect();
     normalize(&mut p1);
     chain.push(p1);
     // degrees strictly decrease, so this runs at most deg(p) times
@@ -437,12 +422,7 @@ pub struct SturmChain {
 impl SturmChain {
     pub fn new(p: &Poly) -> SturmChain {
         if p.is_zero() {
-            return SturmChain {
-                chain: Vec::new(),
-                zero_mult: 0,
-                exp: 0,
-                zero_poly: true,
-            };
+            return SturmChain { chain: Vec::new(), zero_mult: 0, exp: 0, zero_poly: true };
         }
         // exact factor t^k: a coefficient shift, no rounding
         let zero_mult = p.c.iter().position(|&x| x != 0.0).unwrap_or(0);
@@ -461,12 +441,7 @@ impl SturmChain {
             }
             chain = build_chain(&q);
         }
-        SturmChain {
-            chain,
-            zero_mult,
-            exp,
-            zero_poly: false,
-        }
+        SturmChain { chain, zero_mult, exp, zero_poly: false }
     }
 
     /// The input was the zero polynomial.
@@ -540,11 +515,7 @@ impl SturmChain {
                 vlo = vmid;
             }
         }
-        if self.is_root_u(hi) {
-            hi
-        } else {
-            lo / 2.0 + hi / 2.0
-        }
+        if self.is_root_u(hi) { hi } else { lo / 2.0 + hi / 2.0 }
     }
 
     /// Distinct roots in $(a, b]$, each to absolute accuracy `tol`, ascending.
@@ -557,11 +528,7 @@ impl SturmChain {
         if self.zero_mult > 0 && a < 0.0 && 0.0 <= b {
             out.push(0.0);
         }
-        let tol = if tol.is_finite() && tol > 0.0 {
-            tol
-        } else {
-            0.0
-        };
+        let tol = if tol.is_finite() && tol > 0.0 { tol } else { 0.0 };
         let tol_u = self.to_u(tol);
         let bound = self.root_bound_u();
         let lo = self.to_u(a).max(-bound);
@@ -617,11 +584,7 @@ impl SturmChain {
                     lo = mid;
                 }
             }
-            let u = if self.is_root_u(hi) {
-                hi
-            } else {
-                lo / 2.0 + hi / 2.0
-            };
+            let u = if self.is_root_u(hi) { hi } else { lo / 2.0 + hi / 2.0 };
             let t = self.to_t(u);
             // a root just above `a` can round onto `a`; it is still the answer
             if t.is_finite() {
@@ -661,16 +624,9 @@ fn scale_variable(c: &[f64]) -> (Vec<f64>, i32) {
         s.push(ci * fi);
         fi *= f;
     }
-    let ok = s
-        .iter()
-        .zip(c)
-        .all(|(&x, &o)| x.is_finite() && (o == 0.0 || x.abs() >= f64::MIN_POSITIVE));
+    let ok = s.iter().zip(c).all(|(&x, &o)| x.is_finite() && (o == 0.0 || x.abs() >= f64::MIN_POSITIVE));
     // also the bound 2^e itself must be finite and normal for the mapping back
-    if ok && f.is_finite() && f >= f64::MIN_POSITIVE {
-        (s, e)
-    } else {
-        (c.to_vec(), 0)
-    }
+    if ok && f.is_finite() && f >= f64::MIN_POSITIVE { (s, e) } else { (c.to_vec(), 0) }
 }
 
 /// Number of distinct real roots of `p` in $(a, b]$ ($a, b$ may be infinite).
@@ -759,10 +715,7 @@ mod tests {
         assert_eq!(q.coeffs(), &[-1.0, 2.0]);
         assert!(r.is_zero());
         assert_eq!(p.rem(&Poly::zero()), Err(PolyError::DivisionByZero));
-        assert_eq!(
-            Poly::new(vec![1.0, f64::NAN]),
-            Err(PolyError::NonFinite { index: 1 })
-        );
+        assert_eq!(Poly::new(vec![1.0, f64::NAN]), Err(PolyError::NonFinite { index: 1 }));
         assert_eq!(pr(&[1.0, 2.0]).coeffs(), &[2.0, -3.0, 1.0]);
         assert_eq!(pr(&[1.0]).mul(&pr(&[2.0])).unwrap(), pr(&[1.0, 2.0]));
         // exact-zero trimming only; relative trim is explicit
@@ -784,11 +737,7 @@ mod tests {
         assert!(has_root_in_open_half_line(&p));
         assert_eq!(grid_sign_changes(&p, 0.0, 6.0, 6001), 5);
         // tolerance 1e-9: simple roots, well conditioned, refined to 1e-12
-        assert_roots(
-            &real_roots_in(&p, f64::NEG_INFINITY, f64::INFINITY, 1e-12),
-            &roots,
-            1e-9,
-        );
+        assert_roots(&real_roots_in(&p, f64::NEG_INFINITY, f64::INFINITY, 1e-12), &roots, 1e-9);
         let f = first_root_after(&p, 2.5).unwrap();
         assert!((f - 3.0).abs() < 1e-12);
         assert!((first_root_after(&p, 0.0).unwrap() - 1.0).abs() < 1e-12);
@@ -869,10 +818,7 @@ mod tests {
 
     #[test]
     fn no_real_roots() {
-        let p = Poly::new(vec![1.0, 0.0, 1.0])
-            .unwrap()
-            .mul(&Poly::new(vec![3.0, 0.0, 0.0, 0.0, 1.0]).unwrap())
-            .unwrap();
+        let p = Poly::new(vec![1.0, 0.0, 1.0]).unwrap().mul(&Poly::new(vec![3.0, 0.0, 0.0, 0.0, 1.0]).unwrap()).unwrap();
         assert_eq!(p.degree(), Some(6));
         assert_eq!(count_roots_in(&p, f64::NEG_INFINITY, f64::INFINITY), 0);
         assert!(!has_root_in_open_half_line(&p));
@@ -885,11 +831,7 @@ mod tests {
         let p = pr(&[-1.0, -2.0, -3.0]);
         assert!(!has_root_in_open_half_line(&p));
         assert_eq!(count_roots_in(&p, f64::NEG_INFINITY, 0.0), 3);
-        assert_roots(
-            &real_roots_in(&p, f64::NEG_INFINITY, 0.0, 1e-12),
-            &[-3.0, -2.0, -1.0],
-            1e-9,
-        );
+        assert_roots(&real_roots_in(&p, f64::NEG_INFINITY, 0.0, 1e-12), &[-3.0, -2.0, -1.0], 1e-9);
         assert!((first_root_after(&p, f64::NEG_INFINITY).unwrap() + 3.0).abs() < 1e-9);
     }
 
@@ -939,11 +881,7 @@ mod tests {
             // two sign changes: 1 - t + ... with a dip below zero
             let p = exp_type(lambda, &[1.0, -3.0, 1.0, 0.0, 0.0, 0.1]);
             let n = count_roots_in(&p, 0.0, f64::INFINITY);
-            assert_eq!(
-                n,
-                grid_sign_changes(&p, 0.0, 200.0 / lambda, 400_000),
-                "lambda {lambda}"
-            );
+            assert_eq!(n, grid_sign_changes(&p, 0.0, 200.0 / lambda, 400_000), "lambda {lambda}");
             assert_eq!(n, 2, "lambda {lambda}");
         }
     }
@@ -973,25 +911,15 @@ mod tests {
             let mut p = pr(&roots);
             for _ in 0..npair {
                 let (re, im) = (rnd() * 10.0 - 5.0, 0.2 + rnd() * 3.0);
-                p = p
-                    .mul(&Poly::new(vec![re * re + im * im, -2.0 * re, 1.0]).unwrap())
-                    .unwrap();
+                p = p.mul(&Poly::new(vec![re * re + im * im, -2.0 * re, 1.0]).unwrap()).unwrap();
             }
             let pos = roots.iter().filter(|&&r| r > 0.0).count();
-            assert_eq!(
-                count_roots_in(&p, 0.0, f64::INFINITY),
-                pos,
-                "{roots:?} {p:?}"
-            );
+            assert_eq!(count_roots_in(&p, 0.0, f64::INFINITY), pos, "{roots:?} {p:?}");
             assert_eq!(count_roots_in(&p, f64::NEG_INFINITY, f64::INFINITY), nreal);
             assert_eq!(grid_sign_changes(&p, -5.3, 5.3, 21_200), nreal);
             roots.sort_by(f64::total_cmp);
             // 1e-6: up to degree 12 with roots 0.25 apart, conditioning ~1e8
-            assert_roots(
-                &real_roots_in(&p, f64::NEG_INFINITY, f64::INFINITY, 1e-12),
-                &roots,
-                1e-6,
-            );
+            assert_roots(&real_roots_in(&p, f64::NEG_INFINITY, f64::INFINITY, 1e-12), &roots, 1e-6);
         }
     }
 
@@ -1027,19 +955,11 @@ mod tests {
     /// for the set W); at 1e-5 it is resolved correctly.
     #[test]
     fn near_axis_complex_pair() {
-        let make = |im: f64| {
-            Poly::new(vec![0.25 + im * im, -1.0, 1.0])
-                .unwrap()
-                .mul(&pr(&[-1.0, 2.0]))
-                .unwrap()
-        };
+        let make = |im: f64| Poly::new(vec![0.25 + im * im, -1.0, 1.0]).unwrap().mul(&pr(&[-1.0, 2.0])).unwrap();
         assert_eq!(count_roots_in(&make(1e-5), 0.0, 1.0), 0);
         assert_eq!(count_roots_in(&make(1e-8), 0.0, 1.0), 1);
         // and a real pair 1e-5 apart is resolved
-        assert_eq!(
-            count_roots_in(&pr(&[-1.0, 0.5, 0.5 + 1e-5, 2.0]), 0.0, 1.0),
-            2
-        );
+        assert_eq!(count_roots_in(&pr(&[-1.0, 0.5, 0.5 + 1e-5, 2.0]), 0.0, 1.0), 2);
     }
 
     #[test]

@@ -13,7 +13,6 @@ use crate::error::Error;
 use crate::lanes::Batch;
 use crate::scalar::{Dual64, Jet, Scalar};
 
-
 /// State and input dimensions.
 pub trait Dims {
     fn n_states(&self) -> usize;

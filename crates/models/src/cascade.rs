@@ -30,7 +30,7 @@
 
 use nrfl_core::{Dims, Dynamics, Jet, Scalar};
 
-pub use nrfl_core::structure::{cascade_acceleration, Assumption1Of, CascadeDims, CascadeForm, CascadeOf};
+pub use nrfl_core::structure::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf, cascade_acceleration};
 
 /// The cascade as a state-space system, with the state ordered as in the
 /// proof of the linearization paper's Theorem 1: $\xi = [x, \dot x, y, \dot y]$.

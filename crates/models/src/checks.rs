@@ -72,17 +72,27 @@ fn normal_form_inverts(plant: &dyn Plant, form: &dyn nrfl_core::NormalForm) -> C
             return Err(format!("from_form(to_form(x)) = {back:?} != x = {x:?}"));
         }
         let w: Vec<f64> = (0..m).map(|i| ((k * 7 + i * 3) % 11) as f64 / 5.0 - 1.0).collect();
-        if !form.input_to_plant(&x, &w, &mut u) || !form.input_to_form(&x, &u, &mut w2) || w2.iter().zip(&w).any(|(a, b)| (a - b).abs() > tol(&w)) {
+        if !form.input_to_plant(&x, &w, &mut u)
+            || !form.input_to_form(&x, &u, &mut w2)
+            || w2.iter().zip(&w).any(|(a, b)| (a - b).abs() > tol(&w))
+        {
             return Err(format!("input_to_form(x, input_to_plant(x, w)) = {w2:?} != w = {w:?} at x = {x:?}"));
         }
         Ok(())
     });
-    let result = result.and_then(|_| if used > 0 { Ok(format!("at {used} sampled states in [-1, 1]^{n} off the singular set")) } else { Err("no sampled state in [-1, 1]^n where the form is defined".into()) });
+    let result = result.and_then(|_| {
+        if used > 0 {
+            Ok(format!("at {used} sampled states in [-1, 1]^{n} off the singular set"))
+        } else {
+            Err("no sampled state in [-1, 1]^n where the form is defined".into())
+        }
+    });
     check(&format!("the {} normal form's maps invert each other", form.form()), "nrfl (second route)", result)
 }
 
 pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
-    let mut out = vec![check("parameters are admissible", "nrfl", plant.validate().map(|_| "all keys valid".into()).map_err(|e| e.to_string()))];
+    let mut out =
+        vec![check("parameters are admissible", "nrfl", plant.validate().map(|_| "all keys valid".into()).map_err(|e| e.to_string()))];
     if !out[0].holds {
         // the other checks evaluate the model: on invalid parameters they could index out of range
         return out;
@@ -97,7 +107,11 @@ pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
             nrfl_core::mechanics::MechanicsOf::<f64>::mass_matrix(l, &q, &mut m);
             if is_positive_definite(&m, n, 1e-12) { Ok(()) } else { Err(format!("not positive definite at q = {q:?}")) }
         });
-        out.push(check("mass matrix M(q) is positive definite", "Lagrangian mechanics", pd.map(|_| "at q = 0 and 200 sampled q in [-pi, pi]^n".into())));
+        out.push(check(
+            "mass matrix M(q) is positive definite",
+            "Lagrangian mechanics",
+            pd.map(|_| "at q = 0 and 200 sampled q in [-pi, pi]^n".into()),
+        ));
         let split = l.split();
         // The backstepping paper's class (1): the inputs act on the actuated coordinates only (B1 = 0).
         // Plants driven otherwise (the PPR robot's end-effector forces) are outside it.
@@ -117,10 +131,14 @@ pub fn structure_checks(plant: &dyn Plant) -> Vec<Check> {
                 Err(format!("n = {} unactuated > m = {} actuated", split.n1(), split.n2()))
             },
         ));
-        let pf = std::iter::once(vec![0.0; n]).chain(samples(n, 50, 1.5)).try_for_each(|q| {
-            partial_feedback::<f64, _>(l, &q, &vec![0.0; n]).map(|_| ()).map_err(|e| format!("{e} at q = {q:?}"))
-        });
-        out.push(check("partial-feedback form (2)-(3) is defined", "the backstepping paper's (2)-(3)", pf.map(|_| "at q = 0 and 50 sampled q".into())));
+        let pf = std::iter::once(vec![0.0; n])
+            .chain(samples(n, 50, 1.5))
+            .try_for_each(|q| partial_feedback::<f64, _>(l, &q, &vec![0.0; n]).map(|_| ()).map_err(|e| format!("{e} at q = {q:?}")));
+        out.push(check(
+            "partial-feedback form (2)-(3) is defined",
+            "the backstepping paper's (2)-(3)",
+            pf.map(|_| "at q = 0 and 50 sampled q".into()),
+        ));
     }
     if let Some(orders) = plant.chained_orders() {
         let ch = &Chained { orders };
@@ -157,7 +175,11 @@ mod tests {
 
     #[test]
     fn paper_plants_pass_their_checks() {
-        for p in [Box::new(Chained::second_order()) as Box<dyn Plant>, Box::new(crate::PprRobot::default()), Box::new(crate::FlexJoint2::default())] {
+        for p in [
+            Box::new(Chained::second_order()) as Box<dyn Plant>,
+            Box::new(crate::PprRobot::default()),
+            Box::new(crate::FlexJoint2::default()),
+        ] {
             for c in structure_checks(p.as_ref()) {
                 assert!(c.holds, "{:?}: {c:?}", p);
             }

@@ -82,7 +82,7 @@
 //! path wrong. The `f64` and [`Dual64`] paths make the same assumption for
 //! $M$ (they evaluate it at $\dot q = 0$), not for $N$.
 
-use nrfl_core::mechanics::{lagrangian_xdot, MechanicalDims, MechanicsOf, Split};
+use nrfl_core::mechanics::{MechanicalDims, MechanicsOf, Split, lagrangian_xdot};
 use nrfl_core::{Dims, Dual64, DualJet, Dynamics, Jet, Scalar};
 
 /// Energies and forces of a mechanical system over one scalar type.
@@ -104,15 +104,9 @@ pub trait EnergiesOf<S: Scalar> {
 /// `impl<S: Scalar> EnergiesOf<S>` plus [`MechanicalDims`]).
 ///
 /// [`DualJet`] (a dual over jets) is what the exact [`Jet`] path differentiates on.
-pub trait Energies:
-    MechanicalDims + EnergiesOf<f64> + EnergiesOf<Dual64> + EnergiesOf<Jet> + EnergiesOf<DualJet> + Send + Sync
-{
-}
+pub trait Energies: MechanicalDims + EnergiesOf<f64> + EnergiesOf<Dual64> + EnergiesOf<Jet> + EnergiesOf<DualJet> + Send + Sync {}
 
-impl<T: MechanicalDims + EnergiesOf<f64> + EnergiesOf<Dual64> + EnergiesOf<Jet> + EnergiesOf<DualJet> + Send + Sync> Energies
-    for T
-{
-}
+impl<T: MechanicalDims + EnergiesOf<f64> + EnergiesOf<Dual64> + EnergiesOf<Jet> + EnergiesOf<DualJet> + Send + Sync> Energies for T {}
 
 /// A mechanical plant whose $M$ and $N$ are derived from its energies.
 ///
@@ -451,10 +445,7 @@ mod tests {
         p.bias(&q, &qd, &mut n);
         // closed form on duals
         let (r, th, rd, thd) = (q[0], q[1], qd[0], qd[1]);
-        let n_ref = [
-            -(r * thd * thd) * M + (r - R0) * K - th.cos() * (M * G) + rd * C,
-            r * rd * thd * (2.0 * M) + r * th.sin() * (M * G),
-        ];
+        let n_ref = [-(r * thd * thd) * M + (r - R0) * K - th.cos() * (M * G) + rd * C, r * rd * thd * (2.0 * M) + r * th.sin() * (M * G)];
         let m11 = r * r * M;
         assert!((m[3].eps - m11.eps).abs() < 1e-12 && m[0].eps.abs() < 1e-12);
         for k in 0..2 {

@@ -33,7 +33,7 @@
 
 use nrfl_core::error::{require_finite, require_positive, require_vector};
 use nrfl_core::linalg::solve_in_place;
-use nrfl_core::mechanics::{is_positive_definite, Lagrangian};
+use nrfl_core::mechanics::{Lagrangian, is_positive_definite};
 use nrfl_core::{CascadeForm, Error, Plant, Scalar};
 use serde::{Deserialize, Serialize};
 
@@ -342,7 +342,11 @@ pub fn check_mass_matrix<F: FlexJointModel>(f: &F, m1_key: &str, coupling_key: &
         let mut m1 = vec![0.0; n * n];
         f.link_inertia(q1, &mut m1);
         if !is_positive_definite(&m1, n, PD_REL_TOL) {
-            return Err(Error::invalid(m1_key, format!("{m1:?} at q1 = {q1:?}"), "the link inertia M1 must be symmetric positive definite"));
+            return Err(Error::invalid(
+                m1_key,
+                format!("{m1:?} at q1 = {q1:?}"),
+                "the link inertia M1 must be symmetric positive definite",
+            ));
         }
         let mut q = q1.clone();
         q.extend(std::iter::repeat_n(0.0, n));
@@ -740,7 +744,11 @@ fn check_square(key: &str, m: &[Vec<f64>], n: usize, symmetric: bool) -> Result<
             for j in 0..i {
                 // exact symmetry is what a user writes; 1e-12 relative forgives a printed rounding
                 if (m[i][j] - m[j][i]).abs() > 1e-12 * (m[i][j].abs() + m[j][i].abs()) {
-                    return Err(Error::invalid(format!("{key}[{i}][{j}]"), m[i][j], format!("must equal {key}[{j}][{i}] = {} (symmetric)", m[j][i])));
+                    return Err(Error::invalid(
+                        format!("{key}[{i}][{j}]"),
+                        m[i][j],
+                        format!("must equal {key}[{j}][{i}] = {} (symmetric)", m[j][i]),
+                    ));
                 }
             }
         }
@@ -843,7 +851,14 @@ impl Plant for FlexJoint2 {
         vec!["tau_1".into(), "tau_2".into()]
     }
     fn validate(&self) -> Result<(), Error> {
-        for (key, v) in [("plant.p1", self.p1), ("plant.p3", self.p3), ("plant.p5", self.p5), ("plant.p6", self.p6), ("plant.k1", self.k1), ("plant.k2", self.k2)] {
+        for (key, v) in [
+            ("plant.p1", self.p1),
+            ("plant.p3", self.p3),
+            ("plant.p5", self.p5),
+            ("plant.p6", self.p6),
+            ("plant.k1", self.k1),
+            ("plant.k2", self.k2),
+        ] {
             require_positive(key, v)?;
         }
         for (key, v) in [("plant.p2", self.p2), ("plant.p4", self.p4), ("plant.p7", self.p7)] {

@@ -75,11 +75,7 @@ impl PprRobot {
         let k = self.constants();
         let (s, c) = q3.sin_cos();
         let z = S::zero();
-        let m = [
-            S::cst(k.a1), z, c * k.a4,
-            z, S::cst(k.a2), -s * k.a4,
-            c * k.a4, -s * k.a4, S::cst(k.a3),
-        ];
+        let m = [S::cst(k.a1), z, c * k.a4, z, S::cst(k.a2), -s * k.a4, c * k.a4, -s * k.a4, S::cst(k.a3)];
         let w = dq3 * dq3 * (-k.a4);
         let h = [w * s, w * c, z];
         let jtf = [f[1], f[0], -s * self.l3 * f[0] + c * self.l3 * f[1]];

@@ -31,13 +31,13 @@
 //! else (and any sample whose start differs, e.g. in its mode) runs through
 //! [`simulate`].
 
-use nrfl_core::{initial_mode, n_guards, singular_at, Batch, Control, Controller, Dynamics, Lanes, Mode, Plant, Scalar, LANES};
+use nrfl_core::{Batch, Control, Controller, Dynamics, LANES, Lanes, Mode, Plant, Scalar, initial_mode, n_guards, singular_at};
 
 use crate::ode::events::earliest_event;
 use crate::ode::{AdaptiveConfig, Direction, EventWorkspace, Guards, Stats, StepFailure, Stepper};
 use crate::run::{
-    adaptive_config, check_problem, converged_outcome, distance, emit, failure_outcome, simulate, ClosedLoop, Method, Outcome, RunGuards,
-    RunSummary, SimConfig, SimError, SimProblem, MAX_INPUTS, MAX_STATES, MON_CONVERGED, MON_DOMAIN, MON_SINGULAR,
+    ClosedLoop, MAX_INPUTS, MAX_STATES, MON_CONVERGED, MON_DOMAIN, MON_SINGULAR, Method, Outcome, RunGuards, RunSummary, SimConfig,
+    SimError, SimProblem, adaptive_config, check_problem, converged_outcome, distance, emit, failure_outcome, simulate,
 };
 
 mod dop853;
@@ -415,8 +415,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             return done;
         }
         let f = self.lane_rhs();
-        let (err, n_rhs) =
-            self.method.attempt(&f, &self.ac, &self.x, &mut self.x_new, &mut self.y, Lanes(h), &mut self.u_end);
+        let (err, n_rhs) = self.method.attempt(&f, &self.ac, &self.x, &mut self.x_new, &mut self.y, Lanes(h), &mut self.u_end);
         let exponent = M::exponent(cfg.beta);
         let mut accepted = [false; LANES];
         for l in 0..LANES {
@@ -521,16 +520,15 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         let n = self.n;
         let mode = self.mode.unwrap_or_default();
         let st = &self.lane[l];
-        let guards =
-            RunGuards {
-                controller: self.controller,
-                mode,
-                n_controller: 0,
-                has_singular: st.has_singular,
-                cfg: self.cfg,
-                target: &self.target,
-                converge_tol: st.converge_tol,
-            };
+        let guards = RunGuards {
+            controller: self.controller,
+            mode,
+            n_controller: 0,
+            has_singular: st.has_singular,
+            cfg: self.cfg,
+            target: &self.target,
+            converge_tol: st.converge_tol,
+        };
         let mut g_end = [0.0; 3];
         match monitors {
             Some(g) => g_end = g,

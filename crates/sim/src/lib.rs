@@ -6,12 +6,12 @@
 //! sweeps built in code, streamed, sharded, resumed, refined, summarized).
 
 pub mod batch;
+pub mod montecarlo;
 pub mod ode;
 pub mod run;
 pub mod sampling;
-pub mod montecarlo;
 
-pub use run::{simulate, Method, Outcome, Record, RunSummary, SimConfig, SimError, SimProblem};
+pub use run::{Method, Outcome, Record, RunSummary, SimConfig, SimError, SimProblem, simulate};
 pub use sampling::Sampler;
 
 /// The plugin traits, so a user of the engine needs no other nrfl crate to name them.

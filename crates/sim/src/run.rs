@@ -7,12 +7,11 @@
 
 use std::cell::Cell;
 
-use nrfl_core::{initial_mode, mode_name, n_guards, singular_at, Controller, Crossing, Mode, Plant};
+use nrfl_core::{Controller, Crossing, Mode, Plant, initial_mode, mode_name, n_guards, singular_at};
 use serde::{Deserialize, Serialize};
 
 use crate::ode::{
-    advance, AdaptiveConfig, Advance, Direction, Dop853, Dopri5, EventWorkspace, Guards, OdeSystem, Rk4, StepFailure,
-    Stepper,
+    AdaptiveConfig, Advance, Direction, Dop853, Dopri5, EventWorkspace, Guards, OdeSystem, Rk4, StepFailure, Stepper, advance,
 };
 
 /// Most inputs any plant may have (input buffers live on the stack).
@@ -115,9 +114,10 @@ impl SimConfig {
             return Err(SimError::Config { key: "sim.atol", value: self.atol, fix: "must be >= 0 and finite" });
         }
         if let Some(tol) = self.converge_tol
-            && !(tol.is_finite() && tol >= 0.0) {
-                return Err(SimError::Config { key: "sim.converge_tol", value: tol, fix: "must be >= 0 and finite (0 disables the stop)" });
-            }
+            && !(tol.is_finite() && tol >= 0.0)
+        {
+            return Err(SimError::Config { key: "sim.converge_tol", value: tol, fix: "must be >= 0 and finite (0 disables the stop)" });
+        }
         if !(self.converge_rel.is_finite() && self.converge_rel > 0.0 && self.converge_rel < 1.0) {
             return Err(SimError::Config { key: "sim.converge_rel", value: self.converge_rel, fix: "must be in (0, 1)" });
         }
@@ -182,7 +182,9 @@ pub enum SimError {
     NonFinite { index: usize, value: f64 },
     #[error("the initial state is outside the domain: max |x_i| = {value:e} > sim.domain_limit = {limit:e}")]
     OutsideDomain { value: f64, limit: f64 },
-    #[error("the initial state is on the controller's singular surface {surface} (distance {value:e} <= sim.singular_tol): move it off the surface")]
+    #[error(
+        "the initial state is on the controller's singular surface {surface} (distance {value:e} <= sim.singular_tol): move it off the surface"
+    )]
     InitialSingular { surface: &'static str, value: f64 },
 }
 
@@ -198,7 +200,9 @@ pub enum Outcome {
     /// The controller's singular surface was reached (within `singular_tol`),
     /// or its certificate says the closed loop reaches it from where the run
     /// converged numerically (the surface name then says "certified ahead").
-    Singular { surface: String },
+    Singular {
+        surface: String,
+    },
     /// The run integrated its whole horizon `t_end` without another verdict
     /// (still converging slowly, oscillating, or drifting inside the domain).
     Horizon,
@@ -207,7 +211,9 @@ pub enum Outcome {
     StepLimit,
     SwitchLimit,
     Chattering,
-    SolverFailure { reason: String },
+    SolverFailure {
+        reason: String,
+    },
     /// The input exceeded `sim.input_limit` (checked at the start and at
     /// every accepted step's end, so `t_final` is the end of the step where
     /// it first did).
@@ -383,11 +389,7 @@ impl RunGuards<'_> {
     /// given the controller's singular value at `x` (`None`: it has none).
     pub(crate) fn eval_monitors(&self, x: &[f64], singular: Option<f64>, out: &mut [f64]) {
         out[MON_SINGULAR] = singular.map_or(1.0, |s| s.abs() - self.cfg.singular_tol);
-        out[MON_CONVERGED] = if self.converge_tol > 0.0 {
-            distance(x, self.target) - self.converge_tol
-        } else {
-            1.0
-        };
+        out[MON_CONVERGED] = if self.converge_tol > 0.0 { distance(x, self.target) - self.converge_tol } else { 1.0 };
         out[MON_DOMAIN] = self.cfg.domain_limit - x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     }
 }
@@ -461,9 +463,10 @@ pub fn check_problem(p: &SimProblem, cfg: &SimConfig) -> Result<(), SimError> {
     }
     let mode = initial_mode(p.controller, p.t0, p.x0);
     if let Some(s) = singular_at(p.controller, p.t0, p.x0, &mode)
-        && !(s.value.abs() > cfg.singular_tol) {
-            return Err(SimError::InitialSingular { surface: s.surface, value: s.value });
-        }
+        && !(s.value.abs() > cfg.singular_tol)
+    {
+        return Err(SimError::InitialSingular { surface: s.surface, value: s.value });
+    }
     Ok(())
 }
 
@@ -580,9 +583,9 @@ pub fn simulate(problem: &SimProblem, cfg: &SimConfig, observer: &mut dyn FnMut(
                     continue 'run;
                 }
                 break 'run match index - nc {
-                    MON_SINGULAR => Outcome::Singular {
-                        surface: singular_at(controller, t, &x_cur, &mode).map_or("?", |s| s.surface).to_string(),
-                    },
+                    MON_SINGULAR => {
+                        Outcome::Singular { surface: singular_at(controller, t, &x_cur, &mode).map_or("?", |s| s.surface).to_string() }
+                    }
                     MON_CONVERGED => converged_outcome(controller, t, &x_cur, &mode, &mode_start),
                     _ => Outcome::LeftDomain,
                 };

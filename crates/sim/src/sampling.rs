@@ -14,8 +14,8 @@
 //! addresses $2^{16}$ samples, the `sobol` crate is a sequential iterator (no
 //! random access by index), and no maintained crate does Latin hypercubes.
 
-use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 /// How sample points are placed.
@@ -229,8 +229,8 @@ impl UnitCube {
             Sampler::Lhs => {
                 for (j, v) in out.iter_mut().take(self.dim).enumerate() {
                     let stratum = self.lhs[j].apply(i);
-                    let jitter = (mix(self.seed ^ mix(i.wrapping_mul(31).wrapping_add(j as u64))) >> 11) as f64
-                        * (1.0 / (1u64 << 53) as f64);
+                    let jitter =
+                        (mix(self.seed ^ mix(i.wrapping_mul(31).wrapping_add(j as u64))) >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
                     *v = (stratum as f64 + jitter) / self.n as f64;
                 }
             }

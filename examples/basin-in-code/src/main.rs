@@ -17,7 +17,7 @@ use std::sync::Arc;
 use nrfl_controllers::backstepping::triangular::TriangularBackstepping;
 use nrfl_controllers::linearizing::chained::ChainedLinearizing;
 use nrfl_models::{Chained, FlexJoint2};
-use nrfl_sim::montecarlo::{merge, CsvOptions, MonteCarlo, Space, StateSweep, StaticBalance};
+use nrfl_sim::montecarlo::{CsvOptions, MonteCarlo, Space, StateSweep, StaticBalance, merge};
 use nrfl_sim::{Sampler, SimConfig};
 
 fn main() -> Result<(), Box<dyn Error>> {
@@ -75,8 +75,9 @@ fn main() -> Result<(), Box<dyn Error>> {
     // --- 2. the flexible-joint robot of the backstepping paper, motors at the static balance ---
     let robot = FlexJoint2::default();
     let backstepping = TriangularBackstepping::new(robot.clone(), vec![4.0; 8], true)?;
-    let factory = StateSweep::new(Arc::new(robot), Arc::new(backstepping), vec![0.0; 8], SimConfig { t_end: 30.0, ..SimConfig::default() })?
-        .with_generator(StaticBalance);
+    let factory =
+        StateSweep::new(Arc::new(robot), Arc::new(backstepping), vec![0.0; 8], SimConfig { t_end: 30.0, ..SimConfig::default() })?
+            .with_generator(StaticBalance);
     let space = Space::new(Sampler::Grid, 5 * 5).axis("q1_1", -1.0, 1.0).axis("q1_2", -1.0, 1.0);
     let robot_sweep = MonteCarlo::new(factory, space)?.threads(2);
     let rows = robot_sweep.collect()?;
@@ -84,7 +85,10 @@ fn main() -> Result<(), Box<dyn Error>> {
     let converged = rows.iter().filter(|r| r.verdict.is_success()).count();
     println!("flexjoint2 backstepping, motors balanced: {converged} of {} converge, peak |tau| {worst:.1} N m", rows.len());
     for r in rows.iter().filter(|r| !r.verdict.is_success()) {
-        println!("  not converged: q1_1 = {}, q1_2 = {}: {} at t = {:.2}, |x - x_e| = {:.2e}", r.values[0], r.values[1], r.verdict, r.t_final, r.final_norm);
+        println!(
+            "  not converged: q1_1 = {}, q1_2 = {}: {} at t = {:.2}, |x - x_e| = {:.2e}",
+            r.values[0], r.values[1], r.verdict, r.t_final, r.final_norm
+        );
     }
     Ok(())
 }

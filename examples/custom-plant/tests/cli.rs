@@ -21,7 +21,8 @@ fn the_external_plant_runs_under_the_seed_001_controllers() {
         }
     }
     // its own parameter checks reach the user as one-line errors
-    let out = Command::new(env!("CARGO_BIN_EXE_nrfl-example-custom-plant")).args(["simulate", scen, "--set", "plant.a=0"]).output().unwrap();
+    let out =
+        Command::new(env!("CARGO_BIN_EXE_nrfl-example-custom-plant")).args(["simulate", scen, "--set", "plant.a=0"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("plant.a"));
 }
@@ -41,7 +42,13 @@ fn the_external_flexible_joint_robot_runs_under_the_generic_controllers() {
         let out = Command::new(bin).args(["check", &scen]).output().unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert_eq!(out.status.code(), Some(0), "{file}: {stdout}");
-        for line in ["the linearization paper's Assumptions 1-3", "the linearization paper's Assumption 4", "the linearization paper's Theorem 1", "the backstepping paper's Assumption 1", "controller can be built"] {
+        for line in [
+            "the linearization paper's Assumptions 1-3",
+            "the linearization paper's Assumption 4",
+            "the linearization paper's Theorem 1",
+            "the backstepping paper's Assumption 1",
+            "controller can be built",
+        ] {
             assert!(stdout.lines().any(|l| l.starts_with("holds") && l.contains(line)), "{file}: no passing `{line}` line in {stdout}");
         }
     }

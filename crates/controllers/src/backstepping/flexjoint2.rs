@@ -223,10 +223,10 @@ impl FlexJoint2Backstepping {
     pub fn with_path(mut self, horizon: Horizon) -> Result<Self, Error> {
         match horizon {
             Horizon::Fixed(t) if !(t.is_finite() && t > 0.0) => {
-                return Err(Error::invalid("controller.horizon", t, "the path's horizon must be positive and finite (seconds)"))
+                return Err(Error::invalid("controller.horizon", t, "the path's horizon must be positive and finite (seconds)"));
             }
             Horizon::Budget(b) if !(b.is_finite() && b > 0.0) => {
-                return Err(Error::invalid("controller.torque_budget", b, "the torque budget must be positive and finite"))
+                return Err(Error::invalid("controller.torque_budget", b, "the torque budget must be positive and finite"));
             }
             _ => {}
         }
@@ -409,7 +409,6 @@ impl nrfl_core::Coordinates for FlexJoint2Backstepping {
     }
 }
 
-
 /// The former default gain $c$ of every step (unit couplings; now `c = 4`). From $q(0) = [0, \pi/4, 0, \pi/8]$,
 /// $\dot q(0) = 0$ (Table 1; `tests/tests/seed002_backstepping.rs`): $c = 4$ peaks at
 /// $|\tau_1| \approx 13$, $|\tau_2| \approx 120$ N m (gravity alone needs $p_7 = 50$),
@@ -453,10 +452,8 @@ impl BacksteppingSpec {
         match (&self.gains, self.c) {
             (Some(_), Some(_)) => Err(Error::invalid("controller.c", self.c.unwrap_or_default(), "give either `gains` or `c`, not both")),
             (Some(g), None) => {
-                let g: [f64; 8] = g
-                    .as_slice()
-                    .try_into()
-                    .map_err(|_| Error::Dimension { key: "controller.gains".into(), expected: 8, got: g.len() })?;
+                let g: [f64; 8] =
+                    g.as_slice().try_into().map_err(|_| Error::Dimension { key: "controller.gains".into(), expected: 8, got: g.len() })?;
                 Ok(Some(g))
             }
             (None, Some(c)) => {
@@ -474,7 +471,11 @@ impl BacksteppingSpec {
         let given = self.gains()?;
         let bandwidth = given.is_none();
         if !bandwidth && (self.omega.is_some() || self.gamma.is_some()) {
-            return Err(Error::invalid("controller.omega", self.omega.or(self.gamma).unwrap_or_default(), "`omega`/`gamma` set the bandwidth design: give them instead of `c`/`gains`, not with them"));
+            return Err(Error::invalid(
+                "controller.omega",
+                self.omega.or(self.gamma).unwrap_or_default(),
+                "`omega`/`gamma` set the bandwidth design: give them instead of `c`/`gains`, not with them",
+            ));
         }
         let mut c = FlexJoint2Backstepping::new(robot, given.unwrap_or([1.0; 8]))?;
         if bandwidth {
@@ -485,13 +486,19 @@ impl BacksteppingSpec {
                 let h = match (self.horizon, self.torque_budget) {
                     (Some(t), None) => Horizon::Fixed(t),
                     (None, b) => Horizon::Budget(b.unwrap_or(super::triangular::DEFAULT_TORQUE_BUDGET)),
-                    (Some(t), Some(_)) => return Err(Error::invalid("controller.horizon", t, "give either `horizon` or `torque_budget`, not both")),
+                    (Some(t), Some(_)) => {
+                        return Err(Error::invalid("controller.horizon", t, "give either `horizon` or `torque_budget`, not both"));
+                    }
                 };
                 c = c.with_path(h)?;
             }
             Regulation::Step => {
                 if let Some(t) = self.horizon.or(self.torque_budget) {
-                    return Err(Error::invalid("controller.horizon", t, "`horizon`/`torque_budget` plan a path: they need `regulation = \"path\"`"));
+                    return Err(Error::invalid(
+                        "controller.horizon",
+                        t,
+                        "`horizon`/`torque_budget` plan a path: they need `regulation = \"path\"`",
+                    ));
                 }
             }
         }

@@ -70,8 +70,8 @@ use std::fmt::Debug;
 use nrfl_core::jet::JET_CAPACITY;
 use nrfl_core::mechanics::is_positive_definite;
 use nrfl_core::{
-    Assumption1Of, CascadeDims, CascadeForm, Control, Controller, Coordinates, Error, Jet, Mode, Plant, Scalar,
-    Singular, SingularSurface, Switching,
+    Assumption1Of, CascadeDims, CascadeForm, Control, Controller, Coordinates, Error, Jet, Mode, Plant, Scalar, Singular, SingularSurface,
+    Switching,
 };
 use serde::{Deserialize, Serialize};
 
@@ -615,10 +615,10 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
     pub fn with_path(mut self, horizon: Horizon) -> Result<Self, Error> {
         match horizon {
             Horizon::Fixed(t) if !(t.is_finite() && t > 0.0) => {
-                return Err(Error::invalid("controller.horizon", t, "the path's horizon must be positive and finite (seconds)"))
+                return Err(Error::invalid("controller.horizon", t, "the path's horizon must be positive and finite (seconds)"));
             }
             Horizon::Budget(b) if !(b.is_finite() && b > 0.0) => {
-                return Err(Error::invalid("controller.torque_budget", b, "the torque budget must be positive and finite"))
+                return Err(Error::invalid("controller.torque_budget", b, "the torque budget must be positive and finite"));
             }
             _ => {}
         }
@@ -628,7 +628,9 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
         let (tp, tm) = (tau_of(1.0), tau_of(-1.0));
         let input_gain = tp.iter().zip(&tm).map(|(a, b)| (0.5 * (a - b)).abs()).fold(0.0, f64::max);
         if !(input_gain.is_finite() && input_gain > 0.0) {
-            return Err(Error::NotApplicable(format!("the plant's input does not reach the chain input v at the equilibrium (d tau / d v = {input_gain})")));
+            return Err(Error::NotApplicable(format!(
+                "the plant's input does not reach the chain input v at the equilibrium (d tau / d v = {input_gain})"
+            )));
         }
         self.path = Some(PathSpec { horizon, input_gain });
         Ok(self)
@@ -1001,10 +1003,18 @@ impl TriangularBacksteppingSpec {
         let given = self.gains(steps)?;
         let bandwidth = given.is_none();
         if !bandwidth && (self.omega.is_some() || self.gamma.is_some()) {
-            return Err(Error::invalid("controller.omega", self.omega.or(self.gamma).unwrap_or_default(), "`omega`/`gamma` set the bandwidth design: give them instead of `c`/`gains`, not with them"));
+            return Err(Error::invalid(
+                "controller.omega",
+                self.omega.or(self.gamma).unwrap_or_default(),
+                "`omega`/`gamma` set the bandwidth design: give them instead of `c`/`gains`, not with them",
+            ));
         }
         if bandwidth && self.scaled == Some(false) {
-            return Err(Error::invalid("controller.scaled", 0.0, "the bandwidth design scales the chain: `scaled = false` needs `c` or `gains`"));
+            return Err(Error::invalid(
+                "controller.scaled",
+                0.0,
+                "the bandwidth design scales the chain: `scaled = false` needs `c` or `gains`",
+            ));
         }
         let mut c = TriangularBackstepping::new(p.clone(), given.unwrap_or_else(|| vec![1.0; steps]), self.scaled.unwrap_or(true))?;
         if bandwidth {
@@ -1016,13 +1026,19 @@ impl TriangularBacksteppingSpec {
                 let h = match (self.horizon, self.torque_budget) {
                     (Some(t), None) => Horizon::Fixed(t),
                     (None, b) => Horizon::Budget(b.unwrap_or(DEFAULT_TORQUE_BUDGET)),
-                    (Some(t), Some(_)) => return Err(Error::invalid("controller.horizon", t, "give either `horizon` or `torque_budget`, not both")),
+                    (Some(t), Some(_)) => {
+                        return Err(Error::invalid("controller.horizon", t, "give either `horizon` or `torque_budget`, not both"));
+                    }
                 };
                 c = c.with_path(h)?;
             }
             Regulation::Step => {
                 if let Some(t) = self.horizon.or(self.torque_budget) {
-                    return Err(Error::invalid("controller.horizon", t, "`horizon`/`torque_budget` plan a path: they need `regulation = \"path\"`"));
+                    return Err(Error::invalid(
+                        "controller.horizon",
+                        t,
+                        "`horizon`/`torque_budget` plan a path: they need `regulation = \"path\"`",
+                    ));
                 }
             }
         }

@@ -56,7 +56,9 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
         let form = plant.form();
         let (n, m) = (form.n_x(), form.n_y());
         if m != n {
-            return Err(Error::NotApplicable(format!("the linearization paper's class (4) has as many inputs as links (m = n); this cascade has n = {n}, m = {m}")));
+            return Err(Error::NotApplicable(format!(
+                "the linearization paper's class (4) has as many inputs as links (m = n); this cascade has n = {n}, m = {m}"
+            )));
         }
         if n < 1 {
             return Err(Error::NotApplicable("a cascade needs at least one link".into()));
@@ -121,17 +123,29 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
             for j in 0..n {
                 let (h, g) = (h0[i * n + j], g0[i * n + j]);
                 if j < i && h.abs() > STRUCTURE_TOL * sh {
-                    return Err(Error::NotApplicable(format!("the linearization paper's Assumption 1/3: (Mp)[{}][{}] = {h:e} below the diagonal {at}", i + 1, j + 1)));
+                    return Err(Error::NotApplicable(format!(
+                        "the linearization paper's Assumption 1/3: (Mp)[{}][{}] = {h:e} below the diagonal {at}",
+                        i + 1,
+                        j + 1
+                    )));
                 }
                 if j <= i && g.abs() > STRUCTURE_TOL * sg {
-                    return Err(Error::NotApplicable(format!("the linearization paper's Assumption 2/3: (Mg)[{}][{}] = {g:e} on or below the diagonal {at}", i + 1, j + 1)));
+                    return Err(Error::NotApplicable(format!(
+                        "the linearization paper's Assumption 2/3: (Mg)[{}][{}] = {g:e} on or below the diagonal {at}",
+                        i + 1,
+                        j + 1
+                    )));
                 }
             }
             if h0[i * n + i].abs() <= STRUCTURE_TOL * sh {
                 return Err(Error::NotApplicable(format!("the linearization paper's Assumption 1/3: (Mp)[{0}][{0}] = 0 {at}", i + 1)));
             }
             if i + 1 < n && g0[i * n + i + 1].abs() <= STRUCTURE_TOL * sg {
-                return Err(Error::NotApplicable(format!("the linearization paper's Assumption 2/3: (Mg)[{}][{}] = 0 (rank n - 1 fails) {at}", i + 1, i + 2)));
+                return Err(Error::NotApplicable(format!(
+                    "the linearization paper's Assumption 2/3: (Mg)[{}][{}] = 0 (rank n - 1 fails) {at}",
+                    i + 1,
+                    i + 2
+                )));
             }
         }
         if minv[n * n - 1] == 0.0 || minv[n * n - 1].is_nan() {

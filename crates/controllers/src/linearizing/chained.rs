@@ -53,14 +53,7 @@ fn fused<S: Scalar>(x: &[S]) -> ([S; 6], S, S) {
 
 /// $x = T^{-1}(z)$, (21): polynomial, defined everywhere.
 pub fn inverse_transform<S: Scalar>(z: &[S]) -> [S; 6] {
-    [
-        z[0],
-        z[1],
-        z[2] * z[4] * 3.0 + z[3] * z[3] * 6.0,
-        z[2] * z[5] * 3.0 + z[3] * z[4] * 15.0,
-        z[2].powi(3),
-        z[2] * z[2] * z[3] * 3.0,
-    ]
+    [z[0], z[1], z[2] * z[4] * 3.0 + z[3] * z[3] * 6.0, z[2] * z[5] * 3.0 + z[3] * z[4] * 15.0, z[2].powi(3), z[2] * z[2] * z[3] * 3.0]
 }
 
 /// The drift $\alpha(x)$ and the decoupling coefficient $\beta(x) = \frac{1}{3 x_5^{1/3}}$ of (19):
@@ -82,8 +75,7 @@ pub fn feedback_25_as_printed(x: &[f64], k: &[f64; 6]) -> [f64; 2] {
     let c = |p: f64| x5.abs().powf(p).copysign(1.0); // |x5|^p, sign handled below
     let r = |p: i32, q: u32| Scalar::pow_ratio(x5, p, q); // x5^(p/q), real odd roots
     let _ = c;
-    let u2 = -k[4] * x3 - k[5] * x4 - 3.0 * k[0] * x1 * r(1, 3) - 3.0 * k[1] * x2 * r(1, 3) - 3.0 * k[2] * r(2, 3)
-        - k[3] * x6 / r(1, 3)
+    let u2 = -k[4] * x3 - k[5] * x4 - 3.0 * k[0] * x1 * r(1, 3) - 3.0 * k[1] * x2 * r(1, 3) - 3.0 * k[2] * r(2, 3) - k[3] * x6 / r(1, 3)
         + 5.0 / 3.0 * x3 * x3 / r(2, 3)
         + 5.0 / 3.0 * k[5] * x3 * x6 / x5
         + 2.0 * x4 * x6 / x5
@@ -120,8 +112,7 @@ impl ChainedLinearizing {
         if poles.len() != 6 {
             return Err(Error::Dimension { key: "controller.poles".into(), expected: 6, got: poles.len() });
         }
-        let g = gains_from_poles(poles)
-            .map_err(|e| Error::invalid("controller.poles", format!("{poles:?}"), e.to_string()))?;
+        let g = gains_from_poles(poles).map_err(|e| Error::invalid("controller.poles", format!("{poles:?}"), e.to_string()))?;
         let same = poles.iter().all(|p| p.1 == 0.0 && p.0 == poles[0].0);
         let lambda = same.then_some(-poles[0].0);
         Ok(ChainedLinearizing { gains: g.try_into().expect("6 gains"), lambda, cert: lambda.map(Certificate::new) })
@@ -194,7 +185,6 @@ impl nrfl_core::Coordinates for ChainedLinearizing {
         out[..6].copy_from_slice(&transform(x));
     }
 }
-
 
 /// Scenario form: `type = "chained-linearizing"`, `lambda` (default 1) or `poles`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -34,7 +34,7 @@
 //! since the first column of $M_2$ vanishes ($M_2 e_1 = 0$).
 
 use nrfl_core::hurwitz::gains_all_at;
-use nrfl_core::mechanics::{partial_feedback, MechanicsOf};
+use nrfl_core::mechanics::{MechanicsOf, partial_feedback};
 use nrfl_core::{Control, Controller, Dims, Error, Mode, Plant, Scalar};
 use nrfl_models::FlexJoint;
 use serde::{Deserialize, Serialize};
@@ -53,9 +53,9 @@ impl FlexJointLinearizing {
     /// Checks the plant, Assumption 4, the gains' length and the relative degree at a probe state.
     pub fn new(plant: FlexJoint, gains: Vec<f64>) -> Result<Self, Error> {
         plant.validate()?;
-        plant
-            .check_assumption_4()
-            .map_err(|e| Error::NotApplicable(format!("the linearization paper's Assumption 4 fails, the output q1_1 has no relative degree 4n: {e}")))?;
+        plant.check_assumption_4().map_err(|e| {
+            Error::NotApplicable(format!("the linearization paper's Assumption 4 fails, the output q1_1 has no relative degree 4n: {e}"))
+        })?;
         let n = plant.n_links();
         super::check_gains(&gains, 4 * n)?;
         let c = FlexJointLinearizing { plant, gains };
@@ -220,7 +220,6 @@ impl nrfl_core::Coordinates for FlexJointLinearizing {
     }
 }
 
-
 /// Scenario form: `type = "flexjoint-linearizing"` with, by default, the
 /// automatic design of [`nrfl_core::design`] (optional `damping`, `min_decay`);
 /// or `lambda` (all $4n$ poles at $-\lambda$) or `poles` ($4n$ pairs `[re, im]`).
@@ -247,13 +246,20 @@ pub struct FlexJointLinearizingSpec {
 impl FlexJointLinearizingSpec {
     /// The controller and how its gains were chosen.
     pub fn build_with_design(&self, plant: &dyn Plant) -> Result<(FlexJointLinearizing, super::Design), Error> {
-        let fj = plant.as_any().downcast_ref::<FlexJoint>().ok_or_else(|| {
-            Error::NotApplicable("controller `flexjoint-linearizing` needs a `flexjoint` plant".into())
-        })?;
+        let fj = plant
+            .as_any()
+            .downcast_ref::<FlexJoint>()
+            .ok_or_else(|| Error::NotApplicable("controller `flexjoint-linearizing` needs a `flexjoint` plant".into()))?;
         fj.validate()?;
         let n = fj.n_links();
         let mut c = FlexJointLinearizing::new(fj.clone(), vec![1.0; 4 * n])?;
-        let d = super::design_gains(self.lambda, self.poles.as_deref(), super::AutoKeys { damping: self.damping, min_decay: self.min_decay }, &c.open_loop_jacobian(), 4 * n)?;
+        let d = super::design_gains(
+            self.lambda,
+            self.poles.as_deref(),
+            super::AutoKeys { damping: self.damping, min_decay: self.min_decay },
+            &c.open_loop_jacobian(),
+            4 * n,
+        )?;
         c.gains = d.gains.clone();
         Ok((c, d))
     }

@@ -12,7 +12,7 @@
 //! $$u_2 = -(L_{g_0} L_{f_0}^{n-1} h)^{-1}\,(L_{f_0}^n h + K T(x)). \qquad (29)$$
 
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
-use nrfl_core::lie::{decoupling, Decoupling};
+use nrfl_core::lie::{Decoupling, decoupling};
 use nrfl_core::{Control, Controller, Dims, Error, Jet, Mode, Plant, Scalar, Singular};
 use nrfl_models::Chained;
 use serde::{Deserialize, Serialize};
@@ -124,7 +124,6 @@ impl nrfl_core::Coordinates for HighOrderChained {
     }
 }
 
-
 /// Scenario form: `type = "chained-high-order"`, `lambda` (default 1) or
 /// `poles` (n pairs `[re, im]`), optional odd `root`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -142,7 +141,9 @@ pub struct HighOrderChainedSpec {
 impl nrfl_core::ControllerSpec for HighOrderChainedSpec {
     fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
         let orders = plant.chained_orders().ok_or_else(|| {
-            Error::NotApplicable("controller `chained-high-order` needs a chained plant (one that offers `Plant::chained_orders`, e.g. `chained`)".into())
+            Error::NotApplicable(
+                "controller `chained-high-order` needs a chained plant (one that offers `Plant::chained_orders`, e.g. `chained`)".into(),
+            )
         })?;
         let ch = &Chained { orders };
         let n = ch.n_states();

@@ -11,10 +11,10 @@ pub mod chained;
 pub mod flexjoint;
 pub mod high_order;
 
-use nrfl_core::design::{eigenvalues, place_from_spectrum, PoleRule};
+use nrfl_core::design::{PoleRule, eigenvalues, place_from_spectrum};
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
 use nrfl_core::jet::factorial;
-use nrfl_core::lie::{flow_jets, MAX_ORDER};
+use nrfl_core::lie::{MAX_ORDER, flow_jets};
 use nrfl_core::{Error, Jet};
 
 /// The scenario default `lambda = 1` (all poles at -1) of the linearizing specs.
@@ -84,7 +84,8 @@ pub(crate) fn design_gains(lambda: Option<f64>, poles: Option<&[[f64; 2]]>, auto
         (None, None) => {
             let d = PoleRule::default();
             let rule = PoleRule { damping: auto.damping.unwrap_or(d.damping), min_decay: auto.min_decay.unwrap_or(d.min_decay) };
-            rule.validate().map_err(|e| Error::invalid("controller.damping/min_decay", format!("{:?}", (rule.damping, rule.min_decay)), e))?;
+            rule.validate()
+                .map_err(|e| Error::invalid("controller.damping/min_decay", format!("{:?}", (rule.damping, rule.min_decay)), e))?;
             (
                 format!("auto (spectrum of X at rest: mirrored, damping >= {}, decay >= {} 1/s)", rule.damping, rule.min_decay),
                 place_from_spectrum(&spectrum, &rule),
@@ -207,7 +208,8 @@ pub fn predict(plant: &dyn nrfl_core::Plant, c: &dyn nrfl_core::Controller, desi
             }
         }
     }
-    let achieved = nrfl_core::design::eigenvalues(&a, n).map_err(|e| Error::NotApplicable(format!("the closed loop linearized at rest: {e}")))?;
+    let achieved =
+        nrfl_core::design::eigenvalues(&a, n).map_err(|e| Error::NotApplicable(format!("the closed loop linearized at rest: {e}")))?;
     let mismatch = nrfl_core::design::spectrum_distance(&design.poles, &achieved);
     let mut ue = vec![0.0; m];
     torque(&xe, &mut ue);

@@ -33,8 +33,8 @@
 use nrfl_core::{Control, Controller, Crossing, Error, Jet, Mode, Plant, Scalar, Singular};
 use serde::{Deserialize, Serialize};
 
-use crate::certificates::chained::{singular_distance, Certificate};
-use crate::linearizing::chained::{transform, ChainedLinearizing};
+use crate::certificates::chained::{Certificate, singular_distance};
+use crate::linearizing::chained::{ChainedLinearizing, transform};
 use crate::via_form::on_chained_form;
 
 /// Modes of [`ChainedSwitching`] (the paper's $u^1..u^5$ numbering).
@@ -94,12 +94,9 @@ impl ChainedSwitching {
         let law = ChainedLinearizing::all_poles_at(p.lambda)?;
         let omega = p.omega.unwrap_or(p.lambda);
         let t_place = p.t_place.unwrap_or(4.0 / p.lambda);
-        for (key, v) in [
-            ("controller.omega", omega),
-            ("controller.x3_min", p.x3_min),
-            ("controller.x5_min", p.x5_min),
-            ("controller.t_place", t_place),
-        ] {
+        for (key, v) in
+            [("controller.omega", omega), ("controller.x3_min", p.x3_min), ("controller.x5_min", p.x5_min), ("controller.t_place", t_place)]
+        {
             nrfl_core::error::require_positive(key, v)?;
         }
         if !(p.eta > 0.0 && p.eta < 0.03) {
@@ -156,11 +153,12 @@ impl ChainedSwitching {
         let sg = (tau / tt).max(0.0);
         let (s2, s3) = (sg * sg, sg * sg * sg);
         let r = (2.0 * s3 - 3.0 * s2 + 1.0) * p0 + (s3 - 2.0 * s2 + sg) * tt * v0 + (-2.0 * s3 + 3.0 * s2) * p1 + (s3 - s2) * tt * v1;
-        let dr = ((6.0 * s2 - 6.0 * sg) * p0 + (3.0 * s2 - 4.0 * sg + 1.0) * tt * v0 + (-6.0 * s2 + 6.0 * sg) * p1
+        let dr = ((6.0 * s2 - 6.0 * sg) * p0
+            + (3.0 * s2 - 4.0 * sg + 1.0) * tt * v0
+            + (-6.0 * s2 + 6.0 * sg) * p1
             + (3.0 * s2 - 2.0 * sg) * tt * v1)
             / tt;
-        let ddr = ((12.0 * sg - 6.0) * p0 + (6.0 * sg - 4.0) * tt * v0 + (-12.0 * sg + 6.0) * p1 + (6.0 * sg - 2.0) * tt * v1)
-            / (tt * tt);
+        let ddr = ((12.0 * sg - 6.0) * p0 + (6.0 * sg - 4.0) * tt * v0 + (-12.0 * sg + 6.0) * p1 + (6.0 * sg - 2.0) * tt * v1) / (tt * tt);
         (r, dr, ddr)
     }
 
@@ -321,7 +319,6 @@ impl nrfl_core::Coordinates for ChainedSwitching {
         nrfl_core::Coordinates::transform(&self.law, x, out)
     }
 }
-
 
 /// Scenario form: `type = "chained-switching"` with [`SwitchingParams`] keys.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

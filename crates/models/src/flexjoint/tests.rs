@@ -6,7 +6,7 @@ use super::*;
 use crate::cascade::Cascade;
 use crate::energy::LagrangianPlant;
 use nrfl_core::lie::flow_jets;
-use nrfl_core::mechanics::{forward_dynamics, partial_feedback, MechanicalDims, MechanicsOf};
+use nrfl_core::mechanics::{MechanicalDims, MechanicsOf, forward_dynamics, partial_feedback};
 use nrfl_core::{Dims, Dynamics};
 use nrfl_core::{Dual64, Jet};
 
@@ -346,7 +346,12 @@ fn f64_dual_and_jet_agree() {
             for i in 0..ns {
                 assert!(close(jets[i].coeff(1), f[i], 1e-13), "{what}: jet order 1 [{i}]");
                 // the Jacobian-vector product by a dual vs by the jet recurrence: both exact, rounding only
-                assert!(close(jets[i].coeff(2), 0.5 * jf[i].eps, 1e-11), "{what}: jet order 2 [{i}] {} vs {}", jets[i].coeff(2), 0.5 * jf[i].eps);
+                assert!(
+                    close(jets[i].coeff(2), 0.5 * jf[i].eps, 1e-11),
+                    "{what}: jet order 2 [{i}] {} vs {}",
+                    jets[i].coeff(2),
+                    0.5 * jf[i].eps
+                );
             }
         }
     }
@@ -546,7 +551,7 @@ fn jet_path_of_the_lagrangian_equals_the_hand_written_terms() {
 /// changes $L^k h$ by O(1).
 #[test]
 fn lie_derivatives_through_the_lagrangian_equal_the_hand_written_ones() {
-    use nrfl_core::lie::{lie_derivatives, MAX_ORDER};
+    use nrfl_core::lie::{MAX_ORDER, lie_derivatives};
     fn check<A: Dynamics<Jet> + Dims, B: Dynamics<Jet> + Dims>(what: &str, a: &A, b: &B, rng: &mut Rng) {
         let (ns, nu) = (a.n_states(), a.n_inputs());
         let gains = rng.vec(nu * ns, 2.0);

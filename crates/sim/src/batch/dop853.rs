@@ -7,12 +7,11 @@
 
 use nrfl_core::{Batch, LANES};
 
-use super::{error_scale, lincomb, LaneMethod, LaneRhs, LaneState, ScalarStart};
+use super::{LaneMethod, LaneRhs, LaneState, ScalarStart, error_scale, lincomb};
 use crate::ode::dop853::{
-    Dop853, A101, A104, A105, A106, A107, A108, A109, A111, A1110, A114, A115, A116, A117, A118, A119, A121, A1210,
-    A1211, A124, A125, A126, A127, A128, A129, A21, A31, A32, A41, A43, A51, A53, A54, A61, A64, A65, A71, A74, A75,
-    A76, A81, A84, A85, A86, A87, A91, A94, A95, A96, A97, A98, B1, B10, B11, B12, B6, B7, B8, B9, BHH1, BHH2, BHH3,
-    ER1, ER10, ER11, ER12, ER6, ER7, ER8, ER9,
+    A21, A31, A32, A41, A43, A51, A53, A54, A61, A64, A65, A71, A74, A75, A76, A81, A84, A85, A86, A87, A91, A94, A95, A96, A97, A98, A101,
+    A104, A105, A106, A107, A108, A109, A111, A114, A115, A116, A117, A118, A119, A121, A124, A125, A126, A127, A128, A129, A1110, A1210,
+    A1211, B1, B6, B7, B8, B9, B10, B11, B12, BHH1, BHH2, BHH3, Dop853, ER1, ER6, ER7, ER8, ER9, ER10, ER11, ER12,
 };
 use crate::ode::{AdaptiveConfig, Stats};
 use crate::run::MAX_INPUTS;
@@ -84,27 +83,13 @@ impl LaneMethod for Dop853Lanes {
         f.eval(y, &mut k[7], &mut u);
         lincomb(y, x, h, [(A91, &k[0]), (A94, &k[3]), (A95, &k[4]), (A96, &k[5]), (A97, &k[6]), (A98, &k[7])]);
         f.eval(y, &mut k[8], &mut u);
-        lincomb(
-            y,
-            x,
-            h,
-            [(A101, &k[0]), (A104, &k[3]), (A105, &k[4]), (A106, &k[5]), (A107, &k[6]), (A108, &k[7]), (A109, &k[8])],
-        );
+        lincomb(y, x, h, [(A101, &k[0]), (A104, &k[3]), (A105, &k[4]), (A106, &k[5]), (A107, &k[6]), (A108, &k[7]), (A109, &k[8])]);
         f.eval(y, &mut k[9], &mut u);
         lincomb(
             y,
             x,
             h,
-            [
-                (A111, &k[0]),
-                (A114, &k[3]),
-                (A115, &k[4]),
-                (A116, &k[5]),
-                (A117, &k[6]),
-                (A118, &k[7]),
-                (A119, &k[8]),
-                (A1110, &k[9]),
-            ],
+            [(A111, &k[0]), (A114, &k[3]), (A115, &k[4]), (A116, &k[5]), (A117, &k[6]), (A118, &k[7]), (A119, &k[8]), (A1110, &k[9])],
         );
         f.eval(y, &mut k[10], &mut u);
         lincomb(
@@ -132,14 +117,8 @@ impl LaneMethod for Dop853Lanes {
         let xn = &mut x_new[..n];
         for i in 0..n {
             // The scalar association (dop853.f's); `k * B` is `B * k` exactly.
-            let bk = k[0][i] * B1
-                + k[5][i] * B6
-                + k[6][i] * B7
-                + k[7][i] * B8
-                + k[8][i] * B9
-                + k[9][i] * B10
-                + k[10][i] * B11
-                + k[11][i] * B12;
+            let bk =
+                k[0][i] * B1 + k[5][i] * B6 + k[6][i] * B7 + k[7][i] * B8 + k[8][i] * B9 + k[9][i] * B10 + k[10][i] * B11 + k[11][i] * B12;
             xn[i] = x[i] + h * bk;
             let sk = error_scale(x[i], xn[i], atol, rtol, &mut finite);
             let e3 = bk - k[0][i] * BHH1 - k[8][i] * BHH2 - k[11][i] * BHH3;

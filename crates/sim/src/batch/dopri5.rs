@@ -3,10 +3,9 @@
 
 use nrfl_core::{Batch, LANES};
 
-use super::{error_scale, lincomb, LaneMethod, LaneRhs, LaneState, ScalarStart};
+use super::{LaneMethod, LaneRhs, LaneState, ScalarStart, error_scale, lincomb};
 use crate::ode::dopri5::{
-    Dopri5, A21, A31, A32, A41, A42, A43, A51, A52, A53, A54, A61, A62, A63, A64, A65, B1, B3, B4, B5, B6, E1, E3, E4,
-    E5, E6, E7,
+    A21, A31, A32, A41, A42, A43, A51, A52, A53, A54, A61, A62, A63, A64, A65, B1, B3, B4, B5, B6, Dopri5, E1, E3, E4, E5, E6, E7,
 };
 use crate::ode::{AdaptiveConfig, Stats};
 use crate::run::MAX_INPUTS;
@@ -75,8 +74,7 @@ impl LaneMethod for Dopri5Lanes {
         let x = &x[..n];
         let xn = &x_new[..n];
         for i in 0..n {
-            let e = h
-                * (k[0][i] * E1 + k[2][i] * E3 + k[3][i] * E4 + k[4][i] * E5 + k[5][i] * E6 + k[6][i] * E7);
+            let e = h * (k[0][i] * E1 + k[2][i] * E3 + k[3][i] * E4 + k[4][i] * E5 + k[5][i] * E6 + k[6][i] * E7);
             let q = e / error_scale(x[i], xn[i], atol, rtol, &mut finite);
             sum += q * q;
         }

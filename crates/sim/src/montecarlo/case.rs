@@ -88,11 +88,7 @@ pub fn static_balance(l: &dyn Lagrangian, x: &mut [f64]) -> Result<(), String> {
     let (un, act) = (split.unactuated().to_vec(), split.actuated().to_vec());
     let nq = l.n_q();
     if un.len() != act.len() {
-        return Err(format!(
-            "static balance needs as many actuated as unactuated coordinates (n1 = {}, n2 = {})",
-            un.len(),
-            act.len()
-        ));
+        return Err(format!("static balance needs as many actuated as unactuated coordinates (n1 = {}, n2 = {})", un.len(), act.len()));
     }
     if x.len() < nq {
         return Err(format!("static balance: the state has {} entries, need q of {nq}", x.len()));
@@ -152,7 +148,12 @@ impl StateSweep {
     pub fn new(plant: Arc<dyn Plant>, controller: Arc<dyn Controller>, base: Vec<f64>, sim: SimConfig) -> Result<Self, String> {
         sim.validate().map_err(|e| e.to_string())?;
         if base.len() != plant.n_states() {
-            return Err(format!("the base state has {} entries, the plant {} ({})", base.len(), plant.n_states(), plant.state_names().join(", ")));
+            return Err(format!(
+                "the base state has {} entries, the plant {} ({})",
+                base.len(),
+                plant.n_states(),
+                plant.state_names().join(", ")
+            ));
         }
         let names = plant.state_names();
         Ok(StateSweep { plant, controller, base, sim, vary: (0..names.len()).collect(), generator: None })
@@ -168,9 +169,7 @@ impl StateSweep {
         let states = self.plant.state_names();
         names
             .iter()
-            .map(|n| {
-                states.iter().position(|s| s == n).ok_or_else(|| format!("`{n}` is not a state of the plant ({})", states.join(", ")))
-            })
+            .map(|n| states.iter().position(|s| s == n).ok_or_else(|| format!("`{n}` is not a state of the plant ({})", states.join(", "))))
             .collect()
     }
 

@@ -6,11 +6,11 @@ use std::io::{BufRead, BufReader, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use super::SweepError;
 use super::case::CaseFactory;
 use super::engine::MonteCarlo;
-use super::row::{parse_line, Row};
+use super::row::{Row, parse_line};
 use super::summary::{Summary, SummaryBuilder};
-use super::SweepError;
 
 /// How [`MonteCarlo::to_csv`] writes its file.
 #[derive(Debug, Clone, Default)]
@@ -36,7 +36,12 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
 /// Checks an existing partial output: the header, rows contiguous from
 /// `range.start` and well formed; a torn last line (no newline) is dropped.
 /// Returns the next index and the byte length of the valid prefix.
-fn scan_existing<F: CaseFactory>(mc: &MonteCarlo<F>, path: &Path, header: &str, range: &std::ops::Range<u64>) -> Result<(u64, u64), SweepError> {
+fn scan_existing<F: CaseFactory>(
+    mc: &MonteCarlo<F>,
+    path: &Path,
+    header: &str,
+    range: &std::ops::Range<u64>,
+) -> Result<(u64, u64), SweepError> {
     let f = File::open(path).map_err(|e| SweepError::io(path, e))?;
     let mut r = BufReader::new(f);
     let mut line = String::new();
@@ -63,7 +68,7 @@ fn scan_existing<F: CaseFactory>(mc: &MonteCarlo<F>, path: &Path, header: &str, 
                     return Err(SweepError::file(
                         path,
                         format!("--resume: line {lineno} is corrupt (expected sample {next}); nothing was changed"),
-                    ))
+                    ));
                 }
             }
         }
@@ -95,7 +100,13 @@ impl<F: CaseFactory> MonteCarlo<F> {
                     SweepError::file(path, format!("--resume: `{}` (what identifies the sweep) is missing, so the rows cannot be checked against this sweep; nothing was changed", side.display()))
                 })?;
                 if fnv1a(prev.as_bytes()) != fnv1a(text.as_bytes()) {
-                    return Err(SweepError::file(path, format!("--resume: the sweep differs from the one the file was made with (`{}`); nothing was changed", side.display())));
+                    return Err(SweepError::file(
+                        path,
+                        format!(
+                            "--resume: the sweep differs from the one the file was made with (`{}`); nothing was changed",
+                            side.display()
+                        ),
+                    ));
                 }
             }
             let (next, valid) = scan_existing(self, path, &header, &range)?;
@@ -140,7 +151,8 @@ impl<F: CaseFactory> MonteCarlo<F> {
 fn layout(path: &Path, header: &str) -> Result<(Vec<String>, Vec<String>), SweepError> {
     let cols: Vec<&str> = header.trim_end().split(',').collect();
     let io = cols.iter().position(|c| *c == "outcome").filter(|&i| i >= 1 && cols[0] == "index" && cols.len() >= i + 6);
-    let io = io.ok_or_else(|| SweepError::file(path, "not a samples file (its header lacks index, ..., outcome, t_final, ..., rhs_evals)"))?;
+    let io =
+        io.ok_or_else(|| SweepError::file(path, "not a samples file (its header lacks index, ..., outcome, t_final, ..., rhs_evals)"))?;
     let sets: Vec<String> = cols[io + 6..].iter().map(|c| c.trim_start_matches("in_").to_string()).collect();
     Ok((cols[1..io].iter().map(|s| s.to_string()).collect(), sets))
 }
@@ -179,7 +191,10 @@ impl Iterator for RowReader {
         }
         self.lineno += 1;
         if !line.ends_with('\n') {
-            return Some(Err(SweepError::file(&self.path, format!("line {} is truncated (an interrupted write: finish it with --resume)", self.lineno))));
+            return Some(Err(SweepError::file(
+                &self.path,
+                format!("line {} is truncated (an interrupted write: finish it with --resume)", self.lineno),
+            )));
         }
         Some(
             parse_line(line.trim_end_matches('\n'), self.axes.len(), self.sets.len())
@@ -245,7 +260,10 @@ pub fn merge_expecting(
     for p in inputs {
         let side = std::fs::read(sidecar_of(p)).ok();
         if side != side0 {
-            return Err(SweepError::file(p, format!("merge: made by a different sweep than `{}` (their scenarios differ)", inputs[0].display())));
+            return Err(SweepError::file(
+                p,
+                format!("merge: made by a different sweep than `{}` (their scenarios differ)", inputs[0].display()),
+            ));
         }
         let mut r = BufReader::new(File::open(p).map_err(|e| SweepError::io(p, e))?);
         let mut h = String::new();
@@ -310,7 +328,9 @@ pub fn merge_expecting(
         }
         if let Some(n) = expected_rows.filter(|&n| n != count) {
             return Err(SweepError::Invalid(if count < n {
-                format!("merge: the shards hold samples 0..{count} of {n}: samples {count}..{n} are missing (the last shard was left out or is unfinished: finish it with --resume)")
+                format!(
+                    "merge: the shards hold samples 0..{count} of {n}: samples {count}..{n} are missing (the last shard was left out or is unfinished: finish it with --resume)"
+                )
             } else {
                 format!("merge: the shards hold {count} samples, more than the sweep's {n}")
             }));

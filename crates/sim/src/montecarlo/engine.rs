@@ -1,16 +1,16 @@
 //! [`MonteCarlo`]: a factory, a space and the parallel, ordered runner.
 
 use std::ops::Range;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
+use super::SweepError;
 use super::case::{Case, CaseFactory};
 use super::parallel::run_ordered_batches;
 use super::row::{self, Row};
 use super::space::Space;
 use super::summary::{Summary, SummaryBuilder};
-use super::SweepError;
-use crate::run::{check_problem, simulate, SimProblem};
+use crate::run::{SimProblem, check_problem, simulate};
 use crate::sampling::UnitCube;
 
 /// Samples per parallel task: enough to keep the 8 SIMD lanes of a batched
@@ -214,9 +214,10 @@ impl<F: CaseFactory> MonteCarlo<F> {
             sink(row)?;
             delivered += 1;
             if let Some(p) = &self.progress
-                && (delivered.is_multiple_of(self.chunk) || delivered == total) {
-                    p(delivered);
-                }
+                && (delivered.is_multiple_of(self.chunk) || delivered == total)
+            {
+                p(delivered);
+            }
             Ok(())
         })
     }

@@ -64,13 +64,13 @@ mod space;
 mod summary;
 
 pub use case::{Case, CaseFactory, InitialGenerator, StateSweep, StaticBalance};
-pub use csv::{fnv1a, merge, merge_expecting, read_rows, same_file, summarize_file, CsvOptions, RowReader};
-pub use engine::{MonteCarlo, MAX_THREADS};
-pub use parallel::{run_ordered, run_ordered_batches, wilson_interval, Z95};
+pub use csv::{CsvOptions, RowReader, fnv1a, merge, merge_expecting, read_rows, same_file, summarize_file};
+pub use engine::{MAX_THREADS, MonteCarlo};
+pub use parallel::{Z95, run_ordered, run_ordered_batches, wilson_interval};
 pub use refine::Refinement;
 pub use row::{Row, Verdict};
 pub use space::Space;
-pub use summary::{Summary, SummaryBuilder, MAX_COUNTEREXAMPLES};
+pub use summary::{MAX_COUNTEREXAMPLES, Summary, SummaryBuilder};
 
 pub use crate::sampling::Sampler;
 

@@ -57,9 +57,7 @@ where
         let (next, sunk) = std::thread::scope(|scope| {
             let worker = (start < end).then(|| scope.spawn(|| run_chunk(start, end)));
             let sunk = match ready.take() {
-                Some((at, results)) => {
-                    results.into_iter().flatten().enumerate().try_for_each(|(k, r)| sink(at + k as u64, r))
-                }
+                Some((at, results)) => results.into_iter().flatten().enumerate().try_for_each(|(k, r)| sink(at + k as u64, r)),
                 None => Ok(()),
             };
             let next = worker.map(|w| w.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
@@ -115,10 +113,16 @@ mod tests {
         for threads in [1, 2, 3] {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             let mut got = Vec::new();
-            run_ordered::<_, (), _, _>(5..1005, 64, &pool, |i| i * i % 97, |i, r| {
-                got.push((i, r));
-                Ok(())
-            })
+            run_ordered::<_, (), _, _>(
+                5..1005,
+                64,
+                &pool,
+                |i| i * i % 97,
+                |i, r| {
+                    got.push((i, r));
+                    Ok(())
+                },
+            )
             .unwrap();
             assert!(got.windows(2).all(|w| w[0].0 + 1 == w[1].0));
             outs.push(got);

@@ -4,11 +4,11 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use serde::Serialize;
 
+use super::SweepError;
 use super::case::CaseFactory;
 use super::engine::MonteCarlo;
 use super::parallel::run_ordered_batches;
 use super::row::Row;
-use super::SweepError;
 use crate::sampling::Sampler;
 
 /// What a refinement simulated and found.

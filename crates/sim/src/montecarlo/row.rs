@@ -193,8 +193,11 @@ pub(crate) fn parse_line(line: &str, d: usize, n_sets: usize) -> Option<Row> {
     let num = |s: &str| if s.is_empty() { Some(f64::NAN) } else { s.parse::<f64>().ok().filter(|v| v.is_finite()) };
     let values: Option<Vec<f64>> = f[1..=d].iter().map(|s| num(s)).collect();
     // all empty: a row without certificate (an invalid sample); else every entry a bool
-    let certified: Option<Vec<bool>> =
-        if f[7 + d..].iter().all(|s| s.is_empty()) { Some(Vec::new()) } else { f[7 + d..].iter().map(|s| s.parse::<bool>().ok()).collect() };
+    let certified: Option<Vec<bool>> = if f[7 + d..].iter().all(|s| s.is_empty()) {
+        Some(Vec::new())
+    } else {
+        f[7 + d..].iter().map(|s| s.parse::<bool>().ok()).collect()
+    };
     Some(Row {
         index: f[0].parse().ok()?,
         values: values?,
@@ -212,7 +215,6 @@ pub(crate) fn parse_line(line: &str, d: usize, n_sets: usize) -> Option<Row> {
 mod tests {
     use super::*;
     use proptest::prelude::*;
-
 
     /// Any f64 bit pattern: normals, subnormals, ±0, ±inf, NaNs.
     fn any_f64() -> impl Strategy<Value = f64> {
@@ -298,7 +300,9 @@ mod tests {
         let row = Row { certified: vec![true, false], ..Row::invalid(3, vec![1.0, 2.0]) };
         let good = line(&row, 2);
         assert!(parse_line(&good, 2, 2).is_some());
-        for bad in [good.replacen("1,2", "inf,2", 1), good.replacen("1,2", "NaN,2", 1), good.replace("true", "tru"), good.replace("true", "")] {
+        for bad in
+            [good.replacen("1,2", "inf,2", 1), good.replacen("1,2", "NaN,2", 1), good.replace("true", "tru"), good.replace("true", "")]
+        {
             assert!(parse_line(&bad, 2, 2).is_none(), "accepted `{bad}`");
         }
     }

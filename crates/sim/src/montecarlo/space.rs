@@ -63,7 +63,10 @@ impl Space {
                 return Err(SweepError::Invalid(format!("`sweep.lower[{k}]`/`sweep.upper[{k}]` ({}) must be finite", self.names[k])));
             }
             if lo > hi {
-                return Err(SweepError::Invalid(format!("`sweep.lower[{k}]` = {lo} > `sweep.upper[{k}]` = {hi} for `{}`: swap them", self.names[k])));
+                return Err(SweepError::Invalid(format!(
+                    "`sweep.lower[{k}]` = {lo} > `sweep.upper[{k}]` = {hi} for `{}`: swap them",
+                    self.names[k]
+                )));
             }
         }
         if let Some(k) = (0..d).find(|&k| self.names[..k].contains(&self.names[k])) {

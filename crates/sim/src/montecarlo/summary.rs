@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use super::parallel::{wilson_interval, Z95};
+use super::parallel::{Z95, wilson_interval};
 use super::refine::Refinement;
 use super::row::{Row, Verdict};
 

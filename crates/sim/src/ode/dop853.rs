@@ -6,9 +6,7 @@
 //! double), so they can be audited against the Fortran source line by line.
 #![allow(clippy::excessive_precision)]
 
-use super::{
-    AdaptiveConfig, OdeSystem, Stats, StepFailure, Stepper, all_finite, check_init, lincomb,
-};
+use super::{AdaptiveConfig, OdeSystem, Stats, StepFailure, Stepper, all_finite, check_init, lincomb};
 
 // Nodes c_i (c_1 = 0, c_12 = c_13 = 1; c_14..c_16 belong to the dense output).
 pub(crate) const C2: f64 = 0.526001519587677318785587544488e-01;
@@ -323,13 +321,7 @@ impl Dop853 {
     /// `safety = 0.9`, `fac_min = 0.333`, `fac_max = 6`, `beta = 0`; all other
     /// fields as in [`AdaptiveConfig::default`].
     pub fn hairer_config(rtol: f64, atol: f64) -> AdaptiveConfig {
-        AdaptiveConfig {
-            safety: 0.9,
-            fac_min: 0.333,
-            fac_max: 6.0,
-            beta: 0.0,
-            ..AdaptiveConfig::with_tol(rtol, atol)
-        }
+        AdaptiveConfig { safety: 0.9, fac_min: 0.333, fac_max: 6.0, beta: 0.0, ..AdaptiveConfig::with_tol(rtol, atol) }
     }
 
     pub fn config(&self) -> &AdaptiveConfig {
@@ -372,9 +364,7 @@ impl Dop853 {
             return Ok(());
         }
         if sys.dim() != self.dim {
-            return Err(StepFailure::InvalidInput {
-                reason: "system dimension differs from stepper dimension",
-            });
+            return Err(StepFailure::InvalidInput { reason: "system dimension differs from stepper dimension" });
         }
         if self.extra_stages(sys, Base::Done) {
             self.dense_ready = true;
@@ -384,13 +374,7 @@ impl Dop853 {
         }
     }
 
-    fn start(
-        &mut self,
-        sys: &dyn OdeSystem,
-        t0: f64,
-        x0: &[f64],
-        keep_h: bool,
-    ) -> Result<(), StepFailure> {
+    fn start(&mut self, sys: &dyn OdeSystem, t0: f64, x0: &[f64], keep_h: bool) -> Result<(), StepFailure> {
         self.ready = false;
         self.dense_ready = false;
         self.cfg.validate()?;
@@ -441,72 +425,26 @@ impl Dop853 {
         eval(s, t + C3 * h, &self.y, &mut self.k3);
         lincomb(&mut self.y, &self.x, h, [(A41, &self.k1), (A43, &self.k3)]);
         eval(s, t + C4 * h, &self.y, &mut self.k4);
-        lincomb(
-            &mut self.y,
-            &self.x,
-            h,
-            [(A51, &self.k1), (A53, &self.k3), (A54, &self.k4)],
-        );
+        lincomb(&mut self.y, &self.x, h, [(A51, &self.k1), (A53, &self.k3), (A54, &self.k4)]);
         eval(s, t + C5 * h, &self.y, &mut self.k5);
-        lincomb(
-            &mut self.y,
-            &self.x,
-            h,
-            [(A61, &self.k1), (A64, &self.k4), (A65, &self.k5)],
-        );
+        lincomb(&mut self.y, &self.x, h, [(A61, &self.k1), (A64, &self.k4), (A65, &self.k5)]);
         eval(s, t + C6 * h, &self.y, &mut self.k6);
-        lincomb(
-            &mut self.y,
-            &self.x,
-            h,
-            [
-                (A71, &self.k1),
-                (A74, &self.k4),
-                (A75, &self.k5),
-                (A76, &self.k6),
-            ],
-        );
+        lincomb(&mut self.y, &self.x, h, [(A71, &self.k1), (A74, &self.k4), (A75, &self.k5), (A76, &self.k6)]);
         eval(s, t + C7 * h, &self.y, &mut self.k7);
-        lincomb(
-            &mut self.y,
-            &self.x,
-            h,
-            [
-                (A81, &self.k1),
-                (A84, &self.k4),
-                (A85, &self.k5),
-                (A86, &self.k6),
-                (A87, &self.k7),
-            ],
-        );
+        lincomb(&mut self.y, &self.x, h, [(A81, &self.k1), (A84, &self.k4), (A85, &self.k5), (A86, &self.k6), (A87, &self.k7)]);
         eval(s, t + C8 * h, &self.y, &mut self.k8);
         lincomb(
             &mut self.y,
             &self.x,
             h,
-            [
-                (A91, &self.k1),
-                (A94, &self.k4),
-                (A95, &self.k5),
-                (A96, &self.k6),
-                (A97, &self.k7),
-                (A98, &self.k8),
-            ],
+            [(A91, &self.k1), (A94, &self.k4), (A95, &self.k5), (A96, &self.k6), (A97, &self.k7), (A98, &self.k8)],
         );
         eval(s, t + C9 * h, &self.y, &mut self.k9);
         lincomb(
             &mut self.y,
             &self.x,
             h,
-            [
-                (A101, &self.k1),
-                (A104, &self.k4),
-                (A105, &self.k5),
-                (A106, &self.k6),
-                (A107, &self.k7),
-                (A108, &self.k8),
-                (A109, &self.k9),
-            ],
+            [(A101, &self.k1), (A104, &self.k4), (A105, &self.k5), (A106, &self.k6), (A107, &self.k7), (A108, &self.k8), (A109, &self.k9)],
         );
         eval(s, t + C10 * h, &self.y, &mut self.k10);
         lincomb(
@@ -547,41 +485,19 @@ impl Dop853 {
 
         let n = self.dim;
         let (x, xn) = (&self.x[..n], &mut self.x_new[..n]);
-        let (k1, k6, k7, k8, k9, k10, k11, k12) = (
-            &self.k1[..n],
-            &self.k6[..n],
-            &self.k7[..n],
-            &self.k8[..n],
-            &self.k9[..n],
-            &self.k10[..n],
-            &self.k11[..n],
-            &self.k12[..n],
-        );
+        let (k1, k6, k7, k8, k9, k10, k11, k12) =
+            (&self.k1[..n], &self.k6[..n], &self.k7[..n], &self.k8[..n], &self.k9[..n], &self.k10[..n], &self.k11[..n], &self.k12[..n]);
         let (rtol, atol) = (self.cfg.rtol, self.cfg.atol);
         let (mut sum5, mut sum3) = (0.0, 0.0);
         let mut finite = true;
         for i in 0..n {
             // Same association as dop853.f, so the reproduction test can ask for
             // identical step sequences.
-            let bk = B1 * k1[i]
-                + B6 * k6[i]
-                + B7 * k7[i]
-                + B8 * k8[i]
-                + B9 * k9[i]
-                + B10 * k10[i]
-                + B11 * k11[i]
-                + B12 * k12[i];
+            let bk = B1 * k1[i] + B6 * k6[i] + B7 * k7[i] + B8 * k8[i] + B9 * k9[i] + B10 * k10[i] + B11 * k11[i] + B12 * k12[i];
             xn[i] = x[i] + h * bk;
             let sk = atol + rtol * x[i].abs().max(xn[i].abs());
             let e3 = bk - BHH1 * k1[i] - BHH2 * k9[i] - BHH3 * k12[i];
-            let e5 = ER1 * k1[i]
-                + ER6 * k6[i]
-                + ER7 * k7[i]
-                + ER8 * k8[i]
-                + ER9 * k9[i]
-                + ER10 * k10[i]
-                + ER11 * k11[i]
-                + ER12 * k12[i];
+            let e5 = ER1 * k1[i] + ER6 * k6[i] + ER7 * k7[i] + ER8 * k8[i] + ER9 * k9[i] + ER10 * k10[i] + ER11 * k11[i] + ER12 * k12[i];
             sum3 += (e3 / sk) * (e3 / sk);
             sum5 += (e5 / sk) * (e5 / sk);
             finite &= xn[i].is_finite();
@@ -593,11 +509,7 @@ impl Dop853 {
         let err = h.abs() * sum5 * (1.0 / (n.max(1) as f64 * deno)).sqrt();
         // NaN compares false everywhere; map it (and a non-finite state hidden by
         // an infinite scale) to +inf so the caller sees a plain rejection.
-        if finite && err.is_finite() {
-            err
-        } else {
-            f64::INFINITY
-        }
+        if finite && err.is_finite() { err } else { f64::INFINITY }
     }
 
     /// The three extra stages k14..k16 of the continuous extension (3 rhs
@@ -681,14 +593,10 @@ impl Stepper for Dop853 {
 
     fn step(&mut self, sys: &dyn OdeSystem, t_max: f64) -> Result<(), StepFailure> {
         if !self.ready {
-            return Err(StepFailure::InvalidInput {
-                reason: "step called before a successful init",
-            });
+            return Err(StepFailure::InvalidInput { reason: "step called before a successful init" });
         }
         if t_max.is_nan() {
-            return Err(StepFailure::InvalidInput {
-                reason: "t_max is NaN",
-            });
+            return Err(StepFailure::InvalidInput { reason: "t_max is NaN" });
         }
         if t_max <= self.t {
             return Ok(());
@@ -703,10 +611,7 @@ impl Stepper for Dop853 {
                 Some(if last_nonfinite {
                     StepFailure::NonFinite { t: self.t }
                 } else {
-                    StepFailure::StepSizeUnderflow {
-                        t: self.t,
-                        h: self.h,
-                    }
+                    StepFailure::StepSizeUnderflow { t: self.t, h: self.h }
                 })
             } else {
                 None
@@ -724,11 +629,7 @@ impl Stepper for Dop853 {
             // Stretch by up to 1 % to land on t_max instead of leaving a sliver
             // (as dop853.f does).
             let truncated = self.t + 1.01 * self.h >= t_max;
-            let (h, t_new) = if truncated {
-                (t_max - self.t, t_max)
-            } else {
-                (self.h, self.t + self.h)
-            };
+            let (h, t_new) = if truncated { (t_max - self.t, t_max) } else { (self.h, self.t + self.h) };
             let mut err = self.attempt(sys, h, t_new);
             self.steps_since_init += 1;
             if err <= 1.0 {
@@ -738,8 +639,7 @@ impl Stepper for Dop853 {
                 // when its fcn reports an error).
                 self.stats.n_rhs += 1;
                 sys.rhs(t_new, &self.x_new, &mut self.k13);
-                let ok = all_finite(&self.k13)
-                    && (!self.eager_dense || self.extra_stages(sys, Base::Pending(h)));
+                let ok = all_finite(&self.k13) && (!self.eager_dense || self.extra_stages(sys, Base::Pending(h)));
                 if !ok {
                     err = f64::INFINITY;
                 }
@@ -776,11 +676,7 @@ impl Stepper for Dop853 {
             self.stats.n_rejected += 1;
             rejected = true;
             last_nonfinite = !err.is_finite();
-            let fac = if err.is_finite() {
-                (cfg.safety * err.powf(-exponent)).max(cfg.fac_min)
-            } else {
-                cfg.fac_min
-            };
+            let fac = if err.is_finite() { (cfg.safety * err.powf(-exponent)).max(cfg.fac_min) } else { cfg.fac_min };
             self.h = h * fac;
         }
     }
@@ -823,15 +719,8 @@ impl Stepper for Dop853 {
         let (xp, x) = (&self.x_prev[..n], &self.x[..n]);
         // See the field comment: k13 = f at the step start, k1 = f at its end.
         let (f_start, f_end) = (&self.k13[..n], &self.k1[..n]);
-        let (k6, k7, k8, k9, k10, k11, k12) = (
-            &self.k6[..n],
-            &self.k7[..n],
-            &self.k8[..n],
-            &self.k9[..n],
-            &self.k10[..n],
-            &self.k11[..n],
-            &self.k12[..n],
-        );
+        let (k6, k7, k8, k9, k10, k11, k12) =
+            (&self.k6[..n], &self.k7[..n], &self.k8[..n], &self.k9[..n], &self.k10[..n], &self.k11[..n], &self.k12[..n]);
         let (k14, k15, k16) = (&self.k14[..n], &self.k15[..n], &self.k16[..n]);
         let full = self.dense_ready;
         for i in 0..n {
@@ -853,18 +742,10 @@ impl Stepper for Dop853 {
                         + d[10] * k15[i]
                         + d[11] * k16[i])
                 };
-                let r5 = r([
-                    D41, D46, D47, D48, D49, D410, D411, D412, D413, D414, D415, D416,
-                ]);
-                let r6 = r([
-                    D51, D56, D57, D58, D59, D510, D511, D512, D513, D514, D515, D516,
-                ]);
-                let r7 = r([
-                    D61, D66, D67, D68, D69, D610, D611, D612, D613, D614, D615, D616,
-                ]);
-                let r8 = r([
-                    D71, D76, D77, D78, D79, D710, D711, D712, D713, D714, D715, D716,
-                ]);
+                let r5 = r([D41, D46, D47, D48, D49, D410, D411, D412, D413, D414, D415, D416]);
+                let r6 = r([D51, D56, D57, D58, D59, D510, D511, D512, D513, D514, D515, D516]);
+                let r7 = r([D61, D66, D67, D68, D69, D610, D611, D612, D613, D614, D615, D616]);
+                let r8 = r([D71, D76, D77, D78, D79, D710, D711, D712, D713, D714, D715, D716]);
                 r5 + s * (r6 + s1 * (r7 + s * r8))
             } else {
                 0.0
@@ -902,76 +783,13 @@ mod tableau_tests {
             &[(1, A71), (4, A74), (5, A75), (6, A76)],
             &[(1, A81), (4, A84), (5, A85), (6, A86), (7, A87)],
             &[(1, A91), (4, A94), (5, A95), (6, A96), (7, A97), (8, A98)],
-            &[
-                (1, A101),
-                (4, A104),
-                (5, A105),
-                (6, A106),
-                (7, A107),
-                (8, A108),
-                (9, A109),
-            ],
-            &[
-                (1, A111),
-                (4, A114),
-                (5, A115),
-                (6, A116),
-                (7, A117),
-                (8, A118),
-                (9, A119),
-                (10, A1110),
-            ],
-            &[
-                (1, A121),
-                (4, A124),
-                (5, A125),
-                (6, A126),
-                (7, A127),
-                (8, A128),
-                (9, A129),
-                (10, A1210),
-                (11, A1211),
-            ],
-            &[
-                (1, B1),
-                (6, B6),
-                (7, B7),
-                (8, B8),
-                (9, B9),
-                (10, B10),
-                (11, B11),
-                (12, B12),
-            ],
-            &[
-                (1, A141),
-                (7, A147),
-                (8, A148),
-                (9, A149),
-                (10, A1410),
-                (11, A1411),
-                (12, A1412),
-                (13, A1413),
-            ],
-            &[
-                (1, A151),
-                (6, A156),
-                (7, A157),
-                (8, A158),
-                (11, A1511),
-                (12, A1512),
-                (13, A1513),
-                (14, A1514),
-            ],
-            &[
-                (1, A161),
-                (6, A166),
-                (7, A167),
-                (8, A168),
-                (9, A169),
-                (13, A1613),
-                (14, A1614),
-                (15, A1615),
-            ],
+            &[(1, A101), (4, A104), (5, A105), (6, A106), (7, A107), (8, A108), (9, A109)],
+            &[(1, A111), (4, A114), (5, A115), (6, A116), (7, A117), (8, A118), (9, A119), (10, A1110)],
+            &[(1, A121), (4, A124), (5, A125), (6, A126), (7, A127), (8, A128), (9, A129), (10, A1210), (11, A1211)],
+            &[(1, B1), (6, B6), (7, B7), (8, B8), (9, B9), (10, B10), (11, B11), (12, B12)],
+            &[(1, A141), (7, A147), (8, A148), (9, A149), (10, A1410), (11, A1411), (12, A1412), (13, A1413)],
+            &[(1, A151), (6, A156), (7, A157), (8, A158), (11, A1511), (12, A1512), (13, A1513), (14, A1514)],
+            &[(1, A161), (6, A166), (7, A167), (8, A168), (9, A169), (13, A1613), (14, A1614), (15, A1615)],
         ];
         let mut c = [0.0; S];
         for (i, row) in rows.iter().enumerate() {
@@ -1009,10 +827,7 @@ mod tableau_tests {
             }
             out
         }
-        forests(a, n - 1)
-            .into_iter()
-            .map(|(p, g)| (p, g * n as f64))
-            .collect()
+        forests(a, n - 1).into_iter().map(|(p, g)| (p, g * n as f64)).collect()
     }
 
     fn max_residual(a: &[[f64; S]; S], w: &[f64; S], order: usize, theta: f64) -> f64 {
@@ -1037,37 +852,15 @@ mod tableau_tests {
     #[test]
     fn order_conditions_hold() {
         let (a, c) = tableau();
-        let expect_c = [
-            0.0, C2, C3, C4, C5, C6, C7, C8, C9, C10, C11, 1.0, 1.0, C14, C15, C16,
-        ];
+        let expect_c = [0.0, C2, C3, C4, C5, C6, C7, C8, C9, C10, C11, 1.0, 1.0, C14, C15, C16];
         for i in 0..S {
             assert!((c[i] - expect_c[i]).abs() < 1e-14, "row sum {i}: {}", c[i]);
         }
-        let b = weights(&[
-            (1, B1),
-            (6, B6),
-            (7, B7),
-            (8, B8),
-            (9, B9),
-            (10, B10),
-            (11, B11),
-            (12, B12),
-        ]);
+        let b = weights(&[(1, B1), (6, B6), (7, B7), (8, B8), (9, B9), (10, B10), (11, B11), (12, B12)]);
         let r8 = max_residual(&a, &b, 8, 1.0);
         // The order-9 conditions must fail (else the test could not see anything).
-        let r9 = (trees(&a, 9).iter())
-            .map(|(phi, g)| ((0..S).map(|i| b[i] * phi[i]).sum::<f64>() - 1.0 / g).abs())
-            .fold(0.0, f64::max);
-        let er = weights(&[
-            (1, ER1),
-            (6, ER6),
-            (7, ER7),
-            (8, ER8),
-            (9, ER9),
-            (10, ER10),
-            (11, ER11),
-            (12, ER12),
-        ]);
+        let r9 = (trees(&a, 9).iter()).map(|(phi, g)| ((0..S).map(|i| b[i] * phi[i]).sum::<f64>() - 1.0 / g).abs()).fold(0.0, f64::max);
+        let er = weights(&[(1, ER1), (6, ER6), (7, ER7), (8, ER8), (9, ER9), (10, ER10), (11, ER11), (12, ER12)]);
         let b5: [f64; S] = std::array::from_fn(|i| b[i] - er[i]);
         let r5 = max_residual(&a, &b5, 5, 1.0);
         let b3 = weights(&[(1, BHH1), (9, BHH2), (12, BHH3)]);
@@ -1078,32 +871,13 @@ mod tableau_tests {
 
         // Dense output: u(θ) = x + h Σ b_i(θ) k_i with contd8's polynomial.
         let d = [
-            [
-                D41, D46, D47, D48, D49, D410, D411, D412, D413, D414, D415, D416,
-            ],
-            [
-                D51, D56, D57, D58, D59, D510, D511, D512, D513, D514, D515, D516,
-            ],
-            [
-                D61, D66, D67, D68, D69, D610, D611, D612, D613, D614, D615, D616,
-            ],
-            [
-                D71, D76, D77, D78, D79, D710, D711, D712, D713, D714, D715, D716,
-            ],
+            [D41, D46, D47, D48, D49, D410, D411, D412, D413, D414, D415, D416],
+            [D51, D56, D57, D58, D59, D510, D511, D512, D513, D514, D515, D516],
+            [D61, D66, D67, D68, D69, D610, D611, D612, D613, D614, D615, D616],
+            [D71, D76, D77, D78, D79, D710, D711, D712, D713, D714, D715, D716],
         ];
         let stages = [1, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16];
-        let dv: Vec<[f64; S]> = d
-            .iter()
-            .map(|row| {
-                weights(
-                    &stages
-                        .iter()
-                        .copied()
-                        .zip(row.iter().copied())
-                        .collect::<Vec<_>>(),
-                )
-            })
-            .collect();
+        let dv: Vec<[f64; S]> = d.iter().map(|row| weights(&stages.iter().copied().zip(row.iter().copied()).collect::<Vec<_>>())).collect();
         for theta in [0.2, 0.5, 0.9] {
             let t1 = 1.0 - theta;
             let w: [f64; S] = std::array::from_fn(|i| {

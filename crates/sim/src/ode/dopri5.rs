@@ -1,9 +1,7 @@
 //! Dormand–Prince 5(4) (`DOPRI5`), following Hairer, Nørsett & Wanner,
 //! *Solving ODEs I*, §II.4–II.6 and the Fortran code `dopri5.f`.
 
-use super::{
-    AdaptiveConfig, OdeSystem, Stats, StepFailure, Stepper, all_finite, check_init, lincomb,
-};
+use super::{AdaptiveConfig, OdeSystem, Stats, StepFailure, Stepper, all_finite, check_init, lincomb};
 
 // Nodes c_i.
 pub(crate) const C2: f64 = 1.0 / 5.0;
@@ -141,13 +139,7 @@ impl Dopri5 {
         sys.rhs(t, &self.x, &mut self.k1);
     }
 
-    fn start(
-        &mut self,
-        sys: &dyn OdeSystem,
-        t0: f64,
-        x0: &[f64],
-        keep_h: bool,
-    ) -> Result<(), StepFailure> {
+    fn start(&mut self, sys: &dyn OdeSystem, t0: f64, x0: &[f64], keep_h: bool) -> Result<(), StepFailure> {
         self.ready = false;
         self.cfg.validate()?;
         check_init(self.dim, sys, t0, x0)?;
@@ -193,70 +185,25 @@ impl Dopri5 {
         eval(s, t + C2 * h, &self.y, &mut self.k2);
         lincomb(&mut self.y, &self.x, h, [(A31, &self.k1), (A32, &self.k2)]);
         eval(s, t + C3 * h, &self.y, &mut self.k3);
-        lincomb(
-            &mut self.y,
-            &self.x,
-            h,
-            [(A41, &self.k1), (A42, &self.k2), (A43, &self.k3)],
-        );
+        lincomb(&mut self.y, &self.x, h, [(A41, &self.k1), (A42, &self.k2), (A43, &self.k3)]);
         eval(s, t + C4 * h, &self.y, &mut self.k4);
-        lincomb(
-            &mut self.y,
-            &self.x,
-            h,
-            [
-                (A51, &self.k1),
-                (A52, &self.k2),
-                (A53, &self.k3),
-                (A54, &self.k4),
-            ],
-        );
+        lincomb(&mut self.y, &self.x, h, [(A51, &self.k1), (A52, &self.k2), (A53, &self.k3), (A54, &self.k4)]);
         eval(s, t + C5 * h, &self.y, &mut self.k5);
-        lincomb(
-            &mut self.y,
-            &self.x,
-            h,
-            [
-                (A61, &self.k1),
-                (A62, &self.k2),
-                (A63, &self.k3),
-                (A64, &self.k4),
-                (A65, &self.k5),
-            ],
-        );
+        lincomb(&mut self.y, &self.x, h, [(A61, &self.k1), (A62, &self.k2), (A63, &self.k3), (A64, &self.k4), (A65, &self.k5)]);
         // c6 = c7 = 1: evaluate at the exact step end so a truncated last step
         // sees f(t_max, ·).
         eval(s, t_new, &self.y, &mut self.k6);
-        lincomb(
-            &mut self.x_new,
-            &self.x,
-            h,
-            [
-                (B1, &self.k1),
-                (B3, &self.k3),
-                (B4, &self.k4),
-                (B5, &self.k5),
-                (B6, &self.k6),
-            ],
-        );
+        lincomb(&mut self.x_new, &self.x, h, [(B1, &self.k1), (B3, &self.k3), (B4, &self.k4), (B5, &self.k5), (B6, &self.k6)]);
         eval(s, t_new, &self.x_new, &mut self.k7);
 
         let n = self.dim;
         let (x, xn) = (&self.x[..n], &self.x_new[..n]);
-        let (k1, k3, k4, k5, k6, k7) = (
-            &self.k1[..n],
-            &self.k3[..n],
-            &self.k4[..n],
-            &self.k5[..n],
-            &self.k6[..n],
-            &self.k7[..n],
-        );
+        let (k1, k3, k4, k5, k6, k7) = (&self.k1[..n], &self.k3[..n], &self.k4[..n], &self.k5[..n], &self.k6[..n], &self.k7[..n]);
         let (rtol, atol) = (self.cfg.rtol, self.cfg.atol);
         let mut sum = 0.0;
         let mut finite = true;
         for i in 0..n {
-            let e =
-                h * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i]);
+            let e = h * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i]);
             let sk = atol + rtol * x[i].abs().max(xn[i].abs());
             sum += (e / sk) * (e / sk);
             finite &= xn[i].is_finite();
@@ -264,11 +211,7 @@ impl Dopri5 {
         let err = (sum / n.max(1) as f64).sqrt();
         // NaN compares false everywhere; map it (and a non-finite state hidden by
         // an infinite scale) to +inf so the caller sees a plain rejection.
-        if finite && err.is_finite() {
-            err
-        } else {
-            f64::INFINITY
-        }
+        if finite && err.is_finite() { err } else { f64::INFINITY }
     }
 }
 
@@ -287,14 +230,10 @@ impl Stepper for Dopri5 {
 
     fn step(&mut self, sys: &dyn OdeSystem, t_max: f64) -> Result<(), StepFailure> {
         if !self.ready {
-            return Err(StepFailure::InvalidInput {
-                reason: "step called before a successful init",
-            });
+            return Err(StepFailure::InvalidInput { reason: "step called before a successful init" });
         }
         if t_max.is_nan() {
-            return Err(StepFailure::InvalidInput {
-                reason: "t_max is NaN",
-            });
+            return Err(StepFailure::InvalidInput { reason: "t_max is NaN" });
         }
         if t_max <= self.t {
             return Ok(());
@@ -309,10 +248,7 @@ impl Stepper for Dopri5 {
                 Some(if last_nonfinite {
                     StepFailure::NonFinite { t: self.t }
                 } else {
-                    StepFailure::StepSizeUnderflow {
-                        t: self.t,
-                        h: self.h,
-                    }
+                    StepFailure::StepSizeUnderflow { t: self.t, h: self.h }
                 })
             } else {
                 None
@@ -329,11 +265,7 @@ impl Stepper for Dopri5 {
             // Stretch by up to 1 % to land on t_max instead of leaving a sliver
             // (as dopri5.f does).
             let truncated = self.t + 1.01 * self.h >= t_max;
-            let (h, t_new) = if truncated {
-                (t_max - self.t, t_max)
-            } else {
-                (self.h, self.t + self.h)
-            };
+            let (h, t_new) = if truncated { (t_max - self.t, t_max) } else { (self.h, self.t + self.h) };
             let err = self.attempt(sys, h, t_new);
             self.steps_since_init += 1;
             let exponent = 0.2 - 0.75 * cfg.beta;
@@ -370,11 +302,7 @@ impl Stepper for Dopri5 {
             self.stats.n_rejected += 1;
             rejected = true;
             last_nonfinite = !err.is_finite();
-            let fac = if err.is_finite() {
-                (cfg.safety * err.powf(-exponent)).max(cfg.fac_min)
-            } else {
-                cfg.fac_min
-            };
+            let fac = if err.is_finite() { (cfg.safety * err.powf(-exponent)).max(cfg.fac_min) } else { cfg.fac_min };
             self.h = h * fac;
         }
     }
@@ -420,13 +348,7 @@ impl Stepper for Dopri5 {
             let r2 = x[i] - xp[i];
             let r3 = h * f_start[i] - r2;
             let r4 = r2 - h * f_end[i] - r3;
-            let r5 = h
-                * (D1 * f_start[i]
-                    + D3 * k3[i]
-                    + D4 * k4[i]
-                    + D5 * k5[i]
-                    + D6 * k6[i]
-                    + D7 * f_end[i]);
+            let r5 = h * (D1 * f_start[i] + D3 * k3[i] + D4 * k4[i] + D5 * k5[i] + D6 * k6[i] + D7 * f_end[i]);
             out[i] = xp[i] + theta * (r2 + theta1 * (r3 + theta * (r4 + theta1 * r5)));
         }
     }

@@ -117,12 +117,7 @@ impl EventWorkspace {
 
     /// Resizes if needed (allocates only when the sizes grow).
     pub(crate) fn fit(&mut self, dim: usize, n_guards: usize) {
-        for g in [
-            &mut self.g_start,
-            &mut self.g_end,
-            &mut self.g_probe,
-            &mut self.g_event,
-        ] {
+        for g in [&mut self.g_start, &mut self.g_end, &mut self.g_probe, &mut self.g_event] {
             g.resize(n_guards, 0.0);
         }
         self.x_probe.resize(dim, 0.0);
@@ -174,9 +169,7 @@ pub fn advance(
     on_step: &mut dyn FnMut(&dyn Stepper) -> bool,
 ) -> Advance {
     if t_end.is_nan() {
-        return Advance::Failed(StepFailure::InvalidInput {
-            reason: "t_end is NaN",
-        });
+        return Advance::Failed(StepFailure::InvalidInput { reason: "t_end is NaN" });
     }
     let n_g = guards.n_guards();
     ws.fit(stepper.dim(), n_g);
@@ -264,11 +257,7 @@ fn illinois(
         if width.is_nan() || width <= tol {
             break;
         }
-        let mut c: f64 = if iter < 40 {
-            (a * fb - b * fa) / (fb - fa)
-        } else {
-            0.5 * (a + b)
-        };
+        let mut c: f64 = if iter < 40 { (a * fb - b * fa) / (fb - fa) } else { 0.5 * (a + b) };
         // `max`/`min` (not `clamp`) so a NaN secant point just lands at a + margin.
         let margin = 0.5 * tol;
         c = c.max(a + margin).min(b - margin);

@@ -167,41 +167,19 @@ impl Default for AdaptiveConfig {
 impl AdaptiveConfig {
     /// Same defaults with the given tolerances.
     pub fn with_tol(rtol: f64, atol: f64) -> Self {
-        Self {
-            rtol,
-            atol,
-            ..Self::default()
-        }
+        Self { rtol, atol, ..Self::default() }
     }
 
     fn validate(&self) -> Result<(), StepFailure> {
         // Written as "is valid" predicates so NaN fails every check.
         let finite_nonneg = |v: f64| v.is_finite() && v >= 0.0;
         let checks = [
-            (
-                finite_nonneg(self.rtol) && finite_nonneg(self.atol),
-                "tolerances must be finite and non-negative",
-            ),
-            (
-                self.h_max > 0.0 && finite_nonneg(self.h_min),
-                "need h_max > 0 and finite h_min >= 0",
-            ),
-            (
-                self.h0.is_none_or(|h0| h0.is_finite() && h0 > 0.0),
-                "h0 must be finite and positive",
-            ),
-            (
-                self.safety > 0.0 && self.safety < 1.0,
-                "safety must lie in (0, 1)",
-            ),
-            (
-                self.fac_min > 0.0 && self.fac_min < 1.0 && self.fac_max >= 1.0,
-                "need 0 < fac_min < 1 <= fac_max",
-            ),
-            (
-                (0.0..=0.2).contains(&self.beta),
-                "beta must lie in [0, 0.2]",
-            ),
+            (finite_nonneg(self.rtol) && finite_nonneg(self.atol), "tolerances must be finite and non-negative"),
+            (self.h_max > 0.0 && finite_nonneg(self.h_min), "need h_max > 0 and finite h_min >= 0"),
+            (self.h0.is_none_or(|h0| h0.is_finite() && h0 > 0.0), "h0 must be finite and positive"),
+            (self.safety > 0.0 && self.safety < 1.0, "safety must lie in (0, 1)"),
+            (self.fac_min > 0.0 && self.fac_min < 1.0 && self.fac_max >= 1.0, "need 0 < fac_min < 1 <= fac_max"),
+            ((0.0..=0.2).contains(&self.beta), "beta must lie in [0, 0.2]"),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some(&(_, reason)) => Err(StepFailure::InvalidInput { reason }),
@@ -212,9 +190,7 @@ impl AdaptiveConfig {
     /// Smallest admissible controller step at time `t` (never zero, so a
     /// shrinking step always terminates).
     pub(crate) fn h_floor(&self, t: f64) -> f64 {
-        (self.h_min * t.abs().max(1.0))
-            .max(4.0 * f64::EPSILON * t.abs())
-            .max(f64::MIN_POSITIVE)
+        (self.h_min * t.abs().max(1.0)).max(4.0 * f64::EPSILON * t.abs()).max(f64::MIN_POSITIVE)
     }
 }
 

@@ -89,9 +89,7 @@ impl Stepper for Rk4 {
     fn init(&mut self, sys: &dyn OdeSystem, t0: f64, x0: &[f64]) -> Result<(), StepFailure> {
         self.ready = false;
         if !(self.h > 0.0 && self.h.is_finite()) {
-            return Err(StepFailure::InvalidInput {
-                reason: "RK4 step must be finite and positive",
-            });
+            return Err(StepFailure::InvalidInput { reason: "RK4 step must be finite and positive" });
         }
         check_init(self.dim, sys, t0, x0)?;
         self.x.copy_from_slice(x0);
@@ -113,14 +111,10 @@ impl Stepper for Rk4 {
 
     fn step(&mut self, sys: &dyn OdeSystem, t_max: f64) -> Result<(), StepFailure> {
         if !self.ready {
-            return Err(StepFailure::InvalidInput {
-                reason: "step called before a successful init",
-            });
+            return Err(StepFailure::InvalidInput { reason: "step called before a successful init" });
         }
         if t_max.is_nan() {
-            return Err(StepFailure::InvalidInput {
-                reason: "t_max is NaN",
-            });
+            return Err(StepFailure::InvalidInput { reason: "t_max is NaN" });
         }
         if t_max <= self.t {
             return Ok(());
@@ -131,11 +125,7 @@ impl Stepper for Rk4 {
         let t = self.t;
         // Land on t_max when it is within a step (the tiny slack absorbs the
         // rounding of t0 + k h against a t_max that is meant to be on the grid).
-        let t_new = if t_max - t <= self.h * (1.0 + 1e-9) {
-            t_max
-        } else {
-            self.t0 + (self.steps_since_init + 1) as f64 * self.h
-        };
+        let t_new = if t_max - t <= self.h * (1.0 + 1e-9) { t_max } else { self.t0 + (self.steps_since_init + 1) as f64 * self.h };
         let h = t_new - t;
         if h.is_nan() || h <= 0.0 {
             return Err(StepFailure::StepSizeUnderflow { t, h: self.h });
@@ -149,12 +139,7 @@ impl Stepper for Rk4 {
         sys.rhs(t_new, &self.y, &mut self.k4);
         const S: f64 = 1.0 / 6.0;
         const D: f64 = 2.0 / 6.0;
-        lincomb(
-            &mut self.x_new,
-            &self.x,
-            h,
-            [(S, &self.f), (D, &self.k2), (D, &self.k3), (S, &self.k4)],
-        );
+        lincomb(&mut self.x_new, &self.x, h, [(S, &self.f), (D, &self.k2), (D, &self.k3), (S, &self.k4)]);
         sys.rhs(t_new, &self.x_new, &mut self.f_new);
         s.n_rhs += 4;
         if !all_finite(&self.x_new) || !all_finite(&self.f_new) {
@@ -206,12 +191,7 @@ impl Stepper for Rk4 {
         let h11 = th * th * th1 * h;
         let n = out.len().min(self.dim);
         let out = &mut out[..n];
-        let (xp, fp, x, f) = (
-            &self.x_prev[..n],
-            &self.f_prev[..n],
-            &self.x[..n],
-            &self.f[..n],
-        );
+        let (xp, fp, x, f) = (&self.x_prev[..n], &self.f_prev[..n], &self.x[..n], &self.f[..n]);
         for i in 0..n {
             out[i] = h00 * xp[i] + h10 * fp[i] + h01 * x[i] + h11 * f[i];
         }

@@ -48,13 +48,7 @@ fn ignore(_: &dyn Stepper) -> bool {
     true
 }
 
-fn integrate(
-    s: &mut dyn Stepper,
-    sys: &dyn OdeSystem,
-    t0: f64,
-    x0: &[f64],
-    t_end: f64,
-) -> Vec<f64> {
+fn integrate(s: &mut dyn Stepper, sys: &dyn OdeSystem, t0: f64, x0: &[f64], t_end: f64) -> Vec<f64> {
     s.init(sys, t0, x0).unwrap();
     while s.t() < t_end {
         s.step(sys, t_end).unwrap();
@@ -70,13 +64,7 @@ fn osc_error(x: &[f64], t: f64) -> f64 {
 /// A config that turns Dopri5 into a fixed-step method: tolerances so loose
 /// that every step is accepted, and h_max pinning the step at h.
 fn fixed_step(h: f64) -> AdaptiveConfig {
-    AdaptiveConfig {
-        rtol: 1e12,
-        atol: 1e12,
-        h0: Some(h),
-        h_max: h,
-        ..AdaptiveConfig::default()
-    }
+    AdaptiveConfig { rtol: 1e12, atol: 1e12, h0: Some(h), h_max: h, ..AdaptiveConfig::default() }
 }
 
 // ---------- convergence ----------
@@ -90,28 +78,14 @@ fn dopri5_global_error_is_proportional_to_tolerance() {
     // step-size sequence), and the error itself to be below 100·tol.
     let t_end: f64 = 10.0;
     for (name, sys, x0, exact) in [
-        (
-            "decay",
-            &decay() as &dyn OdeSystem,
-            vec![1.0],
-            vec![(-t_end).exp()],
-        ),
-        (
-            "oscillator",
-            &oscillator(),
-            vec![1.0, 0.0],
-            vec![t_end.cos(), -t_end.sin()],
-        ),
+        ("decay", &decay() as &dyn OdeSystem, vec![1.0], vec![(-t_end).exp()]),
+        ("oscillator", &oscillator(), vec![1.0, 0.0], vec![t_end.cos(), -t_end.sin()]),
     ] {
         let mut errors = vec![];
         for tol in [1e-4, 1e-6, 1e-8, 1e-10] {
             let mut s = Dopri5::new(x0.len(), AdaptiveConfig::with_tol(tol, tol));
             let x = integrate(&mut s, sys, 0.0, &x0, t_end);
-            let err = x
-                .iter()
-                .zip(&exact)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+            let err = x.iter().zip(&exact).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             println!("{name}: tol {tol:e} error {err:.3e} {:?}", s.stats());
             assert!(err < 100.0 * tol, "{name}: error {err:e} at tol {tol:e}");
             errors.push(err);
@@ -221,14 +195,8 @@ fn dopri5_dense_output_matches_solution_between_steps() {
             dense_err = dense_err.max(osc_error(&u, t));
         }
     }
-    println!(
-        "dopri5 dense: node error {node_err:.2e}, interior error {dense_err:.2e}, {:?}",
-        s.stats()
-    );
-    assert!(
-        dense_err <= 3.0 * node_err + 3.0 * tol,
-        "{dense_err:e} vs {node_err:e}"
-    );
+    println!("dopri5 dense: node error {node_err:.2e}, interior error {dense_err:.2e}, {:?}", s.stats());
+    assert!(dense_err <= 3.0 * node_err + 3.0 * tol, "{dense_err:e} vs {node_err:e}");
 }
 
 #[test]
@@ -274,22 +242,13 @@ fn dopri5_reproduces_hairer_dopri5f_on_arenstorf() {
     // agrees to the rounding of a different summation order (1e-9 allows for
     // growth of ~1e-16 roundoff through the sensitive orbit).
     let sys = arenstorf();
-    let cfg = AdaptiveConfig {
-        h0: Some(1e-4),
-        beta: 0.04,
-        ..AdaptiveConfig::with_tol(1e-7, 1e-7)
-    };
+    let cfg = AdaptiveConfig { h0: Some(1e-4), beta: 0.04, ..AdaptiveConfig::with_tol(1e-7, 1e-7) };
     let mut s = Dopri5::new(4, cfg);
     let y = integrate(&mut s, &sys, 0.0, &ARENSTORF_Y0, ARENSTORF_T);
     let st = s.stats();
     println!("dopri5.f reproduction: {st:?}, y = {y:?}");
     assert_eq!((st.n_accepted, st.n_rejected, st.n_rhs), (217, 21, 1429));
-    let reference = [
-        9.940021704030663E-01,
-        9.040891036151961E-06,
-        1.459758305600828E-03,
-        -2.001245515834718E+00,
-    ];
+    let reference = [9.940021704030663E-01, 9.040891036151961E-06, 1.459758305600828E-03, -2.001245515834718E+00];
     for (a, b) in y.iter().zip(reference) {
         assert!((a - b).abs() < 1e-9, "{a} vs {b}");
     }
@@ -306,13 +265,8 @@ fn arenstorf_orbit_closes() {
     for tol in [1e-6, 1e-8, 1e-10] {
         let mut s = Dopri5::new(4, AdaptiveConfig::with_tol(tol, tol));
         let y = integrate(&mut s, &sys, 0.0, &ARENSTORF_Y0, ARENSTORF_T);
-        let err = (y[0] - ARENSTORF_Y0[0])
-            .abs()
-            .max((y[1] - ARENSTORF_Y0[1]).abs());
-        println!(
-            "arenstorf tol {tol:e}: closure error {err:.2e}, {:?}",
-            s.stats()
-        );
+        let err = (y[0] - ARENSTORF_Y0[0]).abs().max((y[1] - ARENSTORF_Y0[1]).abs());
+        println!("arenstorf tol {tol:e}: closure error {err:.2e}, {:?}", s.stats());
         if tol == 1e-10 {
             assert!(err < 1e-6, "{err}");
         }
@@ -322,13 +276,7 @@ fn arenstorf_orbit_closes() {
 // ---------- events ----------
 
 /// Runs `advance` collecting the on_step times; returns (outcome, times).
-fn advance_collect(
-    s: &mut dyn Stepper,
-    sys: &dyn OdeSystem,
-    g: &dyn Guards,
-    t_end: f64,
-    ws: &mut EventWorkspace,
-) -> (Advance, Vec<f64>) {
+fn advance_collect(s: &mut dyn Stepper, sys: &dyn OdeSystem, g: &dyn Guards, t_end: f64, ws: &mut EventWorkspace) -> (Advance, Vec<f64>) {
     let mut times = vec![s.t()];
     let out = advance(s, sys, g, t_end, ws, &mut |st: &dyn Stepper| {
         times.push(st.t());
@@ -338,23 +286,12 @@ fn advance_collect(
 }
 
 fn loose() -> AdaptiveConfig {
-    AdaptiveConfig {
-        rtol: 1e-3,
-        atol: 1e-3,
-        h0: Some(1.0),
-        ..AdaptiveConfig::default()
-    }
+    AdaptiveConfig { rtol: 1e-3, atol: 1e-3, h0: Some(1.0), ..AdaptiveConfig::default() }
 }
 
 fn assert_monotone_before(times: &[f64], t_event: f64) {
-    assert!(
-        times.windows(2).all(|w| w[0] < w[1]),
-        "output times not increasing: {times:?}"
-    );
-    assert!(
-        *times.last().unwrap() <= t_event,
-        "output past the event: {times:?} vs {t_event}"
-    );
+    assert!(times.windows(2).all(|w| w[0] < w[1]), "output times not increasing: {times:?}");
+    assert!(*times.last().unwrap() <= t_event, "output past the event: {times:?} vs {t_event}");
 }
 
 #[test]
@@ -366,21 +303,13 @@ fn falling_body_hits_ground_at_analytic_time() {
     let g = 9.81;
     let t_star = (20.0f64 / g).sqrt();
     let sys = constant_accel(-g);
-    let guards = FnGuards::new([Direction::Falling], |_t, x: &[f64], out: &mut [f64]| {
-        out[0] = x[0]
-    });
+    let guards = FnGuards::new([Direction::Falling], |_t, x: &[f64], out: &mut [f64]| out[0] = x[0]);
     let mut s = Dopri5::new(2, loose());
     s.init(&sys, 0.0, &[10.0, 0.0]).unwrap();
     let mut ws = EventWorkspace::new(2, 1);
     let (out, times) = advance_collect(&mut s, &sys, &guards, 10.0, &mut ws);
-    let Advance::Event { index: 0, t } = out else {
-        panic!("{out:?}")
-    };
-    println!(
-        "falling body: t = {t:.15}, error {:.1e}, steps {:?}",
-        t - t_star,
-        times
-    );
+    let Advance::Event { index: 0, t } = out else { panic!("{out:?}") };
+    println!("falling body: t = {t:.15}, error {:.1e}, steps {:?}", t - t_star, times);
     assert!((t - t_star).abs() < 1e-10);
     // State at the event: x ≈ 0 (|x'| t-error ≈ 14 · 1e-12), v = -g t*.
     assert!(ws.event_state()[0].abs() < 1e-10);
@@ -395,32 +324,17 @@ fn event_inside_a_large_step_is_not_reported_at_the_step_start() {
     // inside a long step; a wrong implementation reports the step start.
     let t_star = 1.3028;
     let sys = constant_accel(1.0);
-    let guards = FnGuards::new([Direction::Rising], |_t, x: &[f64], out: &mut [f64]| {
-        out[0] = x[0]
-    });
-    for stepper in [
-        &mut Dopri5::new(2, loose()) as &mut dyn Stepper,
-        &mut Rk4::new(2, 1.0),
-    ] {
-        stepper
-            .init(&sys, 0.0, &[-0.5 * t_star * t_star, 0.0])
-            .unwrap();
+    let guards = FnGuards::new([Direction::Rising], |_t, x: &[f64], out: &mut [f64]| out[0] = x[0]);
+    for stepper in [&mut Dopri5::new(2, loose()) as &mut dyn Stepper, &mut Rk4::new(2, 1.0)] {
+        stepper.init(&sys, 0.0, &[-0.5 * t_star * t_star, 0.0]).unwrap();
         let mut ws = EventWorkspace::new(2, 1);
         let (out, times) = advance_collect(stepper, &sys, &guards, 100.0, &mut ws);
-        let Advance::Event { index: 0, t } = out else {
-            panic!("{out:?}")
-        };
+        let Advance::Event { index: 0, t } = out else { panic!("{out:?}") };
         let (ta, tb) = (stepper.t_prev(), stepper.t());
-        println!(
-            "trap: t = {t:.15} (error {:.1e}) inside step [{ta}, {tb}]",
-            t - t_star
-        );
+        println!("trap: t = {t:.15} (error {:.1e}) inside step [{ta}, {tb}]", t - t_star);
         // Same 1e-10 argument as the falling body (quadratic solution).
         assert!((t - t_star).abs() < 1e-10);
-        assert!(
-            tb - ta > 0.5 && ta < t_star - 0.1,
-            "the crossing step should be large"
-        );
+        assert!(tb - ta > 0.5 && ta < t_star - 0.1, "the crossing step should be large");
         assert_monotone_before(&times, t);
     }
 }
@@ -442,9 +356,7 @@ fn direction_filter_skips_the_wrong_crossing() {
         s.init(&sys, 0.0, &[1.0, 0.0]).unwrap();
         let mut ws = EventWorkspace::new(2, 1);
         let out = advance(&mut s, &sys, &guards, 10.0, &mut ws, &mut ignore);
-        let Advance::Event { index: 0, t } = out else {
-            panic!("{out:?}")
-        };
+        let Advance::Event { index: 0, t } = out else { panic!("{out:?}") };
         assert!((t - expected).abs() < 1e-9, "{dir:?}: {t} vs {expected}");
     }
 }
@@ -456,27 +368,16 @@ fn earliest_of_two_guards_in_one_step_wins() {
     // earlier one has, it must be reported, to the 1e-12 bracket.
     let sys = FnSystem::new(1, |_t, _x: &[f64], dx: &mut [f64]| dx[0] = 1.0);
     for (levels, expected_index) in [([0.7, 0.3], 1), ([0.3, 0.7], 0)] {
-        let guards = FnGuards::new(
-            [Direction::Rising; 2],
-            move |_t, x: &[f64], out: &mut [f64]| {
-                out[0] = x[0] - levels[0];
-                out[1] = x[0] - levels[1];
-            },
-        );
-        let mut s = Dopri5::new(
-            1,
-            AdaptiveConfig {
-                h0: Some(1.0),
-                ..AdaptiveConfig::default()
-            },
-        );
+        let guards = FnGuards::new([Direction::Rising; 2], move |_t, x: &[f64], out: &mut [f64]| {
+            out[0] = x[0] - levels[0];
+            out[1] = x[0] - levels[1];
+        });
+        let mut s = Dopri5::new(1, AdaptiveConfig { h0: Some(1.0), ..AdaptiveConfig::default() });
         s.init(&sys, 0.0, &[0.0]).unwrap();
         let mut ws = EventWorkspace::new(1, 2);
         let out = advance(&mut s, &sys, &guards, 2.0, &mut ws, &mut ignore);
         assert_eq!(s.stats().n_accepted, 1);
-        let Advance::Event { index, t } = out else {
-            panic!("{out:?}")
-        };
+        let Advance::Event { index, t } = out else { panic!("{out:?}") };
         assert_eq!(index, expected_index);
         assert!((t - 0.3).abs() < 1e-12);
         assert!((ws.event_state()[0] - 0.3).abs() < 1e-12);
@@ -488,19 +389,12 @@ fn restart_at_event_does_not_retrigger() {
     // Either-direction guard x - 0.5 on x = t: after restarting at the event
     // (with the unchanged state) the integration must run on to t_end.
     let sys = FnSystem::new(1, |_t, _x: &[f64], dx: &mut [f64]| dx[0] = 1.0);
-    let guards = FnGuards::new([Direction::Either], |_t, x: &[f64], out: &mut [f64]| {
-        out[0] = x[0] - 0.5
-    });
-    for s in [
-        &mut Dopri5::new(1, loose()) as &mut dyn Stepper,
-        &mut Rk4::new(1, 0.3),
-    ] {
+    let guards = FnGuards::new([Direction::Either], |_t, x: &[f64], out: &mut [f64]| out[0] = x[0] - 0.5);
+    for s in [&mut Dopri5::new(1, loose()) as &mut dyn Stepper, &mut Rk4::new(1, 0.3)] {
         s.init(&sys, 0.0, &[0.0]).unwrap();
         let mut ws = EventWorkspace::new(1, 1);
         let out = advance(s, &sys, &guards, 2.0, &mut ws, &mut ignore);
-        let Advance::Event { t, .. } = out else {
-            panic!("{out:?}")
-        };
+        let Advance::Event { t, .. } = out else { panic!("{out:?}") };
         assert!((t - 0.5).abs() < 1e-12);
         // The reported point is on the "after" side (or exactly on zero).
         assert!(ws.event_guards()[0] >= 0.0);
@@ -517,26 +411,17 @@ fn guard_exactly_zero_at_step_end_fires_once() {
     // step end (t = 0.25 + 0.25 is exact; a state guard would carry the
     // rounding of Σ b_i). It must fire at exactly 0.5 and not again after restart.
     let sys = FnSystem::new(1, |_t, _x: &[f64], dx: &mut [f64]| dx[0] = 1.0);
-    let guards = FnGuards::new([Direction::Rising], |t, _x: &[f64], out: &mut [f64]| {
-        out[0] = t - 0.5
-    });
+    let guards = FnGuards::new([Direction::Rising], |t, _x: &[f64], out: &mut [f64]| out[0] = t - 0.5);
     let mut s = Dopri5::new(1, fixed_step(0.25));
     s.init(&sys, 0.0, &[0.0]).unwrap();
     let mut ws = EventWorkspace::new(1, 1);
     let out = advance(&mut s, &sys, &guards, 2.0, &mut ws, &mut ignore);
     assert_eq!(out, Advance::Event { index: 0, t: 0.5 });
     assert_eq!(ws.event_guards()[0], 0.0);
-    assert_eq!(
-        ws.event_state(),
-        s.x(),
-        "at a step end the exact state is returned"
-    );
+    assert_eq!(ws.event_state(), s.x(), "at a step end the exact state is returned");
     let x = s.x().to_vec();
     s.restart(&sys, 0.5, &x).unwrap();
-    assert_eq!(
-        advance(&mut s, &sys, &guards, 2.0, &mut ws, &mut ignore),
-        Advance::Reached { t: 2.0 }
-    );
+    assert_eq!(advance(&mut s, &sys, &guards, 2.0, &mut ws, &mut ignore), Advance::Reached { t: 2.0 });
 }
 
 #[test]
@@ -553,16 +438,8 @@ fn bouncing_ball_event_times() {
     let g = 9.81;
     let e = 0.8;
     let sys = constant_accel(-g);
-    let guards = FnGuards::new([Direction::Falling], |_t, x: &[f64], out: &mut [f64]| {
-        out[0] = x[0]
-    });
-    let mut s = Dopri5::new(
-        2,
-        AdaptiveConfig {
-            h_max: 0.05,
-            ..loose()
-        },
-    );
+    let guards = FnGuards::new([Direction::Falling], |_t, x: &[f64], out: &mut [f64]| out[0] = x[0]);
+    let mut s = Dopri5::new(2, AdaptiveConfig { h_max: 0.05, ..loose() });
     s.init(&sys, 0.0, &[1.0, 0.0]).unwrap();
     let mut ws = EventWorkspace::new(2, 1);
     let mut t_exact = (2.0 / g).sqrt();
@@ -570,9 +447,7 @@ fn bouncing_ball_event_times() {
     let mut all_times = vec![0.0];
     for _bounce in 0..8 {
         let (out, times) = advance_collect(&mut s, &sys, &guards, 100.0, &mut ws);
-        let Advance::Event { t, .. } = out else {
-            panic!("{out:?}")
-        };
+        let Advance::Event { t, .. } = out else { panic!("{out:?}") };
         assert!((t - t_exact).abs() < 1e-9, "{t} vs {t_exact}");
         all_times.extend_from_slice(&times[1..]);
         all_times.push(t);
@@ -608,19 +483,10 @@ fn blow_up_fails_instead_of_hanging() {
     let sys = FnSystem::new(1, |_t, x: &[f64], dx: &mut [f64]| dx[0] = x[0] * x[0]);
     let mut s = Dopri5::new(1, AdaptiveConfig::default());
     s.init(&sys, 0.0, &[1.0]).unwrap();
-    let out = advance(
-        &mut s,
-        &sys,
-        &NoGuards,
-        2.0,
-        &mut EventWorkspace::new(1, 0),
-        &mut ignore,
-    );
+    let out = advance(&mut s, &sys, &NoGuards, 2.0, &mut EventWorkspace::new(1, 0), &mut ignore);
     println!("blow-up: {out:?} {:?}", s.stats());
     match out {
-        Advance::Failed(
-            StepFailure::StepSizeUnderflow { t, .. } | StepFailure::NonFinite { t },
-        ) => {
+        Advance::Failed(StepFailure::StepSizeUnderflow { t, .. } | StepFailure::NonFinite { t }) => {
             assert!((t - 1.0).abs() < 1e-3)
         }
         other => panic!("{other:?}"),
@@ -632,23 +498,12 @@ fn blow_up_fails_instead_of_hanging() {
 fn nan_rhs_is_reported_as_non_finite() {
     // f = NaN for t > 1: every step that reaches past 1 is rejected until h
     // hits the floor; the failure must be NonFinite near t = 1.
-    let sys = FnSystem::new(1, |t, _x: &[f64], dx: &mut [f64]| {
-        dx[0] = if t > 1.0 { f64::NAN } else { 1.0 }
-    });
+    let sys = FnSystem::new(1, |t, _x: &[f64], dx: &mut [f64]| dx[0] = if t > 1.0 { f64::NAN } else { 1.0 });
     let mut s = Dopri5::new(1, AdaptiveConfig::default());
     s.init(&sys, 0.0, &[0.0]).unwrap();
-    let out = advance(
-        &mut s,
-        &sys,
-        &NoGuards,
-        2.0,
-        &mut EventWorkspace::new(1, 0),
-        &mut ignore,
-    );
+    let out = advance(&mut s, &sys, &NoGuards, 2.0, &mut EventWorkspace::new(1, 0), &mut ignore);
     println!("nan rhs: {out:?} {:?}", s.stats());
-    let Advance::Failed(StepFailure::NonFinite { t }) = out else {
-        panic!("{out:?}")
-    };
+    let Advance::Failed(StepFailure::NonFinite { t }) = out else { panic!("{out:?}") };
     assert!(t <= 1.0 && t > 1.0 - 1e-6);
     // The interpolant no longer refers to clobbered stages: it is the constant x.
     let mut u = [f64::NAN];
@@ -658,14 +513,7 @@ fn nan_rhs_is_reported_as_non_finite() {
 
     let mut r = Rk4::new(1, 0.25);
     r.init(&sys, 0.0, &[0.0]).unwrap();
-    let out = advance(
-        &mut r,
-        &sys,
-        &NoGuards,
-        2.0,
-        &mut EventWorkspace::new(1, 0),
-        &mut ignore,
-    );
+    let out = advance(&mut r, &sys, &NoGuards, 2.0, &mut EventWorkspace::new(1, 0), &mut ignore);
     assert_eq!(out, Advance::Failed(StepFailure::NonFinite { t: 1.0 }));
     // State untouched by the failed step: still x(1) = 1 (up to the rounding of Σ b_i).
     assert_eq!(r.t(), 1.0);
@@ -675,26 +523,10 @@ fn nan_rhs_is_reported_as_non_finite() {
 #[test]
 fn too_many_steps_is_reported() {
     let sys = oscillator();
-    let mut s = Dopri5::new(
-        2,
-        AdaptiveConfig {
-            max_steps: 10,
-            ..AdaptiveConfig::default()
-        },
-    );
+    let mut s = Dopri5::new(2, AdaptiveConfig { max_steps: 10, ..AdaptiveConfig::default() });
     s.init(&sys, 0.0, &[1.0, 0.0]).unwrap();
-    let out = advance(
-        &mut s,
-        &sys,
-        &NoGuards,
-        100.0,
-        &mut EventWorkspace::new(2, 0),
-        &mut ignore,
-    );
-    assert!(
-        matches!(out, Advance::Failed(StepFailure::TooManySteps { .. })),
-        "{out:?}"
-    );
+    let out = advance(&mut s, &sys, &NoGuards, 100.0, &mut EventWorkspace::new(2, 0), &mut ignore);
+    assert!(matches!(out, Advance::Failed(StepFailure::TooManySteps { .. })), "{out:?}");
 }
 
 #[test]
@@ -704,19 +536,10 @@ fn bad_input_is_an_error_not_a_panic() {
     let invalid = |r: Result<(), StepFailure>| matches!(r, Err(StepFailure::InvalidInput { .. }));
     assert!(invalid(s.step(&sys, 1.0)), "step before init");
     assert!(invalid(s.init(&sys, 0.0, &[1.0])), "short state");
-    assert!(
-        invalid(s.init(&decay(), 0.0, &[1.0, 0.0])),
-        "system of other dimension"
-    );
+    assert!(invalid(s.init(&decay(), 0.0, &[1.0, 0.0])), "system of other dimension");
     assert!(invalid(s.init(&sys, f64::NAN, &[1.0, 0.0])));
     assert!(invalid(s.init(&sys, 0.0, &[f64::INFINITY, 0.0])));
-    let mut bad_cfg = Dopri5::new(
-        2,
-        AdaptiveConfig {
-            rtol: -1.0,
-            ..AdaptiveConfig::default()
-        },
-    );
+    let mut bad_cfg = Dopri5::new(2, AdaptiveConfig { rtol: -1.0, ..AdaptiveConfig::default() });
     assert!(invalid(bad_cfg.init(&sys, 0.0, &[1.0, 0.0])));
     assert!(invalid(Rk4::new(2, 0.0).init(&sys, 0.0, &[1.0, 0.0])));
     assert!(Rk4::new(2, 1e-30).init(&sys, 0.0, &[1.0, 0.0]).is_ok());
@@ -729,22 +552,13 @@ fn bad_input_is_an_error_not_a_panic() {
     s.dense(0.5, &mut short); // must not panic
     let mut ws = EventWorkspace::new(0, 0); // wrong sizes: resized, not a panic
     let out = advance(&mut s, &sys, &NoGuards, f64::NAN, &mut ws, &mut ignore);
-    assert!(matches!(
-        out,
-        Advance::Failed(StepFailure::InvalidInput { .. })
-    ));
-    assert_eq!(
-        advance(&mut s, &sys, &NoGuards, 1.0, &mut ws, &mut ignore),
-        Advance::Reached { t: 1.0 }
-    );
+    assert!(matches!(out, Advance::Failed(StepFailure::InvalidInput { .. })));
+    assert_eq!(advance(&mut s, &sys, &NoGuards, 1.0, &mut ws, &mut ignore), Advance::Reached { t: 1.0 });
 
     // A fixed step below the rounding of t cannot make progress: an error, not a hang.
     let mut r = Rk4::new(2, 1e-30);
     r.init(&sys, 1.0, &[1.0, 0.0]).unwrap();
-    assert!(matches!(
-        r.step(&sys, 2.0),
-        Err(StepFailure::StepSizeUnderflow { .. })
-    ));
+    assert!(matches!(r.step(&sys, 2.0), Err(StepFailure::StepSizeUnderflow { .. })));
 }
 
 #[test]
@@ -766,10 +580,7 @@ fn van_der_pol(eps: f64) -> FnSystem<impl Fn(f64, &[f64], &mut [f64])> {
 }
 
 fn sci(v: &[f64]) -> String {
-    v.iter()
-        .map(|x| format!("{x:.3e}"))
-        .collect::<Vec<_>>()
-        .join(", ")
+    v.iter().map(|x| format!("{x:.3e}")).collect::<Vec<_>>().join(", ")
 }
 
 fn lazy_dop853(dim: usize, cfg: AdaptiveConfig) -> Dop853 {
@@ -787,14 +598,7 @@ fn dop853_fixed_step_is_eighth_order() {
     // we allow ±0.3 (observed 8.07..8.17). One wrong digit in any a_ij or b_i
     // breaks an order condition and drops the order to <= 7.
     let t_end = 10.0;
-    for (name, sys, x0) in [
-        (
-            "oscillator",
-            &oscillator() as &dyn OdeSystem,
-            vec![1.0, 0.0],
-        ),
-        ("decay", &decay(), vec![1.0]),
-    ] {
+    for (name, sys, x0) in [("oscillator", &oscillator() as &dyn OdeSystem, vec![1.0, 0.0]), ("decay", &decay(), vec![1.0])] {
         let errors: Vec<f64> = [1.0, 0.5, 0.25]
             .iter()
             .map(|&h| {
@@ -802,18 +606,11 @@ fn dop853_fixed_step_is_eighth_order() {
                 let x = integrate(&mut s, sys, 0.0, &x0, t_end);
                 assert_eq!(s.stats().n_rejected, 0);
                 assert_eq!(s.stats().n_accepted, (t_end / h).round() as u64);
-                if x0.len() == 2 {
-                    osc_error(&x, t_end)
-                } else {
-                    (x[0] - (-t_end).exp()).abs()
-                }
+                if x0.len() == 2 { osc_error(&x, t_end) } else { (x[0] - (-t_end).exp()).abs() }
             })
             .collect();
         let orders = observed_order(&errors);
-        println!(
-            "dop853 {name} fixed-step errors {} orders {orders:.3?}",
-            sci(&errors)
-        );
+        println!("dop853 {name} fixed-step errors {} orders {orders:.3?}", sci(&errors));
         assert!(orders.iter().all(|p| (p - 8.0).abs() < 0.3), "{orders:?}");
     }
 }
@@ -846,28 +643,14 @@ fn dop853_global_error_is_proportional_to_tolerance() {
     // few steps at loose tolerances), and the error must stay below 100·tol.
     let t_end: f64 = 10.0;
     for (name, sys, x0, exact) in [
-        (
-            "decay",
-            &decay() as &dyn OdeSystem,
-            vec![1.0],
-            vec![(-t_end).exp()],
-        ),
-        (
-            "oscillator",
-            &oscillator(),
-            vec![1.0, 0.0],
-            vec![t_end.cos(), -t_end.sin()],
-        ),
+        ("decay", &decay() as &dyn OdeSystem, vec![1.0], vec![(-t_end).exp()]),
+        ("oscillator", &oscillator(), vec![1.0, 0.0], vec![t_end.cos(), -t_end.sin()]),
     ] {
         let mut errors = vec![];
         for tol in [1e-6, 1e-8, 1e-10, 1e-12] {
             let mut s = Dop853::new(x0.len(), AdaptiveConfig::with_tol(tol, tol));
             let x = integrate(&mut s, sys, 0.0, &x0, t_end);
-            let err = x
-                .iter()
-                .zip(&exact)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+            let err = x.iter().zip(&exact).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             println!("dop853 {name}: tol {tol:e} error {err:.3e} {:?}", s.stats());
             assert!(err < 100.0 * tol, "{name}: error {err:e} at tol {tol:e}");
             errors.push(err);
@@ -923,14 +706,8 @@ fn dop853_dense_output_is_seventh_order() {
         hermite.push(e_herm);
     }
     let (o_full, o_herm) = (observed_order(&full), observed_order(&hermite));
-    println!(
-        "dop853 dense local errors {} exponents {o_full:.3?}",
-        sci(&full)
-    );
-    println!(
-        "hermite fallback local errors {} exponents {o_herm:.3?}",
-        sci(&hermite)
-    );
+    println!("dop853 dense local errors {} exponents {o_full:.3?}", sci(&full));
+    println!("hermite fallback local errors {} exponents {o_herm:.3?}", sci(&hermite));
     assert!(o_full.iter().all(|p| (p - 8.0).abs() < 0.3), "{o_full:?}");
     assert!(o_herm.iter().all(|p| (p - 4.0).abs() < 0.3), "{o_herm:?}");
 }
@@ -963,14 +740,8 @@ fn dop853_dense_output_matches_solution_between_steps() {
         }
         x_prev.copy_from_slice(s.x());
     }
-    println!(
-        "dop853 dense: node error {node_err:.2e}, interior error {dense_err:.2e}, {:?}",
-        s.stats()
-    );
-    assert!(
-        dense_err <= 3.0 * node_err + 3.0 * tol,
-        "{dense_err:e} vs {node_err:e}"
-    );
+    println!("dop853 dense: node error {node_err:.2e}, interior error {dense_err:.2e}, {:?}", s.stats());
+    assert!(dense_err <= 3.0 * node_err + 3.0 * tol, "{dense_err:e} vs {node_err:e}");
 }
 
 #[test]
@@ -989,19 +760,12 @@ fn dop853_reproduces_hairer_dop853f_on_van_der_pol() {
     // calls at the start and, with dense output on, 3 stages per accepted
     // step). Ours (lazy dense): 1 + 11·1469 + 1348 = 17508.
     let sys = van_der_pol(1e-3);
-    let cfg = AdaptiveConfig {
-        h0: Some(1e-6),
-        h_max: 2.0,
-        ..Dop853::hairer_config(1e-9, 1e-9)
-    };
+    let cfg = AdaptiveConfig { h0: Some(1e-6), h_max: 2.0, ..Dop853::hairer_config(1e-9, 1e-9) };
     let mut s = lazy_dop853(2, cfg);
     let y = integrate(&mut s, &sys, 0.0, &[2.0, 0.0], 2.0);
     let st = s.stats();
     println!("dop853.f reproduction: {st:?}, y = {y:?}");
-    assert_eq!(
-        (st.n_accepted + st.n_rejected, st.n_accepted, st.n_rejected),
-        (1469, 1348, 121)
-    );
+    assert_eq!((st.n_accepted + st.n_rejected, st.n_accepted, st.n_rejected), (1469, 1348, 121));
     assert_eq!(st.n_rhs, 1 + 11 * 1469 + 1348);
     let reference = [1.763234540172087E+00, -8.35688681930191E-01];
     for (a, b) in y.iter().zip(reference) {
@@ -1027,10 +791,7 @@ fn dop853_rhs_count_is_exact() {
         let st = s.stats();
         assert!(st.n_rejected > 0, "Arenstorf should provoke rejections");
         let per_accepted = if eager { 15 } else { 12 };
-        assert_eq!(
-            st.n_rhs,
-            per_accepted * st.n_accepted + 11 * st.n_rejected + 2
-        );
+        assert_eq!(st.n_rhs, per_accepted * st.n_accepted + 11 * st.n_rejected + 2);
     }
 }
 
@@ -1043,18 +804,12 @@ fn dop853_arenstorf_orbit_closes() {
     // are reported for both controller settings (our defaults and dop853.f's).
     let sys = arenstorf();
     for tol in [1e-7, 1e-10] {
-        for (name, cfg) in [
-            (
-                "AdaptiveConfig::with_tol",
-                AdaptiveConfig::with_tol(tol, tol),
-            ),
-            ("Dop853::hairer_config", Dop853::hairer_config(tol, tol)),
-        ] {
+        for (name, cfg) in
+            [("AdaptiveConfig::with_tol", AdaptiveConfig::with_tol(tol, tol)), ("Dop853::hairer_config", Dop853::hairer_config(tol, tol))]
+        {
             let mut s = lazy_dop853(4, cfg);
             let y = integrate(&mut s, &sys, 0.0, &ARENSTORF_Y0, ARENSTORF_T);
-            let err = (y[0] - ARENSTORF_Y0[0])
-                .abs()
-                .max((y[1] - ARENSTORF_Y0[1]).abs());
+            let err = (y[0] - ARENSTORF_Y0[0]).abs().max((y[1] - ARENSTORF_Y0[1]).abs());
             let st = s.stats();
             println!(
                 "dop853 arenstorf tol {tol:e} ({name}): closure error {err:.2e}, \
@@ -1083,30 +838,11 @@ fn dop853_needs_fewer_rhs_than_dopri5() {
     // (name, system, x0, t_end, ratio bound, exact end state)
     type Case<'a> = (&'a str, &'a dyn OdeSystem, &'a [f64], f64, f64, &'a [f64]);
     let cases: [Case; 2] = [
-        (
-            "oscillator",
-            &osc,
-            &[1.0, 0.0],
-            50.0,
-            0.4,
-            &[50f64.cos(), -50f64.sin()],
-        ),
-        (
-            "arenstorf",
-            &arenstorf_sys,
-            &ARENSTORF_Y0,
-            ARENSTORF_T,
-            0.8,
-            &ARENSTORF_Y0[..2],
-        ),
+        ("oscillator", &osc, &[1.0, 0.0], 50.0, 0.4, &[50f64.cos(), -50f64.sin()]),
+        ("arenstorf", &arenstorf_sys, &ARENSTORF_Y0, ARENSTORF_T, 0.8, &ARENSTORF_Y0[..2]),
     ];
     for (name, sys, x0, t_end, bound, exact) in cases {
-        let err = |y: &[f64]| {
-            y.iter()
-                .zip(exact)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max)
-        };
+        let err = |y: &[f64]| y.iter().zip(exact).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         let mut d5 = Dopri5::new(x0.len(), cfg);
         let e5 = err(&integrate(&mut d5, sys, 0.0, x0, t_end));
         let mut d8 = lazy_dop853(x0.len(), cfg);
@@ -1137,23 +873,16 @@ fn dop853_event_location_through_advance() {
     // re-trigger, and each step containing an event must be long, so the root
     // is really found on the 7th-order interpolant.
     let sys = oscillator();
-    let guards = FnGuards::new([Direction::Either], |_t, x: &[f64], out: &mut [f64]| {
-        out[0] = x[0]
-    });
+    let guards = FnGuards::new([Direction::Either], |_t, x: &[f64], out: &mut [f64]| out[0] = x[0]);
     let mut s = Dop853::new(2, AdaptiveConfig::with_tol(1e-12, 1e-12));
     s.init(&sys, 0.0, &[1.0, 0.0]).unwrap();
     let mut ws = EventWorkspace::new(2, 1);
     for k in 0..10 {
         let (out, times) = advance_collect(&mut s, &sys, &guards, 100.0, &mut ws);
-        let Advance::Event { index: 0, t } = out else {
-            panic!("{out:?}")
-        };
+        let Advance::Event { index: 0, t } = out else { panic!("{out:?}") };
         let exact = (k as f64 + 0.5) * std::f64::consts::PI;
         assert!((t - exact).abs() < 1e-10, "event {k}: {t} vs {exact}");
-        assert!(
-            s.t() - s.t_prev() > 0.1,
-            "step containing the event is short"
-        );
+        assert!(s.t() - s.t_prev() > 0.1, "step containing the event is short");
         assert_monotone_before(&times, t);
         let x = ws.event_state().to_vec();
         s.restart(&sys, t, &x).unwrap();
@@ -1167,14 +896,9 @@ fn dop853_event_location_through_advance() {
     let mut s = Dop853::new(2, loose());
     s.init(&sys, 0.0, &[10.0, 0.0]).unwrap();
     let out = advance(&mut s, &sys, &guards, 10.0, &mut ws, &mut ignore);
-    let Advance::Event { index: 0, t } = out else {
-        panic!("{out:?}")
-    };
+    let Advance::Event { index: 0, t } = out else { panic!("{out:?}") };
     assert!((t - t_star).abs() < 1e-10, "{t} vs {t_star}");
-    assert!(
-        s.t_prev() < t_star - 0.1,
-        "the crossing step should be large"
-    );
+    assert!(s.t_prev() < t_star - 0.1, "the crossing step should be large");
 }
 
 #[test]
@@ -1184,9 +908,7 @@ fn dop853_lazy_dense_locates_events_as_well_as_eager() {
     // mode (15 rhs per step). Guard q - 1/2 crosses at t = π/3; the Hermite
     // fallback alone would be ~1e-6 off at this step size (h ≈ 0.2).
     let sys = oscillator();
-    let guards = FnGuards::new([Direction::Falling], |_t, x: &[f64], out: &mut [f64]| {
-        out[0] = x[0] - 0.5
-    });
+    let guards = FnGuards::new([Direction::Falling], |_t, x: &[f64], out: &mut [f64]| out[0] = x[0] - 0.5);
     let mut errors = vec![];
     let mut rhs = vec![];
     for eager in [true, false] {
@@ -1195,9 +917,7 @@ fn dop853_lazy_dense_locates_events_as_well_as_eager() {
         s.init(&sys, 0.0, &[1.0, 0.0]).unwrap();
         let mut ws = EventWorkspace::new(2, 1);
         let out = advance(&mut s, &sys, &guards, 10.0, &mut ws, &mut ignore);
-        let Advance::Event { t, .. } = out else {
-            panic!("{out:?}")
-        };
+        let Advance::Event { t, .. } = out else { panic!("{out:?}") };
         errors.push((t - std::f64::consts::FRAC_PI_3).abs());
         rhs.push(s.stats().n_rhs);
     }
@@ -1211,50 +931,27 @@ fn dop853_failures_are_reported() {
     let blow_up = FnSystem::new(1, |_t, x: &[f64], dx: &mut [f64]| dx[0] = x[0] * x[0]);
     let mut s = Dop853::new(1, AdaptiveConfig::default());
     s.init(&blow_up, 0.0, &[1.0]).unwrap();
-    let out = advance(
-        &mut s,
-        &blow_up,
-        &NoGuards,
-        2.0,
-        &mut EventWorkspace::new(1, 0),
-        &mut ignore,
-    );
+    let out = advance(&mut s, &blow_up, &NoGuards, 2.0, &mut EventWorkspace::new(1, 0), &mut ignore);
     println!("dop853 blow-up: {out:?} {:?}", s.stats());
     match out {
-        Advance::Failed(
-            StepFailure::StepSizeUnderflow { t, .. } | StepFailure::NonFinite { t },
-        ) => assert!((t - 1.0).abs() < 1e-3),
+        Advance::Failed(StepFailure::StepSizeUnderflow { t, .. } | StepFailure::NonFinite { t }) => assert!((t - 1.0).abs() < 1e-3),
         other => panic!("{other:?}"),
     }
     assert!(s.stats().n_rhs < 100_000);
 
     // f = NaN for t > 1: NonFinite just before 1, dense collapsed to x.
-    let nan_after_1 = FnSystem::new(1, |t, _x: &[f64], dx: &mut [f64]| {
-        dx[0] = if t > 1.0 { f64::NAN } else { 1.0 }
-    });
+    let nan_after_1 = FnSystem::new(1, |t, _x: &[f64], dx: &mut [f64]| dx[0] = if t > 1.0 { f64::NAN } else { 1.0 });
     for eager in [true, false] {
         let mut s = Dop853::new(1, AdaptiveConfig::default());
         s.set_eager_dense(eager);
         s.init(&nan_after_1, 0.0, &[0.0]).unwrap();
-        let out = advance(
-            &mut s,
-            &nan_after_1,
-            &NoGuards,
-            2.0,
-            &mut EventWorkspace::new(1, 0),
-            &mut ignore,
-        );
-        let Advance::Failed(StepFailure::NonFinite { t }) = out else {
-            panic!("{out:?}")
-        };
+        let out = advance(&mut s, &nan_after_1, &NoGuards, 2.0, &mut EventWorkspace::new(1, 0), &mut ignore);
+        let Advance::Failed(StepFailure::NonFinite { t }) = out else { panic!("{out:?}") };
         assert!(t <= 1.0 && t > 1.0 - 1e-6, "{t}");
         let mut u = [f64::NAN];
         s.dense(s.t() - 1e-3, &mut u);
         assert_eq!(u[0], s.x()[0]);
-        assert!(
-            s.prepare_dense(&nan_after_1).is_ok(),
-            "no-op after collapse"
-        );
+        assert!(s.prepare_dense(&nan_after_1).is_ok(), "no-op after collapse");
         assert!(s.stats().n_rhs < 100_000);
     }
 
@@ -1262,34 +959,16 @@ fn dop853_failures_are_reported() {
     // unit step, never a node of the 12 stages): in lazy mode the step
     // succeeds and prepare_dense reports NonFinite, keeping the Hermite
     // fallback; in eager mode the step is rejected and retried smaller.
-    let sys = FnSystem::new(1, |t: f64, _x: &[f64], dx: &mut [f64]| {
-        dx[0] = if (t - 0.1).abs() < 1e-9 {
-            f64::NAN
-        } else {
-            1.0
-        }
-    });
+    let sys = FnSystem::new(1, |t: f64, _x: &[f64], dx: &mut [f64]| dx[0] = if (t - 0.1).abs() < 1e-9 { f64::NAN } else { 1.0 });
     let mut s = lazy_dop853(1, fixed_step(1.0));
     s.init(&sys, 0.0, &[0.0]).unwrap();
     s.step(&sys, 1.0).unwrap();
-    assert_eq!(
-        s.prepare_dense(&sys),
-        Err(StepFailure::NonFinite { t: 0.0 })
-    );
+    assert_eq!(s.prepare_dense(&sys), Err(StepFailure::NonFinite { t: 0.0 }));
     assert!(!s.has_full_dense());
     let mut u = [0.0];
     s.dense(0.5, &mut u);
-    assert!(
-        (u[0] - 0.5).abs() < 1e-15,
-        "Hermite fallback is exact on x = t"
-    );
-    let mut s = Dop853::new(
-        1,
-        AdaptiveConfig {
-            h0: Some(1.0),
-            ..AdaptiveConfig::default()
-        },
-    );
+    assert!((u[0] - 0.5).abs() < 1e-15, "Hermite fallback is exact on x = t");
+    let mut s = Dop853::new(1, AdaptiveConfig { h0: Some(1.0), ..AdaptiveConfig::default() });
     s.init(&sys, 0.0, &[0.0]).unwrap();
     s.step(&sys, 1.0).unwrap();
     assert_eq!(s.stats().n_rejected, 1);
@@ -1297,26 +976,10 @@ fn dop853_failures_are_reported() {
 
     // Too many steps, bad input, zero dimension.
     let osc = oscillator();
-    let mut s = Dop853::new(
-        2,
-        AdaptiveConfig {
-            max_steps: 10,
-            ..AdaptiveConfig::default()
-        },
-    );
+    let mut s = Dop853::new(2, AdaptiveConfig { max_steps: 10, ..AdaptiveConfig::default() });
     s.init(&osc, 0.0, &[1.0, 0.0]).unwrap();
-    let out = advance(
-        &mut s,
-        &osc,
-        &NoGuards,
-        100.0,
-        &mut EventWorkspace::new(2, 0),
-        &mut ignore,
-    );
-    assert!(
-        matches!(out, Advance::Failed(StepFailure::TooManySteps { .. })),
-        "{out:?}"
-    );
+    let out = advance(&mut s, &osc, &NoGuards, 100.0, &mut EventWorkspace::new(2, 0), &mut ignore);
+    assert!(matches!(out, Advance::Failed(StepFailure::TooManySteps { .. })), "{out:?}");
     let invalid = |r: Result<(), StepFailure>| matches!(r, Err(StepFailure::InvalidInput { .. }));
     let mut s = Dop853::new(2, AdaptiveConfig::default());
     assert!(invalid(s.step(&osc, 1.0)), "step before init");
@@ -1324,13 +987,7 @@ fn dop853_failures_are_reported() {
     assert!(invalid(s.init(&decay(), 0.0, &[1.0, 0.0])));
     assert!(invalid(s.init(&osc, f64::NAN, &[1.0, 0.0])));
     assert!(invalid(s.init(&osc, 0.0, &[f64::INFINITY, 0.0])));
-    let mut bad_cfg = Dop853::new(
-        2,
-        AdaptiveConfig {
-            fac_max: 0.5,
-            ..AdaptiveConfig::default()
-        },
-    );
+    let mut bad_cfg = Dop853::new(2, AdaptiveConfig { fac_max: 0.5, ..AdaptiveConfig::default() });
     assert!(invalid(bad_cfg.init(&osc, 0.0, &[1.0, 0.0])));
     s.init(&osc, 0.0, &[1.0, 0.0]).unwrap();
     assert!(invalid(s.step(&osc, f64::NAN)));
@@ -1340,10 +997,7 @@ fn dop853_failures_are_reported() {
     s.step(&osc, 1.0).unwrap();
     s.set_eager_dense(false);
     s.step(&osc, 2.0).unwrap();
-    assert!(
-        invalid(s.prepare_dense(&decay())),
-        "system of other dimension"
-    );
+    assert!(invalid(s.prepare_dense(&decay())), "system of other dimension");
     s.dense(1.5, &mut short); // shorter output buffer: no panic
     let zero = FnSystem::new(0, |_t, _x: &[f64], _dx: &mut [f64]| {});
     let mut z = Dop853::new(0, AdaptiveConfig::default());
