@@ -147,9 +147,14 @@ impl Sweep {
             .get("sweep")
             .cloned()
             .ok_or_else(|| anyhow!("the scenario has no [sweep] table: add n, vary, lower, upper (or --set sweep.n=...)"))?;
-        let spec: SweepSpec = raw
-            .try_into()
-            .map_err(|e: toml::de::Error| anyhow!("sweep: {}", e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")))?;
+        let spec: SweepSpec = raw.try_into().map_err(|e: toml::de::Error| {
+            // toml names the field at the end (` in `chunk``): lead with the dotted key instead
+            let m = e.to_string().split_whitespace().collect::<Vec<_>>().join(" ");
+            match m.rsplit_once(" in `").and_then(|(msg, key)| Some((msg, key.strip_suffix('`')?))) {
+                Some((msg, key)) => anyhow!("`sweep.{key}`: {msg}"),
+                None => anyhow!("sweep: {m}"),
+            }
+        })?;
         if spec.chunk == 0 || spec.chunk > MAX_CHUNK {
             bail!("`sweep.chunk` = {}: use 1 to {MAX_CHUNK} samples per chunk", spec.chunk);
         }

@@ -250,6 +250,8 @@ fn bad_sweep_input_is_refused_and_nothing_is_overwritten() {
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (vec!["--set", "sweep.lower=[6,0,0,0,0,0]", "--set", "sweep.upper=[5,1,1,1,1,1]"], "sweep.lower[0]"),
         (vec!["--set", "sweep.n=0"], "sweep.n"),
+        // a wrong type names the dotted key
+        (vec!["--set", "sweep.chunk=1e12"], "`sweep.chunk`: invalid type"),
         (vec!["--set", "sweep.vary=[\"x9\",\"x2\",\"x3\",\"x4\",\"x5\",\"x6\"]"], "x9"),
         (vec!["--shard", "3/2"], "--shard"),
         (vec!["--shard", "x"], "--shard"),
