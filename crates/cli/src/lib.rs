@@ -344,41 +344,61 @@ fn fmt_poles(p: &[(f64, f64)]) -> String {
     out.join(", ")
 }
 
-/// The `design` lines of `nrfl check` for the linearizing controllers of Ge,
-/// Sun, Lee (`flexjoint-linearizing`, `cascade-linearizing`): how the gains were
-/// chosen, the spectrum of the open-loop field $X$ at rest, the poles, the
-/// closed loop's own linearization (second route), and what it predicts from
-/// the scenario's start; `warning:` lines when the prediction leaves
-/// `sim.domain_limit` or exceeds the torque limit `sim.input_limit` (if given). `None` for other controllers or a scenario
-/// that does not build.
+/// The `design` lines of `nrfl check`: how the gains were chosen, the poles, the
+/// closed loop's own linearization at rest (second route), and what it predicts
+/// from the scenario's start; `warning:` lines when the prediction leaves
+/// `sim.domain_limit` or exceeds the torque limit `sim.input_limit` (if given).
+/// For the linearizing controllers of Ge, Sun, Lee (`flexjoint-linearizing`,
+/// `cascade-linearizing`) also the spectrum of the open-loop field $X$ at rest; for
+/// any other controller that offers [`nrfl_core::Controller::gain_design`] (the
+/// backstepping controllers) its rule and predicted poles, and the Lyapunov bound
+/// on $z$ from the start. `None` for controllers without a design or a scenario that does not build.
 pub fn design_report(table: &toml::Table) -> Option<Vec<String>> {
     let ctable = table.get("controller")?.as_table()?;
     let kind = ctable.get("type")?.as_str()?.to_string();
-    if kind != "flexjoint-linearizing" && kind != "cascade-linearizing" {
-        return None;
-    }
     let scenario = scenario::build_unchecked(table.clone(), "check").ok()?;
-    let mut spec_table = ctable.clone();
-    for k in ["type", "model"] {
-        spec_table.remove(k);
-    }
-    let spec = toml::Value::Table(spec_table);
     let plant = scenario.plant.as_ref();
-    let design = if kind == "flexjoint-linearizing" {
-        let s: nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec = spec.try_into().ok()?;
-        s.build_with_design(plant).map(|(_, d)| d)
-    } else {
-        let s: nrfl_controllers::linearizing::cascade::CascadeLinearizingSpec = spec.try_into().ok()?;
-        s.build_with_design(plant).map(|(_, d)| d)
-    };
     let mut lines = Vec::new();
-    let d = match design {
-        Ok(d) => d,
-        Err(e) => return Some(vec![format!("design  {kind}: {e}")]),
+    let d = if kind == "flexjoint-linearizing" || kind == "cascade-linearizing" {
+        let mut spec_table = ctable.clone();
+        for k in ["type", "model"] {
+            spec_table.remove(k);
+        }
+        let spec = toml::Value::Table(spec_table);
+        let design = if kind == "flexjoint-linearizing" {
+            let s: nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec = spec.try_into().ok()?;
+            s.build_with_design(plant).map(|(_, d)| d)
+        } else {
+            let s: nrfl_controllers::linearizing::cascade::CascadeLinearizingSpec = spec.try_into().ok()?;
+            s.build_with_design(plant).map(|(_, d)| d)
+        };
+        let d = match design {
+            Ok(d) => d,
+            Err(e) => return Some(vec![format!("design  {kind}: {e}")]),
+        };
+        lines.push(format!("design  {kind}: {}", d.rule));
+        lines.push(format!("design  spectrum of X linearized at rest (u1 = 0): {}", fmt_poles(&d.spectrum)));
+        lines.push(format!("design  closed-loop poles: {}", fmt_poles(&d.poles)));
+        d
+    } else {
+        let g = scenario.controller.gain_design()?;
+        lines.push(format!("design  {kind}: {}", g.rule));
+        lines.push(format!("design  poles of the error dynamics linearized at the equilibrium: {}", fmt_poles(&g.poles)));
+        if let Some(k) = scenario.controller.coordinates()
+            && k.names().len() == g.gains.len() + 1
+        {
+            // z_1..z_2N and V: along the exact closed loop V' = -sum c z^2 <= 0, so no |z_j| exceeds sqrt(2 V(0))
+            let mut z = vec![0.0; g.gains.len() + 1];
+            k.transform(&scenario.x0, &mut z);
+            let v0 = z[g.gains.len()];
+            let z0 = z[..g.gains.len()].iter().fold(0.0f64, |s, v| s.max(v.abs()));
+            lines.push(format!(
+                "design  from the start: max |z_j(0)| = {z0:.3e}, V(0) = {v0:.3e}; V is nonincreasing (V' = -sum c_j z_j^2), so |z_j(t)| <= {:.3e}",
+                (2.0 * v0).sqrt()
+            ));
+        }
+        nrfl_controllers::linearizing::Design { rule: g.rule, spectrum: Vec::new(), poles: g.poles, gains: g.gains }
     };
-    lines.push(format!("design  {kind}: {}", d.rule));
-    lines.push(format!("design  spectrum of X linearized at rest (u1 = 0): {}", fmt_poles(&d.spectrum)));
-    lines.push(format!("design  closed-loop poles: {}", fmt_poles(&d.poles)));
     match nrfl_controllers::linearizing::predict(plant, scenario.controller.as_ref(), &d, &scenario.x0) {
         Err(e) => lines.push(format!("design  prediction failed: {e}")),
         Ok(p) => {

@@ -161,3 +161,46 @@ fn measure_twenty_spring_loaded_starts() {
         println!("{file}: {conv}/20 converged, worst peak |tau| = {worst:.1} N m, latest convergence {tmax:.2} s");
     }
 }
+
+/// `nrfl check`'s design lines for the backstepping controllers
+/// (`Controller::gain_design`): the rule, the error dynamics' poles, and the
+/// second route, the closed loop linearized at rest by central differences of
+/// the real plant and torque in the plant's state, whose spectrum must be the
+/// error dynamics' (the map $x \mapsto z$ is a diffeomorphism fixing the
+/// equilibrium, so the two linearizations are similar matrices). Covers the
+/// bandwidth design (`flexjoint3-triangular`, and `flexjoint2-stiffness` with
+/// its `c` removed), the unit couplings (`c = 4`) and the unscaled chain
+/// (`scaled = false`, skew couplings $\eta_1 = 100$, $\eta_2 = 500$).
+#[test]
+fn backstepping_design_lines_match_the_closed_loop() {
+    // the bandwidth rule for Table 1: (eta1 eta2)^(1/8) with eta1 = k2/p3 = 100, eta2 = k1/p4 = 500
+    let table1 = format!("bandwidth omega = {:.4}", (100.0f64 * 500.0).powf(1.0 / 8.0));
+    let cases: [(&str, &[&str], &str); 5] = [
+        ("flexjoint2-stiffness.toml", &[], "given gains"),
+        ("flexjoint2-backstepping.toml", &["controller.c=false"], &table1),
+        ("flexjoint2-triangular.toml", &[], "given gains"),
+        ("flexjoint2-triangular.toml", &["controller.scaled=false"], "given gains"),
+        ("flexjoint3-triangular.toml", &[], "bandwidth omega"),
+    ];
+    for (file, set, rule) in cases {
+        let mut t = scenario::load_table(&scenario_path(file), &[]).unwrap();
+        for s in set {
+            let (k, v) = s.split_once('=').unwrap();
+            let key = k.strip_prefix("controller.").unwrap();
+            let c = t.get_mut("controller").and_then(|c| c.as_table_mut()).unwrap();
+            if v == "false" && key == "c" {
+                c.remove("c");
+            } else {
+                c.insert(key.into(), toml::Value::Boolean(v == "true"));
+            }
+        }
+        let lines = nrfl_cli::design_report(&t).unwrap_or_else(|| panic!("{file} {set:?}: no design lines"));
+        let text = lines.join("\n");
+        assert!(text.contains(rule), "{file} {set:?}:\n{text}");
+        assert!(text.contains("poles of the error dynamics"), "{file} {set:?}:\n{text}");
+        // five-point differences with relative step 1e-3: entries good to ~1e-10 and simple
+        // poles to about that (the report's threshold is 1e-3 relative)
+        assert!(text.contains("poles match the design"), "{file} {set:?}:\n{text}");
+        assert!(text.contains("V is nonincreasing"), "{file} {set:?}:\n{text}");
+    }
+}

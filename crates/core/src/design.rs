@@ -31,6 +31,21 @@
 
 use crate::jet::Jet;
 
+/// How a controller's gains were chosen, for reports: offered by
+/// [`crate::Controller::gain_design`] and printed by `nrfl check`, which checks
+/// [`GainDesign::poles`] against the closed loop linearized at rest by finite
+/// differences of the real plant and controller (a second route to the design).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GainDesign {
+    /// The rule in words, with its parameters (e.g. the bandwidth and damping factor).
+    pub rule: String,
+    /// The gains as the controller uses them.
+    pub gains: Vec<f64>,
+    /// The poles of the closed loop linearized at its equilibrium that the design
+    /// predicts, both members of each conjugate pair, sorted by [`sort_poles`].
+    pub poles: Vec<(f64, f64)>,
+}
+
 /// Damping floor $\zeta$ of the default rule: none. The decay floor alone
 /// damps an undamped spring mode $\pm i\omega$ to $-\sigma_{\min} \pm i\omega$
 /// (ratio $\sigma_{\min}/\omega \approx 0.05$ at 40 rad/s), adding only

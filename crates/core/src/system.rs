@@ -213,6 +213,11 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     fn coordinates(&self) -> Option<&dyn Coordinates> {
         None
     }
+    /// How the gains were chosen and the closed-loop poles they predict at the
+    /// equilibrium (printed and checked by `nrfl check`).
+    fn gain_design(&self) -> Option<crate::design::GainDesign> {
+        None
+    }
 }
 
 /// A hybrid controller's discrete part ([`Controller::switching`]).

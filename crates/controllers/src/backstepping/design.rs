@@ -80,7 +80,8 @@
 //! It does what it promises for the error: $z(t_0) = 0$ and $V$ stays at the
 //! integration error along the run (tests).
 
-use nrfl_core::{Jet, Mode};
+use nrfl_core::design::{GainDesign, eigenvalues};
+use nrfl_core::{Error, Jet, Mode};
 
 /// The default damping ratio $\gamma$ of every step ($c_j = \gamma\omega$): 2 damps each
 /// linearized mode $\omega(-\gamma \pm 2i\cos\frac{k\pi}{2N+1})$ with ratio at least $1/\sqrt2$.
@@ -197,6 +198,110 @@ pub fn latched_path(mode: &Mode, n: usize) -> Option<(f64, f64, &[f64])> {
     (mode.id == MODE_PATH).then(|| (mode.memory[0], mode.memory[1], &mode.memory[2..2 + n]))
 }
 
+/// A planned path's horizon: fixed, or from a torque budget ([`horizon_for_budget`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Horizon {
+    Fixed(f64),
+    Budget(f64),
+}
+
+impl Horizon {
+    /// Checks that the horizon (seconds) or the budget (N m) is positive and finite.
+    pub fn check(self) -> Result<Self, Error> {
+        match self {
+            Horizon::Fixed(t) if !(t.is_finite() && t > 0.0) => {
+                Err(Error::invalid("controller.horizon", t, "the path's horizon must be positive and finite (seconds)"))
+            }
+            Horizon::Budget(b) if !(b.is_finite() && b > 0.0) => {
+                Err(Error::invalid("controller.torque_budget", b, "the torque budget must be positive and finite"))
+            }
+            _ => Ok(self),
+        }
+    }
+}
+
+/// The default torque budget of the horizon rule (N m for the robots).
+pub const DEFAULT_TORQUE_BUDGET: f64 = 200.0;
+
+/// Checks a bandwidth $\omega$ and a damping factor $\gamma$ (both positive and finite).
+pub fn check_bandwidth(omega: f64, gamma: f64) -> Result<(), Error> {
+    if !(omega.is_finite() && omega > 0.0) {
+        return Err(Error::invalid("controller.omega", omega, "the bandwidth must be positive and finite"));
+    }
+    if !(gamma.is_finite() && gamma > 0.0) {
+        return Err(Error::invalid("controller.gamma", gamma, "the damping factor must be positive and finite"));
+    }
+    Ok(())
+}
+
+/// The scenario keys both backstepping specs share: `omega`/`gamma` (the bandwidth
+/// design) exclude given gains, and `horizon`/`torque_budget` need `regulation = "path"`.
+/// Returns the planned path's horizon, if the run tracks one.
+pub fn check_design_keys(
+    gains_given: bool,
+    omega: Option<f64>,
+    gamma: Option<f64>,
+    regulation: Option<Regulation>,
+    horizon: Option<f64>,
+    torque_budget: Option<f64>,
+) -> Result<Option<Horizon>, Error> {
+    if gains_given && (omega.is_some() || gamma.is_some()) {
+        return Err(Error::invalid(
+            "controller.omega",
+            omega.or(gamma).unwrap_or_default(),
+            "`omega`/`gamma` set the bandwidth design: give them instead of `c`/`gains`, not with them",
+        ));
+    }
+    match (regulation.unwrap_or_default(), horizon, torque_budget) {
+        (Regulation::Path, Some(t), None) => Horizon::Fixed(t).check().map(Some),
+        (Regulation::Path, None, b) => Horizon::Budget(b.unwrap_or(DEFAULT_TORQUE_BUDGET)).check().map(Some),
+        (Regulation::Path, Some(t), Some(_)) => {
+            Err(Error::invalid("controller.horizon", t, "give either `horizon` or `torque_budget`, not both"))
+        }
+        (Regulation::Step, None, None) => Ok(None),
+        (Regulation::Step, h, b) => Err(Error::invalid(
+            "controller.horizon",
+            h.or(b).unwrap_or_default(),
+            "`horizon`/`torque_budget` plan a path: they need `regulation = \"path\"`",
+        )),
+    }
+}
+
+/// The poles the design predicts: the eigenvalues of the error dynamics
+/// $\dot z_j = -c_j z_j - G_{j-1}z_{j-1} + G_j z_{j+1}$ linearized at the equilibrium,
+/// $\dot z = (-\mathrm{diag}(c) + \mathrm{skew}(G))\,z$, for gains `gains` ($2N$) and the
+/// scaled couplings `couplings` $G_1..G_{2N-1}$ there ($\omega$ each under the bandwidth
+/// design: poles $\omega(-\gamma \pm 2i\cos\frac{k\pi}{2N+1})$).
+pub fn error_poles(gains: &[f64], couplings: &[f64]) -> Result<Vec<(f64, f64)>, String> {
+    let n = gains.len();
+    if couplings.len() + 1 != n {
+        return Err(format!("error_poles: {n} gains need {} couplings, got {}", n.saturating_sub(1), couplings.len()));
+    }
+    let mut a = vec![0.0; n * n];
+    for j in 0..n {
+        a[j * n + j] = -gains[j];
+        if j + 1 < n {
+            a[j * n + j + 1] = couplings[j];
+            a[(j + 1) * n + j] = -couplings[j];
+        }
+    }
+    eigenvalues(&a, n)
+}
+
+/// The [`GainDesign`] report of a backstepping controller with bandwidth `omega`
+/// (`None`: gains given, unit or unscaled couplings), its gains and scaled couplings.
+pub fn gain_design(omega: Option<f64>, gains: &[f64], couplings: &[f64]) -> Option<GainDesign> {
+    let rule = match omega {
+        Some(w) => format!(
+            "bandwidth omega = {w:.4} (|prod of the chain's couplings|^(1/{})), gains gamma*omega with gamma = {:.4}",
+            gains.len(),
+            gains[0] / w
+        ),
+        None => format!("given gains c = {gains:?}"),
+    };
+    Some(GainDesign { rule, gains: gains.to_vec(), poles: error_poles(gains, couplings).ok()? })
+}
+
 /// How the controllers regulate: `"step"` (the original) or `"path"` (a planned path).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -243,6 +348,49 @@ mod tests {
         let t = horizon_for_budget(&taylor, 0.0, 0.01, 50.0);
         assert!(0.01 * predicted_peak_top_derivative(&taylor, 0.0, t) <= 50.0);
         assert!(0.01 * predicted_peak_top_derivative(&taylor, 0.0, t * 0.99) > 50.0);
+    }
+
+    /// The bandwidth design's error dynamics $\omega(-\gamma I + S)$ have the closed-form
+    /// eigenvalues $\omega(-\gamma \pm 2i\cos\frac{k\pi}{2N+1})$ (the tridiagonal
+    /// Toeplitz spectrum): faer's eigenvalues of the assembled matrix agree.
+    #[test]
+    fn error_poles_match_the_closed_form() {
+        for big_n in [2usize, 4, 6] {
+            let (w, g) = (3.87, 2.0);
+            let p = error_poles(&vec![g * w; 2 * big_n], &vec![w; 2 * big_n - 1]).unwrap();
+            let mut expected: Vec<(f64, f64)> = (1..=big_n)
+                .flat_map(|k| {
+                    let im = 2.0 * w * (k as f64 * std::f64::consts::PI / (2 * big_n + 1) as f64).cos();
+                    [(-g * w, im), (-g * w, -im)]
+                })
+                .collect();
+            nrfl_core::design::sort_poles(&mut expected);
+            // a normal matrix (diagonal plus skew): eigenvalues well conditioned, 1e-12 relative
+            for (a, b) in p.iter().zip(&expected) {
+                assert!((a.0 - b.0).abs() < 1e-12 * w && (a.1 - b.1).abs() < 1e-12 * w, "N = {big_n}: {a:?} vs {b:?}");
+            }
+        }
+        assert!(error_poles(&[1.0, 2.0], &[]).is_err());
+    }
+
+    #[test]
+    fn design_keys_are_checked_together() {
+        assert_eq!(check_design_keys(false, None, None, None, None, None).unwrap(), None);
+        assert_eq!(
+            check_design_keys(false, None, None, Some(Regulation::Path), None, None).unwrap(),
+            Some(Horizon::Budget(DEFAULT_TORQUE_BUDGET))
+        );
+        assert_eq!(check_design_keys(true, None, None, Some(Regulation::Path), Some(2.0), None).unwrap(), Some(Horizon::Fixed(2.0)));
+        for bad in [
+            check_design_keys(true, Some(3.0), None, None, None, None),
+            check_design_keys(false, None, None, None, Some(1.0), None),
+            check_design_keys(false, None, None, Some(Regulation::Path), Some(1.0), Some(5.0)),
+            check_design_keys(false, None, None, Some(Regulation::Path), Some(-1.0), None),
+            check_design_keys(false, None, None, Some(Regulation::Path), None, Some(f64::NAN)),
+        ] {
+            let e = bad.unwrap_err().to_string();
+            assert!(e.contains("controller."), "{e}");
+        }
     }
 
     #[test]

@@ -61,8 +61,7 @@
 use nrfl_core::mechanics::partial_feedback;
 use nrfl_core::{Control, Controller, Error, Jet, Mode, Plant, Scalar, Switching};
 
-use super::design::{self, Regulation};
-use super::triangular::Horizon;
+use super::design::{self, Horizon, Regulation};
 use nrfl_models::FlexJoint2;
 use serde::{Deserialize, Serialize};
 
@@ -161,6 +160,8 @@ pub struct FlexJoint2Backstepping {
     sigma: [f64; 8],
     /// Every scaled coupling ($1$: the unit scaling above).
     omega: f64,
+    /// Whether `omega` and the gains come from the bandwidth design.
+    bandwidth: bool,
     /// The planned path's horizon rule, if the run tracks one.
     path: Option<Horizon>,
 }
@@ -198,7 +199,7 @@ impl FlexJoint2Backstepping {
         }
         let s = design::step_scales(&step_couplings(plant), 1.0);
         let sigma = std::array::from_fn(|i| s[i]);
-        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains, sigma, omega: 1.0, path: None })
+        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains, sigma, omega: 1.0, bandwidth: false, path: None })
     }
 
     /// The bandwidth design of [`design`]: scaled couplings $\omega$ (default
@@ -206,31 +207,18 @@ impl FlexJoint2Backstepping {
     pub fn with_bandwidth(mut self, omega: Option<f64>, gamma: f64) -> Result<Self, Error> {
         let a = step_couplings(&self.plant);
         let w = omega.unwrap_or_else(|| design::bandwidth(&a));
-        if !(w.is_finite() && w > 0.0) {
-            return Err(Error::invalid("controller.omega", w, "the bandwidth must be positive and finite"));
-        }
-        if !(gamma.is_finite() && gamma > 0.0) {
-            return Err(Error::invalid("controller.gamma", gamma, "the damping factor must be positive and finite"));
-        }
+        design::check_bandwidth(w, gamma)?;
         let s = design::step_scales(&a, w);
         self.sigma = std::array::from_fn(|i| s[i]);
         self.omega = w;
+        self.bandwidth = true;
         self.gains = [gamma * w; 8];
         Ok(self)
     }
 
     /// Track a planned path ([`design`]) from the run's start instead of a step.
     pub fn with_path(mut self, horizon: Horizon) -> Result<Self, Error> {
-        match horizon {
-            Horizon::Fixed(t) if !(t.is_finite() && t > 0.0) => {
-                return Err(Error::invalid("controller.horizon", t, "the path's horizon must be positive and finite (seconds)"));
-            }
-            Horizon::Budget(b) if !(b.is_finite() && b > 0.0) => {
-                return Err(Error::invalid("controller.torque_budget", b, "the torque budget must be positive and finite"));
-            }
-            _ => {}
-        }
-        self.path = Some(horizon);
+        self.path = Some(horizon.check()?);
         Ok(self)
     }
 
@@ -377,6 +365,10 @@ impl Controller for FlexJoint2Backstepping {
     fn switching(&self) -> Option<&dyn Switching> {
         self.path.as_ref().map(|_| self as &dyn Switching)
     }
+    /// Every scaled coupling of the error dynamics is $\omega$ ([`design::error_poles`]).
+    fn gain_design(&self) -> Option<nrfl_core::design::GainDesign> {
+        design::gain_design(self.bandwidth.then_some(self.omega), &self.gains, &[self.omega; 7])
+    }
 }
 
 /// A planned path is latched in the start mode; there are no switches.
@@ -425,7 +417,7 @@ pub const DEFAULT_GAIN: f64 = 4.0;
 ///   default): unit couplings as above.
 /// - Either with `regulation = "path"`: track a planned path for $q_{1,1}$ with
 ///   horizon `horizon` seconds or the shortest whose predicted feedforward stays
-///   within `torque_budget` (default [`super::triangular::DEFAULT_TORQUE_BUDGET`] N m).
+///   within `torque_budget` (default [`design::DEFAULT_TORQUE_BUDGET`] N m).
 ///   Opt-in: measured, it does not beat the step on spring-loaded starts (see [`design`]).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -470,37 +462,13 @@ impl BacksteppingSpec {
     pub fn build_for(&self, robot: &FlexJoint2) -> Result<FlexJoint2Backstepping, Error> {
         let given = self.gains()?;
         let bandwidth = given.is_none();
-        if !bandwidth && (self.omega.is_some() || self.gamma.is_some()) {
-            return Err(Error::invalid(
-                "controller.omega",
-                self.omega.or(self.gamma).unwrap_or_default(),
-                "`omega`/`gamma` set the bandwidth design: give them instead of `c`/`gains`, not with them",
-            ));
-        }
+        let path = design::check_design_keys(!bandwidth, self.omega, self.gamma, self.regulation, self.horizon, self.torque_budget)?;
         let mut c = FlexJoint2Backstepping::new(robot, given.unwrap_or([1.0; 8]))?;
         if bandwidth {
             c = c.with_bandwidth(self.omega, self.gamma.unwrap_or(design::DEFAULT_GAMMA))?;
         }
-        match self.regulation.unwrap_or(Regulation::Step) {
-            Regulation::Path => {
-                let h = match (self.horizon, self.torque_budget) {
-                    (Some(t), None) => Horizon::Fixed(t),
-                    (None, b) => Horizon::Budget(b.unwrap_or(super::triangular::DEFAULT_TORQUE_BUDGET)),
-                    (Some(t), Some(_)) => {
-                        return Err(Error::invalid("controller.horizon", t, "give either `horizon` or `torque_budget`, not both"));
-                    }
-                };
-                c = c.with_path(h)?;
-            }
-            Regulation::Step => {
-                if let Some(t) = self.horizon.or(self.torque_budget) {
-                    return Err(Error::invalid(
-                        "controller.horizon",
-                        t,
-                        "`horizon`/`torque_budget` plan a path: they need `regulation = \"path\"`",
-                    ));
-                }
-            }
+        if let Some(h) = path {
+            c = c.with_path(h)?;
         }
         Ok(c)
     }

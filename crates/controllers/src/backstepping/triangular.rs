@@ -76,6 +76,7 @@ use nrfl_core::{
 use serde::{Deserialize, Serialize};
 
 use super::design::{self, Regulation};
+pub use super::design::{DEFAULT_TORQUE_BUDGET, Horizon};
 
 /// A level of the chain (20): an unactuated $x_i$ or an actuated $y_j$ (0-based indices).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -454,19 +455,14 @@ pub struct TriangularBackstepping<P: Seed002Plant, D: DesignFunctions = ZeroDesi
     step_scale: Vec<f64>,
     /// The scaled couplings at the equilibrium (1 for the unit scaling).
     omega: f64,
+    /// Whether `omega` and the gains come from the bandwidth design.
+    bandwidth: bool,
     /// The planned path, if the run tracks one.
     path: Option<PathSpec>,
     /// $\bar a_k$: the couplings at the equilibrium.
     nominal: Vec<f64>,
     eq_cascade: Vec<f64>,
     eq_plant: Vec<f64>,
-}
-
-/// A planned path's horizon: fixed, or from a torque budget ([`design::horizon_for_budget`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Horizon {
-    Fixed(f64),
-    Budget(f64),
 }
 
 /// The planned path of a backstepping run ([`design`]).
@@ -574,6 +570,7 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
             scale,
             step_scale,
             omega: 1.0,
+            bandwidth: false,
             path: None,
             nominal,
             eq_cascade: w,
@@ -597,15 +594,11 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
     /// equilibrium (default: [`design::bandwidth`] of the chain), gains $\gamma\omega$.
     pub fn with_bandwidth(mut self, omega: Option<f64>, gamma: f64) -> Result<Self, Error> {
         let w = omega.unwrap_or_else(|| design::bandwidth(&self.step_couplings()));
-        if !(w.is_finite() && w > 0.0) {
-            return Err(Error::invalid("controller.omega", w, "the bandwidth must be positive and finite"));
-        }
-        if !(gamma.is_finite() && gamma > 0.0) {
-            return Err(Error::invalid("controller.gamma", gamma, "the damping factor must be positive and finite"));
-        }
+        design::check_bandwidth(w, gamma)?;
         self.step_scale = design::step_scales(&self.step_couplings(), w);
         self.scale = self.step_scale.iter().step_by(2).copied().collect();
         self.scaled = true;
+        self.bandwidth = true;
         self.omega = w;
         self.gains = vec![gamma * w; self.gains.len()];
         Ok(self)
@@ -613,15 +606,7 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
 
     /// Track a planned path ([`design`]) from the run's start instead of a step.
     pub fn with_path(mut self, horizon: Horizon) -> Result<Self, Error> {
-        match horizon {
-            Horizon::Fixed(t) if !(t.is_finite() && t > 0.0) => {
-                return Err(Error::invalid("controller.horizon", t, "the path's horizon must be positive and finite (seconds)"));
-            }
-            Horizon::Budget(b) if !(b.is_finite() && b > 0.0) => {
-                return Err(Error::invalid("controller.torque_budget", b, "the torque budget must be positive and finite"));
-            }
-            _ => {}
-        }
+        let horizon = horizon.check()?;
         // the input gain d tau / d v at the equilibrium, by a central difference (the
         // torque is affine in v: exact up to rounding)
         let tau_of = |v: f64| self.inputs_for_v(&self.eq_plant, v).1;
@@ -639,6 +624,19 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
     /// The bandwidth $\omega$ (1 for the unit scaling).
     pub fn omega(&self) -> f64 {
         self.omega
+    }
+
+    /// The couplings $G_1..G_{2N-1}$ of the error dynamics at the equilibrium (as in
+    /// [`Self::z_and_v_at`]): $\omega$ from a position to its velocity, and from a
+    /// velocity to the next level $\omega$ when scaled, $\bar a_k$ when not.
+    pub fn error_couplings(&self) -> Vec<f64> {
+        let mut g = Vec::with_capacity(2 * (self.n + self.m) - 1);
+        for &ak in &self.nominal {
+            g.push(self.omega);
+            g.push(if self.scaled { self.omega } else { ak });
+        }
+        g.push(self.omega);
+        g
     }
 
     /// The planned path, if any.
@@ -897,6 +895,9 @@ impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<
     fn switching(&self) -> Option<&dyn Switching> {
         self.path.as_ref().map(|_| self as &dyn Switching)
     }
+    fn gain_design(&self) -> Option<nrfl_core::design::GainDesign> {
+        design::gain_design(self.bandwidth.then_some(self.omega), &self.gains, &self.error_couplings())
+    }
 }
 
 /// A planned path is latched in the start mode; there are no switches.
@@ -972,9 +973,6 @@ pub struct TriangularBacksteppingSpec {
     pub torque_budget: Option<f64>,
 }
 
-/// The default torque budget of the horizon rule (N m for the robots).
-pub const DEFAULT_TORQUE_BUDGET: f64 = 200.0;
-
 impl TriangularBacksteppingSpec {
     /// The gains for a chain of `steps` first-order steps, if given by `c` or `gains`
     /// (`None`: the bandwidth design).
@@ -1002,13 +1000,7 @@ impl TriangularBacksteppingSpec {
         let steps = 2 * (n + m);
         let given = self.gains(steps)?;
         let bandwidth = given.is_none();
-        if !bandwidth && (self.omega.is_some() || self.gamma.is_some()) {
-            return Err(Error::invalid(
-                "controller.omega",
-                self.omega.or(self.gamma).unwrap_or_default(),
-                "`omega`/`gamma` set the bandwidth design: give them instead of `c`/`gains`, not with them",
-            ));
-        }
+        let path = design::check_design_keys(!bandwidth, self.omega, self.gamma, self.regulation, self.horizon, self.torque_budget)?;
         if bandwidth && self.scaled == Some(false) {
             return Err(Error::invalid(
                 "controller.scaled",
@@ -1020,27 +1012,8 @@ impl TriangularBacksteppingSpec {
         if bandwidth {
             c = c.with_bandwidth(self.omega, self.gamma.unwrap_or(design::DEFAULT_GAMMA))?;
         }
-        let regulation = self.regulation.unwrap_or(Regulation::Step);
-        match regulation {
-            Regulation::Path => {
-                let h = match (self.horizon, self.torque_budget) {
-                    (Some(t), None) => Horizon::Fixed(t),
-                    (None, b) => Horizon::Budget(b.unwrap_or(DEFAULT_TORQUE_BUDGET)),
-                    (Some(t), Some(_)) => {
-                        return Err(Error::invalid("controller.horizon", t, "give either `horizon` or `torque_budget`, not both"));
-                    }
-                };
-                c = c.with_path(h)?;
-            }
-            Regulation::Step => {
-                if let Some(t) = self.horizon.or(self.torque_budget) {
-                    return Err(Error::invalid(
-                        "controller.horizon",
-                        t,
-                        "`horizon`/`torque_budget` plan a path: they need `regulation = \"path\"`",
-                    ));
-                }
-            }
+        if let Some(h) = path {
+            c = c.with_path(h)?;
         }
         Ok(Box::new(c))
     }
