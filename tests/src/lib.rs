@@ -1,6 +1,7 @@
 //! Shared helpers of the workspace-level integration tests (the papers reproduced).
 
 pub mod ddjet;
+pub mod jet_f64_baseline;
 
 /// Deterministic uniform samples in [-1, 1) (xorshift64*): tests need no RNG crate.
 pub struct Rng(u64);

@@ -6,6 +6,16 @@
 //! *Evaluating Derivatives*, ch. 13): one coefficient costs $O(k)$, a whole
 //! jet $O(n^2)$.
 //!
+//! The coefficients are any [`Scalar`] `S` (default `f64`): `Jet<Dual64>`
+//! differentiates a series, `Jet<Lanes<8>>` expands eight points at once, and a
+//! tracing scalar records the whole recurrence as a straight-line tape. Every
+//! operation performs, on the coefficients, exactly the `f64` operations of
+//! `Jet<f64>` in the same order, so `Jet<Lanes<L>>` reproduces `Jet<f64>` lane
+//! by lane, bit for bit. The recurrences read no coefficient value (no
+//! shortcut on a zero coefficient): only the length, which is structural.
+//! The one value test is the sign of an odd root's argument, and it is left to
+//! the coefficient scalar ([`Scalar::root_powf`]), which `Lanes` answers lane by lane.
+//!
 //! Written by hand: the only Taylor-mode crate found (echidna, first released
 //! 2026) is young and fixes the order at compile time, while the Lie-derivative
 //! engine wants a runtime order (cost adapts to the relative degree) and real
@@ -19,46 +29,46 @@ use crate::scalar::Scalar;
 /// Number of stored coefficients: orders 0..=16.
 pub const JET_CAPACITY: usize = 17;
 
-/// A truncated Taylor series with up to [`JET_CAPACITY`] coefficients.
+/// A truncated Taylor series with up to [`JET_CAPACITY`] coefficients of type `S`.
 ///
-/// Invariant: coefficients at index `>= len` are zero, so jets of different
-/// lengths combine exactly (a constant has length 1).
+/// Invariant: coefficients at index `>= len` are zero (`S::zero()`), so jets of
+/// different lengths combine exactly (a constant has length 1).
 #[derive(Clone, Copy, PartialEq)]
-pub struct Jet {
-    c: [f64; JET_CAPACITY],
+pub struct Jet<S = f64> {
+    c: [S; JET_CAPACITY],
     len: u8,
 }
 
-impl fmt::Debug for Jet {
+impl<S: fmt::Debug> fmt::Debug for Jet<S> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "Jet{:?}", self.coeffs())
+        write!(f, "Jet{:?}", &self.c[..self.len as usize])
     }
 }
 
-impl Jet {
+impl<S: Scalar> Jet<S> {
     /// A constant.
     #[inline]
-    pub fn constant(v: f64) -> Self {
-        let mut c = [0.0; JET_CAPACITY];
+    pub fn constant(v: S) -> Self {
+        let mut c = [S::zero(); JET_CAPACITY];
         c[0] = v;
         Jet { c, len: 1 }
     }
 
     /// The jet $x_0 + t$ with `len` coefficients (an independent variable).
     /// `len` is clamped to `1..=JET_CAPACITY`.
-    pub fn variable(x0: f64, len: usize) -> Self {
+    pub fn variable(x0: S, len: usize) -> Self {
         let mut j = Self::constant(x0);
         j.len = len.clamp(1, JET_CAPACITY) as u8;
         if j.len > 1 {
-            j.c[1] = 1.0;
+            j.c[1] = S::one();
         }
         j
     }
 
     /// A jet from coefficients (at most [`JET_CAPACITY`] are used).
-    pub fn from_coeffs(coeffs: &[f64]) -> Self {
+    pub fn from_coeffs(coeffs: &[S]) -> Self {
         let len = coeffs.len().clamp(1, JET_CAPACITY);
-        let mut c = [0.0; JET_CAPACITY];
+        let mut c = [S::zero(); JET_CAPACITY];
         c[..coeffs.len().min(JET_CAPACITY)].copy_from_slice(&coeffs[..coeffs.len().min(JET_CAPACITY)]);
         Jet { c, len: len as u8 }
     }
@@ -77,19 +87,19 @@ impl Jet {
 
     /// The coefficients $a_0, \dots, a_{n-1}$.
     #[inline]
-    pub fn coeffs(&self) -> &[f64] {
+    pub fn coeffs(&self) -> &[S] {
         &self.c[..self.len()]
     }
 
     /// Coefficient $a_k$ (zero beyond the carried length).
     #[inline]
-    pub fn coeff(&self, k: usize) -> f64 {
-        if k < JET_CAPACITY { self.c[k] } else { 0.0 }
+    pub fn coeff(&self, k: usize) -> S {
+        if k < JET_CAPACITY { self.c[k] } else { S::zero() }
     }
 
     /// Set coefficient $a_k$, extending the length if needed (ignored past capacity).
     #[inline]
-    pub fn set_coeff(&mut self, k: usize, v: f64) {
+    pub fn set_coeff(&mut self, k: usize, v: S) {
         if k < JET_CAPACITY {
             self.c[k] = v;
             if k >= self.len() {
@@ -99,29 +109,30 @@ impl Jet {
     }
 
     /// The $k$-th derivative at $t = 0$: $k!\,a_k$.
-    pub fn derivative(&self, k: usize) -> f64 {
+    pub fn derivative(&self, k: usize) -> S {
         self.coeff(k) * factorial(k)
     }
 
+    /// `len` zero coefficients.
     #[inline]
     fn empty(len: usize) -> Self {
-        Jet { c: [0.0; JET_CAPACITY], len: len as u8 }
+        Jet { c: [S::zero(); JET_CAPACITY], len: len as u8 }
     }
 
     /// $y = a^p$ for constant $p$, given $y_0$ (which fixes the real branch):
     /// from $a\,y' = p\,a'\,y$,
     /// $y_k = \frac{1}{k a_0}\sum_{j=1}^{k} ((p+1)j - k)\,a_j\,y_{k-j}$.
-    fn pow_with_value(self, p: f64, y0: f64) -> Self {
+    fn pow_with_value(self, p: f64, y0: S) -> Self {
         let n = self.len();
         let mut y = Self::empty(n);
         y.c[0] = y0;
         let a = &self.c;
         for k in 1..n {
-            let mut s = 0.0;
+            let mut s = S::zero();
             for j in 1..=k {
-                s += ((p + 1.0) * j as f64 - k as f64) * a[j] * y.c[k - j];
+                s += a[j] * ((p + 1.0) * j as f64 - k as f64) * y.c[k - j];
             }
-            y.c[k] = s / (k as f64 * a[0]);
+            y.c[k] = s / (a[0] * k as f64);
         }
         y
     }
@@ -132,10 +143,10 @@ pub fn factorial(k: usize) -> f64 {
     (1..=k).fold(1.0, |acc, i| acc * i as f64)
 }
 
-impl Add for Jet {
-    type Output = Jet;
+impl<S: Scalar> Add for Jet<S> {
+    type Output = Self;
     #[inline]
-    fn add(mut self, rhs: Jet) -> Jet {
+    fn add(mut self, rhs: Self) -> Self {
         let n = self.len().max(rhs.len());
         for k in 0..n {
             self.c[k] += rhs.c[k];
@@ -145,10 +156,10 @@ impl Add for Jet {
     }
 }
 
-impl Sub for Jet {
-    type Output = Jet;
+impl<S: Scalar> Sub for Jet<S> {
+    type Output = Self;
     #[inline]
-    fn sub(mut self, rhs: Jet) -> Jet {
+    fn sub(mut self, rhs: Self) -> Self {
         let n = self.len().max(rhs.len());
         for k in 0..n {
             self.c[k] -= rhs.c[k];
@@ -158,13 +169,14 @@ impl Sub for Jet {
     }
 }
 
-impl Mul for Jet {
-    type Output = Jet;
-    /// Cauchy product $c_k = \sum_{j=0}^k a_j b_{k-j}$.
+impl<S: Scalar> Mul for Jet<S> {
+    type Output = Self;
+    /// Cauchy product $c_k = \sum_{j=0}^k a_j b_{k-j}$ (a constant factor, told by
+    /// its length, scales instead).
     #[inline]
-    fn mul(self, rhs: Jet) -> Jet {
+    fn mul(self, rhs: Self) -> Self {
         let n = self.len().max(rhs.len());
-        let mut out = Jet::empty(n);
+        let mut out = Self::empty(n);
         if self.len() == 1 {
             for k in 0..n {
                 out.c[k] = self.c[0] * rhs.c[k];
@@ -175,7 +187,7 @@ impl Mul for Jet {
             }
         } else {
             for k in 0..n {
-                let mut s = 0.0;
+                let mut s = S::zero();
                 for j in 0..=k {
                     s += self.c[j] * rhs.c[k - j];
                 }
@@ -186,13 +198,13 @@ impl Mul for Jet {
     }
 }
 
-impl Div for Jet {
-    type Output = Jet;
+impl<S: Scalar> Div for Jet<S> {
+    type Output = Self;
     /// $c_k = (a_k - \sum_{j=0}^{k-1} c_j b_{k-j}) / b_0$.
     #[inline]
-    fn div(self, rhs: Jet) -> Jet {
+    fn div(self, rhs: Self) -> Self {
         let n = self.len().max(rhs.len());
-        let mut out = Jet::empty(n);
+        let mut out = Self::empty(n);
         let b0 = rhs.c[0];
         for k in 0..n {
             let mut s = self.c[k];
@@ -205,10 +217,10 @@ impl Div for Jet {
     }
 }
 
-impl Neg for Jet {
-    type Output = Jet;
+impl<S: Scalar> Neg for Jet<S> {
+    type Output = Self;
     #[inline]
-    fn neg(mut self) -> Jet {
+    fn neg(mut self) -> Self {
         for k in 0..self.len() {
             self.c[k] = -self.c[k];
         }
@@ -216,63 +228,65 @@ impl Neg for Jet {
     }
 }
 
-impl Add<f64> for Jet {
-    type Output = Jet;
+impl<S: Scalar> Add<f64> for Jet<S> {
+    type Output = Self;
     #[inline]
-    fn add(mut self, rhs: f64) -> Jet {
-        self.c[0] += rhs;
+    fn add(mut self, rhs: f64) -> Self {
+        self.c[0] = self.c[0] + rhs;
         self
     }
 }
-impl Sub<f64> for Jet {
-    type Output = Jet;
+impl<S: Scalar> Sub<f64> for Jet<S> {
+    type Output = Self;
     #[inline]
-    fn sub(mut self, rhs: f64) -> Jet {
-        self.c[0] -= rhs;
+    fn sub(mut self, rhs: f64) -> Self {
+        self.c[0] = self.c[0] - rhs;
         self
     }
 }
-impl Mul<f64> for Jet {
-    type Output = Jet;
+impl<S: Scalar> Mul<f64> for Jet<S> {
+    type Output = Self;
     #[inline]
-    fn mul(mut self, rhs: f64) -> Jet {
+    fn mul(mut self, rhs: f64) -> Self {
         for k in 0..self.len() {
-            self.c[k] *= rhs;
+            self.c[k] = self.c[k] * rhs;
         }
         self
     }
 }
-impl Div<f64> for Jet {
-    type Output = Jet;
+impl<S: Scalar> Div<f64> for Jet<S> {
+    type Output = Self;
+    /// A product with $1/r$ (one division, as for `f64` jets before they were generic).
     #[inline]
-    fn div(self, rhs: f64) -> Jet {
+    fn div(self, rhs: f64) -> Self {
         self * (1.0 / rhs)
     }
 }
 
 macro_rules! assign_ops {
     ($($tr:ident $m:ident $op:tt),*) => {$(
-        impl $tr for Jet { #[inline] fn $m(&mut self, rhs: Jet) { *self = *self $op rhs; } }
-        impl $tr<f64> for Jet { #[inline] fn $m(&mut self, rhs: f64) { *self = *self $op rhs; } }
+        impl<S: Scalar> $tr for Jet<S> { #[inline] fn $m(&mut self, rhs: Self) { *self = *self $op rhs; } }
+        impl<S: Scalar> $tr<f64> for Jet<S> { #[inline] fn $m(&mut self, rhs: f64) { *self = *self $op rhs; } }
     )*};
 }
 assign_ops!(AddAssign add_assign +, SubAssign sub_assign -, MulAssign mul_assign *, DivAssign div_assign /);
 
-impl Scalar for Jet {
+impl<S: Scalar> Scalar for Jet<S> {
     #[inline]
     fn cst(v: f64) -> Self {
-        Jet::constant(v)
+        Jet::constant(S::cst(v))
     }
+    /// The value part's value: `re()` of $a_0$.
     #[inline]
     fn re(&self) -> f64 {
-        self.c[0]
+        self.c[0].re()
     }
 
     /// Binary powering: exact for $a_0 = 0$ too, where the $a^p$ recurrence divides by $a_0$.
     fn powi(self, n: i32) -> Self {
         let mut base = self;
         let mut e = n.unsigned_abs();
-        let mut acc = Jet::constant(1.0);
+        let mut acc = Self::one();
         while e > 0 {
             if e & 1 == 1 {
                 acc *= base;
@@ -282,7 +296,7 @@ impl Scalar for Jet {
                 base = base * base;
             }
         }
-        if n < 0 { Jet::constant(1.0) / acc } else { acc }
+        if n < 0 { Self::one() / acc } else { acc }
     }
 
     fn powf(self, p: f64) -> Self {
@@ -295,33 +309,33 @@ impl Scalar for Jet {
     /// $y_k = (a_k - \sum_{j=1}^{k-1} y_j y_{k-j}) / (2 y_0)$.
     fn sqrt(self) -> Self {
         let n = self.len();
-        let mut y = Jet::empty(n);
+        let mut y = Self::empty(n);
         y.c[0] = self.c[0].sqrt();
         for k in 1..n {
             let mut s = self.c[k];
             for j in 1..k {
                 s -= y.c[j] * y.c[k - j];
             }
-            y.c[k] = s / (2.0 * y.c[0]);
+            y.c[k] = s / (y.c[0] * 2.0);
         }
         y
     }
 
     /// Real cube root: the $a^{1/3}$ recurrence holds on the real branch through
-    /// $y_0 = \sqrt[3]{a_0}$, negative for negative $a_0$.
+    /// $y_0 = \sqrt[3]{a_0}$, negative for negative $a_0$. $y_0$ is the correctly
+    /// rounded root ([`Scalar::cbrt_correctly_rounded`]), as jets always took it.
     fn cbrt(self) -> Self {
-        self.pow_with_value(1.0 / 3.0, self.c[0].cbrt())
+        self.pow_with_value(1.0 / 3.0, self.c[0].cbrt_correctly_rounded())
     }
 
+    /// $y_0 = a_0^{1/n}$ through `powf` ([`Scalar::root_powf`]: real for odd $n$
+    /// and negative $a_0$), then the $a^{1/n}$ recurrence. $n = 3$ too: a jet's
+    /// `root(3)` is `powf`'s $a_0^{1/3}$, not its [`cbrt`](Scalar::cbrt).
     fn root(self, n: u32) -> Self {
         match n {
             1 => self,
             2 => self.sqrt(),
-            _ => {
-                let a0 = self.c[0];
-                let y0 = if n % 2 == 1 && a0 < 0.0 { -(-a0).powf(1.0 / n as f64) } else { a0.powf(1.0 / n as f64) };
-                self.pow_with_value(1.0 / n as f64, y0)
-            }
+            _ => self.pow_with_value(1.0 / n as f64, self.c[0].root_powf(n)),
         }
     }
 
@@ -336,12 +350,12 @@ impl Scalar for Jet {
     /// $c_k = -\frac1k\sum_{j=1}^k j a_j s_{k-j}$.
     fn sin_cos(self) -> (Self, Self) {
         let n = self.len();
-        let (mut s, mut c) = (Jet::empty(n), Jet::empty(n));
+        let (mut s, mut c) = (Self::empty(n), Self::empty(n));
         (s.c[0], c.c[0]) = self.c[0].sin_cos();
         for k in 1..n {
-            let (mut ss, mut cs) = (0.0, 0.0);
+            let (mut ss, mut cs) = (S::zero(), S::zero());
             for j in 1..=k {
-                let ja = j as f64 * self.c[j];
+                let ja = self.c[j] * j as f64;
                 ss += ja * c.c[k - j];
                 cs += ja * s.c[k - j];
             }
@@ -354,16 +368,16 @@ impl Scalar for Jet {
     /// $y' = (1 + y^2)\,a'$ with $w = 1 + y^2$ built alongside.
     fn tan(self) -> Self {
         let n = self.len();
-        let (mut y, mut w) = (Jet::empty(n), Jet::empty(n));
+        let (mut y, mut w) = (Self::empty(n), Self::empty(n));
         y.c[0] = self.c[0].tan();
-        w.c[0] = 1.0 + y.c[0] * y.c[0];
+        w.c[0] = y.c[0] * y.c[0] + 1.0;
         for k in 1..n {
-            let mut s = 0.0;
+            let mut s = S::zero();
             for j in 1..=k {
-                s += j as f64 * self.c[j] * w.c[k - j];
+                s += self.c[j] * j as f64 * w.c[k - j];
             }
             y.c[k] = s / k as f64;
-            let mut q = 0.0;
+            let mut q = S::zero();
             for j in 0..=k {
                 q += y.c[j] * y.c[k - j];
             }
@@ -375,12 +389,12 @@ impl Scalar for Jet {
     /// $y_k = \frac1k \sum_{j=1}^k j a_j y_{k-j}$.
     fn exp(self) -> Self {
         let n = self.len();
-        let mut y = Jet::empty(n);
+        let mut y = Self::empty(n);
         y.c[0] = self.c[0].exp();
         for k in 1..n {
-            let mut s = 0.0;
+            let mut s = S::zero();
             for j in 1..=k {
-                s += j as f64 * self.c[j] * y.c[k - j];
+                s += self.c[j] * j as f64 * y.c[k - j];
             }
             y.c[k] = s / k as f64;
         }
@@ -390,12 +404,12 @@ impl Scalar for Jet {
     /// $y_k = (a_k - \frac1k\sum_{j=1}^{k-1} j\,y_j\,a_{k-j}) / a_0$.
     fn ln(self) -> Self {
         let n = self.len();
-        let mut y = Jet::empty(n);
+        let mut y = Self::empty(n);
         y.c[0] = self.c[0].ln();
         for k in 1..n {
-            let mut s = 0.0;
+            let mut s = S::zero();
             for j in 1..k {
-                s += j as f64 * y.c[j] * self.c[k - j];
+                s += y.c[j] * j as f64 * self.c[k - j];
             }
             y.c[k] = (self.c[k] - s / k as f64) / self.c[0];
         }

@@ -157,6 +157,15 @@ impl<const L: usize> Scalar for Lanes<L> {
     fn root(self, n: u32) -> Self {
         self.map(|x| Scalar::root(x, n))
     }
+    /// Lane-wise (the default branches on `re()`).
+    #[inline(always)]
+    fn root_powf(self, n: u32) -> Self {
+        self.map(|x| Scalar::root_powf(x, n))
+    }
+    #[inline(always)]
+    fn cbrt_correctly_rounded(self) -> Self {
+        self.map(f64::cbrt)
+    }
 }
 
 /// [`fast_cbrt`] on every lane, written so the lanes vectorize: the bit-level

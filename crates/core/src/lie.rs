@@ -177,6 +177,6 @@ mod tests {
         // exp(t) flow: L^k x = x
         let l = lie_derivatives(&field, &h, &[2.0], 16).unwrap();
         assert!(l.iter().all(|&v| (v - 2.0).abs() < 1e-12));
-        let _ = Jet::cst(0.0);
+        let _ = Jet::<f64>::cst(0.0);
     }
 }

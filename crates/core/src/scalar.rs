@@ -78,14 +78,24 @@ pub trait Scalar:
             1 => self,
             2 => self.sqrt(),
             3 => self.cbrt(),
-            _ => {
-                if n % 2 == 1 && self.re() < 0.0 {
-                    -((-self).powf(1.0 / n as f64))
-                } else {
-                    self.powf(1.0 / n as f64)
-                }
-            }
+            _ => self.root_powf(n),
         }
+    }
+    /// The real root `x^(1/n)` through [`Scalar::powf`], `-(-x)^(1/n)` for odd `n`
+    /// and negative `x`: what [`Scalar::root`] does for `n >= 4`, and the value
+    /// part a [`Jet`] gives `root(n)` for every `n >= 3`. The default branches on
+    /// [`Scalar::re`]; a scalar of several values (`Lanes`) tests each one.
+    fn root_powf(self, n: u32) -> Self {
+        if n % 2 == 1 && self.re() < 0.0 { -((-self).powf(1.0 / n as f64)) } else { self.powf(1.0 / n as f64) }
+    }
+    /// The correctly rounded real cube root (`f64::cbrt`, std's), the value part
+    /// a [`Jet`] gives `cbrt`; [`Scalar::cbrt`] of `f64` is the faster
+    /// [`fast_cbrt`] (< 0.667 ulp), and the two differ in the last bit now and then.
+    /// Apart from `cbrt` only so that `Jet<f64>` kept its bits when it became
+    /// generic. Default: [`Scalar::cbrt`] (`f64` and `Lanes` override it; a
+    /// tracing scalar that must reproduce `Jet<f64>` should record it as its own operation).
+    fn cbrt_correctly_rounded(self) -> Self {
+        self.cbrt()
     }
     /// Real power `x^(p/q)` of a real odd root, `(x^(1/q))^p`, for odd `q`:
     /// `x^(2/3)` is positive for negative `x`, `x^(5/3)` negative.
@@ -118,6 +128,10 @@ impl Scalar for f64 {
     #[inline]
     fn cbrt(self) -> Self {
         fast_cbrt(self)
+    }
+    #[inline]
+    fn cbrt_correctly_rounded(self) -> Self {
+        f64::cbrt(self)
     }
     #[inline]
     fn sin(self) -> Self {

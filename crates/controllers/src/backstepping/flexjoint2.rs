@@ -168,8 +168,9 @@ pub struct FlexJoint2Backstepping {
 /// Number of Taylor coefficients: orders 0..=7 (the 7th derivative of $\alpha_1$).
 const ORDER: usize = 8;
 
-fn derivative_series(a: &Jet) -> Jet {
-    let mut d = Jet::from_coeffs(&[0.0; ORDER]);
+/// The series of $\dot a$ (to order 6) from that of $a$.
+fn derivative_series<S: Scalar>(a: &Jet<S>) -> Jet<S> {
+    let mut d = Jet::from_coeffs(&[S::zero(); ORDER]);
     for k in 0..ORDER - 1 {
         d.set_coeff(k, a.coeff(k + 1) * (k + 1) as f64);
     }
@@ -243,13 +244,14 @@ impl FlexJoint2Backstepping {
         self.omega
     }
 
-    /// The chain's flow from $x$ with $\xi_8$ held, as series to order 7.
-    fn flow_series(&self, x: &[f64]) -> [Jet; 8] {
+    /// The chain's flow from $x$ with $\xi_8$ held, as series to order 7
+    /// (coefficients of any scalar: `f64`, `Batch`, a tracing scalar).
+    fn flow_series<S: Scalar>(&self, x: &[S]) -> [Jet<S>; 8] {
         let p = &self.plant;
         let xi0 = chain_state(x);
         // Picard iteration: after k sweeps, orders <= k of the flow are exact.
-        let mut xi: [Jet; 8] = std::array::from_fn(|i| {
-            let mut c = [0.0; ORDER];
+        let mut xi: [Jet<S>; 8] = std::array::from_fn(|i| {
+            let mut c = [S::zero(); ORDER];
             c[0] = xi0[i];
             Jet::from_coeffs(&c)
         });
@@ -289,34 +291,50 @@ impl FlexJoint2Backstepping {
 
     /// $z_1..z_8$ and $v = \alpha_8$ at the plant state $x$ (step regulation).
     pub fn z_and_v(&self, x: &[f64]) -> ([f64; 8], f64) {
-        self.z_and_v_at(0.0, x, &Mode::default())
+        self.z_and_v_generic(x)
+    }
+
+    /// The step-regulation law of [`Self::z_and_v`] over any coefficient scalar:
+    /// the flow series and the $\alpha$ recursion on `Jet<S>`, no branch on a value,
+    /// so `S = Batch` evaluates eight states at once (each lane the `f64` law bit
+    /// for bit) and a tracing scalar records the law as a straight-line tape.
+    pub fn z_and_v_generic<S: Scalar>(&self, x: &[S]) -> ([S; 8], S) {
+        let zero = Jet::from_coeffs(&[S::zero(); ORDER]);
+        self.alpha_recursion(&self.flow_series(x), zero, zero)
     }
 
     /// $z_1..z_8$ and $v = \alpha_8$ at time `t` in `mode`: relative to the mode's
     /// planned path $r(t)$ for $q_{1,1}$, if it latched one, else to the rest point.
     pub fn z_and_v_at(&self, t: f64, x: &[f64], mode: &Mode) -> ([f64; 8], f64) {
-        let p = &self.plant;
+        let Some((t0, horizon, q)) = design::latched_path(mode, 8) else {
+            return self.z_and_v_generic(x);
+        };
         let xi = self.flow_series(x);
-        let (r1, r2) = rho(p, &xi);
+        let r = design::reference_jet(q, 0.0, t0, horizon, t, ORDER + 1);
+        let mut d = Jet::from_coeffs(&[0.0; ORDER]);
+        for k in 0..ORDER {
+            d.set_coeff(k, r.coeff(k + 1) * (k + 1) as f64);
+        }
+        let alpha = Jet::from_coeffs(&r.coeffs()[..ORDER.min(r.len())]);
+        self.alpha_recursion(&xi, alpha, d)
+    }
+
+    /// The recursion $z_i = \tilde\xi_i - \alpha_{i-1}$,
+    /// $\alpha_i = (-a_i + \dot\alpha_{i-1} - c_i z_i - \omega z_{i-1})/\omega$ on the flow
+    /// series `xi`, from $\alpha_0$ and $\dot\alpha_0$ (zero, or the planned path and its rate).
+    fn alpha_recursion<S: Scalar>(&self, xi: &[Jet<S>; 8], alpha0: Jet<S>, alpha0_dot: Jet<S>) -> ([S; 8], S) {
+        let p = &self.plant;
+        let (r1, r2) = rho(p, xi);
         let sg = self.sigma;
-        let xs: [Jet; 8] = std::array::from_fn(|i| xi[i] * sg[i]);
-        let zero = Jet::from_coeffs(&[0.0; ORDER]);
+        let xs: [Jet<S>; 8] = std::array::from_fn(|i| xi[i] * sg[i]);
+        let zero = Jet::from_coeffs(&[S::zero(); ORDER]);
         let f = [zero, zero, zero, r1 * sg[3], zero, r2 * sg[5], zero, zero];
         let w = self.omega;
         let mut z = [zero; 8];
-        let (mut alpha_prev, mut alpha_dot) = (zero, zero);
-        if let Some((t0, horizon, q)) = design::latched_path(mode, 8) {
-            let r = design::reference_jet(q, 0.0, t0, horizon, t, ORDER + 1);
-            let mut d = Jet::from_coeffs(&[0.0; ORDER]);
-            for k in 0..ORDER {
-                d.set_coeff(k, r.coeff(k + 1) * (k + 1) as f64);
-            }
-            alpha_dot = d;
-            alpha_prev = Jet::from_coeffs(&r.coeffs()[..ORDER.min(r.len())]);
-        }
+        let mut alpha_prev = alpha0;
         for i in 0..8 {
             z[i] = xs[i] - alpha_prev;
-            let da = if i == 0 { alpha_dot } else { derivative_series(&alpha_prev) };
+            let da = if i == 0 { alpha0_dot } else { derivative_series(&alpha_prev) };
             let mut next = -f[i] + da - z[i] * self.gains[i];
             if i > 0 {
                 next -= z[i - 1] * w;
