@@ -510,4 +510,219 @@ mod tests {
         let c = a * b + b;
         assert_eq!(c.coeffs(), &[4.0, 2.0, 0.0, 0.0]);
     }
+
+    // ---- generic coefficients: every operation on `Jet<Lanes<8>>` and `Jet<Dual64>` against `Jet<f64>` ----
+
+    /// xorshift64, uniform in [-1, 1).
+    fn pseudo(seed: &mut u64) -> f64 {
+        *seed ^= *seed << 13;
+        *seed ^= *seed >> 7;
+        *seed ^= *seed << 17;
+        (*seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+
+    /// A composite touching every rule, the odd roots of negative values included.
+    fn composite<S: Scalar>(x: S) -> S {
+        let a = x.sin() * x.cbrt() + (x * 0.5).exp() / (x.powi(2) + 1.0) - x.pow_ratio(5, 3);
+        let b = (x * x + 2.0).sqrt() * (x * 0.3).tan() + (x * x + 0.5).ln() * x.cos() - x.root(5) * x.powi(-2);
+        let c = (x * x + 1.5).powf(0.7) - x.recip() + x.sin_cos().1 * x.powf(3.0);
+        a * b - c / (b * b + 1.0)
+    }
+
+    /// The operations under test, by number, and whether the argument `a` needs a
+    /// positive value part (`true`: sqrt, ln, non-integer powers) or may have
+    /// either sign (at least 0.3 away from zero, at most 1.2, inside tan's poles).
+    /// `b` always has a value part in [0.5, 1.5] (a divisor).
+    const OPS: [(&str, bool); 31] = [
+        ("a + b", false),
+        ("a - b", false),
+        ("a * b", false),
+        ("a / b", false),
+        ("-a", false),
+        ("a + 2.5", false),
+        ("a - 0.7", false),
+        ("a * 1.3", false),
+        ("a / 0.3", false),
+        ("assign ops", false),
+        ("powi(3)", false),
+        ("powi(-2)", false),
+        ("powi(0)", false),
+        ("powf(0.7)", true),
+        ("powf(-1.5)", true),
+        ("powf(2.0)", false),
+        ("sqrt", true),
+        ("cbrt", false),
+        ("root(3)", false),
+        ("root(5)", false),
+        ("root(4)", true),
+        ("pow_ratio(5, 3)", false),
+        ("sin", false),
+        ("cos", false),
+        ("sin_cos", false),
+        ("tan", false),
+        ("exp", false),
+        ("ln", true),
+        ("recip", false),
+        ("constant factors", false),
+        ("composite", false),
+    ];
+
+    fn apply<S: Scalar>(op: usize, a: Jet<S>, b: Jet<S>) -> Jet<S> {
+        match op {
+            0 => a + b,
+            1 => a - b,
+            2 => a * b,
+            3 => a / b,
+            4 => -a,
+            5 => a + 2.5,
+            6 => a - 0.7,
+            7 => a * 1.3,
+            8 => a / 0.3,
+            9 => {
+                let mut c = a;
+                c += b;
+                c -= a * 0.5;
+                c *= b;
+                c /= b + 1.0;
+                c += 0.25;
+                c -= 1.5;
+                c *= -2.0;
+                c /= 3.0;
+                c
+            }
+            10 => a.powi(3),
+            11 => a.powi(-2),
+            12 => a.powi(0),
+            13 => a.powf(0.7),
+            14 => a.powf(-1.5),
+            15 => a.powf(2.0),
+            16 => a.sqrt(),
+            17 => a.cbrt(),
+            18 => a.root(3),
+            19 => a.root(5),
+            20 => a.root(4),
+            21 => a.pow_ratio(5, 3),
+            22 => a.sin(),
+            23 => a.cos(),
+            24 => {
+                let (s, c) = a.sin_cos();
+                s - c * 2.0
+            }
+            25 => a.tan(),
+            26 => a.exp(),
+            27 => a.ln(),
+            28 => a.recip(),
+            // the length-1 shortcuts of the product
+            29 => a * Jet::constant(b.coeff(0)) + Jet::constant(a.coeff(0)) * b,
+            _ => composite(a),
+        }
+    }
+
+    /// (length of `a`, length of `b`): equal, mixed both ways, constants, full capacity.
+    const LENGTHS: [(usize, usize); 5] = [(1, 1), (6, 4), (4, 9), (11, 1), (N, N)];
+
+    /// Random coefficients of `a` for `op` (value part of the given sign, see [`OPS`]) and of `b`.
+    fn random_args(seed: &mut u64, op: usize, negative: bool, (la, lb): (usize, usize)) -> (Vec<f64>, Vec<f64>) {
+        let mut a: Vec<f64> = (0..la).map(|_| 0.3 * pseudo(seed)).collect();
+        let mag = if OPS[op].1 { 0.3 + 1.5 * (pseudo(seed) + 1.0) / 2.0 } else { 0.3 + 0.9 * (pseudo(seed) + 1.0) / 2.0 };
+        a[0] = if negative && !OPS[op].1 { -mag } else { mag };
+        let mut b: Vec<f64> = (0..lb).map(|_| 0.3 * pseudo(seed)).collect();
+        b[0] = 1.0 + 0.5 * pseudo(seed);
+        (a, b)
+    }
+
+    /// `Jet<Lanes<8>>` is `Jet<f64>` in every lane, bit for bit, for every operation
+    /// and every mix of lengths: the property batched Taylor-mode laws need. Lanes
+    /// alternate the sign of `a`'s value part, so one lane jet holds both real
+    /// branches of the odd roots (`root_powf` tests the sign lane by lane).
+    #[test]
+    fn lane_jets_are_f64_jets_lane_by_lane() {
+        use crate::lanes::Lanes;
+        const L: usize = 8;
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        for &lens in &LENGTHS {
+            for (op, (name, _)) in OPS.iter().enumerate() {
+                let args: Vec<(Vec<f64>, Vec<f64>)> = (0..L).map(|l| random_args(&mut seed, op, l % 2 == 1, lens)).collect();
+                let lane_jet = |pick: &dyn Fn(&(Vec<f64>, Vec<f64>)) -> &Vec<f64>| -> Jet<Lanes<L>> {
+                    let n = pick(&args[0]).len();
+                    Jet::from_coeffs(&(0..n).map(|i| Lanes(std::array::from_fn(|l| pick(&args[l])[i]))).collect::<Vec<_>>())
+                };
+                let out = apply(op, lane_jet(&|p| &p.0), lane_jet(&|p| &p.1));
+                for (l, (a, b)) in args.iter().enumerate() {
+                    let want = apply(op, Jet::from_coeffs(a), Jet::from_coeffs(b));
+                    assert_eq!(out.len(), want.len(), "{name} {lens:?}: length");
+                    for k in 0..N {
+                        let (got, w) = (out.coeff(k).0[l], want.coeff(k));
+                        assert!(w.is_finite(), "{name} {lens:?} lane {l}: coefficient {k} = {w} (domain)");
+                        assert_eq!(got.to_bits(), w.to_bits(), "{name} {lens:?} lane {l}: coefficient {k}: {got} vs {w}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Operations whose `Jet<Dual64>` value part is `Jet<f64>`'s bit for bit:
+    /// those whose coefficient steps num-dual evaluates as `f64` does (sums,
+    /// products, divisions by an `f64`, `sin_cos`, `exp`). The others divide by a
+    /// dual (num-dual's `re` of $a/b$ is $a \cdot (1/b)$), take a `powf` (num-dual:
+    /// $x^{p-3}\,x\,x\,x$) or a `tan` (num-dual: $\sin/\cos$): a few ulp apart.
+    fn dual_value_is_exact(op: usize) -> bool {
+        matches!(op, 0..=2 | 4..=8 | 10 | 12 | 15 | 22..=24 | 26 | 29)
+    }
+
+    /// `Jet<Dual64>` at the coefficients $a_k + \varepsilon\,\delta a_k$, $b_k + \varepsilon\,\delta b_k$:
+    /// - the value parts are `Jet<f64>` at $a, b$: bit for bit where num-dual computes
+    ///   as `f64` does ([`dual_value_is_exact`]), else within 1e-13 of the jet's largest
+    ///   coefficient (a few ulp at the value part, carried through at most 16 steps of
+    ///   O(1) recurrences; measured worst 1.8e-15);
+    /// - the dual parts are the directional derivative $\frac{d}{ds} g(a + s\,\delta a)$,
+    ///   coefficient by coefficient, against the fourth-order central difference of
+    ///   `Jet<f64>` evaluations with $h = 3 \cdot 10^{-4}$, between truncation $O(h^4)$ times the
+    ///   fifth $s$-derivative (tangents of size 0.3, value parts at least 0.3 from the poles)
+    ///   and rounding $\sim 10^{-16}\,|g|/h$: measured worst 6e-12 of the largest derivative
+    ///   (1.2e-10 at $h = 10^{-3}$, 1.5e-11 at $10^{-4}$). 1e-9 leaves a factor 150 and still
+    ///   catches a wrong rule, which is off by O(1) of the scale.
+    #[test]
+    fn dual_jets_carry_the_directional_derivative() {
+        use crate::scalar::Dual64;
+        let mut seed = 0x5DEE_CE66_D1CE_4E5Bu64;
+        let (mut worst_value, mut worst_dual) = (0.0f64, 0.0f64);
+        for &lens in &LENGTHS {
+            for (op, (name, _)) in OPS.iter().enumerate() {
+                for negative in [false, true] {
+                    let (a, b) = random_args(&mut seed, op, negative, lens);
+                    let da: Vec<f64> = a.iter().map(|_| 0.3 * pseudo(&mut seed)).collect();
+                    let db: Vec<f64> = b.iter().map(|_| 0.3 * pseudo(&mut seed)).collect();
+                    let dual =
+                        |v: &[f64], d: &[f64]| Jet::from_coeffs(&v.iter().zip(d).map(|(&v, &d)| Dual64::new(v, d)).collect::<Vec<_>>());
+                    let out = apply(op, dual(&a, &da), dual(&b, &db));
+                    let at = |s: f64| {
+                        let shift = |v: &[f64], d: &[f64]| Jet::from_coeffs(&v.iter().zip(d).map(|(v, d)| v + s * d).collect::<Vec<_>>());
+                        apply(op, shift(&a, &da), shift(&b, &db))
+                    };
+                    let want = at(0.0);
+                    assert_eq!(out.len(), want.len(), "{name} {lens:?}: length");
+                    let scale = (0..N).map(|k| want.coeff(k).abs()).fold(1.0, f64::max);
+                    let h = 3e-4;
+                    let (p1, m1, p2, m2) = (at(h), at(-h), at(2.0 * h), at(-2.0 * h));
+                    let dscale = (0..N).map(|k| out.coeff(k).eps.abs()).fold(1.0, f64::max);
+                    for k in 0..N {
+                        let (got, w) = (out.coeff(k), want.coeff(k));
+                        if dual_value_is_exact(op) {
+                            assert_eq!(got.re.to_bits(), w.to_bits(), "{name} {lens:?}: value of coefficient {k}: {} vs {w}", got.re);
+                        } else {
+                            let err = (got.re - w).abs() / scale;
+                            worst_value = worst_value.max(err);
+                            assert!(err < 1e-13, "{name} {lens:?}: value of coefficient {k}: {} vs {w}", got.re);
+                        }
+                        let fd = (8.0 * (p1.coeff(k) - m1.coeff(k)) - (p2.coeff(k) - m2.coeff(k))) / (12.0 * h);
+                        let err = (got.eps - fd).abs() / dscale;
+                        worst_dual = worst_dual.max(err);
+                        assert!(err < 1e-9, "{name} {lens:?}: derivative of coefficient {k}: {} vs fd {fd} (scale {dscale})", got.eps);
+                    }
+                }
+            }
+        }
+        eprintln!("worst value error {worst_value:e}, worst derivative error {worst_dual:e}");
+    }
 }

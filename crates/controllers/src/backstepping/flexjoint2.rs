@@ -536,3 +536,49 @@ impl nrfl_core::ControllerSpec for BacksteppingSpec {
         Ok(Box::new(self.build_for(robot)?))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nrfl_core::{Batch, LANES, Lanes};
+
+    /// xorshift64, uniform in [-1, 1).
+    fn pseudo(seed: &mut u64) -> f64 {
+        *seed ^= *seed << 13;
+        *seed ^= *seed >> 7;
+        *seed ^= *seed << 17;
+        (*seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+
+    /// The step law on `Jet<Batch>` coefficients is the `f64` law in every lane,
+    /// bit for bit ($z$ and $v$), for the unit and the bandwidth designs, at states
+    /// spread over the seed002 box (angles up to 1 rad, rates up to 2 rad/s) and
+    /// at the equilibrium (where $z = 0$ and $v$ is rounding-sized).
+    #[test]
+    fn batched_law_is_the_f64_law_lane_by_lane() {
+        let plant = FlexJoint2::default();
+        let unit = FlexJoint2Backstepping::new(&plant, [DEFAULT_GAIN; 8]).unwrap();
+        let bandwidth = unit.clone().with_bandwidth(None, design::DEFAULT_GAMMA).unwrap();
+        let mut seed = 0x2545_F491_4F6C_DD1Du64;
+        for c in [&unit, &bandwidth] {
+            for round in 0..8 {
+                let states: [[f64; 8]; LANES] = std::array::from_fn(|l| {
+                    if round == 0 && l == 0 {
+                        return c.equilibrium();
+                    }
+                    std::array::from_fn(|i| if i < 4 { 1.0 } else { 2.0 } * pseudo(&mut seed))
+                });
+                let x: [Batch; 8] = std::array::from_fn(|i| Lanes(std::array::from_fn(|l| states[l][i])));
+                let (z, v) = c.z_and_v_generic(&x);
+                for (l, s) in states.iter().enumerate() {
+                    let (zf, vf) = c.z_and_v(s);
+                    assert!(vf.is_finite(), "v({s:?}) = {vf}");
+                    assert_eq!(v.0[l].to_bits(), vf.to_bits(), "lane {l}: v = {} vs {vf}", v.0[l]);
+                    for i in 0..8 {
+                        assert_eq!(z[i].0[l].to_bits(), zf[i].to_bits(), "lane {l}: z{} = {} vs {}", i + 1, z[i].0[l], zf[i]);
+                    }
+                }
+            }
+        }
+    }
+}
