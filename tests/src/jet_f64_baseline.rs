@@ -5,7 +5,6 @@
 //! (`Jet` -> `BaselineJet`; `JET_CAPACITY` and `factorial` come from nrfl-core);
 //! the backstepping law of the flexible-joint robot written on it, as it was,
 //! is [`flexjoint2_z_and_v`].
-#![allow(clippy::all)] // a frozen copy: kept as it was, not maintained
 
 use std::fmt;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};

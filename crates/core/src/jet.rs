@@ -322,7 +322,7 @@ impl<S: Scalar> Scalar for Jet<S> {
     }
 
     /// Real cube root: the $a^{1/3}$ recurrence holds on the real branch through
-    /// $y_0 = \sqrt[3]{a_0}$, negative for negative $a_0$. $y_0$ is the correctly
+    /// $y_0 = a_0^{1/3}$, negative for negative $a_0$. $y_0$ is the correctly
     /// rounded root ([`Scalar::cbrt_correctly_rounded`]), as jets always took it.
     fn cbrt(self) -> Self {
         self.pow_with_value(1.0 / 3.0, self.c[0].cbrt_correctly_rounded())
@@ -643,11 +643,12 @@ mod tests {
         for &lens in &LENGTHS {
             for (op, (name, _)) in OPS.iter().enumerate() {
                 let args: Vec<(Vec<f64>, Vec<f64>)> = (0..L).map(|l| random_args(&mut seed, op, l % 2 == 1, lens)).collect();
-                let lane_jet = |pick: &dyn Fn(&(Vec<f64>, Vec<f64>)) -> &Vec<f64>| -> Jet<Lanes<L>> {
-                    let n = pick(&args[0]).len();
-                    Jet::from_coeffs(&(0..n).map(|i| Lanes(std::array::from_fn(|l| pick(&args[l])[i]))).collect::<Vec<_>>())
+                // lane l of coefficient i is coefficient i of lane l's jet
+                let lane_jet = |per_lane: Vec<&Vec<f64>>| -> Jet<Lanes<L>> {
+                    let n = per_lane[0].len();
+                    Jet::from_coeffs(&(0..n).map(|i| Lanes(std::array::from_fn(|l| per_lane[l][i]))).collect::<Vec<_>>())
                 };
-                let out = apply(op, lane_jet(&|p| &p.0), lane_jet(&|p| &p.1));
+                let out = apply(op, lane_jet(args.iter().map(|p| &p.0).collect()), lane_jet(args.iter().map(|p| &p.1).collect()));
                 for (l, (a, b)) in args.iter().enumerate() {
                     let want = apply(op, Jet::from_coeffs(a), Jet::from_coeffs(b));
                     assert_eq!(out.len(), want.len(), "{name} {lens:?}: length");

@@ -3,7 +3,8 @@
 //! Physics is written once, generic over [`Scalar`], and evaluated with
 //! - `f64` for simulation,
 //! - [`Dual64`] (forward dual, from `num-dual`) for Jacobians and structure checks,
-//! - [`Jet`] (truncated Taylor series) for repeated Lie derivatives,
+//! - [`Jet`] (truncated Taylor series) for repeated Lie derivatives; its
+//!   coefficients are any scalar of this set (`Jet` alone is `Jet<f64>`),
 //! - [`crate::Lanes`] (several `f64` at once) for batched sweeps: opt-in
 //!   (`Plant::on_lanes`, `Controller::on_lanes`), not required of every model.
 //!
