@@ -60,6 +60,7 @@ pub mod poly;
 pub mod scalar;
 pub mod structure;
 pub mod system;
+pub mod trace;
 
 pub use dual_jet::DualJet;
 pub use error::Error;
@@ -71,3 +72,4 @@ pub use system::{
     Certificate, Control, Controller, ControllerSpec, Coordinates, Crossing, Dims, Dynamics, MODE_MEMORY, Mode, NormalForm, Plant,
     PlantBoilerplate, Singular, SingularSurface, Switching, initial_mode, mode_name, n_guards, singular_at,
 };
+pub use trace::{Scratch, Sym, Tape, TapeStats, TraceError};

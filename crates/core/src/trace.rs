@@ -1,0 +1,1547 @@
+//! Tracing: a generic function of the [`Scalar`] run once on [`Sym`] records
+//! a hash-consed expression graph, which is compiled to a register [`Tape`]
+//! and then evaluated on any scalar (`f64`, [`crate::Batch`], [`crate::Dual64`], even [`Sym`]).
+//!
+//! The idea is CasADi's `SX` (Andersson, Gillis, Horn, Rawlings, Diehl,
+//! *CasADi: a software framework for nonlinear optimization and optimal
+//! control*, Math. Prog. Comp. 11, 2019): operator overloading records a
+//! straight-line program as an expression DAG in which structurally identical
+//! subexpressions are one node (hash-consing, as in Ershov's value numbering),
+//! and the DAG is lowered to a linear register-machine tape. Once a plant and a
+//! controller's gains are fixed, a feedback law is such a program of the state:
+//! the Taylor jets and Picard iterations recomputed at every right-hand side
+//! (`nrfl_controllers::backstepping`) collapse to the operations that reach
+//! the output, each done once.
+//!
+//! ```
+//! use nrfl_core::{Scalar, trace::{Scratch, trace}};
+//!
+//! fn law<S: Scalar>(x: &[S]) -> S {
+//!     let (s, c) = x[0].sin_cos();
+//!     (s * c * 2.0 + x[1] * x[1]) / (x[1] * x[1] + 1.0) // `x[1] * x[1]` is recorded once
+//! }
+//!
+//! let tape = trace(&[0.3, -1.2], |x| [law(x)]).unwrap();
+//! let mut scratch = Scratch::new();
+//! let mut u = [0.0];
+//! tape.eval(&[0.7, 2.5], &mut u, &mut scratch).unwrap();
+//! assert_eq!(u[0], law(&[0.7, 2.5])); // the same f64 operations in the same order
+//! ```
+//!
+//! ## What is traced
+//!
+//! Every [`Scalar`] operation on a [`Sym`]: `+ - * /` (also with an `f64` on
+//! the right), negation, `powi` (expanded into the multiplications of the
+//! binary method that `f64::powi` performs, see [`Sym`]), `powf` with its
+//! constant exponent, `sqrt`, `cbrt` ([`crate::scalar::fast_cbrt`]), `sin`, `cos`,
+//! `tan`, `exp`, `ln`, `sin_cos` (a `sin` and a `cos` node, fused back into one
+//! instruction on the tape), and `root(n)` for $n \ge 4$ (one node evaluated by
+//! the scalar's own `root`, because the default branches on the sign).
+//! Control flow, loop counts and `f64` parameters are fixed at trace time: the
+//! tape is the program *at those parameters*, valid for every input value.
+//!
+//! ## The fallback contract
+//!
+//! [`Scalar::re`] on a [`Sym`] answers with the value at the trace point (each
+//! node carries its `f64` value, the inputs' given in `x0`), but reading the
+//! value of anything that depends on an input marks the trace as
+//! value-dependent, and [`trace`] then returns [`TraceError::ValueDependent`]:
+//! code that branches on values is not one straight-line program. The caller
+//! keeps the untraced path for such code. Reading a constant is harmless and
+//! allowed (every input-free expression is folded to a constant node). Other
+//! misuse is an error too, never a panic: a trace inside a trace on the same
+//! thread ([`TraceError::Nested`]), a [`Sym`] kept from another trace or made
+//! outside one ([`TraceError::ForeignSym`]), a tape too large for its 16-bit
+//! register numbers ([`TraceError::TooLarge`]), and, at evaluation, slices of
+//! the wrong length ([`Error::Dimension`]).
+//!
+//! ## Simplifications, and why they are exact
+//!
+//! As each node is built (never by re-association, so every surviving
+//! operation is the one the direct `f64` code performs, on the same operands,
+//! in the same order, and rounds the same way):
+//!
+//! - **hash-consing**: the same operation on the same operand nodes is the same
+//!   node; `a + b` and `b + a` (also `*`) are one node, since IEEE addition
+//!   and multiplication are commutative; constants are interned by their bits.
+//! - **constant folding**: an operation on constants only is computed at trace
+//!   time with the very `f64` function the interpreter calls (`fast_cbrt` for
+//!   `cbrt`, the default `Scalar::root` for `root`), so the same bits.
+//! - **identities**: $x + 0 = 0 + x = x - 0 = x$, $x \cdot 1 = 1 \cdot x = x / 1 = x$,
+//!   $-(-x) = x$, $0 - x = -x$, $x \cdot (-1) = (-1) \cdot x = -x$: exact in IEEE
+//!   arithmetic except for the sign of a zero ($(-0) + 0 = +0$ but the tape
+//!   gives $-0$; $0 - 0 = +0$ but $-(0) = -0$), and NaN payloads.
+//! - **annihilation**: $x \cdot 0 = 0 \cdot x = 0$. This assumes $x$ finite (for
+//!   $x = \pm\infty$ or NaN the direct code gives NaN, the tape $0$); the sign
+//!   of the zero may differ, too.
+//!
+//! So a tape's results equal the direct `f64` code's up to the sign of zero
+//! (compare with `==`, which identifies $\pm 0$), for finite intermediate values.
+//! A sign of zero matters further only through a division by zero or a
+//! function with a branch cut at zero, which feedback laws avoid.
+//!
+//! ## The tape
+//!
+//! Dead code is eliminated from the outputs back. The live nodes, in the order
+//! they were built (which is topological), become instructions of eight bytes
+//! (an opcode and three 16-bit register numbers) on a register file laid out as
+//! `[constants | inputs | temporaries]`: constants are loaded once per
+//! [`Scratch`], inputs are copied in at each call, and temporaries are
+//! allocated by liveness (a register is reused as soon as its value's last
+//! reader has run, last freed first), which keeps the file a few hundred
+//! registers for thousands of instructions. [`Tape::eval`] runs the tape with
+//! the [`Scalar`] operations of any scalar; on [`crate::Lanes`] every lane therefore
+//! performs exactly the `f64` operations of the scalar run, bit for bit.
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::fmt;
+use std::hash::{BuildHasherDefault, Hasher};
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+
+use crate::error::Error;
+use crate::scalar::Scalar;
+
+// ---------------------------------------------------------------------------
+// Operations
+
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+enum Un {
+    Neg,
+    Sqrt,
+    Cbrt,
+    Sin,
+    Cos,
+    Tan,
+    Exp,
+    Ln,
+}
+
+impl Un {
+    /// The operation on any scalar: the single definition used for the trace
+    /// point's values and for constant folding (the interpreter performs the
+    /// same `Scalar` calls).
+    #[inline(always)]
+    fn apply<S: Scalar>(self, x: S) -> S {
+        match self {
+            Un::Neg => -x,
+            Un::Sqrt => x.sqrt(),
+            Un::Cbrt => x.cbrt(),
+            Un::Sin => x.sin(),
+            Un::Cos => x.cos(),
+            Un::Tan => x.tan(),
+            Un::Exp => x.exp(),
+            Un::Ln => x.ln(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+enum Bin {
+    Add,
+    Sub,
+    Mul,
+    Div,
+}
+
+impl Bin {
+    #[inline(always)]
+    fn apply<S: Scalar>(self, a: S, b: S) -> S {
+        match self {
+            Bin::Add => a + b,
+            Bin::Sub => a - b,
+            Bin::Mul => a * b,
+            Bin::Div => a / b,
+        }
+    }
+}
+
+/// A node of the graph: an operation on earlier nodes (by index).
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+enum Op {
+    Input(u32),
+    /// The bits of the constant (so `-0.0` and each NaN are their own constants).
+    Const(u64),
+    Un(Un, u32),
+    Bin(Bin, u32, u32),
+    /// `x.powf(p)` with the bits of `p`.
+    Powf(u32, u64),
+    /// `Scalar::root(x, n)`, `n` not 1, 2 or 3.
+    Root(u32, u32),
+}
+
+impl Op {
+    fn operands(self) -> ([u32; 2], usize) {
+        match self {
+            Op::Input(_) | Op::Const(_) => ([0, 0], 0),
+            Op::Un(_, a) | Op::Powf(a, _) | Op::Root(a, _) => ([a, 0], 1),
+            Op::Bin(_, a, b) => ([a, b], 2),
+        }
+    }
+}
+
+/// FxHash (rustc's hasher): the keys are a few small integers, for which
+/// SipHash's DoS resistance buys nothing. Ten lines, so no crate.
+#[derive(Default)]
+struct Fx(u64);
+
+impl Hasher for Fx {
+    #[inline]
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    #[inline]
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    #[inline]
+    fn write_u32(&mut self, v: u32) {
+        self.write_u64(v as u64);
+    }
+    #[inline]
+    fn write_usize(&mut self, v: usize) {
+        self.write_u64(v as u64);
+    }
+    #[inline]
+    fn write_isize(&mut self, v: isize) {
+        self.write_u64(v as u64);
+    }
+    #[inline]
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+type FxMap<K, V> = HashMap<K, V, BuildHasherDefault<Fx>>;
+
+// ---------------------------------------------------------------------------
+// The graph under construction
+
+/// Trace ids: 0 marks a `Sym` made outside any trace.
+static NEXT_TRACE: AtomicU32 = AtomicU32::new(1);
+/// Tape ids, which bind a [`Scratch`] to the tape whose constants it holds.
+static NEXT_TAPE: AtomicU64 = AtomicU64::new(1);
+
+struct Graph {
+    trace: u32,
+    n_inputs: usize,
+    ops: Vec<Op>,
+    /// The value of each node at the trace point.
+    values: Vec<f64>,
+    index: FxMap<Op, u32>,
+    /// Operations the traced code asked for (constants not counted) ...
+    requested: usize,
+    /// ... answered by an existing node ...
+    merged: usize,
+    /// ... or by folding or an identity.
+    simplified: usize,
+    value_reads: usize,
+    first_read: Option<u32>,
+    foreign: usize,
+    full: bool,
+}
+
+impl Graph {
+    fn new(trace: u32, x0: &[f64]) -> Self {
+        let mut g = Graph {
+            trace,
+            n_inputs: x0.len(),
+            ops: Vec::new(),
+            values: Vec::new(),
+            index: FxMap::default(),
+            requested: 0,
+            merged: 0,
+            simplified: 0,
+            value_reads: 0,
+            first_read: None,
+            foreign: 0,
+            full: false,
+        };
+        for (i, &v) in x0.iter().enumerate() {
+            g.push(Op::Input(i as u32), v);
+        }
+        g
+    }
+
+    fn push(&mut self, op: Op, value: f64) -> u32 {
+        if self.ops.len() >= u32::MAX as usize {
+            self.full = true; // reported by `trace`; any existing node keeps the code running
+            return 0;
+        }
+        let id = self.ops.len() as u32;
+        self.ops.push(op);
+        self.values.push(value);
+        self.index.insert(op, id);
+        id
+    }
+
+    /// The node of `op` (whose operands are canonical already), made if new.
+    fn intern(&mut self, op: Op) -> u32 {
+        if let Some(&id) = self.index.get(&op) {
+            self.merged += 1;
+            return id;
+        }
+        let v = |k: u32| self.values[k as usize];
+        let value = match op {
+            Op::Input(i) => v(i), // inputs are made by `new`, so never reached
+            Op::Const(b) => f64::from_bits(b),
+            Op::Un(u, a) => u.apply(v(a)),
+            Op::Bin(b, x, y) => b.apply(v(x), v(y)),
+            Op::Powf(a, p) => v(a).powf(f64::from_bits(p)),
+            Op::Root(a, n) => Scalar::root(v(a), n),
+        };
+        self.push(op, value)
+    }
+
+    fn constant(&mut self, v: f64) -> u32 {
+        let op = Op::Const(v.to_bits());
+        match self.index.get(&op) {
+            Some(&id) => id,
+            None => self.push(op, v),
+        }
+    }
+
+    fn konst(&self, id: u32) -> Option<f64> {
+        match self.ops[id as usize] {
+            Op::Const(b) => Some(f64::from_bits(b)),
+            _ => None,
+        }
+    }
+
+    /// The node id of `s`, or `None` (counted) if `s` belongs to no or another trace.
+    fn arg(&mut self, s: Sym) -> Option<u32> {
+        if s.trace == self.trace && (s.id as usize) < self.ops.len() {
+            Some(s.id)
+        } else {
+            self.foreign += 1;
+            None
+        }
+    }
+
+    fn sym(&self, id: u32) -> Sym {
+        Sym { id, trace: self.trace }
+    }
+
+    fn unary(&mut self, u: Un, a: u32) -> u32 {
+        self.requested += 1;
+        if let Some(x) = self.konst(a) {
+            self.simplified += 1;
+            return self.constant(u.apply(x));
+        }
+        if let (Un::Neg, Op::Un(Un::Neg, inner)) = (u, self.ops[a as usize]) {
+            self.simplified += 1;
+            return inner; // -(-x) = x
+        }
+        self.intern(Op::Un(u, a))
+    }
+
+    /// `-a` for an identity (`0 - a`, `a * -1`; `a` is not a constant), counted as that identity.
+    fn neg_of(&mut self, a: u32) -> u32 {
+        match self.ops[a as usize] {
+            Op::Un(Un::Neg, inner) => inner,
+            _ => match self.index.get(&Op::Un(Un::Neg, a)) {
+                Some(&id) => id,
+                None => self.intern(Op::Un(Un::Neg, a)),
+            },
+        }
+    }
+
+    fn binary(&mut self, b: Bin, x: u32, y: u32) -> u32 {
+        self.requested += 1;
+        let (cx, cy) = (self.konst(x), self.konst(y));
+        if let (Some(p), Some(q)) = (cx, cy) {
+            self.simplified += 1;
+            return self.constant(b.apply(p, q));
+        }
+        // `== 0.0` accepts both zeros: `x + (-0) = x` exactly, `x + (+0)` up to the sign of a zero result.
+        let identity = match b {
+            Bin::Add if cy == Some(0.0) => Some(x),
+            Bin::Add if cx == Some(0.0) => Some(y),
+            Bin::Sub if cy == Some(0.0) => Some(x),
+            Bin::Sub if cx == Some(0.0) => Some(self.neg_of(y)),
+            Bin::Mul if cy == Some(1.0) => Some(x),
+            Bin::Mul if cx == Some(1.0) => Some(y),
+            Bin::Mul if cy == Some(0.0) => Some(y), // x * 0 = 0 for finite x
+            Bin::Mul if cx == Some(0.0) => Some(x),
+            Bin::Mul if cy == Some(-1.0) => Some(self.neg_of(x)),
+            Bin::Mul if cx == Some(-1.0) => Some(self.neg_of(y)),
+            Bin::Div if cy == Some(1.0) => Some(x),
+            _ => None,
+        };
+        if let Some(id) = identity {
+            self.simplified += 1;
+            return id;
+        }
+        let (x, y) = if matches!(b, Bin::Add | Bin::Mul) && y < x { (y, x) } else { (x, y) };
+        self.intern(Op::Bin(b, x, y))
+    }
+}
+
+thread_local! {
+    static GRAPH: RefCell<Option<Graph>> = const { RefCell::new(None) };
+}
+
+/// Runs `f` on this thread's graph, if a trace is under way.
+#[inline]
+fn with_graph<R>(f: impl FnOnce(Option<&mut Graph>) -> R) -> R {
+    GRAPH.with(|g| f(g.borrow_mut().as_mut()))
+}
+
+// ---------------------------------------------------------------------------
+// The traced scalar
+
+/// A traced scalar: a handle to a node of the graph that [`trace`] records on
+/// this thread.
+///
+/// `Copy`, eight bytes: the node id and the id of its trace, so a handle kept
+/// beyond its trace (or made by [`Scalar::cst`] outside any) is caught as
+/// [`TraceError::ForeignSym`] instead of naming a node of another graph.
+///
+/// `powi` is expanded into multiplications: `f64::powi` is LLVM's `powi`, which
+/// is compiler-builtins' binary method (`r *= a` for each set bit, `a *= a`
+/// between bits, `1 / r` for a negative exponent) or, for a constant exponent,
+/// the same multiplication tree inlined; the expansion performs exactly these
+/// products, and the squares are shared with the rest of the graph.
+#[derive(Clone, Copy)]
+pub struct Sym {
+    id: u32,
+    trace: u32,
+}
+
+impl fmt::Debug for Sym {
+    /// The node id only: formatting must not read values.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Sym(#{})", self.id)
+    }
+}
+
+impl Sym {
+    /// The handle of a `Sym` made outside any trace.
+    const DETACHED: Sym = Sym { id: 0, trace: 0 };
+
+    /// Builds a node from the operands' ids; a foreign operand gives a NaN
+    /// constant (the trace is failed already, the closure just runs on).
+    #[inline]
+    fn build<const N: usize>(args: [Sym; N], f: impl FnOnce(&mut Graph, [u32; N]) -> u32) -> Sym {
+        with_graph(|g| match g {
+            None => Sym::DETACHED,
+            Some(g) => {
+                let mut ids = [0; N];
+                for (id, s) in ids.iter_mut().zip(args) {
+                    match g.arg(s) {
+                        Some(k) => *id = k,
+                        None => {
+                            let nan = g.constant(f64::NAN);
+                            return g.sym(nan);
+                        }
+                    }
+                }
+                let id = f(g, ids);
+                g.sym(id)
+            }
+        })
+    }
+
+    fn un(self, u: Un) -> Sym {
+        Sym::build([self], |g, [a]| g.unary(u, a))
+    }
+
+    fn bin(self, b: Bin, rhs: Sym) -> Sym {
+        Sym::build([self, rhs], |g, [x, y]| g.binary(b, x, y))
+    }
+
+    fn bin_f64(self, b: Bin, rhs: f64) -> Sym {
+        Sym::build([self], |g, [x]| {
+            let y = g.constant(rhs);
+            g.binary(b, x, y)
+        })
+    }
+}
+
+macro_rules! sym_binop {
+    ($tr:ident, $f:ident, $tra:ident, $fa:ident, $op:expr) => {
+        impl $tr for Sym {
+            type Output = Sym;
+            #[inline]
+            fn $f(self, rhs: Sym) -> Sym {
+                self.bin($op, rhs)
+            }
+        }
+        impl $tr<f64> for Sym {
+            type Output = Sym;
+            #[inline]
+            fn $f(self, rhs: f64) -> Sym {
+                self.bin_f64($op, rhs)
+            }
+        }
+        impl $tra for Sym {
+            #[inline]
+            fn $fa(&mut self, rhs: Sym) {
+                *self = self.bin($op, rhs);
+            }
+        }
+    };
+}
+
+sym_binop!(Add, add, AddAssign, add_assign, Bin::Add);
+sym_binop!(Sub, sub, SubAssign, sub_assign, Bin::Sub);
+sym_binop!(Mul, mul, MulAssign, mul_assign, Bin::Mul);
+sym_binop!(Div, div, DivAssign, div_assign, Bin::Div);
+
+impl Neg for Sym {
+    type Output = Sym;
+    #[inline]
+    fn neg(self) -> Sym {
+        self.un(Un::Neg)
+    }
+}
+
+impl Scalar for Sym {
+    fn cst(v: f64) -> Self {
+        with_graph(|g| match g {
+            None => Sym::DETACHED,
+            Some(g) => {
+                let id = g.constant(v);
+                g.sym(id)
+            }
+        })
+    }
+    /// The value at the trace point; reading a non-constant marks the trace
+    /// value-dependent (see the module documentation). NaN for a foreign handle.
+    fn re(&self) -> f64 {
+        with_graph(|g| match g {
+            None => f64::NAN,
+            Some(g) => match g.arg(*self) {
+                None => f64::NAN,
+                Some(a) => {
+                    if g.konst(a).is_none() {
+                        g.value_reads += 1;
+                        g.first_read.get_or_insert(a);
+                    }
+                    g.values[a as usize]
+                }
+            },
+        })
+    }
+    fn powi(self, n: i32) -> Self {
+        // compiler-builtins' `__powidf2`, operation for operation (see the type's doc)
+        let mut base = self;
+        let mut acc = Sym::one();
+        let mut p = n.unsigned_abs();
+        loop {
+            if p & 1 != 0 {
+                acc *= base; // the first product is `1 * base = base`: folded away
+            }
+            p >>= 1;
+            if p == 0 {
+                break;
+            }
+            base *= base;
+        }
+        if n < 0 { Sym::one() / acc } else { acc }
+    }
+    fn powf(self, p: f64) -> Self {
+        Sym::build([self], |g, [a]| {
+            g.requested += 1;
+            match g.konst(a) {
+                Some(x) => {
+                    g.simplified += 1;
+                    g.constant(x.powf(p))
+                }
+                None => g.intern(Op::Powf(a, p.to_bits())),
+            }
+        })
+    }
+    fn sqrt(self) -> Self {
+        self.un(Un::Sqrt)
+    }
+    /// [`crate::scalar::fast_cbrt`], as on `f64`.
+    fn cbrt(self) -> Self {
+        self.un(Un::Cbrt)
+    }
+    fn sin(self) -> Self {
+        self.un(Un::Sin)
+    }
+    fn cos(self) -> Self {
+        self.un(Un::Cos)
+    }
+    fn tan(self) -> Self {
+        self.un(Un::Tan)
+    }
+    fn exp(self) -> Self {
+        self.un(Un::Exp)
+    }
+    fn ln(self) -> Self {
+        self.un(Un::Ln)
+    }
+    /// One node (the default branches on the sign of the value): the tape
+    /// calls the evaluating scalar's `root`, lane-wise on [`crate::Lanes`].
+    fn root(self, n: u32) -> Self {
+        match n {
+            1 => self,
+            2 => self.sqrt(),
+            3 => self.cbrt(),
+            _ => Sym::build([self], |g, [a]| {
+                g.requested += 1;
+                match g.konst(a) {
+                    Some(x) => {
+                        g.simplified += 1;
+                        g.constant(Scalar::root(x, n))
+                    }
+                    None => g.intern(Op::Root(a, n)),
+                }
+            }),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Tracing
+
+/// Why a function could not be traced. The caller evaluates it untraced instead.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TraceError {
+    #[error("a trace is already under way on this thread: traces cannot be nested")]
+    Nested,
+    #[error(
+        "the traced code read the value of a traced quantity {reads} time(s) (first: node #{first_node}, {first_op}): \
+         it depends on values (branches, value-based choices), so it is not one straight-line program; evaluate it untraced"
+    )]
+    ValueDependent { reads: usize, first_node: u32, first_op: String },
+    #[error(
+        "{uses} use(s) of a `Sym` that is not of this trace (kept from an earlier trace, or made outside one): \
+         symbols are valid only inside the closure of the trace that made them"
+    )]
+    ForeignSym { uses: usize },
+    #[error("the trace is too large for a tape: {0}")]
+    TooLarge(String),
+}
+
+impl From<TraceError> for Error {
+    fn from(e: TraceError) -> Self {
+        Error::NotApplicable(e.to_string())
+    }
+}
+
+/// Clears this thread's graph when the trace ends, also by a panic of the closure.
+struct ActiveTrace;
+
+impl Drop for ActiveTrace {
+    fn drop(&mut self) {
+        GRAPH.with(|g| *g.borrow_mut() = None);
+    }
+}
+
+/// Traces `f` at the point `x0` and compiles its outputs to a [`Tape`].
+///
+/// `f` receives one [`Sym`] per entry of `x0` and returns the outputs (a
+/// `Vec`, an array, a slice). Only the closure's own trace may be used in it;
+/// see the module documentation for what fails and why.
+pub fn trace<O: AsRef<[Sym]>>(x0: &[f64], f: impl FnOnce(&[Sym]) -> O) -> Result<Tape, TraceError> {
+    if x0.len() > u16::MAX as usize {
+        return Err(TraceError::TooLarge(format!("{} inputs (at most {})", x0.len(), u16::MAX)));
+    }
+    let mut id = NEXT_TRACE.fetch_add(1, Ordering::Relaxed);
+    if id == 0 {
+        id = NEXT_TRACE.fetch_add(1, Ordering::Relaxed); // after 2^32 traces: 0 stays "no trace"
+    }
+    GRAPH.with(|g| {
+        let mut g = g.borrow_mut();
+        if g.is_some() {
+            return Err(TraceError::Nested);
+        }
+        *g = Some(Graph::new(id, x0));
+        Ok(())
+    })?;
+    let _active = ActiveTrace;
+    let inputs: Vec<Sym> = (0..x0.len() as u32).map(|i| Sym { id: i, trace: id }).collect();
+    let out = f(&inputs);
+    let Some(mut g) = GRAPH.with(|g| g.borrow_mut().take()) else {
+        return Err(TraceError::Nested); // unreachable: only `ActiveTrace` clears the graph
+    };
+    let outputs: Vec<u32> = out.as_ref().iter().filter_map(|&s| g.arg(s)).collect();
+    if g.value_reads > 0 {
+        let first = g.first_read.unwrap_or(0);
+        return Err(TraceError::ValueDependent {
+            reads: g.value_reads,
+            first_node: first,
+            first_op: format!("{:?}", g.ops[first as usize]),
+        });
+    }
+    if g.foreign > 0 {
+        return Err(TraceError::ForeignSym { uses: g.foreign });
+    }
+    if g.full {
+        return Err(TraceError::TooLarge(format!("more than {} nodes", u32::MAX)));
+    }
+    compile(&g, &outputs)
+}
+
+// ---------------------------------------------------------------------------
+// The tape
+
+/// One instruction: registers `d` (destination), `a`, `b`. Eight bytes.
+#[derive(Clone, Copy, Debug)]
+enum Instr {
+    Add {
+        d: u16,
+        a: u16,
+        b: u16,
+    },
+    Sub {
+        d: u16,
+        a: u16,
+        b: u16,
+    },
+    Mul {
+        d: u16,
+        a: u16,
+        b: u16,
+    },
+    Div {
+        d: u16,
+        a: u16,
+        b: u16,
+    },
+    Neg {
+        d: u16,
+        a: u16,
+    },
+    Sqrt {
+        d: u16,
+        a: u16,
+    },
+    Cbrt {
+        d: u16,
+        a: u16,
+    },
+    Sin {
+        d: u16,
+        a: u16,
+    },
+    Cos {
+        d: u16,
+        a: u16,
+    },
+    Tan {
+        d: u16,
+        a: u16,
+    },
+    Exp {
+        d: u16,
+        a: u16,
+    },
+    Ln {
+        d: u16,
+        a: u16,
+    },
+    /// `(s, c) = a.sin_cos()`.
+    SinCos {
+        s: u16,
+        c: u16,
+        a: u16,
+    },
+    /// `d = a.powf(exps[e])`.
+    Powf {
+        d: u16,
+        a: u16,
+        e: u16,
+    },
+    /// `d = a.root(roots[n])`.
+    Root {
+        d: u16,
+        a: u16,
+        n: u16,
+    },
+}
+
+const KINDS: [&str; 15] = ["add", "sub", "mul", "div", "neg", "sqrt", "cbrt", "sin", "cos", "tan", "exp", "ln", "sin_cos", "powf", "root"];
+
+impl Instr {
+    fn kind(self) -> usize {
+        match self {
+            Instr::Add { .. } => 0,
+            Instr::Sub { .. } => 1,
+            Instr::Mul { .. } => 2,
+            Instr::Div { .. } => 3,
+            Instr::Neg { .. } => 4,
+            Instr::Sqrt { .. } => 5,
+            Instr::Cbrt { .. } => 6,
+            Instr::Sin { .. } => 7,
+            Instr::Cos { .. } => 8,
+            Instr::Tan { .. } => 9,
+            Instr::Exp { .. } => 10,
+            Instr::Ln { .. } => 11,
+            Instr::SinCos { .. } => 12,
+            Instr::Powf { .. } => 13,
+            Instr::Root { .. } => 14,
+        }
+    }
+
+    /// The registers read and written (for the validity check of [`compile`]).
+    fn registers(self) -> [u16; 3] {
+        match self {
+            Instr::Add { d, a, b } | Instr::Sub { d, a, b } | Instr::Mul { d, a, b } | Instr::Div { d, a, b } => [d, a, b],
+            Instr::Neg { d, a }
+            | Instr::Sqrt { d, a }
+            | Instr::Cbrt { d, a }
+            | Instr::Sin { d, a }
+            | Instr::Cos { d, a }
+            | Instr::Tan { d, a }
+            | Instr::Exp { d, a }
+            | Instr::Ln { d, a }
+            | Instr::Powf { d, a, .. }
+            | Instr::Root { d, a, .. } => [d, a, a],
+            Instr::SinCos { s, c, a } => [s, c, a],
+        }
+    }
+}
+
+/// A compiled straight-line program: see the module documentation.
+#[derive(Clone, Debug)]
+pub struct Tape {
+    id: u64,
+    n_inputs: usize,
+    /// Registers `0..consts.len()`.
+    consts: Vec<f64>,
+    code: Vec<Instr>,
+    exps: Vec<f64>,
+    roots: Vec<u32>,
+    outputs: Vec<u16>,
+    n_regs: usize,
+    stats: TapeStats,
+}
+
+/// Sizes of a tape and of the trace it came from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TapeStats {
+    pub inputs: usize,
+    pub outputs: usize,
+    pub instructions: usize,
+    /// Instruction counts by kind (`"add"`, ..., `"sin_cos"`, `"powf"`, `"root"`), zero counts left out.
+    pub by_kind: Vec<(&'static str, usize)>,
+    /// Registers of the file, constants and inputs included.
+    pub registers: usize,
+    pub constants: usize,
+    /// Operations the traced code performed on [`Sym`]s (constants not counted) ...
+    pub ops_requested: usize,
+    /// ... of which answered by an existing node ...
+    pub ops_merged: usize,
+    /// ... or by constant folding or an identity.
+    pub ops_simplified: usize,
+    /// Nodes of the graph (inputs and constants included) ...
+    pub nodes: usize,
+    /// ... of which reach an output.
+    pub nodes_live: usize,
+}
+
+impl TapeStats {
+    /// The count of one instruction kind (0 if absent or unknown).
+    pub fn count(&self, kind: &str) -> usize {
+        self.by_kind.iter().find(|(k, _)| *k == kind).map_or(0, |&(_, n)| n)
+    }
+}
+
+impl fmt::Display for TapeStats {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "tape: {} inputs -> {} outputs, {} instructions on {} registers ({} constants)\n\
+             trace: {} operations, {} merged by hash-consing, {} simplified; {} nodes, {} live\n\
+             instructions:",
+            self.inputs,
+            self.outputs,
+            self.instructions,
+            self.registers,
+            self.constants,
+            self.ops_requested,
+            self.ops_merged,
+            self.ops_simplified,
+            self.nodes,
+            self.nodes_live
+        )?;
+        for (k, n) in &self.by_kind {
+            write!(f, " {k} {n}")?;
+        }
+        Ok(())
+    }
+}
+
+const NO_USE: usize = usize::MAX;
+const FOREVER: usize = usize::MAX - 1;
+
+/// Dead-code elimination, sin/cos fusion, and register allocation by liveness.
+fn compile(g: &Graph, outputs: &[u32]) -> Result<Tape, TraceError> {
+    let n = g.ops.len();
+    let mut live = vec![false; n];
+    for &o in outputs {
+        live[o as usize] = true;
+    }
+    for i in (0..n).rev() {
+        if live[i] {
+            let (args, k) = g.ops[i].operands();
+            for &a in &args[..k] {
+                live[a as usize] = true;
+            }
+        }
+    }
+
+    // The schedule: live computed nodes in the order built, a sin and a cos of
+    // one operand as one step at the first of the two.
+    struct Step {
+        op: Op,
+        dst: [u32; 2],
+        two: bool,
+    }
+    let mut fused = vec![false; n];
+    let mut steps = Vec::new();
+    for i in 0..n {
+        if !live[i] || fused[i] {
+            continue;
+        }
+        let op = g.ops[i];
+        let partner = match op {
+            Op::Un(Un::Sin, a) => g.index.get(&Op::Un(Un::Cos, a)).map(|&c| (i as u32, c, a)),
+            Op::Un(Un::Cos, a) => g.index.get(&Op::Un(Un::Sin, a)).map(|&s| (s, i as u32, a)),
+            Op::Input(_) | Op::Const(_) => continue,
+            _ => None,
+        };
+        match partner {
+            Some((s, c, a)) if live[s as usize] && live[c as usize] => {
+                fused[s as usize] = true;
+                fused[c as usize] = true;
+                steps.push(Step { op: Op::Un(Un::Sin, a), dst: [s, c], two: true });
+            }
+            _ => steps.push(Step { op, dst: [i as u32, 0], two: false }),
+        }
+    }
+
+    let mut last = vec![NO_USE; n];
+    for (k, st) in steps.iter().enumerate() {
+        let (args, m) = st.op.operands();
+        for &a in &args[..m] {
+            last[a as usize] = k;
+        }
+    }
+    for &o in outputs {
+        last[o as usize] = FOREVER;
+    }
+
+    // Registers: constants, then inputs, then temporaries.
+    let mut reg = vec![u32::MAX; n];
+    let mut consts = Vec::new();
+    for i in 0..n {
+        if let (true, Op::Const(b)) = (live[i], g.ops[i]) {
+            reg[i] = consts.len() as u32;
+            consts.push(f64::from_bits(b));
+        }
+    }
+    let nc = consts.len();
+    let mut free: Vec<u32> = Vec::new();
+    for i in 0..g.n_inputs {
+        reg[i] = (nc + i) as u32;
+        if last[i] == NO_USE {
+            free.push(reg[i]); // an unused input's register is free from the start
+        }
+    }
+    free.reverse(); // lowest first
+    let mut n_regs = nc + g.n_inputs;
+    let mut exps: Vec<f64> = Vec::new();
+    let mut roots: Vec<u32> = Vec::new();
+    let mut code = Vec::with_capacity(steps.len());
+    let too_many = |what: &str, n: usize| TraceError::TooLarge(format!("{n} {what} (at most 65536)"));
+    let r16 = |r: u32| r as u16; // checked below: every register is < n_regs <= 65536
+    for (k, st) in steps.iter().enumerate() {
+        let (args, m) = st.op.operands();
+        let a = args.map(|x| reg[x as usize]);
+        // operands whose last reader is this step free their registers before the
+        // destination is allocated: the interpreter reads before it writes
+        for j in 0..m {
+            let x = args[j] as usize;
+            if last[x] == k && !matches!(g.ops[x], Op::Const(_)) && (j == 0 || args[1] != args[0]) {
+                free.push(reg[x]);
+            }
+        }
+        for &d in &st.dst[..1 + st.two as usize] {
+            reg[d as usize] = free.pop().unwrap_or_else(|| {
+                n_regs += 1;
+                (n_regs - 1) as u32
+            });
+        }
+        let d = r16(reg[st.dst[0] as usize]);
+        let (x, y) = (r16(a[0]), r16(a[1]));
+        code.push(match st.op {
+            Op::Un(Un::Sin, _) if st.two => Instr::SinCos { s: d, c: r16(reg[st.dst[1] as usize]), a: x },
+            Op::Bin(Bin::Add, ..) => Instr::Add { d, a: x, b: y },
+            Op::Bin(Bin::Sub, ..) => Instr::Sub { d, a: x, b: y },
+            Op::Bin(Bin::Mul, ..) => Instr::Mul { d, a: x, b: y },
+            Op::Bin(Bin::Div, ..) => Instr::Div { d, a: x, b: y },
+            Op::Un(Un::Neg, _) => Instr::Neg { d, a: x },
+            Op::Un(Un::Sqrt, _) => Instr::Sqrt { d, a: x },
+            Op::Un(Un::Cbrt, _) => Instr::Cbrt { d, a: x },
+            Op::Un(Un::Sin, _) => Instr::Sin { d, a: x },
+            Op::Un(Un::Cos, _) => Instr::Cos { d, a: x },
+            Op::Un(Un::Tan, _) => Instr::Tan { d, a: x },
+            Op::Un(Un::Exp, _) => Instr::Exp { d, a: x },
+            Op::Un(Un::Ln, _) => Instr::Ln { d, a: x },
+            Op::Powf(_, p) => {
+                exps.push(f64::from_bits(p));
+                Instr::Powf { d, a: x, e: (exps.len() - 1) as u16 }
+            }
+            Op::Root(_, r) => {
+                roots.push(r);
+                Instr::Root { d, a: x, n: (roots.len() - 1) as u16 }
+            }
+            Op::Input(_) | Op::Const(_) => unreachable!("not scheduled"),
+        });
+    }
+    if n_regs > 1 << 16 {
+        return Err(too_many("registers", n_regs));
+    }
+    if exps.len() > 1 << 16 || roots.len() > 1 << 16 {
+        return Err(too_many("powf/root instructions", exps.len().max(roots.len())));
+    }
+    // The interpreter indexes with these; a bad register would be a bug here.
+    debug_assert!(code.iter().all(|i| i.registers().iter().all(|&r| (r as usize) < n_regs)));
+
+    let mut counts = [0usize; KINDS.len()];
+    for i in &code {
+        counts[i.kind()] += 1;
+    }
+    let stats = TapeStats {
+        inputs: g.n_inputs,
+        outputs: outputs.len(),
+        instructions: code.len(),
+        by_kind: KINDS.iter().zip(counts).filter(|&(_, c)| c > 0).map(|(&k, c)| (k, c)).collect(),
+        registers: n_regs,
+        constants: nc,
+        ops_requested: g.requested,
+        ops_merged: g.merged,
+        ops_simplified: g.simplified,
+        nodes: n,
+        nodes_live: live.iter().filter(|&&l| l).count(),
+    };
+    Ok(Tape {
+        id: NEXT_TAPE.fetch_add(1, Ordering::Relaxed),
+        n_inputs: g.n_inputs,
+        consts,
+        code,
+        exps,
+        roots,
+        outputs: outputs.iter().map(|&o| reg[o as usize] as u16).collect(),
+        n_regs,
+        stats,
+    })
+}
+
+/// The register file of one scalar type, reusable across calls (and tapes:
+/// it is rebound, reallocating, when handed a different tape).
+#[derive(Clone, Debug)]
+pub struct Scratch<S> {
+    tape: u64,
+    regs: Vec<S>,
+}
+
+impl<S: Scalar> Default for Scratch<S> {
+    fn default() -> Self {
+        Scratch { tape: 0, regs: Vec::new() }
+    }
+}
+
+impl<S: Scalar> Scratch<S> {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The registers for `tape`, its constants loaded.
+    #[inline]
+    fn bind(&mut self, tape: &Tape) -> &mut [S] {
+        if self.tape != tape.id {
+            self.regs.clear();
+            self.regs.extend(tape.consts.iter().map(|&c| S::cst(c)));
+            self.regs.resize(tape.n_regs, S::zero());
+            self.tape = tape.id;
+        }
+        &mut self.regs
+    }
+}
+
+impl Tape {
+    pub fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+
+    pub fn n_outputs(&self) -> usize {
+        self.outputs.len()
+    }
+
+    pub fn stats(&self) -> &TapeStats {
+        &self.stats
+    }
+
+    /// A scratch bound to this tape (the first [`Tape::eval`] would bind it otherwise).
+    pub fn scratch<S: Scalar>(&self) -> Scratch<S> {
+        let mut s = Scratch::new();
+        s.bind(self);
+        s
+    }
+
+    /// Evaluates the tape at `x` into `out` with the operations of `S`; no
+    /// allocation once `scratch` is bound to this tape.
+    pub fn eval<S: Scalar>(&self, x: &[S], out: &mut [S], scratch: &mut Scratch<S>) -> Result<(), Error> {
+        if x.len() != self.n_inputs {
+            return Err(Error::Dimension { key: "tape input".into(), expected: self.n_inputs, got: x.len() });
+        }
+        if out.len() != self.outputs.len() {
+            return Err(Error::Dimension { key: "tape output".into(), expected: self.outputs.len(), got: out.len() });
+        }
+        let r = scratch.bind(self);
+        let nc = self.consts.len();
+        r[nc..nc + self.n_inputs].copy_from_slice(x);
+        self.run(r);
+        for (o, &k) in out.iter_mut().zip(&self.outputs) {
+            *o = r[k as usize];
+        }
+        Ok(())
+    }
+
+    /// [`Tape::eval`] on `f64` into a new vector (allocates: for tests and one-off use).
+    pub fn eval_f64(&self, x: &[f64]) -> Result<Vec<f64>, Error> {
+        let mut out = vec![0.0; self.outputs.len()];
+        self.eval(x, &mut out, &mut Scratch::new())?;
+        Ok(out)
+    }
+
+    #[inline]
+    fn run<S: Scalar>(&self, r: &mut [S]) {
+        for &ins in &self.code {
+            match ins {
+                Instr::Add { d, a, b } => r[d as usize] = r[a as usize] + r[b as usize],
+                Instr::Sub { d, a, b } => r[d as usize] = r[a as usize] - r[b as usize],
+                Instr::Mul { d, a, b } => r[d as usize] = r[a as usize] * r[b as usize],
+                Instr::Div { d, a, b } => r[d as usize] = r[a as usize] / r[b as usize],
+                Instr::Neg { d, a } => r[d as usize] = -r[a as usize],
+                Instr::Sqrt { d, a } => r[d as usize] = r[a as usize].sqrt(),
+                Instr::Cbrt { d, a } => r[d as usize] = r[a as usize].cbrt(),
+                Instr::Sin { d, a } => r[d as usize] = r[a as usize].sin(),
+                Instr::Cos { d, a } => r[d as usize] = r[a as usize].cos(),
+                Instr::Tan { d, a } => r[d as usize] = r[a as usize].tan(),
+                Instr::Exp { d, a } => r[d as usize] = r[a as usize].exp(),
+                Instr::Ln { d, a } => r[d as usize] = r[a as usize].ln(),
+                Instr::SinCos { s, c, a } => {
+                    let (vs, vc) = r[a as usize].sin_cos();
+                    r[s as usize] = vs;
+                    r[c as usize] = vc;
+                }
+                Instr::Powf { d, a, e } => r[d as usize] = r[a as usize].powf(self.exps[e as usize]),
+                Instr::Root { d, a, n } => r[d as usize] = r[a as usize].root(self.roots[n as usize]),
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Batch, Dual64, LANES, Lanes};
+
+    /// xorshift64*: uniform in [-1, 1).
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        }
+        fn point(&mut self, n: usize, scale: f64) -> Vec<f64> {
+            (0..n).map(|_| scale * self.next()).collect()
+        }
+    }
+
+    /// Equal as the module promises: `==` (so up to the sign of zero), or both NaN.
+    fn same(a: f64, b: f64) -> bool {
+        a == b || (a.is_nan() && b.is_nan())
+    }
+
+    /// Traces `f` at `x0`, then checks the tape against `f` on `f64` at `x0` and at `n` random points.
+    fn check_traced<const M: usize>(
+        name: &str,
+        n_in: usize,
+        scale: f64,
+        n: usize,
+        f: impl Fn(&[Sym]) -> [Sym; M],
+        g: impl Fn(&[f64]) -> [f64; M],
+    ) -> Tape {
+        let mut rng = Rng(0x1234_5678 ^ n_in as u64);
+        let x0 = rng.point(n_in, scale);
+        let tape = trace(&x0, |x| f(x)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let mut scratch = Scratch::new();
+        let mut out = [0.0; M];
+        for k in 0..=n {
+            let x = if k == 0 { x0.clone() } else { rng.point(n_in, scale) };
+            tape.eval(&x, &mut out, &mut scratch).unwrap();
+            let want = g(&x);
+            for j in 0..M {
+                assert!(same(out[j], want[j]), "{name}: output {j} at {x:?}: tape {} direct {}", out[j], want[j]);
+            }
+        }
+        tape
+    }
+
+    fn rational<S: Scalar>(x: &[S]) -> [S; 2] {
+        let (a, b, c) = (x[0], x[1], x[2]);
+        let p = a * b - c * 3.0 + (a - b) / (c * c + 1.0);
+        let q = -(-p) * 2.5 - S::cst(1.0) / (a * a + b * b + 0.5);
+        [p * q + a.powi(3) - b.powi(-2) + c.powi(0) + a.powi(7) * b.powi(12), (q - p).recip()]
+    }
+
+    fn transcendental<S: Scalar>(x: &[S]) -> [S; 3] {
+        let (a, b) = (x[0], x[1]);
+        let (s, c) = (a * 2.0).sin_cos();
+        let r = (b * b + 1.0).sqrt() + (a - b).cbrt() + b.tan() * 0.1 + (a * 0.5).exp() - (b * b + 0.25).ln();
+        let roots = a.root(5) + b.root(4).exp() + a.pow_ratio(2, 3) - b.pow_ratio(5, 3) + (b * b + 1.0).powf(0.37);
+        [s * c + r, s.sin() + c.cos() + roots, a.sin() * a.cos() + (a * 2.0).cos()]
+    }
+
+    /// Taylor coefficients $x_0..x_{K-1}$ of the flow of a chain of $N$ pendula,
+    /// $\ddot q_i = -\sin q_i + \kappa(q_{i-1} - 2q_i + q_{i+1}) - d\,\dot q_i\cos q_i$,
+    /// by the recurrences for products and for $\sin$/$\cos$ of a series
+    /// ($s_k = \frac1k\sum_j j u_j c_{k-j}$, $c_k = -\frac1k\sum_j j u_j s_{k-j}$), with
+    /// `picard` > 0 Picard sweeps over whole series instead (recomputing the converged
+    /// coefficients, as a Picard iteration on jets does: hash-consing merges them).
+    /// Inputs $(q, \dot q)$ ($2N$), outputs a combination of the coefficients and a nonlinear one.
+    pub(crate) fn pendula<S: Scalar, const N: usize, const K: usize>(x: &[S], picard: usize) -> [S; 2] {
+        let (kappa, damp) = (0.7, 0.3);
+        let z = S::zero();
+        let mut q = [[z; K]; N];
+        let mut p = [[z; K]; N];
+        for i in 0..N {
+            q[i][0] = x[i];
+            p[i][0] = x[N + i];
+        }
+        let field = |q: &[[S; K]; N], p: &[[S; K]; N], upto: usize, fq: &mut [[S; K]; N], fp: &mut [[S; K]; N]| {
+            for i in 0..N {
+                let (mut s, mut c) = ([z; K], [z; K]);
+                (s[0], c[0]) = q[i][0].sin_cos();
+                for k in 1..upto {
+                    let (mut as_, mut ac) = (q[i][1] * c[k - 1], q[i][1] * s[k - 1]);
+                    for j in 2..=k {
+                        as_ += q[i][j] * (j as f64) * c[k - j];
+                        ac += q[i][j] * (j as f64) * s[k - j];
+                    }
+                    s[k] = as_ / k as f64;
+                    c[k] = -ac / k as f64;
+                }
+                for k in 0..upto {
+                    let mut pc = p[i][0] * c[k];
+                    for j in 1..=k {
+                        pc += p[i][j] * c[k - j];
+                    }
+                    let left = if i > 0 { q[i - 1][k] } else { z };
+                    let right = if i + 1 < N { q[i + 1][k] } else { z };
+                    fq[i][k] = p[i][k];
+                    fp[i][k] = -s[k] + (left - q[i][k] * 2.0 + right) * kappa - pc * damp;
+                }
+            }
+        };
+        let (mut fq, mut fp) = ([[z; K]; N], [[z; K]; N]);
+        if picard == 0 {
+            for k in 0..K - 1 {
+                field(&q, &p, k + 1, &mut fq, &mut fp);
+                for i in 0..N {
+                    q[i][k + 1] = fq[i][k] / (k + 1) as f64;
+                    p[i][k + 1] = fp[i][k] / (k + 1) as f64;
+                }
+            }
+        } else {
+            for _ in 0..picard {
+                field(&q, &p, K, &mut fq, &mut fp);
+                for i in 0..N {
+                    for k in 0..K - 1 {
+                        q[i][k + 1] = fq[i][k] / (k + 1) as f64;
+                        p[i][k + 1] = fp[i][k] / (k + 1) as f64;
+                    }
+                }
+            }
+        }
+        let mut u = z;
+        for i in 0..N {
+            for k in 0..K {
+                u += q[i][k] * (1.0 / (1 + i + k) as f64) - p[i][k] * (0.5 / (2 + i * k) as f64);
+            }
+        }
+        [u, (u * u + 1.0).sqrt() * q[0][K - 1] + p[N - 1][K - 1].sin()]
+    }
+
+    #[test]
+    fn traced_equals_direct_on_rational_code() {
+        let t = check_traced("rational", 3, 2.0, 200, rational::<Sym>, rational::<f64>);
+        // `-(-p)` and `c.powi(0)` (= 1, a constant) cost nothing; `a.powi(7)`'s squares are shared
+        assert_eq!(t.stats().count("neg"), 0, "{}", t.stats());
+    }
+
+    #[test]
+    fn traced_equals_direct_on_transcendental_code() {
+        let t = check_traced("transcendental", 2, 3.0, 500, transcendental::<Sym>, transcendental::<f64>);
+        // `(2a).sin_cos()` and `a.sin()` with `a.cos()` fuse; `(2a).cos()` is the fused cos
+        assert_eq!(t.stats().count("sin_cos"), 2, "{}", t.stats());
+        assert_eq!(t.stats().count("root"), 2, "{}", t.stats()); // root(5) and root(4); pow_ratio(_, 3) is cbrt
+    }
+
+    #[test]
+    fn traced_equals_direct_on_a_taylor_recurrence() {
+        let t = check_traced("pendula", 8, 1.0, 100, |x| pendula::<Sym, 4, 8>(x, 0), |x| pendula::<f64, 4, 8>(x, 0));
+        assert!(t.stats().instructions > 500, "{}", t.stats());
+        assert_eq!(t.stats().count("sin_cos"), 4, "{}", t.stats());
+    }
+
+    /// A Picard iteration recomputes converged coefficients: the direct code
+    /// does 8 sweeps, the tape the work of one (all but the last sweep's new
+    /// coefficient are merged), and gives the direct code's bits.
+    #[test]
+    fn hash_consing_merges_the_repeated_picard_sweeps() {
+        let one = check_traced("series", 8, 1.0, 20, |x| pendula::<Sym, 4, 8>(x, 0), |x| pendula::<f64, 4, 8>(x, 0));
+        let sweeps = check_traced("picard", 8, 1.0, 20, |x| pendula::<Sym, 4, 8>(x, 8), |x| pendula::<f64, 4, 8>(x, 8));
+        let (a, b) = (one.stats(), sweeps.stats());
+        // (not 8x: the early sweeps multiply by zero coefficients, which is folded)
+        assert!(b.ops_requested > 3 * a.ops_requested, "{a}\n{b}");
+        // the same live program: sweep m makes coefficient m + 1 exact and the
+        // later ones of sweep 8 are the recurrence's, node for node
+        assert_eq!(a.instructions, b.instructions, "{a}\n{b}");
+        assert!(b.ops_merged + b.ops_simplified > b.ops_requested / 2, "{b}");
+    }
+
+    /// Hundreds of operations, most repeated: the node count is that of the distinct ones.
+    #[test]
+    fn hash_consing_counts_distinct_nodes() {
+        fn f<S: Scalar>(x: &[S]) -> S {
+            let mut acc = S::zero();
+            for k in 0..100 {
+                let a = x[0] * x[1]; // 100 requests, 1 node
+                let b = (x[1] * x[0]).sin(); // commuted: the same product; 1 sin node
+                let w = (k % 10) as f64 + 2.0; // 10 distinct constants 2..11
+                acc += b * w + a; // b * w and b * w + a: 10 distinct nodes each; the accumulations all distinct
+            }
+            acc
+        }
+        let t = check_traced("repeated", 2, 1.0, 50, |x| [f(x)], |x| [f(x)]);
+        let s = t.stats();
+        assert_eq!(s.ops_requested, 100 * 6, "{s}");
+        // nodes: 2 inputs, the zero, 10 constants, x0*x1, its sin, 10 products b*w, 10 sums
+        // b*w + a, 100 accumulations less the first (0 + _, simplified away)
+        assert_eq!(s.nodes, 2 + 1 + 10 + 1 + 1 + 10 + 10 + 99, "{s}");
+        assert_eq!(s.ops_simplified, 1, "{s}");
+        assert_eq!(s.ops_merged, 99 + 100 + 99 + 90 + 90, "{s}"); // x1*x0 merges with x0*x1 from the first iteration on
+        assert_eq!(s.instructions, 1 + 1 + 10 + 10 + 99, "{s}");
+        assert_eq!(s.constants, 10, "{s}"); // the zero is dead
+        // a chain: a handful of registers, however long the program
+        assert!(s.registers <= 10 + 2 + 14, "{s}");
+    }
+
+    #[test]
+    #[allow(clippy::neg_multiply)] // the direct code must perform the multiplication by -1 the rule removes
+    fn each_simplification_rule() {
+        // (rule, traced, direct, instructions left) on one input
+        type Case = (&'static str, fn(Sym) -> Sym, fn(f64) -> f64, usize);
+        let cases: [Case; 16] = [
+            ("x + 0", |x| x + 0.0, |x| x + 0.0, 0),
+            ("0 + x", |x| Sym::zero() + x, |x| 0.0 + x, 0),
+            ("x + (-0)", |x| x + -0.0, |x| x + -0.0, 0),
+            ("x - 0", |x| x - 0.0, |x| x - 0.0, 0),
+            ("x * 1", |x| x * 1.0, |x| x * 1.0, 0),
+            ("1 * x", |x| Sym::one() * x, |x| 1.0 * x, 0),
+            ("x / 1", |x| x / 1.0, |x| x / 1.0, 0),
+            ("-(-x)", |x| -(-x), |x| -(-x), 0),
+            ("x * 0", |x| x * 0.0, |x| x * 0.0, 0),
+            ("0 * x", |x| Sym::zero() * x, |x| 0.0 * x, 0),
+            ("0 - x", |x| Sym::zero() - x, |x| 0.0 - x, 1),
+            ("x * -1", |x| x * -1.0, |x| x * -1.0, 1),
+            ("-1 * x", |x| Sym::cst(-1.0) * x, |x| -1.0 * x, 1),
+            ("0 - (-x)", |x| Sym::zero() - (-x), |x| 0.0 - (-x), 0), // -(-x) = x; the -x built on the way is dead
+            ("x * 2 (no rule)", |x| x * 2.0, |x| x * 2.0, 1),
+            ("x / -1 (no rule)", |x| x / -1.0, |x| x / -1.0, 1),
+        ];
+        for (rule, f, g, left) in cases {
+            let tape = trace(&[0.75], |x| [f(x[0])]).unwrap();
+            assert_eq!(tape.stats().instructions, left, "{rule}: {}", tape.stats());
+            for x in [0.75, -3.5, 1e-300, 2.0, -0.0, 0.0] {
+                let got = tape.eval_f64(&[x]).unwrap()[0];
+                assert!(got == g(x), "{rule} at {x}: {got} vs {}", g(x)); // `==`: up to the sign of zero
+            }
+        }
+        // `0 - (-x)`: the negation built for it is the `-x` already there
+        let tape = trace(&[0.5], |x| [Sym::zero() - (-x[0]), -x[0]]).unwrap();
+        assert_eq!(tape.stats().instructions, 1, "{}", tape.stats());
+    }
+
+    /// Constant folding uses the interpreter's functions, bit for bit (`fast_cbrt`, `root`, `powi`).
+    #[test]
+    fn constants_fold_to_the_f64_bits() {
+        fn f<S: Scalar>(x: S) -> S {
+            let c = S::cst(2.7);
+            x * ((c.sin() * c.exp() - c.ln()).cbrt() + c.root(5) + S::cst(-3.3).root(7) + c.powi(-3) + c.powf(1.3) + c.tan().sqrt())
+        }
+        let tape = trace(&[1.0], |x| [f(x[0])]).unwrap();
+        assert_eq!(tape.stats().instructions, 1, "{}", tape.stats()); // the product with x
+        assert_eq!(tape.stats().constants, 1, "{}", tape.stats());
+        assert_eq!(tape.eval_f64(&[1.0]).unwrap()[0].to_bits(), f(1.0f64).to_bits());
+        // x * 0 is 0 only when folded from constants: x * (c - c) with x = inf is 0, as documented
+        let tape = trace(&[1.0], |x| [x[0] * (Sym::cst(2.0) - 2.0)]).unwrap();
+        assert_eq!(tape.eval_f64(&[f64::INFINITY]).unwrap()[0], 0.0);
+    }
+
+    #[test]
+    fn commuted_operands_are_one_node_and_subtraction_is_not() {
+        let tape = trace(&[1.0, 2.0], |x| [x[0] * x[1] + x[1] * x[0], (x[0] + x[1]) * (x[1] + x[0]), x[0] - x[1], x[1] - x[0]]).unwrap();
+        // x0*x1 (1), the sum of it with itself (1), x0+x1 (1), its square (1), two differences
+        assert_eq!(tape.stats().instructions, 6, "{}", tape.stats());
+    }
+
+    #[test]
+    fn value_dependent_code_is_rejected() {
+        let branchy = |x: &[Sym]| [if x[0].re() > 0.0 { x[0] } else { -x[0] }];
+        match trace(&[0.5], branchy) {
+            Err(TraceError::ValueDependent { reads: 1, first_node: 0, .. }) => {}
+            other => panic!("{other:?}"),
+        }
+        // The default `root` would branch on the sign: `Sym` overrides it, so odd roots trace.
+        assert!(trace(&[-2.0], |x| [x[0].root(5)]).is_ok());
+        // Reading a constant is not value-dependent (constants are folded, input-free).
+        let tape = trace(&[0.5], |x| {
+            let k = Sym::cst(3.0) * 2.0;
+            [if k.re() > 1.0 { x[0] * k } else { x[0] }]
+        })
+        .unwrap();
+        assert_eq!(tape.eval_f64(&[2.0]).unwrap(), [12.0]);
+        // The values at the trace point are the f64 ones.
+        let _ = trace(&[0.5, 2.0], |x| {
+            let y = (x[0] * x[1]).sin().cbrt();
+            assert_eq!(y.re(), crate::scalar::fast_cbrt((0.5f64 * 2.0).sin()));
+            [y]
+        });
+    }
+
+    #[test]
+    fn misuse_is_an_error_not_a_panic() {
+        let tape = trace(&[1.0, 2.0], |x| [x[0] + x[1]]).unwrap();
+        let mut s = Scratch::new();
+        assert!(matches!(tape.eval(&[1.0], &mut [0.0], &mut s), Err(Error::Dimension { expected: 2, got: 1, .. })));
+        assert!(matches!(tape.eval(&[1.0, 2.0], &mut [0.0; 2], &mut s), Err(Error::Dimension { expected: 1, got: 2, .. })));
+
+        // nested: the inner trace fails, the outer one is unharmed
+        let outer = trace(&[1.0], |x| {
+            assert_eq!(trace(&[2.0], |y| [y[0]]).unwrap_err(), TraceError::Nested);
+            [x[0] * 3.0]
+        });
+        assert_eq!(outer.unwrap().eval_f64(&[2.0]).unwrap(), [6.0]);
+
+        // a Sym kept from an earlier trace, or made outside any
+        let mut kept = Sym::DETACHED;
+        let _ = trace(&[1.0], |x| {
+            kept = x[0] * 2.0;
+            [kept]
+        });
+        assert!(matches!(trace(&[1.0], |x| [x[0] + kept]), Err(TraceError::ForeignSym { uses: 1 })));
+        assert!(matches!(trace(&[1.0], |_| [kept]), Err(TraceError::ForeignSym { uses: 1 })));
+        let outside = Sym::cst(2.0) * 3.0;
+        assert!(outside.re().is_nan());
+        assert!(matches!(trace(&[1.0], |x| [x[0] * outside]), Err(TraceError::ForeignSym { .. })));
+
+        // a panicking closure leaves no trace behind
+        assert!(std::panic::catch_unwind(|| trace(&[1.0], |_| -> [Sym; 1] { panic!("inside the trace") })).is_err());
+        assert!(trace(&[1.0], |x| [x[0]]).is_ok());
+
+        // the error converts to the crate's error for callers that report it
+        let e: Error = TraceError::Nested.into();
+        assert!(e.to_string().contains("nested"));
+    }
+
+    #[test]
+    fn trivial_tapes() {
+        // no inputs, constant outputs, inputs passed through, duplicated outputs, no outputs
+        let t = trace(&[], |_| [Sym::cst(4.0).sqrt()]).unwrap();
+        assert_eq!(t.eval_f64(&[]).unwrap(), [2.0]);
+        let t = trace(&[1.0, 2.0], |x| [x[1], x[0], x[1]]).unwrap();
+        assert_eq!(t.stats().instructions, 0);
+        assert_eq!(t.eval_f64(&[5.0, 6.0]).unwrap(), [6.0, 5.0, 6.0]);
+        let t = trace(&[1.0], |_| Vec::new()).unwrap();
+        assert_eq!(t.eval_f64(&[3.0]).unwrap(), Vec::<f64>::new());
+    }
+
+    /// Lanes run the tape with the f64 operations of each lane: bit for bit
+    /// the scalar tape (and `==` the direct code), on random inputs.
+    #[test]
+    fn lanes_equal_scalar_bit_for_bit() {
+        let tape = trace(&[0.1; 8], |x| pendula::<Sym, 4, 8>(x, 0)).unwrap();
+        let tr = trace(&[0.4, 0.9], transcendental).unwrap();
+        let mut rng = Rng(99);
+        let (mut sb, mut sf) = (Scratch::<Batch>::new(), Scratch::<f64>::new());
+        for _ in 0..50 {
+            for (t, n_in, scale) in [(&tape, 8, 1.5), (&tr, 2, 4.0)] {
+                let pts: Vec<Vec<f64>> = (0..LANES).map(|_| rng.point(n_in, scale)).collect();
+                let xb: Vec<Batch> = (0..n_in).map(|i| Lanes(std::array::from_fn(|l| pts[l][i]))).collect();
+                let mut ob = vec![Batch::zero(); t.n_outputs()];
+                t.eval(&xb, &mut ob, &mut sb).unwrap();
+                for (l, p) in pts.iter().enumerate() {
+                    let mut of = vec![0.0; t.n_outputs()];
+                    t.eval(p, &mut of, &mut sf).unwrap();
+                    for j in 0..of.len() {
+                        let (a, b) = (ob[j].0[l], of[j]);
+                        assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "lane {l} output {j}: {a} vs {b}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// The tape is generic: on duals it differentiates (and agrees with the
+    /// direct dual code), and replayed inside a trace it rebuilds the same graph.
+    #[test]
+    fn tape_runs_on_other_scalars() {
+        let tape = trace(&[0.3, 0.8], transcendental).unwrap();
+        let x = [Dual64::new(-0.6, 1.0), Dual64::from_re(0.4)]; // b > 0: b.root(4) is real
+        let mut out = [Dual64::from_re(0.0); 3];
+        tape.eval(&x, &mut out, &mut Scratch::new()).unwrap();
+        let want = transcendental(&x);
+        for j in 0..3 {
+            assert!(out[j].re == want[j].re && out[j].eps == want[j].eps, "{j}: {:?} vs {:?}", out[j], want[j]);
+        }
+        let again = trace(&[0.3, 0.8], |x| {
+            let mut o = [Sym::zero(); 3];
+            tape.eval(x, &mut o, &mut Scratch::new()).unwrap();
+            o
+        })
+        .unwrap();
+        assert_eq!(again.stats().instructions, tape.stats().instructions);
+        assert_eq!(again.stats().registers, tape.stats().registers);
+    }
+
+    /// One scratch serves several tapes (it is rebound), and results do not depend on its history.
+    #[test]
+    fn scratch_is_rebound_between_tapes() {
+        let a = trace(&[1.0], |x| [x[0] * 3.0 + 1.0]).unwrap();
+        let b = trace(&[1.0], |x| [x[0] * 5.0 - 7.0]).unwrap();
+        let mut s = Scratch::new();
+        let mut o = [0.0];
+        for _ in 0..2 {
+            a.eval(&[2.0], &mut o, &mut s).unwrap();
+            assert_eq!(o, [7.0]);
+            b.eval(&[2.0], &mut o, &mut s).unwrap();
+            assert_eq!(o, [3.0]);
+        }
+    }
+
+    #[test]
+    fn stats_display_names_the_counts() {
+        let tape = trace(&[0.2, 0.4], transcendental).unwrap();
+        let s = tape.stats();
+        let text = s.to_string();
+        assert!(text.contains(&format!("{} instructions", s.instructions)) && text.contains("sin_cos 2"), "{text}");
+        assert_eq!(s.by_kind.iter().map(|k| k.1).sum::<usize>(), s.instructions);
+        assert!(s.nodes_live <= s.nodes && s.inputs == 2 && s.outputs == 3);
+    }
+}
