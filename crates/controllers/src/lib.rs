@@ -9,11 +9,13 @@
 //!   `chained-high-order`);
 //! - [`switching`]: logic-based switching into the set D (`chained-switching`);
 //! - [`certificates`]: the sets D and W of the chained-form paper;
-//! - [`via_form`]: driving a plant through its normal form (PPR robot).
+//! - [`via_form`]: driving a plant through its normal form (PPR robot);
+//! - [`compiled`]: laws traced once to a register tape, run on `f64` and on SIMD lanes.
 
 pub mod backstepping;
 pub mod certificates;
 pub mod checks;
+pub mod compiled;
 pub mod linearizing;
 pub mod switching;
 pub mod via_form;

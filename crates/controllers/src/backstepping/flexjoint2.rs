@@ -59,7 +59,9 @@
 //! $\dot\alpha_{i-1}(t)$ is the derivative of the series $\alpha_{i-1}(\xi(t))$.
 
 use nrfl_core::mechanics::partial_feedback;
-use nrfl_core::{Control, Controller, Error, Jet, Mode, Plant, Scalar, Switching};
+use nrfl_core::{Batch, Control, Controller, Error, Jet, Mode, Plant, Scalar, Switching};
+
+use crate::compiled::CompiledLaw;
 
 use super::design::{self, Horizon, Regulation};
 use nrfl_models::FlexJoint2;
@@ -164,6 +166,9 @@ pub struct FlexJoint2Backstepping {
     bandwidth: bool,
     /// The planned path's horizon rule, if the run tracks one.
     path: Option<Horizon>,
+    /// The step-regulation torque law traced to a tape ([`crate::compiled`]);
+    /// the jet code below is the definition and the fallback.
+    compiled: Option<CompiledLaw>,
 }
 
 /// Number of Taylor coefficients: orders 0..=7 (the 7th derivative of $\alpha_1$).
@@ -200,7 +205,7 @@ impl FlexJoint2Backstepping {
         }
         let s = design::step_scales(&step_couplings(plant), 1.0);
         let sigma = std::array::from_fn(|i| s[i]);
-        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains, sigma, omega: 1.0, bandwidth: false, path: None })
+        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains, sigma, omega: 1.0, bandwidth: false, path: None, compiled: None }.compile())
     }
 
     /// The bandwidth design of [`design`]: scaled couplings $\omega$ (default
@@ -214,7 +219,31 @@ impl FlexJoint2Backstepping {
         self.omega = w;
         self.bandwidth = true;
         self.gains = [gamma * w; 8];
-        Ok(self)
+        Ok(self.compile())
+    }
+
+    /// Traces the step-regulation torque law $x \mapsto \tau(x, \alpha_8(x))$ ((32) with
+    /// $v$ of the recursion above) once, at the equilibrium (the tape holds for every state).
+    fn compile(mut self) -> Self {
+        self.compiled = None;
+        let x0 = self.equilibrium();
+        let law = CompiledLaw::trace(&x0, |x| {
+            let (_, v) = self.z_and_v_generic(x);
+            torque(&self.plant, x, v).to_vec()
+        });
+        self.compiled = law;
+        self
+    }
+
+    /// The compiled law (`None` only if tracing failed; it does not for this law).
+    pub fn compiled(&self) -> Option<&CompiledLaw> {
+        self.compiled.as_ref()
+    }
+
+    /// The step-regulation torque by the jet code itself (the definition the
+    /// compiled law is checked against).
+    pub fn torque_by_jets(&self, x: &[f64]) -> [f64; 2] {
+        torque(&self.plant, x, self.z_and_v_generic(x).1)
     }
 
     /// Track a planned path ([`design`]) from the run's start instead of a step.
@@ -362,8 +391,23 @@ impl FlexJoint2Backstepping {
 
 impl Control<f64> for FlexJoint2Backstepping {
     fn control(&self, t: f64, x: &[f64], mode: &Mode, u: &mut [f64]) {
-        let v = self.z_and_v_at(t, x, mode).1;
-        u[..2].copy_from_slice(&torque(&self.plant, x, v));
+        match &self.compiled {
+            Some(law) if mode.id != design::MODE_PATH => law.eval(x, &mut u[..2]),
+            _ => {
+                let v = self.z_and_v_at(t, x, mode).1;
+                u[..2].copy_from_slice(&torque(&self.plant, x, v));
+            }
+        }
+    }
+}
+
+/// The compiled step law on lanes ([`Controller::on_lanes`] offers it only without a path).
+impl Control<Batch> for FlexJoint2Backstepping {
+    fn control(&self, _t: f64, x: &[Batch], _mode: &Mode, u: &mut [Batch]) {
+        match &self.compiled {
+            Some(law) => law.eval_lanes(x, &mut u[..2]),
+            None => u.fill(Batch::splat(f64::NAN)),
+        }
     }
 }
 
@@ -382,6 +426,10 @@ impl Controller for FlexJoint2Backstepping {
     }
     fn switching(&self) -> Option<&dyn Switching> {
         self.path.as_ref().map(|_| self as &dyn Switching)
+    }
+    /// The compiled step law, time-invariant and branch-free: sweeps batch it.
+    fn on_lanes(&self) -> Option<&dyn Control<Batch>> {
+        (self.path.is_none() && self.compiled.is_some()).then_some(self as &dyn Control<Batch>)
     }
     /// Every scaled coupling of the error dynamics is $\omega$ ([`design::error_poles`]).
     fn gain_design(&self) -> Option<nrfl_core::design::GainDesign> {
@@ -544,6 +592,48 @@ mod tests {
                     assert_eq!(v.0[l].to_bits(), vf.to_bits(), "lane {l}: v = {} vs {vf}", v.0[l]);
                     for i in 0..8 {
                         assert_eq!(z[i].0[l].to_bits(), zf[i].to_bits(), "lane {l}: z{} = {} vs {}", i + 1, z[i].0[l], zf[i]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The compiled law (the tape traced from the jet code) gives the jet code's
+    /// torques, `==` (the tape performs the same `f64` operations on the same
+    /// operands; only signs of zeros may differ, which `==` identifies), on
+    /// `f64` and on lanes, for the unit and bandwidth designs and a stiffer
+    /// robot, over the seed002 box and at the equilibrium; and the tape is
+    /// shorter than the jet arithmetic it replaces by merging and eliminating.
+    #[test]
+    fn compiled_law_is_the_jet_law() {
+        let stiff = FlexJoint2 { k1: 400.0, k2: 150.0, ..FlexJoint2::default() };
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        for plant in [FlexJoint2::default(), stiff] {
+            let unit = FlexJoint2Backstepping::new(&plant, [DEFAULT_GAIN; 8]).unwrap();
+            let bandwidth = unit.clone().with_bandwidth(None, design::DEFAULT_GAMMA).unwrap();
+            for c in [&unit, &bandwidth] {
+                let law = c.compiled().expect("the step law is straight-line code: it traces");
+                assert_eq!((law.n_inputs(), law.n_outputs()), (8, 2));
+                println!("omega = {}: {}", c.omega(), law.stats());
+                // every sin_cos of the jet code acts on a series of q12: the tape keeps one
+                assert_eq!(law.stats().count("sin_cos") + law.stats().count("sin") + law.stats().count("cos"), 1, "{}", law.stats());
+                for round in 0..40 {
+                    let states: [[f64; 8]; LANES] = std::array::from_fn(|l| {
+                        if round == 0 && l == 0 {
+                            return c.equilibrium();
+                        }
+                        std::array::from_fn(|i| if i < 4 { 3.0 } else { 2.0 } * pseudo(&mut seed))
+                    });
+                    let x: [Batch; 8] = std::array::from_fn(|i| Lanes(std::array::from_fn(|l| states[l][i])));
+                    let mut ul = [Batch::splat(0.0); 2];
+                    c.control(f64::NAN, &x, &Mode::default(), &mut ul);
+                    for (l, s) in states.iter().enumerate() {
+                        let jets = c.torque_by_jets(s);
+                        let mut u = [0.0; 2];
+                        Control::<f64>::control(c, 0.0, s, &Mode::default(), &mut u);
+                        assert!(jets.iter().all(|t| t.is_finite()), "{s:?}: {jets:?}");
+                        assert_eq!(u, jets, "state {s:?}");
+                        assert_eq!([ul[0].0[l], ul[1].0[l]], jets, "lane {l}, state {s:?}");
                     }
                 }
             }
