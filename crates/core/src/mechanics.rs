@@ -11,7 +11,9 @@
 //! object-safe umbrella over the closed scalar set.
 //!
 //! From these, generically for any $n_q$ and scalar:
-//! - [`forward_dynamics`]: $\ddot q = M^{-1}(B\tau - N)$;
+//! - [`forward_dynamics`]: $\ddot q = M^{-1}(B\tau - N)$, the solve by
+//!   [`MechanicsOf::solve_mass`] (Cholesky, branch-free, so a plant's field
+//!   [`lagrangian_xdot`] runs on [`crate::Batch`] lanes bit for bit like on `f64`);
 //! - [`partial_feedback`]: the partial-feedback form of the backstepping paper, (2)-(3):
 //!   the torque $\tau(q, \dot q, u)$ under which $\ddot q_2 = u$ and
 //!   $\ddot q_1 = J(q)\,u + R(q, \dot q)$.
@@ -35,7 +37,7 @@
 //! $J^T$), where the printed (2) does not apply.
 
 use crate::error::Error;
-use crate::linalg::solve_in_place;
+use crate::linalg::{cholesky_in_place, cholesky_solve_in_place, solve_in_place, with_scratch};
 use crate::scalar::{Dual64, Jet, Scalar};
 
 /// The split of $q$ into unactuated $q_1$ and actuated $q_2$ coordinates.
@@ -106,6 +108,21 @@ pub trait MechanicsOf<S: Scalar>: MechanicalDims {
     fn bias(&self, q: &[S], qd: &[S], out: &mut [S]);
     /// The input map $B(q)$: generalized forces are $B(q)\tau$.
     fn input_map(&self, q: &[S], out: &mut [S]);
+    /// Solves $M(q)\,X = C$ in place for the $k$ columns of row-major $C$
+    /// ($n_q \times k$). Default: [`mass_matrix`](MechanicsOf::mass_matrix),
+    /// then Cholesky ([`crate::linalg::solve_spd_in_place`]; stack scratch for
+    /// $n_q \le 8$). An override exploits structure (constant blocks, known
+    /// sparsity) and must stay free of branches on values, so the plant runs
+    /// on lanes; where $M$ is not positive definite the result must be
+    /// non-finite (Cholesky's roots do that for free: see [`crate::linalg`]).
+    fn solve_mass(&self, q: &[S], c: &mut [S], k: usize) {
+        let n = self.n_q();
+        with_scratch(n * n, |m| {
+            self.mass_matrix(q, m);
+            cholesky_in_place(m, n);
+            cholesky_solve_in_place(m, n, c, k);
+        });
+    }
 }
 
 /// The object-safe umbrella over the closed scalar set, reached from a plant
@@ -146,32 +163,39 @@ fn solve_columns<S: Scalar>(a: &[S], n: usize, c: &mut [S], k: usize) -> bool {
 }
 
 /// Generalized accelerations $\ddot q = M^{-1}(q)\,(B(q)\tau - N(q,\dot q))$.
-/// Returns `false` (and leaves `qdd` unspecified) where $M$ is singular.
+/// Returns whether they are finite (on the value part): `false` where $M$ is
+/// not positive definite at $q$ (they are then non-finite) or the arguments
+/// are not finite. The check reads values; [`lagrangian_xdot`] does not.
 pub fn forward_dynamics<S: Scalar, L: MechanicsOf<S> + ?Sized>(l: &L, q: &[S], qd: &[S], tau: &[S], qdd: &mut [S]) -> bool {
+    accelerations(l, q, qd, tau, qdd);
+    qdd.iter().all(|v| v.re().is_finite())
+}
+
+/// $\ddot q = M^{-1}(B\tau - N)$ without a value read or a heap allocation
+/// for $n_q (n_u + 1) \le 64$: non-finite where $M$ is not positive definite.
+fn accelerations<S: Scalar, L: MechanicsOf<S> + ?Sized>(l: &L, q: &[S], qd: &[S], tau: &[S], qdd: &mut [S]) {
     let (n, m) = (l.n_q(), l.n_u());
-    let mut mass = vec![S::zero(); n * n];
-    let mut b = vec![S::zero(); n * m];
-    let mut bias = vec![S::zero(); n];
-    l.mass_matrix(q, &mut mass);
-    l.input_map(q, &mut b);
-    l.bias(q, qd, &mut bias);
-    mat_vec(&b, tau, n, qdd);
-    for i in 0..n {
-        qdd[i] -= bias[i];
-    }
-    solve_in_place(&mut mass, qdd)
+    with_scratch(n * m + n, |buf| {
+        let (b, bias) = buf.split_at_mut(n * m);
+        l.input_map(q, b);
+        l.bias(q, qd, bias);
+        mat_vec(b, tau, n, qdd);
+        for i in 0..n {
+            qdd[i] -= bias[i];
+        }
+    });
+    l.solve_mass(q, qdd, 1);
 }
 
 /// The state-space field of a mechanical plant, $x = [q, \dot q]$:
-/// $\dot x = [\dot q,\ M^{-1}(B u - N)]$. Writes NaN accelerations where $M$
-/// is singular, so the simulator reports a non-finite outcome.
+/// $\dot x = [\dot q,\ M^{-1}(B u - N)]$. Branch-free (it runs on lanes when
+/// the plant's terms do); the accelerations are non-finite where $M$ is not
+/// positive definite, so the simulator reports a non-finite outcome.
 pub fn lagrangian_xdot<S: Scalar, L: MechanicsOf<S> + ?Sized>(l: &L, x: &[S], u: &[S], out: &mut [S]) {
     let n = l.n_q();
     let (q, qd) = x.split_at(n);
     out[..n].copy_from_slice(&qd[..n]);
-    if !forward_dynamics(l, q, &qd[..n], u, &mut out[n..2 * n]) {
-        out[n..2 * n].fill(S::cst(f64::NAN));
-    }
+    accelerations(l, q, &qd[..n], u, &mut out[n..2 * n]);
 }
 
 /// The partial-feedback form of the backstepping paper's (2)-(3) at one state $(q, \dot q)$:
@@ -224,8 +248,6 @@ pub fn partial_feedback<S: Scalar, L: MechanicsOf<S> + ?Sized>(l: &L, q: &[S], q
     if m != n2 || split.n_q() != n {
         return Err(not_applicable(format!("the partial-feedback form needs as many inputs ({m}) as actuated coordinates ({n2} of {n})")));
     }
-    let mut mass = vec![S::zero(); n * n];
-    l.mass_matrix(q, &mut mass);
     // [A | b] = M^{-1} [B | N], solved together: n x (m + 1).
     let mut ab = vec![S::zero(); n * (m + 1)];
     let mut b = vec![S::zero(); n * m];
@@ -236,8 +258,12 @@ pub fn partial_feedback<S: Scalar, L: MechanicsOf<S> + ?Sized>(l: &L, q: &[S], q
         ab[i * (m + 1)..i * (m + 1) + m].copy_from_slice(&b[i * m..(i + 1) * m]);
         ab[i * (m + 1) + m] = bias[i];
     }
-    if !solve_columns(&mass, n, &mut ab, m + 1) {
-        return Err(not_applicable("the mass matrix is singular at this state".into()));
+    l.solve_mass(q, &mut ab, m + 1);
+    // The columns of A depend on M and B only: non-finite there means M is
+    // not positive definite at q (or q is not finite).
+    let a_cols_finite = (0..n).all(|i| ab[i * (m + 1)..i * (m + 1) + m].iter().all(|v| v.re().is_finite()));
+    if !a_cols_finite {
+        return Err(not_applicable("the mass matrix is not positive definite at this state".into()));
     }
     let row = |i: usize| &ab[i * (m + 1)..(i + 1) * (m + 1)];
     // A2 and [I | b2]: T = A2^{-1}, c = A2^{-1} b2.

@@ -32,7 +32,7 @@
 //! `q1_i`, `q2_i`, `dq1_i`, `dq2_i`; inputs `tau_i`.
 
 use nrfl_core::error::{require_finite, require_positive, require_vector};
-use nrfl_core::linalg::solve_in_place;
+use nrfl_core::linalg::{cholesky_in_place, cholesky_solve_in_place, lower_solve_in_place, lower_transpose_solve_in_place, with_scratch};
 use nrfl_core::mechanics::{Lagrangian, is_positive_definite};
 use nrfl_core::{CascadeForm, Error, Plant, Scalar};
 use serde::{Deserialize, Serialize};
@@ -178,6 +178,9 @@ macro_rules! flexible_joint {
                 fn input_map(&self, _q: &[S], out: &mut [S]) {
                     fj::flex_input_map(FlexJointModel::n(self), out);
                 }
+                fn solve_mass(&self, q: &[S], c: &mut [S], k: usize) {
+                    if self.is_consistent() { fj::flex_solve_mass(self, &q[..FlexJointModel::n(self)], c, k) } else { nan(&mut [c]) }
+                }
             }
 
             impl CascadeDims for $t {
@@ -237,7 +240,7 @@ macro_rules! flexible_joint {
 
             impl<S: Scalar> Dynamics<S> for $t {
                 fn xdot(&self, _t: f64, x: &[S], u: &[S], out: &mut [S]) {
-                    $crate::__core::mechanics::lagrangian_xdot::<S, Self>(self, x, u, out);
+                    if self.is_consistent() { fj::flex_xdot(self, x, u, out) } else { nan(&mut [out]) }
                 }
             }
         };
@@ -265,16 +268,108 @@ pub fn flex_from_cascade(n: usize, w: &[f64], s: &mut [f64]) {
 pub fn flex_mass<S: Scalar, F: FlexJointModel>(f: &F, q: &[S], out: &mut [S]) {
     let n = f.n();
     let nq = 2 * n;
-    let mut m1 = vec![S::zero(); n * n];
-    f.link_inertia(&q[..n], &mut m1);
+    with_scratch(n * n, |m1: &mut [S]| {
+        f.link_inertia(&q[..n], m1);
+        for i in 0..n {
+            for j in 0..n {
+                out[i * nq + j] = m1[i * n + j];
+                out[i * nq + n + j] = S::cst(f.m2_entry(i, j));
+                out[(n + j) * nq + i] = S::cst(f.m2_entry(i, j));
+                out[(n + i) * nq + n + j] = S::cst(f.m3_entry(i, j));
+            }
+        }
+    });
+}
+
+/// The state-space field of (19), $\dot x = [\dot q,\ M^{-1}(B\tau - N)]$ with
+/// $B\tau - N = [-N_1;\ \tau - N_2]$ and the solve by [`flex_solve_mass`].
+/// Branch-free and allocation-free for $n \le 8$ links, so it runs on lanes.
+pub fn flex_xdot<S: Scalar, F: FlexJointModel>(f: &F, x: &[S], tau: &[S], out: &mut [S]) {
+    let n = f.n();
+    let nq = 2 * n;
+    let (q, qd) = (&x[..nq], &x[nq..2 * nq]);
+    let (vel, acc) = out.split_at_mut(nq);
+    vel.copy_from_slice(qd);
+    let acc = &mut acc[..nq];
+    flex_bias(f, q, qd, acc);
+    for i in 0..n {
+        acc[i] = -acc[i];
+        acc[n + i] = tau[i] - acc[n + i];
+    }
+    flex_solve_mass(f, &q[..n], acc, 1);
+}
+
+/// Solves $M X = R$ in place for the $k$ columns of row-major $R = [R_1; R_2]$
+/// ($2n \times k$, link rows first), by Cholesky with the motor coordinates
+/// eliminated first, so the constant blocks factor in `f64`:
+/// $$\begin{bmatrix} M_3 & M_2^T \\ M_2 & M_1 \end{bmatrix}
+/// = \begin{bmatrix} L_3 & 0 \\ W & L_S \end{bmatrix}\begin{bmatrix} L_3^T & W^T \\ 0 & L_S^T \end{bmatrix},\qquad
+/// L_3L_3^T = M_3,\quad W = M_2L_3^{-T},\quad L_SL_S^T = M_1(q_1) - WW^T,$$
+/// then $z_2 = L_3^{-1}R_2$, $X_1 = (L_SL_S^T)^{-1}(R_1 - Wz_2)$,
+/// $X_2 = L_3^{-T}(z_2 - W^TX_1)$. This is the Cholesky factorization of a
+/// symmetric permutation of $M$ (backward stable like any, see
+/// [`nrfl_core::linalg`]); only the $n \times n$ Schur complement
+/// $M_1 - M_2M_3^{-1}M_2^T$ is factored on the scalar, and $L_3$, $W$ enter as
+/// `f64` factors (cheap on lanes and jets). Branch-free: where $M$ is not
+/// positive definite ($M_3$, or the Schur complement at this $q_1$) the
+/// result is non-finite. No heap for $n \le 8$ links ([`with_scratch`]).
+pub fn flex_solve_mass<S: Scalar, F: FlexJointModel>(f: &F, q1: &[S], r: &mut [S], k: usize) {
+    let n = f.n();
+    with_scratch(2 * n * n, |cst: &mut [f64]| {
+        let (l3, wt) = cst.split_at_mut(n * n);
+        motor_blocks(f, l3, wt);
+        with_scratch(n * n, |ls: &mut [S]| {
+            // L_S L_S^T = M1 - W W^T (the lower triangle is all Cholesky reads)
+            f.link_inertia(q1, ls);
+            for i in 0..n {
+                for j in 0..=i {
+                    let mut c = 0.0;
+                    for p in 0..n {
+                        c += wt[p * n + i] * wt[p * n + j];
+                    }
+                    ls[i * n + j] = ls[i * n + j] - c;
+                }
+            }
+            cholesky_in_place(ls, n);
+            let (r1, r2) = r[..2 * n * k].split_at_mut(n * k);
+            lower_solve_in_place(l3, n, r2, k); // z2
+            for i in 0..n {
+                for p in 0..n {
+                    let w = wt[p * n + i];
+                    for col in 0..k {
+                        let z = r2[p * k + col];
+                        r1[i * k + col] -= z * w;
+                    }
+                }
+            }
+            cholesky_solve_in_place(ls, n, r1, k); // X1
+            for i in 0..n {
+                for p in 0..n {
+                    let w = wt[i * n + p];
+                    for col in 0..k {
+                        let x = r1[p * k + col];
+                        r2[i * k + col] -= x * w;
+                    }
+                }
+            }
+            lower_transpose_solve_in_place(l3, n, r2, k); // X2
+        });
+    });
+}
+
+/// The constant blocks of [`flex_solve_mass`]: $L_3$ (lower triangle of
+/// `l3`) with $L_3L_3^T = M_3$, and $W^T = L_3^{-1}M_2^T$ (`wt`, row-major:
+/// `wt[p * n + i]` $= W_{ip}$). NaN where $M_3$ is not positive definite.
+fn motor_blocks<F: FlexJointModel>(f: &F, l3: &mut [f64], wt: &mut [f64]) {
+    let n = f.n();
     for i in 0..n {
         for j in 0..n {
-            out[i * nq + j] = m1[i * n + j];
-            out[i * nq + n + j] = S::cst(f.m2_entry(i, j));
-            out[(n + j) * nq + i] = S::cst(f.m2_entry(i, j));
-            out[(n + i) * nq + n + j] = S::cst(f.m3_entry(i, j));
+            l3[i * n + j] = f.m3_entry(i, j);
+            wt[i * n + j] = f.m2_entry(j, i);
         }
     }
+    cholesky_in_place(l3, n);
+    lower_solve_in_place(l3, n, wt, n);
 }
 
 /// $N = [C_1\dot q_1 + G_1 + F_1 + K_e(q_1 - q_2);\ K_e(q_2 - q_1) + F_2]$.
@@ -298,24 +393,16 @@ pub fn flex_input_map<S: Scalar>(n: usize, out: &mut [S]) {
     }
 }
 
-/// Solves $M_1 X = C$ for row-major $C$ ($n \times k$); NaN where $M_1$ is singular.
+/// Solves $M_1 X = C$ for row-major $C$ ($n \times k$) by Cholesky
+/// (branch-free, no heap for $n \le 8$); non-finite where $M_1$ is not
+/// positive definite.
 pub fn solve_link<S: Scalar, F: FlexJointModel>(f: &F, q1: &[S], c: &mut [S], k: usize) {
     let n = f.n();
-    let mut m1 = vec![S::zero(); n * n];
-    f.link_inertia(q1, &mut m1);
-    let mut col = vec![S::zero(); n];
-    for j in 0..k {
-        for i in 0..n {
-            col[i] = c[i * k + j];
-        }
-        let mut a = m1.clone();
-        if !solve_in_place(&mut a, &mut col) {
-            col.fill(S::cst(f64::NAN));
-        }
-        for i in 0..n {
-            c[i * k + j] = col[i];
-        }
-    }
+    with_scratch(n * n, |m1: &mut [S]| {
+        f.link_inertia(q1, m1);
+        cholesky_in_place(m1, n);
+        cholesky_solve_in_place(m1, n, c, k);
+    });
 }
 
 /// Positive definiteness of $M$ at sampled link configurations (the only
@@ -489,18 +576,23 @@ impl FlexJoint {
         n >= 1 && links_ok && square(&self.m2) && square(&self.m3)
     }
 
-    /// Absolute angles' sines/cosines and velocities of the planar arm.
-    fn planar_kinematics<S: Scalar>(q1: &[S], qd1: &[S]) -> (Vec<(S, S)>, Vec<S>) {
+    /// Absolute angles' sines, cosines and velocities of the planar arm,
+    /// written into `sin`, `cos`, `omega` (length $n$ each).
+    fn planar_kinematics<S: Scalar>(q1: &[S], qd1: &[S], sin: &mut [S], cos: &mut [S], omega: &mut [S]) {
         let (mut th, mut om) = (S::zero(), S::zero());
-        let mut sc = Vec::with_capacity(q1.len());
-        let mut omega = Vec::with_capacity(q1.len());
         for k in 0..q1.len() {
             th += q1[k];
             om += qd1[k];
-            sc.push(th.sin_cos());
-            omega.push(om);
+            (sin[k], cos[k]) = th.sin_cos();
+            omega[k] = om;
         }
-        (sc, omega)
+    }
+
+    /// The tail sums $W_j = \sum_{i \ge j} m_i$ into `out` (length $n$).
+    fn tail_sums(v: &[f64], out: &mut [f64]) {
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = v.get(j..).map_or(0.0, |t| t.iter().sum());
+        }
     }
 }
 
@@ -515,24 +607,29 @@ impl FlexJointModel for FlexJoint {
     fn link_inertia<S: Scalar>(&self, q1: &[S], out: &mut [S]) {
         let n = self.n_links();
         match &self.links {
-            LinkInertia::PlanarArm { masses, lengths, inertias, .. } => {
-                let (sc, _) = Self::planar_kinematics(q1, q1);
-                let tail_mass: Vec<f64> = (0..n).map(|j| masses[j..].iter().sum()).collect();
-                let tail_inertia: Vec<f64> = (0..n).map(|j| inertias.get(j..).map_or(0.0, |v| v.iter().sum())).collect();
-                for a in 0..n {
-                    for b in a..n {
-                        let mut s = S::cst(tail_inertia[b]);
-                        for k in a..n {
-                            for l in b..n {
-                                let cos_kl = sc[k].1 * sc[l].1 + sc[k].0 * sc[l].0;
-                                s += cos_kl * (lengths[k] * lengths[l] * tail_mass[k.max(l)]);
+            LinkInertia::PlanarArm { masses, lengths, inertias, .. } => with_scratch(3 * n, |buf: &mut [S]| {
+                let (sin, rest) = buf.split_at_mut(n);
+                let (cos, omega) = rest.split_at_mut(n);
+                Self::planar_kinematics(q1, q1, sin, cos, omega);
+                with_scratch(2 * n, |tails: &mut [f64]| {
+                    let (tail_mass, tail_inertia) = tails.split_at_mut(n);
+                    Self::tail_sums(masses, tail_mass);
+                    Self::tail_sums(inertias, tail_inertia);
+                    for a in 0..n {
+                        for b in a..n {
+                            let mut s = S::cst(tail_inertia[b]);
+                            for k in a..n {
+                                for l in b..n {
+                                    let cos_kl = cos[k] * cos[l] + sin[k] * sin[l];
+                                    s += cos_kl * (lengths[k] * lengths[l] * tail_mass[k.max(l)]);
+                                }
                             }
+                            out[a * n + b] = s;
+                            out[b * n + a] = s;
                         }
-                        out[a * n + b] = s;
-                        out[b * n + a] = s;
                     }
-                }
-            }
+                });
+            }),
             LinkInertia::Constant { m1 } => {
                 for i in 0..n {
                     for j in 0..n {
@@ -549,21 +646,25 @@ impl FlexJointModel for FlexJoint {
     fn link_bias<S: Scalar>(&self, q1: &[S], qd1: &[S], out: &mut [S]) {
         let n = self.n_links();
         match &self.links {
-            LinkInertia::PlanarArm { masses, lengths, gravity, .. } => {
-                let (sc, omega) = Self::planar_kinematics(q1, qd1);
-                let tail_mass: Vec<f64> = (0..n).map(|j| masses[j..].iter().sum()).collect();
-                for a in 0..n {
-                    let mut s = S::zero();
-                    for k in a..n {
-                        for l in 0..n {
-                            let sin_kl = sc[k].0 * sc[l].1 - sc[k].1 * sc[l].0;
-                            s += sin_kl * omega[l] * omega[l] * (lengths[k] * lengths[l] * tail_mass[k.max(l)]);
+            LinkInertia::PlanarArm { masses, lengths, gravity, .. } => with_scratch(3 * n, |buf: &mut [S]| {
+                let (sin, rest) = buf.split_at_mut(n);
+                let (cos, omega) = rest.split_at_mut(n);
+                Self::planar_kinematics(q1, qd1, sin, cos, omega);
+                with_scratch(n, |tail_mass: &mut [f64]| {
+                    Self::tail_sums(masses, tail_mass);
+                    for a in 0..n {
+                        let mut s = S::zero();
+                        for k in a..n {
+                            for l in 0..n {
+                                let sin_kl = sin[k] * cos[l] - cos[k] * sin[l];
+                                s += sin_kl * omega[l] * omega[l] * (lengths[k] * lengths[l] * tail_mass[k.max(l)]);
+                            }
+                            s += cos[k] * (gravity * lengths[k] * tail_mass[k]);
                         }
-                        s += sc[k].1 * (gravity * lengths[k] * tail_mass[k]);
+                        out[a] = s;
                     }
-                    out[a] = s;
-                }
-            }
+                });
+            }),
             LinkInertia::Constant { .. } => out[..n].fill(S::zero()),
         }
         for i in 0..n {
@@ -599,16 +700,18 @@ impl<S: Scalar> EnergiesOf<S> for FlexJoint {
         let (qd1, qd2) = (&qd[..n], &qd[n..2 * n]);
         let mut t = S::zero();
         match &self.links {
-            LinkInertia::PlanarArm { masses, lengths, inertias, .. } => {
-                let (sc, omega) = Self::planar_kinematics(&q[..n], qd1);
+            LinkInertia::PlanarArm { masses, lengths, inertias, .. } => with_scratch(3 * n, |buf: &mut [S]| {
+                let (sin, rest) = buf.split_at_mut(n);
+                let (cos, omega) = rest.split_at_mut(n);
+                Self::planar_kinematics(&q[..n], qd1, sin, cos, omega);
                 let (mut vx, mut vy) = (S::zero(), S::zero());
                 for k in 0..n {
-                    vx -= sc[k].0 * omega[k] * lengths[k];
-                    vy += sc[k].1 * omega[k] * lengths[k];
+                    vx -= sin[k] * omega[k] * lengths[k];
+                    vy += cos[k] * omega[k] * lengths[k];
                     t += (vx * vx + vy * vy) * (0.5 * masses[k]);
                     t += omega[k] * omega[k] * (0.5 * inertias.get(k).copied().unwrap_or(0.0));
                 }
-            }
+            }),
             LinkInertia::Constant { m1 } => {
                 for i in 0..n {
                     for j in 0..n {
@@ -727,6 +830,10 @@ impl Plant for FlexJoint {
         Some(self)
     }
     fn cascade_form(&self) -> Option<&(dyn CascadeForm + 'static)> {
+        Some(self)
+    }
+    /// [`flex_xdot`]: generic, branch-free code (the solve included) that does not read `t`.
+    fn on_lanes(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Batch>> {
         Some(self)
     }
 }
@@ -874,6 +981,10 @@ impl Plant for FlexJoint2 {
         Some(self)
     }
     fn cascade_form(&self) -> Option<&(dyn CascadeForm + 'static)> {
+        Some(self)
+    }
+    /// [`flex_xdot`]: generic, branch-free code (the solve included) that does not read `t`.
+    fn on_lanes(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Batch>> {
         Some(self)
     }
 }

@@ -82,14 +82,41 @@ impl PprRobot {
         (m, h, jtf)
     }
 
-    /// Generalized accelerations $\ddot q = M^{-1}(J^T F - H)$.
+    /// Generalized accelerations $\ddot q = M^{-1}(J^T F - H)$ (branch-free,
+    /// non-finite where $M$ is not positive definite).
     pub fn accelerations<S: Scalar>(&self, x: &[S], f: &[S]) -> [S; 3] {
-        let (mut m, h, jtf) = self.terms(x[2], x[5], f);
+        let (_, h, jtf) = self.terms(x[2], x[5], f);
         let mut b = [jtf[0] - h[0], jtf[1] - h[1], jtf[2] - h[2]];
-        if !solve_in_place(&mut m, &mut b) {
-            return [S::cst(f64::NAN); 3];
-        }
+        self.solve_mass_at(x[2], &mut b, 1);
         b
+    }
+
+    /// Solves $M(q_3) X = C$ for the $k$ columns of row-major $C$ ($3 \times k$)
+    /// by Cholesky. $M$'s leading block $\mathrm{diag}(a_1, a_2)$ is
+    /// constant, so $l_{11} = \sqrt{a_1}$, $l_{22} = \sqrt{a_2}$, $l_{21} = 0$
+    /// are `f64` and one root remains on the scalar:
+    /// $l_{31} = a_4c_3/l_{11}$, $l_{32} = -a_4s_3/l_{22}$,
+    /// $l_{33} = \sqrt{a_3 - l_{31}^2 - l_{32}^2}$ (the Schur complement,
+    /// $\det M/(a_1a_2)$, positive for every $q_3$ when `validate` passes; NaN
+    /// otherwise). The operations are the generic [`nrfl_core::linalg::cholesky_in_place`] and
+    /// [`nrfl_core::linalg::cholesky_solve_in_place`]'s on $M$ with the products by $l_{21} = 0$
+    /// left out, so both give the same numbers (the tests compare them).
+    fn solve_mass_at<S: Scalar>(&self, q3: S, c: &mut [S], k: usize) {
+        let a = self.constants();
+        let (s, co) = q3.sin_cos();
+        let (l11, l22) = (a.a1.sqrt(), a.a2.sqrt());
+        let l31 = co * a.a4 / l11;
+        let l32 = -s * a.a4 / l22;
+        let l33 = (S::cst(a.a3) - l31 * l31 - l32 * l32).sqrt();
+        for col in 0..k {
+            let y1 = c[col] / l11;
+            let y2 = c[k + col] / l22;
+            let y3 = (c[2 * k + col] - l31 * y1 - l32 * y2) / l33;
+            let x3 = y3 / l33;
+            c[2 * k + col] = x3;
+            c[k + col] = (y2 - l32 * x3) / l22;
+            c[col] = (y1 - l31 * x3) / l11;
+        }
     }
 }
 
@@ -117,6 +144,9 @@ impl<S: Scalar> MechanicsOf<S> for PprRobot {
     fn bias(&self, q: &[S], qd: &[S], out: &mut [S]) {
         let (_, h, _) = self.terms(q[2], qd[2], &[S::zero(), S::zero()]);
         out[..3].copy_from_slice(&h);
+    }
+    fn solve_mass(&self, q: &[S], c: &mut [S], k: usize) {
+        self.solve_mass_at(q[2], c, k);
     }
     fn input_map(&self, q: &[S], out: &mut [S]) {
         // column k of J^T is J^T e_k
@@ -183,6 +213,10 @@ impl Plant for PprRobot {
         Some(self)
     }
     fn as_lagrangian(&self) -> Option<&dyn Lagrangian> {
+        Some(self)
+    }
+    /// The dynamics are generic, branch-free code (the solve included) and do not read `t`.
+    fn on_lanes(&self) -> Option<&dyn Dynamics<nrfl_core::Batch>> {
         Some(self)
     }
 }
