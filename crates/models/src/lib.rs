@@ -29,6 +29,9 @@ pub use flexjoint::{FlexJoint, FlexJoint2};
 pub use ppr::PprRobot;
 
 #[cfg(test)]
+mod lanes_tests;
+
+#[cfg(test)]
 pub(crate) mod test_rng {
     /// Deterministic pseudo-random numbers in [-1, 1] (xorshift64), shared by the unit tests.
     pub(crate) struct Rng(pub(crate) u64);

@@ -594,4 +594,41 @@ mod tests {
         assert!(nan.validate().unwrap_err().to_string().contains("plant.d3"));
         assert!(PprRobot::default().validate().is_ok());
     }
+
+    /// The structured solve (constant leading block in f64) equals the generic
+    /// Cholesky of the assembled $M$ exactly (`==`: the same operations with
+    /// the products by $l_{21} = 0$ left out, which only could flip the sign of
+    /// a zero), and the pivoting LU to a few roundings ($\kappa(M) \le 30$ for
+    /// Table 1 at these states: $10^{-13}$ relative).
+    #[test]
+    fn structured_solve_is_the_generic_cholesky() {
+        let p = PprRobot::default();
+        for (x, f) in states(50) {
+            let mut c = [f[0], f[1], x[5], -f[1], 2.0 * f[0], x[4]]; // two columns
+            let mut generic = c;
+            p.solve_mass_at(x[2], &mut c, 2);
+            let (mut m, _, _) = p.terms(x[2], x[5], &f);
+            nrfl_core::linalg::solve_spd_in_place(&mut m, &mut generic, 2);
+            assert_eq!(c, generic, "at {x:?}");
+            let rhs = [[f[0], x[5], 2.0 * f[0]], [f[1], -f[1], x[4]]];
+            for (col, b) in rhs.iter().enumerate() {
+                let (mut m, _, _) = p.terms(x[2], x[5], &f);
+                let mut lu = *b;
+                assert!(solve_in_place(&mut m, &mut lu));
+                for i in 0..3 {
+                    assert!((c[i * 2 + col] - lu[i]).abs() <= 1e-13 * (1.0 + lu[i].abs()), "at {x:?}: {} vs LU {}", c[i * 2 + col], lu[i]);
+                }
+            }
+        }
+    }
+
+    /// An unphysical robot ($I_3 < 0$ with $a_2a_3 < a_4^2$, which `validate`
+    /// refuses) has an indefinite $M$ near $q_3 = 0$: NaN accelerations, no panic.
+    #[test]
+    fn a_mass_matrix_that_is_not_positive_definite_gives_nan() {
+        let bad = PprRobot { m2: 0.01, i3: -0.5, ..Default::default() };
+        assert!(bad.validate().is_err());
+        let a = bad.accelerations(&[0.1, 0.2, 0.3, 0.0, 0.0, 0.0], &[1.0, 2.0]);
+        assert!(a.iter().all(|v| v.is_nan()), "{a:?}");
+    }
 }

@@ -6,6 +6,7 @@ use super::*;
 use crate::cascade::Cascade;
 use crate::energy::LagrangianPlant;
 use nrfl_core::lie::flow_jets;
+use nrfl_core::linalg::solve_in_place;
 use nrfl_core::mechanics::{MechanicalDims, MechanicsOf, forward_dynamics, partial_feedback};
 use nrfl_core::{Dims, Dynamics};
 use nrfl_core::{Dual64, Jet};
@@ -23,6 +24,12 @@ fn planar(n: usize) -> FlexJoint {
     p.link_damping = (0..n).map(|i| 0.1 + 0.05 * i as f64).collect();
     p.motor_damping = (0..n).map(|i| 0.2 + 0.1 * i as f64).collect();
     p
+}
+
+/// A planar arm with rotors for any n (`planar` runs out of mass at n = 7).
+pub(crate) fn long_arm(n: usize) -> FlexJoint {
+    let f = |a: f64, b: f64| (0..n).map(|i| a / (1.0 + b * i as f64)).collect::<Vec<f64>>();
+    FlexJoint::planar_with_rotors(&f(1.0, 0.2), &f(0.5, 0.1), &f(0.02, 0.1), &f(0.1, 0.1), &f(100.0, -0.05), 9.81)
 }
 
 /// A planar arm with a user M2 (not from rotors) and a full M3.
@@ -601,4 +608,106 @@ fn lie_derivatives_through_the_lagrangian_equal_the_hand_written_ones() {
     check("default", &arm, &LagrangianPlant(arm.clone()), &mut rng);
     let arm3 = planar(3);
     check("planar n=3", &arm3, &LagrangianPlant(arm3.clone()), &mut rng);
+}
+
+/// The motor-first block Cholesky ([`flex_solve_mass`]) against the pivoting
+/// LU on the whole assembled $M$ ([`flex_mass`]), and against the generic
+/// Cholesky of the assembled $M$, for every variant, n = 2..9 (n = 9 takes the
+/// heap scratch), three right-hand sides at random states.
+///
+/// Each solver is backward stable with normwise backward error
+/// $\eta \le n_q\gamma_{3n_q+1}$ (Cholesky; the block route is the Cholesky of a
+/// symmetric permutation of $M$) or $\rho\,n_q\gamma_{3n_q+1}$ (LU, growth $\rho \le 2^{n_q-1}$),
+/// so two solutions differ by at most $\kappa(\eta_1 + \eta_2)$ relative to
+/// $\|x\|$ (first order; factor 2 for the rest), $\kappa \le \kappa_F =
+/// \|M\|_F\|M^{-1}\|_F$ computed here. The residual of the block solve is
+/// bounded by its backward error alone: $\|Mx - r\| \le 2(\eta + (n_q+1)u)\|M\|_F\|x\|$.
+#[test]
+fn block_cholesky_solves_like_lu_on_the_whole_mass_matrix() {
+    let mut rng = Rng(0x5EED_0F_B10C);
+    fn check<F: FlexJointModel>(what: &str, f: &F, rng: &mut Rng) {
+        let (n, k) = (f.n(), 3);
+        let nq = 2 * n;
+        let u = f64::EPSILON / 2.0;
+        let nf = nq as f64;
+        for _ in 0..10 {
+            let q = rng.vec(nq, 3.0);
+            let r = rng.vec(nq * k, 100.0);
+            let mut x = r.clone();
+            flex_solve_mass(f, &q[..n], &mut x, k);
+            let mut m = vec![0.0; nq * nq];
+            flex_mass(f, &q, &mut m);
+            // M^{-1} by LU, for kappa_F
+            let mut inv = vec![0.0; nq * nq];
+            for c in 0..nq {
+                let mut a = m.clone();
+                let mut e = vec![0.0; nq];
+                e[c] = 1.0;
+                assert!(solve_in_place(&mut a, &mut e));
+                for i in 0..nq {
+                    inv[i * nq + c] = e[i];
+                }
+            }
+            let fro = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let kappa = fro(&m) * fro(&inv);
+            let eta = nf * (3.0 * nf + 1.0) * u;
+            let mut chol = m.clone();
+            let mut xc = r.clone();
+            nrfl_core::linalg::solve_spd_in_place(&mut chol, &mut xc, k);
+            for col in 0..k {
+                let xb: Vec<f64> = (0..nq).map(|i| x[i * k + col]).collect();
+                let mut a = m.clone();
+                let mut xl: Vec<f64> = (0..nq).map(|i| r[i * k + col]).collect();
+                assert!(solve_in_place(&mut a, &mut xl));
+                let xg: Vec<f64> = (0..nq).map(|i| xc[i * k + col]).collect();
+                let diff = |a: &[f64], b: &[f64]| fro(&a.iter().zip(b).map(|(x, y)| x - y).collect::<Vec<_>>()) / fro(b);
+                let lu_bound = 2.0 * kappa * eta * (1.0 + 2f64.powi(nq as i32 - 1));
+                assert!(diff(&xb, &xl) <= lu_bound, "{what}: block vs LU {:e} > {lu_bound:e}", diff(&xb, &xl));
+                let chol_bound = 2.0 * kappa * 2.0 * eta;
+                assert!(diff(&xb, &xg) <= chol_bound, "{what}: block vs whole Cholesky {:e} > {chol_bound:e}", diff(&xb, &xg));
+                let res: Vec<f64> = (0..nq).map(|i| (0..nq).map(|j| m[i * nq + j] * xb[j]).sum::<f64>() - r[i * k + col]).collect();
+                let res_bound = 2.0 * (eta + (nf + 1.0) * u) * fro(&m) * fro(&xb);
+                assert!(fro(&res) <= res_bound, "{what}: residual {:e} > {res_bound:e}", fro(&res));
+            }
+        }
+    }
+    for (what, robot) in robots() {
+        check(&what, &robot, &mut rng);
+    }
+    for n in [5, 8, 9] {
+        let arm = long_arm(n);
+        arm.validate().unwrap();
+        check(&format!("long arm n={n}"), &arm, &mut rng);
+    }
+    check("flexjoint2", &FlexJoint2::default(), &mut rng);
+}
+
+/// A mass matrix that is not positive definite (which `validate` refuses)
+/// gives non-finite accelerations without a panic (on lanes: `crate::lanes_tests`);
+/// the velocities are still copied. Three ways: a rotor inertia below the
+/// coupling it carries (the Schur complement fails), a motor inertia that is
+/// not positive definite ($M_3$ itself), the backstepping paper's robot with $p_4^2/p_6 > M_{1,11}$.
+#[test]
+fn mass_matrices_that_are_not_positive_definite_give_non_finite_accelerations() {
+    let mut schur = planar(3);
+    schur.m3[1][1] = 0.01;
+    let mut motor = planar(3);
+    motor.m3[2][2] = -0.2;
+    let two = FlexJoint2 { p6: 0.01, ..FlexJoint2::default() };
+    let plants: Vec<(&str, &dyn Plant)> = vec![("schur", &schur), ("motor", &motor), ("flexjoint2", &two)];
+    let mut rng = Rng(99);
+    for (what, p) in plants {
+        assert!(p.validate().is_err(), "{what}: validate must refuse it");
+        let (ns, nu) = (p.n_states(), p.n_inputs());
+        let nq = ns / 2;
+        for _ in 0..5 {
+            let (x, u) = (rng.vec(ns, 1.0), rng.vec(nu, 1.0));
+            let mut f = vec![0.0; ns];
+            p.xdot(0.0, &x, &u, &mut f);
+            assert_eq!(&f[..nq], &x[nq..], "{what}: velocities");
+            // planar(3) with m3[1][1] = 0.01 fails at every q (the rotor's own
+            // coupling exceeds it); the others fail everywhere by construction
+            assert!(f[nq..].iter().all(|v| !v.is_finite()), "{what}: {f:?}");
+        }
+    }
 }
