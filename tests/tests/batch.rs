@@ -104,3 +104,78 @@ fn batch_results_do_not_depend_on_lane_neighbours() {
         }
     }
 }
+
+/// A joint-space PD law on the actuated coordinates, $u_k = -k_p q_{a_k} - k_d\dot q_{a_k}$:
+/// generic, branch-free, does not read `t`, so it offers itself on lanes. It
+/// exists to drive the mechanical plants through the batched path (the
+/// papers' controllers for them do not run on lanes).
+#[derive(Debug)]
+struct JointPd {
+    n_q: usize,
+    /// The coordinate each input acts on.
+    actuated: Vec<usize>,
+    kp: f64,
+    kd: f64,
+}
+
+impl<S: nrfl_core::Scalar> nrfl_core::Control<S> for JointPd {
+    fn control(&self, _t: f64, x: &[S], _mode: &nrfl_core::Mode, u: &mut [S]) {
+        for (k, &i) in self.actuated.iter().enumerate() {
+            u[k] = -(x[i] * self.kp) - x[self.n_q + i] * self.kd;
+        }
+    }
+}
+
+impl Controller for JointPd {
+    fn n_states(&self) -> usize {
+        2 * self.n_q
+    }
+    fn n_inputs(&self) -> usize {
+        self.actuated.len()
+    }
+    fn on_lanes(&self) -> Option<&dyn nrfl_core::Control<nrfl_core::Batch>> {
+        Some(self)
+    }
+}
+
+/// The mechanical plants (Cholesky solve on lanes) through the batched
+/// integrator: every sample's summary equals the scalar run's bit for bit, for
+/// the backstepping paper's robot, a 3-link arm (the flexjoint3 scenarios' plant type) and the
+/// PPR robot (its Cartesian forces act on q2 and q1), with a refused start among them.
+#[test]
+fn mechanical_plants_batch_equals_scalar() {
+    let plants: Vec<(&str, Box<dyn Plant>, JointPd, Vec<f64>)> = vec![
+        (
+            "flexjoint2",
+            Box::new(nrfl_models::FlexJoint2::default()),
+            JointPd { n_q: 4, actuated: vec![2, 3], kp: 400.0, kd: 40.0 },
+            vec![1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0],
+        ),
+        (
+            "flexjoint n=3",
+            Box::new(nrfl_tests::planar_arm(3, 9.81)),
+            JointPd { n_q: 6, actuated: vec![3, 4, 5], kp: 200.0, kd: 30.0 },
+            vec![0.5; 12],
+        ),
+        (
+            "ppr",
+            Box::new(nrfl_models::PprRobot::default()),
+            JointPd { n_q: 3, actuated: vec![1, 0], kp: 4.0, kd: 4.0 },
+            vec![1.0, 1.0, 0.5, 0.5, 0.5, 0.5],
+        ),
+    ];
+    let mut rng = Rng::new(23);
+    for (what, plant, c, scale) in &plants {
+        let mut x0s: Vec<Vec<f64>> = (0..2 * LANES + 3).map(|_| rng.vec(scale)).collect();
+        x0s[5][0] = f64::NAN; // refused before the run
+        for method in METHODS {
+            let cfg = SimConfig { t_end: 1.5, method, ..SimConfig::default() };
+            assert!(batchable(plant.as_ref(), c, &cfg), "{what}: must take the batched path");
+            let batched = simulate_many(plant.as_ref(), c, &x0s, 0.0, &cfg);
+            for (k, (x0, b)) in x0s.iter().zip(&batched).enumerate() {
+                assert_eq!(format!("{b:?}"), scalar(plant.as_ref(), c, x0, &cfg), "{what}, {method:?}: sample {k} from {x0:?}");
+            }
+            assert!(batched.iter().filter(|r| r.is_ok()).count() == x0s.len() - 1, "{what}, {method:?}: every valid start runs");
+        }
+    }
+}
