@@ -101,9 +101,23 @@ pub fn solve_in_place<S: Scalar>(a: &mut [S], b: &mut [S]) -> bool {
 /// Where $A$ is not positive definite the first pivot under the root that is
 /// $\le 0$ yields $l_{jj}$ NaN (negative) or zero (and then divisions by zero):
 /// see the module docs for how that reaches the solution.
+/// Sizes up to 4 run a copy of the loops with $n$ known at compile time
+/// (unrolled, no bounds checks): the same operations in the same order, so
+/// the same bits as the general loop.
 #[inline]
 pub fn cholesky_in_place<S: Scalar>(a: &mut [S], n: usize) {
-    debug_assert!(a.len() >= n * n);
+    match n {
+        1 => cholesky_body(a, 1),
+        2 => cholesky_body(a, 2),
+        3 => cholesky_body(a, 3),
+        4 => cholesky_body(a, 4),
+        _ => cholesky_body(a, n),
+    }
+}
+
+#[inline(always)]
+fn cholesky_body<S: Scalar>(a: &mut [S], n: usize) {
+    let a = &mut a[..n * n];
     for j in 0..n {
         let mut d = a[j * n + j];
         for k in 0..j {
@@ -136,13 +150,32 @@ pub fn cholesky_solve_in_place<S: Scalar>(l: &[S], n: usize, c: &mut [S], k: usi
 /// row-major `l` ($n \times n$), $C$ row-major $n \times k$. The factor may be
 /// of another type than the right-hand side (`f64` constants applied to
 /// lanes or jets: a constant block factored once in `f64`).
+/// Small $n$ (and $k = 1$) are unrolled as in [`cholesky_in_place`].
 #[inline]
 pub fn lower_solve_in_place<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
 where
     T: Copy,
     S: Scalar + Mul<T, Output = S> + Div<T, Output = S>,
 {
-    debug_assert!(l.len() >= n * n && c.len() >= n * k);
+    match (n, k) {
+        (1, 1) => lower_body(l, 1, c, 1),
+        (2, 1) => lower_body(l, 2, c, 1),
+        (3, 1) => lower_body(l, 3, c, 1),
+        (4, 1) => lower_body(l, 4, c, 1),
+        (2, _) => lower_body(l, 2, c, k),
+        (3, _) => lower_body(l, 3, c, k),
+        (4, _) => lower_body(l, 4, c, k),
+        _ => lower_body(l, n, c, k),
+    }
+}
+
+#[inline(always)]
+fn lower_body<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
+where
+    T: Copy,
+    S: Scalar + Mul<T, Output = S> + Div<T, Output = S>,
+{
+    let (l, c) = (&l[..n * n], &mut c[..n * k]);
     for i in 0..n {
         for j in 0..i {
             let f = l[i * n + j];
@@ -165,7 +198,25 @@ where
     T: Copy,
     S: Scalar + Mul<T, Output = S> + Div<T, Output = S>,
 {
-    debug_assert!(l.len() >= n * n && c.len() >= n * k);
+    match (n, k) {
+        (1, 1) => upper_body(l, 1, c, 1),
+        (2, 1) => upper_body(l, 2, c, 1),
+        (3, 1) => upper_body(l, 3, c, 1),
+        (4, 1) => upper_body(l, 4, c, 1),
+        (2, _) => upper_body(l, 2, c, k),
+        (3, _) => upper_body(l, 3, c, k),
+        (4, _) => upper_body(l, 4, c, k),
+        _ => upper_body(l, n, c, k),
+    }
+}
+
+#[inline(always)]
+fn upper_body<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
+where
+    T: Copy,
+    S: Scalar + Mul<T, Output = S> + Div<T, Output = S>,
+{
+    let (l, c) = (&l[..n * n], &mut c[..n * k]);
     for i in (0..n).rev() {
         for j in i + 1..n {
             let f = l[j * n + i];
