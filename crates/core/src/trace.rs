@@ -35,10 +35,10 @@
 //! binary method that `f64::powi` performs, see [`Sym`]), `powf` with its
 //! constant exponent, `sqrt`, `cbrt` ([`crate::scalar::fast_cbrt`]), `sin`, `cos`,
 //! `tan`, `exp`, `ln`, `sin_cos` (a `sin` and a `cos` node, fused back into one
-//! instruction on the tape), and `root(n)` for $n \ge 4$ (one node evaluated by
-//! the scalar's own `root`, because the default branches on the sign).
-//! Control flow, loop counts and `f64` parameters are fixed at trace time: the
-//! tape is the program *at those parameters*, valid for every input value.
+//! instruction on the tape), and `root(n)` for $n \ne 1, 2, 3$ (one node
+//! evaluated by the scalar's own `root`, because the default branches on the
+//! sign). Control flow, loop counts and `f64` parameters are fixed at trace
+//! time: the tape is the program *at those parameters*, valid for every input value.
 //!
 //! ## The fallback contract
 //!
@@ -50,16 +50,18 @@
 //! keeps the untraced path for such code. Reading a constant is harmless and
 //! allowed (every input-free expression is folded to a constant node). Other
 //! misuse is an error too, never a panic: a trace inside a trace on the same
-//! thread ([`TraceError::Nested`]), a [`Sym`] kept from another trace or made
-//! outside one ([`TraceError::ForeignSym`]), a tape too large for its 16-bit
-//! register numbers ([`TraceError::TooLarge`]), and, at evaluation, slices of
-//! the wrong length ([`Error::Dimension`]).
+//! thread ([`TraceError::Nested`]; the closure API makes other overlaps on one
+//! thread impossible), a [`Sym`] kept from another trace or made outside one
+//! ([`TraceError::ForeignSym`]), a tape too large for its 16-bit register
+//! numbers ([`TraceError::TooLarge`]), and, at evaluation, slices of the wrong
+//! length ([`Error::Dimension`]). A panic in the closure propagates, and
+//! leaves no trace under way behind.
 //!
 //! ## Simplifications, and why they are exact
 //!
 //! As each node is built (never by re-association, so every surviving
-//! operation is the one the direct `f64` code performs, on the same operands,
-//! in the same order, and rounds the same way):
+//! operation is one the direct `f64` code performs, or one that rounds the same
+//! real number, on the same operands):
 //!
 //! - **hash-consing**: the same operation on the same operand nodes is the same
 //!   node; `a + b` and `b + a` (also `*`) are one node, since IEEE addition
@@ -74,6 +76,14 @@
 //! - **annihilation**: $x \cdot 0 = 0 \cdot x = 0$. This assumes $x$ finite (for
 //!   $x = \pm\infty$ or NaN the direct code gives NaN, the tape $0$); the sign
 //!   of the zero may differ, too.
+//! - **exact rewrites**, bit for bit for every input including zeros and
+//!   infinities: $x + (-y) = (-y) + x = x - y$ and $x - (-y) = x + y$ (IEEE
+//!   defines $x - y$ as $x + (-y)$); $(-x)y = x(-y)$, $(-x)/c = x/(-c)$,
+//!   $c/(-y) = (-c)/y$, $(-x)(-y) = xy$ for constants $c$ (round-to-nearest is
+//!   symmetric under negation); $x / 2^k = x \cdot 2^{-k}$ when $2^{-k}$ is a
+//!   normal number (both round the same real number). They remove the negations
+//!   of recurrences like $c_k = -\frac1k\sum_j \dots$ and turn divisions into
+//!   products that the tape fuses.
 //!
 //! So a tape's results equal the direct `f64` code's up to the sign of zero
 //! (compare with `==`, which identifies $\pm 0$), for finite intermediate values.
@@ -82,16 +92,30 @@
 //!
 //! ## The tape
 //!
-//! Dead code is eliminated from the outputs back. The live nodes, in the order
-//! they were built (which is topological), become instructions of eight bytes
-//! (an opcode and three 16-bit register numbers) on a register file laid out as
-//! `[constants | inputs | temporaries]`: constants are loaded once per
-//! [`Scratch`], inputs are copied in at each call, and temporaries are
-//! allocated by liveness (a register is reused as soon as its value's last
-//! reader has run, last freed first), which keeps the file a few hundred
-//! registers for thousands of instructions. [`Tape::eval`] runs the tape with
-//! the [`Scalar`] operations of any scalar; on [`crate::Lanes`] every lane therefore
-//! performs exactly the `f64` operations of the scalar run, bit for bit.
+//! Dead code is eliminated from the outputs back. The live nodes become
+//! instructions: a `sin` and a `cos` of one operand become one `sin_cos`, and a
+//! product read only by one sum or difference is fused into it (`mul_add`
+//! $ab + c$, `mul_sub` $ab - c$, `sub_mul` $c - ab$: the same two roundings
+//! in one instruction, not an FMA). The instructions are then scheduled into
+//! runs of one opcode (greedy list scheduling, see `schedule`), and the
+//! interpreter dispatches once per run and loops over the run's operands
+//! (eight bytes: four 16-bit register numbers). Measured on the Taylor
+//! recurrence of `tests/benches/tape.rs` (884 instructions unfused): in the
+//! order built, nearly every instruction changes opcode (715 runs) and the
+//! dispatch is an indirect branch that mispredicts, 3.1 ns per instruction;
+//! in 66 runs, 1.35 ns; fused into 566 instructions, 1.5 ns each but 0.84 µs
+//! in all, against 2.7 µs at first.
+//!
+//! The register file is laid out as `[constants | inputs | temporaries]`:
+//! constants are loaded once per [`Scratch`], inputs are copied in at each
+//! call, temporaries are allocated by liveness (a register is reused as soon
+//! as its value's last reader has run, last freed first), which keeps the file
+//! to a few hundred registers for thousands of instructions (162 for the
+//! benchmark: 10 KB on [`crate::Batch`]). The file has a power-of-two length, so
+//! that masked register numbers need no bounds checks. [`Tape::eval`] runs the
+//! tape with the [`Scalar`] operations of any scalar; on [`crate::Lanes`] every
+//! lane therefore performs exactly the `f64` operations of the scalar run, bit
+//! for bit.
 
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -181,8 +205,8 @@ impl Op {
     }
 }
 
-/// FxHash (rustc's hasher): the keys are a few small integers, for which
-/// SipHash's DoS resistance buys nothing. Ten lines, so no crate.
+/// FxHash (rustc's hasher) with a finalizer: the keys are a few small
+/// integers, for which SipHash's DoS resistance buys nothing. A few lines, so no crate.
 #[derive(Default)]
 struct Fx(u64);
 
@@ -209,9 +233,17 @@ impl Hasher for Fx {
     fn write_isize(&mut self, v: isize) {
         self.write_u64(v as u64);
     }
+    /// With murmur3's finalizer: the table indexes by the low bits, and a
+    /// product alone leaves them zero for constants with trailing zero bits
+    /// (`k + 0.5`), which made tracing quadratic.
     #[inline]
     fn finish(&self) -> u64 {
-        self.0
+        let mut h = self.0;
+        h ^= h >> 33;
+        h = h.wrapping_mul(0xff51_afd7_ed55_8ccd);
+        h ^= h >> 33;
+        h = h.wrapping_mul(0xc4ce_b9fe_1a85_ec53);
+        h ^ (h >> 33)
     }
 }
 
@@ -356,6 +388,8 @@ impl Graph {
             self.simplified += 1;
             return self.constant(b.apply(p, q));
         }
+        let (b, x, y) = self.rewrite(b, x, y);
+        let (cx, cy) = (self.konst(x), self.konst(y));
         // `== 0.0` accepts both zeros: `x + (-0) = x` exactly, `x + (+0)` up to the sign of a zero result.
         let identity = match b {
             Bin::Add if cy == Some(0.0) => Some(x),
@@ -378,6 +412,36 @@ impl Graph {
         let (x, y) = if matches!(b, Bin::Add | Bin::Mul) && y < x { (y, x) } else { (x, y) };
         self.intern(Op::Bin(b, x, y))
     }
+
+    /// Rewrites that are exact for every input (see the module documentation):
+    /// negations moved into a sum's sign or a constant, and division by a power of two.
+    fn rewrite(&mut self, b: Bin, x: u32, y: u32) -> (Bin, u32, u32) {
+        let neg = |g: &Self, id: u32| match g.ops[id as usize] {
+            Op::Un(Un::Neg, inner) => Some(inner),
+            _ => None,
+        };
+        let (b, x, y) = match (b, neg(self, x), neg(self, y), self.konst(x), self.konst(y)) {
+            (Bin::Add, _, Some(y0), ..) => (Bin::Sub, x, y0),             // x + (-y) = x - y
+            (Bin::Add, Some(x0), ..) => (Bin::Sub, y, x0),                // (-x) + y = y - x
+            (Bin::Sub, _, Some(y0), ..) => (Bin::Add, x, y0),             // x - (-y) = x + y
+            (Bin::Mul | Bin::Div, Some(x0), Some(y0), ..) => (b, x0, y0), // (-x)(-y) = xy, also for /
+            (Bin::Mul | Bin::Div, Some(x0), _, _, Some(c)) => (b, x0, self.constant(-c)), // (-x)c = x(-c)
+            (Bin::Mul | Bin::Div, _, Some(y0), Some(c), _) => (b, self.constant(-c), y0), // c(-y) = (-c)y
+            _ => (b, x, y),
+        };
+        match (b, self.konst(y).and_then(exact_reciprocal)) {
+            (Bin::Div, Some(r)) => (Bin::Mul, x, self.constant(r)), // x / 2^k = x * 2^-k
+            _ => (b, x, y),
+        }
+    }
+}
+
+/// `1 / c` if `c` is a power of two (up to sign) whose reciprocal is a normal
+/// number: then `x / c` and `x * (1 / c)` round the same real number.
+fn exact_reciprocal(c: f64) -> Option<f64> {
+    const MANTISSA: u64 = (1 << 52) - 1;
+    let r = 1.0 / c;
+    (c.is_normal() && r.is_normal() && c.to_bits() & MANTISSA == 0 && r.to_bits() & MANTISSA == 0).then_some(r)
 }
 
 thread_local! {
@@ -641,6 +705,11 @@ impl Drop for ActiveTrace {
 /// `Vec`, an array, a slice). Only the closure's own trace may be used in it;
 /// see the module documentation for what fails and why.
 pub fn trace<O: AsRef<[Sym]>>(x0: &[f64], f: impl FnOnce(&[Sym]) -> O) -> Result<Tape, TraceError> {
+    trace_with(x0, TapeOptions::default(), f)
+}
+
+/// [`trace`] with the compilation steps chosen (for measurements).
+pub fn trace_with<O: AsRef<[Sym]>>(x0: &[f64], options: TapeOptions, f: impl FnOnce(&[Sym]) -> O) -> Result<Tape, TraceError> {
     if x0.len() > u16::MAX as usize {
         return Err(TraceError::TooLarge(format!("{} inputs (at most {})", x0.len(), u16::MAX)));
     }
@@ -677,126 +746,98 @@ pub fn trace<O: AsRef<[Sym]>>(x0: &[f64], f: impl FnOnce(&[Sym]) -> O) -> Result
     if g.full {
         return Err(TraceError::TooLarge(format!("more than {} nodes", u32::MAX)));
     }
-    compile(&g, &outputs)
+    compile(&g, &outputs, options)
 }
 
 // ---------------------------------------------------------------------------
 // The tape
 
-/// One instruction: registers `d` (destination), `a`, `b`. Eight bytes.
-#[derive(Clone, Copy, Debug)]
-enum Instr {
-    Add {
-        d: u16,
-        a: u16,
-        b: u16,
-    },
-    Sub {
-        d: u16,
-        a: u16,
-        b: u16,
-    },
-    Mul {
-        d: u16,
-        a: u16,
-        b: u16,
-    },
-    Div {
-        d: u16,
-        a: u16,
-        b: u16,
-    },
-    Neg {
-        d: u16,
-        a: u16,
-    },
-    Sqrt {
-        d: u16,
-        a: u16,
-    },
-    Cbrt {
-        d: u16,
-        a: u16,
-    },
-    Sin {
-        d: u16,
-        a: u16,
-    },
-    Cos {
-        d: u16,
-        a: u16,
-    },
-    Tan {
-        d: u16,
-        a: u16,
-    },
-    Exp {
-        d: u16,
-        a: u16,
-    },
-    Ln {
-        d: u16,
-        a: u16,
-    },
-    /// `(s, c) = a.sin_cos()`.
-    SinCos {
-        s: u16,
-        c: u16,
-        a: u16,
-    },
-    /// `d = a.powf(exps[e])`.
-    Powf {
-        d: u16,
-        a: u16,
-        e: u16,
-    },
-    /// `d = a.root(roots[n])`.
-    Root {
-        d: u16,
-        a: u16,
-        n: u16,
-    },
+/// An opcode of the tape.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+enum Code {
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Neg,
+    Sqrt,
+    Cbrt,
+    Sin,
+    Cos,
+    Tan,
+    Exp,
+    Ln,
+    /// `r[d] = sin r[a]`, `r[b] = cos r[a]`.
+    SinCos,
+    /// `r[d] = r[a].powf(exps[b])`
+    Powf,
+    /// `r[d] = r[a].root(roots[b])`
+    Root,
+    /// `r[d] = r[a] * r[b] + r[c]`: two roundings, the product's then the sum's.
+    MulAdd,
+    /// `r[d] = r[a] * r[b] - r[c]`
+    MulSub,
+    /// `r[d] = r[c] - r[a] * r[b]`
+    SubMul,
 }
 
-const KINDS: [&str; 15] = ["add", "sub", "mul", "div", "neg", "sqrt", "cbrt", "sin", "cos", "tan", "exp", "ln", "sin_cos", "powf", "root"];
+const N_CODES: usize = 18;
 
-impl Instr {
-    fn kind(self) -> usize {
-        match self {
-            Instr::Add { .. } => 0,
-            Instr::Sub { .. } => 1,
-            Instr::Mul { .. } => 2,
-            Instr::Div { .. } => 3,
-            Instr::Neg { .. } => 4,
-            Instr::Sqrt { .. } => 5,
-            Instr::Cbrt { .. } => 6,
-            Instr::Sin { .. } => 7,
-            Instr::Cos { .. } => 8,
-            Instr::Tan { .. } => 9,
-            Instr::Exp { .. } => 10,
-            Instr::Ln { .. } => 11,
-            Instr::SinCos { .. } => 12,
-            Instr::Powf { .. } => 13,
-            Instr::Root { .. } => 14,
-        }
+/// The names reported by [`TapeStats`], in the order of [`Code`].
+const CODE_NAMES: [&str; N_CODES] = [
+    "add", "sub", "mul", "div", "neg", "sqrt", "cbrt", "sin", "cos", "tan", "exp", "ln", "sin_cos", "powf", "root", "mul_add", "mul_sub",
+    "sub_mul",
+];
+
+impl Code {
+    /// The opcode of a graph node, `None` for inputs and constants (which are registers).
+    fn of(op: Op) -> Option<Code> {
+        Some(match op {
+            Op::Bin(Bin::Add, ..) => Code::Add,
+            Op::Bin(Bin::Sub, ..) => Code::Sub,
+            Op::Bin(Bin::Mul, ..) => Code::Mul,
+            Op::Bin(Bin::Div, ..) => Code::Div,
+            Op::Un(Un::Neg, _) => Code::Neg,
+            Op::Un(Un::Sqrt, _) => Code::Sqrt,
+            Op::Un(Un::Cbrt, _) => Code::Cbrt,
+            Op::Un(Un::Sin, _) => Code::Sin,
+            Op::Un(Un::Cos, _) => Code::Cos,
+            Op::Un(Un::Tan, _) => Code::Tan,
+            Op::Un(Un::Exp, _) => Code::Exp,
+            Op::Un(Un::Ln, _) => Code::Ln,
+            Op::Powf(..) => Code::Powf,
+            Op::Root(..) => Code::Root,
+            Op::Input(_) | Op::Const(_) => return None,
+        })
     }
+}
 
-    /// The registers read and written (for the validity check of [`compile`]).
-    fn registers(self) -> [u16; 3] {
-        match self {
-            Instr::Add { d, a, b } | Instr::Sub { d, a, b } | Instr::Mul { d, a, b } | Instr::Div { d, a, b } => [d, a, b],
-            Instr::Neg { d, a }
-            | Instr::Sqrt { d, a }
-            | Instr::Cbrt { d, a }
-            | Instr::Sin { d, a }
-            | Instr::Cos { d, a }
-            | Instr::Tan { d, a }
-            | Instr::Exp { d, a }
-            | Instr::Ln { d, a }
-            | Instr::Powf { d, a, .. }
-            | Instr::Root { d, a, .. } => [d, a, a],
-            Instr::SinCos { s, c, a } => [s, c, a],
-        }
+/// The operands of one instruction, eight bytes: `r[d] = op(r[a], r[b], r[c])`
+/// (unused ones 0; `b` is a table index for `Powf` and `Root`, the second
+/// destination for `SinCos`). The opcode is its run's.
+#[derive(Clone, Copy, Debug)]
+struct Instr {
+    d: u16,
+    a: u16,
+    b: u16,
+    c: u16,
+}
+
+/// How [`trace_with`] compiles a trace; [`trace`] takes the default, all on.
+/// The switches let the benchmark (`tests/benches/tape.rs`) measure what each buys.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TapeOptions {
+    /// Reorder the instructions into runs of one opcode (see the module documentation).
+    pub group_runs: bool,
+    /// Fuse a product that only a sum or difference reads into it (`mul_add`,
+    /// `mul_sub`, `sub_mul`: the same two roundings, one instruction).
+    pub fuse_mul_add: bool,
+}
+
+impl Default for TapeOptions {
+    fn default() -> Self {
+        TapeOptions { group_runs: true, fuse_mul_add: true }
     }
 }
 
@@ -807,6 +848,8 @@ pub struct Tape {
     n_inputs: usize,
     /// Registers `0..consts.len()`.
     consts: Vec<f64>,
+    /// Consecutive instructions of one opcode: `(opcode, count)`.
+    runs: Vec<(Code, u32)>,
     code: Vec<Instr>,
     exps: Vec<f64>,
     roots: Vec<u32>,
@@ -821,9 +864,12 @@ pub struct TapeStats {
     pub inputs: usize,
     pub outputs: usize,
     pub instructions: usize,
-    /// Instruction counts by kind (`"add"`, ..., `"sin_cos"`, `"powf"`, `"root"`), zero counts left out.
+    /// Instruction counts by kind (`"add"`, ..., `"sin_cos"`, `"powf"`, `"root"`,
+    /// `"mul_add"`, `"mul_sub"`, `"sub_mul"`), zero counts left out.
     pub by_kind: Vec<(&'static str, usize)>,
-    /// Registers of the file, constants and inputs included.
+    /// Runs of one opcode (the interpreter dispatches once per run).
+    pub runs: usize,
+    /// Registers used, constants and inputs included.
     pub registers: usize,
     pub constants: usize,
     /// Operations the traced code performed on [`Sym`]s (constants not counted) ...
@@ -849,12 +895,13 @@ impl fmt::Display for TapeStats {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "tape: {} inputs -> {} outputs, {} instructions on {} registers ({} constants)\n\
+            "tape: {} inputs -> {} outputs, {} instructions in {} runs on {} registers ({} constants)\n\
              trace: {} operations, {} merged by hash-consing, {} simplified; {} nodes, {} live\n\
              instructions:",
             self.inputs,
             self.outputs,
             self.instructions,
+            self.runs,
             self.registers,
             self.constants,
             self.ops_requested,
@@ -870,11 +917,145 @@ impl fmt::Display for TapeStats {
     }
 }
 
+/// One instruction before register allocation: its node (or a sin and a cos
+/// of one operand, `dst` both), opcode and operand nodes.
+struct Step {
+    node: Op,
+    code: Code,
+    dst: [u32; 2],
+    args: [u32; 3],
+    n_args: usize,
+}
+
+impl Step {
+    fn args(&self) -> &[u32] {
+        &self.args[..self.n_args]
+    }
+
+    fn dsts(&self) -> impl Iterator<Item = u32> + '_ {
+        self.dst.iter().copied().filter(|&d| d != u32::MAX)
+    }
+}
+
+/// The live computed nodes in the order built (topological), with a sin and
+/// a cos of one operand fused into one step at the first of the two, and (if
+/// asked) a product read only by a sum or difference fused into that.
+fn steps(g: &Graph, live: &[bool], outputs: &[u32], fuse_mul_add: bool) -> Vec<Step> {
+    let n = g.ops.len();
+    let mut uses = vec![0u32; n];
+    for i in (0..n).filter(|&i| live[i]) {
+        let (args, m) = g.ops[i].operands();
+        for &a in &args[..m] {
+            uses[a as usize] += 1;
+        }
+    }
+    for &o in outputs {
+        uses[o as usize] += 2; // an output is never fused away
+    }
+    let lone_product = |x: u32| match g.ops[x as usize] {
+        Op::Bin(Bin::Mul, a, b) if fuse_mul_add && uses[x as usize] == 1 => Some([a, b]),
+        _ => None,
+    };
+    let mut fused = vec![false; n];
+    let mut steps = Vec::new();
+    for i in 0..n {
+        let op = g.ops[i];
+        let Some(code) = Code::of(op) else { continue };
+        if !live[i] || fused[i] {
+            continue;
+        }
+        let (args, m) = op.operands();
+        let step = |code: Code, args: [u32; 3], n_args: usize| Step { node: op, code, dst: [i as u32, u32::MAX], args, n_args };
+        let partner = match op {
+            Op::Un(Un::Sin, a) => g.index.get(&Op::Un(Un::Cos, a)).map(|&c| (i as u32, c, a)),
+            Op::Un(Un::Cos, a) => g.index.get(&Op::Un(Un::Sin, a)).map(|&s| (s, i as u32, a)),
+            _ => None,
+        };
+        if let Some((s, c, a)) = partner.filter(|&(s, c, _)| live[s as usize] && live[c as usize]) {
+            fused[s as usize] = true;
+            fused[c as usize] = true;
+            steps.push(Step { node: op, code: Code::SinCos, dst: [s, c], args: [a, 0, 0], n_args: 1 });
+            continue;
+        }
+        // (product, other operand, opcode); `x + a*b` is `a*b + x`, the sum being commutative
+        let fusion = match op {
+            Op::Bin(Bin::Add, x, y) => {
+                lone_product(x).map(|p| (x, p, y, Code::MulAdd)).or(lone_product(y).map(|p| (y, p, x, Code::MulAdd)))
+            }
+            Op::Bin(Bin::Sub, x, y) => {
+                lone_product(x).map(|p| (x, p, y, Code::MulSub)).or(lone_product(y).map(|p| (y, p, x, Code::SubMul)))
+            }
+            _ => None,
+        };
+        match fusion {
+            Some((product, [a, b], c, code)) => {
+                fused[product as usize] = true; // built earlier: its step is dropped below
+                steps.push(step(code, [a, b, c], 3));
+            }
+            None => steps.push(step(code, [args[0], args[1], 0], m)),
+        }
+    }
+    steps.retain(|st| st.code != Code::Mul || !fused[st.dst[0] as usize]);
+    steps
+}
+
+/// Reorders the steps (a topological order still) into long runs of one
+/// opcode: greedy list scheduling that keeps to the current opcode while one
+/// of its steps is ready, taking them in the order they became ready (which
+/// interleaves independent chains: 5-8% faster than in the order built), and
+/// otherwise switches to the opcode with the most ready steps (about as fast
+/// as the earliest one's, with fewer registers).
+fn schedule(n_nodes: usize, steps: Vec<Step>) -> Vec<Step> {
+    use std::collections::VecDeque;
+    let mut producer = vec![usize::MAX; n_nodes];
+    for (k, st) in steps.iter().enumerate() {
+        for d in st.dsts() {
+            producer[d as usize] = k;
+        }
+    }
+    let mut waiting = vec![0usize; steps.len()];
+    let mut consumers: Vec<Vec<usize>> = vec![Vec::new(); steps.len()];
+    for (k, st) in steps.iter().enumerate() {
+        let mut seen = [usize::MAX; 3];
+        for (j, &x) in st.args().iter().enumerate() {
+            let p = producer[x as usize];
+            if p != usize::MAX && !seen.contains(&p) {
+                seen[j] = p;
+                waiting[k] += 1;
+                consumers[p].push(k);
+            }
+        }
+    }
+    let mut ready: Vec<VecDeque<usize>> = vec![VecDeque::new(); N_CODES];
+    for (k, st) in steps.iter().enumerate() {
+        if waiting[k] == 0 {
+            ready[st.code as usize].push_back(k);
+        }
+    }
+    let mut order = Vec::with_capacity(steps.len());
+    let mut cur = 0;
+    while let Some(k) = ready[cur].pop_front().or_else(|| {
+        cur = (0..N_CODES).max_by_key(|&q| ready[q].len())?;
+        ready[cur].pop_front()
+    }) {
+        order.push(k);
+        for &c in &consumers[k] {
+            waiting[c] -= 1;
+            if waiting[c] == 0 {
+                ready[steps[c].code as usize].push_back(c);
+            }
+        }
+    }
+    debug_assert_eq!(order.len(), steps.len(), "the steps are topologically sorted");
+    let mut steps: Vec<Option<Step>> = steps.into_iter().map(Some).collect();
+    order.into_iter().filter_map(|k| steps[k].take()).collect()
+}
+
 const NO_USE: usize = usize::MAX;
 const FOREVER: usize = usize::MAX - 1;
 
-/// Dead-code elimination, sin/cos fusion, and register allocation by liveness.
-fn compile(g: &Graph, outputs: &[u32]) -> Result<Tape, TraceError> {
+/// Dead-code elimination, fusion, scheduling, and register allocation by liveness.
+fn compile(g: &Graph, outputs: &[u32], options: TapeOptions) -> Result<Tape, TraceError> {
     let n = g.ops.len();
     let mut live = vec![false; n];
     for &o in outputs {
@@ -888,41 +1069,14 @@ fn compile(g: &Graph, outputs: &[u32]) -> Result<Tape, TraceError> {
             }
         }
     }
-
-    // The schedule: live computed nodes in the order built, a sin and a cos of
-    // one operand as one step at the first of the two.
-    struct Step {
-        op: Op,
-        dst: [u32; 2],
-        two: bool,
-    }
-    let mut fused = vec![false; n];
-    let mut steps = Vec::new();
-    for i in 0..n {
-        if !live[i] || fused[i] {
-            continue;
-        }
-        let op = g.ops[i];
-        let partner = match op {
-            Op::Un(Un::Sin, a) => g.index.get(&Op::Un(Un::Cos, a)).map(|&c| (i as u32, c, a)),
-            Op::Un(Un::Cos, a) => g.index.get(&Op::Un(Un::Sin, a)).map(|&s| (s, i as u32, a)),
-            Op::Input(_) | Op::Const(_) => continue,
-            _ => None,
-        };
-        match partner {
-            Some((s, c, a)) if live[s as usize] && live[c as usize] => {
-                fused[s as usize] = true;
-                fused[c as usize] = true;
-                steps.push(Step { op: Op::Un(Un::Sin, a), dst: [s, c], two: true });
-            }
-            _ => steps.push(Step { op, dst: [i as u32, 0], two: false }),
-        }
+    let mut steps = steps(g, &live, outputs, options.fuse_mul_add);
+    if options.group_runs {
+        steps = schedule(n, steps);
     }
 
     let mut last = vec![NO_USE; n];
     for (k, st) in steps.iter().enumerate() {
-        let (args, m) = st.op.operands();
-        for &a in &args[..m] {
+        for &a in st.args() {
             last[a as usize] = k;
         }
     }
@@ -952,70 +1106,67 @@ fn compile(g: &Graph, outputs: &[u32]) -> Result<Tape, TraceError> {
     let mut exps: Vec<f64> = Vec::new();
     let mut roots: Vec<u32> = Vec::new();
     let mut code = Vec::with_capacity(steps.len());
-    let too_many = |what: &str, n: usize| TraceError::TooLarge(format!("{n} {what} (at most 65536)"));
-    let r16 = |r: u32| r as u16; // checked below: every register is < n_regs <= 65536
+    let mut runs: Vec<(Code, u32)> = Vec::new();
     for (k, st) in steps.iter().enumerate() {
-        let (args, m) = st.op.operands();
-        let a = args.map(|x| reg[x as usize]);
-        // operands whose last reader is this step free their registers before the
-        // destination is allocated: the interpreter reads before it writes
-        for j in 0..m {
-            let x = args[j] as usize;
-            if last[x] == k && !matches!(g.ops[x], Op::Const(_)) && (j == 0 || args[1] != args[0]) {
-                free.push(reg[x]);
+        let args = st.args();
+        let mut a = [0u16; 3];
+        for (j, &x) in args.iter().enumerate() {
+            a[j] = reg[x as usize] as u16; // < n_regs <= 65536, checked below
+        }
+        // Operands whose last reader is this step free their registers before the
+        // destinations are allocated: the interpreter reads before it writes.
+        for (j, &x) in args.iter().enumerate() {
+            if last[x as usize] == k && !matches!(g.ops[x as usize], Op::Const(_)) && !args[..j].contains(&x) {
+                free.push(reg[x as usize]);
             }
         }
-        for &d in &st.dst[..1 + st.two as usize] {
+        for d in st.dsts() {
             reg[d as usize] = free.pop().unwrap_or_else(|| {
                 n_regs += 1;
                 (n_regs - 1) as u32
             });
         }
-        let d = r16(reg[st.dst[0] as usize]);
-        let (x, y) = (r16(a[0]), r16(a[1]));
-        code.push(match st.op {
-            Op::Un(Un::Sin, _) if st.two => Instr::SinCos { s: d, c: r16(reg[st.dst[1] as usize]), a: x },
-            Op::Bin(Bin::Add, ..) => Instr::Add { d, a: x, b: y },
-            Op::Bin(Bin::Sub, ..) => Instr::Sub { d, a: x, b: y },
-            Op::Bin(Bin::Mul, ..) => Instr::Mul { d, a: x, b: y },
-            Op::Bin(Bin::Div, ..) => Instr::Div { d, a: x, b: y },
-            Op::Un(Un::Neg, _) => Instr::Neg { d, a: x },
-            Op::Un(Un::Sqrt, _) => Instr::Sqrt { d, a: x },
-            Op::Un(Un::Cbrt, _) => Instr::Cbrt { d, a: x },
-            Op::Un(Un::Sin, _) => Instr::Sin { d, a: x },
-            Op::Un(Un::Cos, _) => Instr::Cos { d, a: x },
-            Op::Un(Un::Tan, _) => Instr::Tan { d, a: x },
-            Op::Un(Un::Exp, _) => Instr::Exp { d, a: x },
-            Op::Un(Un::Ln, _) => Instr::Ln { d, a: x },
-            Op::Powf(_, p) => {
+        let b = match (st.code, st.node) {
+            (Code::SinCos, _) => reg[st.dst[1] as usize] as u16,
+            (Code::Powf, Op::Powf(_, p)) => {
                 exps.push(f64::from_bits(p));
-                Instr::Powf { d, a: x, e: (exps.len() - 1) as u16 }
+                (exps.len() - 1) as u16
             }
-            Op::Root(_, r) => {
+            (Code::Root, Op::Root(_, r)) => {
                 roots.push(r);
-                Instr::Root { d, a: x, n: (roots.len() - 1) as u16 }
+                (roots.len() - 1) as u16
             }
-            Op::Input(_) | Op::Const(_) => unreachable!("not scheduled"),
-        });
+            _ => a[1],
+        };
+        code.push(Instr { d: reg[st.dst[0] as usize] as u16, a: a[0], b, c: a[2] });
+        match runs.last_mut() {
+            Some((c, len)) if *c == st.code => *len += 1,
+            _ => runs.push((st.code, 1)),
+        }
     }
-    if n_regs > 1 << 16 {
-        return Err(too_many("registers", n_regs));
+    if n_regs > MAX_FILE {
+        return Err(TraceError::TooLarge(format!("{n_regs} registers (at most {MAX_FILE})")));
     }
     if exps.len() > 1 << 16 || roots.len() > 1 << 16 {
-        return Err(too_many("powf/root instructions", exps.len().max(roots.len())));
+        return Err(TraceError::TooLarge(format!("{} powf and {} root instructions (at most 65536 each)", exps.len(), roots.len())));
     }
-    // The interpreter indexes with these; a bad register would be a bug here.
-    debug_assert!(code.iter().all(|i| i.registers().iter().all(|&r| (r as usize) < n_regs)));
 
-    let mut counts = [0usize; KINDS.len()];
-    for i in &code {
-        counts[i.kind()] += 1;
+    let mut counts = [0usize; N_CODES];
+    for &(c, len) in &runs {
+        counts[c as usize] += len as usize;
+    }
+    let mut by_kind = Vec::new();
+    for (k, &c) in counts.iter().enumerate() {
+        if c > 0 {
+            by_kind.push((CODE_NAMES[k], c));
+        }
     }
     let stats = TapeStats {
         inputs: g.n_inputs,
         outputs: outputs.len(),
         instructions: code.len(),
-        by_kind: KINDS.iter().zip(counts).filter(|&(_, c)| c > 0).map(|(&k, c)| (k, c)).collect(),
+        by_kind,
+        runs: runs.len(),
         registers: n_regs,
         constants: nc,
         ops_requested: g.requested,
@@ -1028,6 +1179,7 @@ fn compile(g: &Graph, outputs: &[u32]) -> Result<Tape, TraceError> {
         id: NEXT_TAPE.fetch_add(1, Ordering::Relaxed),
         n_inputs: g.n_inputs,
         consts,
+        runs,
         code,
         exps,
         roots,
@@ -1036,6 +1188,9 @@ fn compile(g: &Graph, outputs: &[u32]) -> Result<Tape, TraceError> {
         stats,
     })
 }
+
+/// The largest register file: register numbers are 16 bits.
+const MAX_FILE: usize = 1 << 16;
 
 /// The register file of one scalar type, reusable across calls (and tapes:
 /// it is rebound, reallocating, when handed a different tape).
@@ -1056,13 +1211,13 @@ impl<S: Scalar> Scratch<S> {
         Self::default()
     }
 
-    /// The registers for `tape`, its constants loaded.
+    /// The register file for `tape`, its constants loaded.
     #[inline]
     fn bind(&mut self, tape: &Tape) -> &mut [S] {
         if self.tape != tape.id {
             self.regs.clear();
             self.regs.extend(tape.consts.iter().map(|&c| S::cst(c)));
-            self.regs.resize(tape.n_regs, S::zero());
+            self.regs.resize(tape.file_len(), S::zero());
             self.tape = tape.id;
         }
         &mut self.regs
@@ -1115,33 +1270,81 @@ impl Tape {
         Ok(out)
     }
 
-    #[inline]
+    /// The register file's length: a power of two of at least 256, so that
+    /// the interpreter's register numbers, masked to it, need no bounds checks.
+    fn file_len(&self) -> usize {
+        FILE_LENS.into_iter().find(|&n| n >= self.n_regs).unwrap_or(MAX_FILE)
+    }
+
+    /// Runs the code on a register file of [`Tape::file_len`] entries.
     fn run<S: Scalar>(&self, r: &mut [S]) {
-        for &ins in &self.code {
-            match ins {
-                Instr::Add { d, a, b } => r[d as usize] = r[a as usize] + r[b as usize],
-                Instr::Sub { d, a, b } => r[d as usize] = r[a as usize] - r[b as usize],
-                Instr::Mul { d, a, b } => r[d as usize] = r[a as usize] * r[b as usize],
-                Instr::Div { d, a, b } => r[d as usize] = r[a as usize] / r[b as usize],
-                Instr::Neg { d, a } => r[d as usize] = -r[a as usize],
-                Instr::Sqrt { d, a } => r[d as usize] = r[a as usize].sqrt(),
-                Instr::Cbrt { d, a } => r[d as usize] = r[a as usize].cbrt(),
-                Instr::Sin { d, a } => r[d as usize] = r[a as usize].sin(),
-                Instr::Cos { d, a } => r[d as usize] = r[a as usize].cos(),
-                Instr::Tan { d, a } => r[d as usize] = r[a as usize].tan(),
-                Instr::Exp { d, a } => r[d as usize] = r[a as usize].exp(),
-                Instr::Ln { d, a } => r[d as usize] = r[a as usize].ln(),
-                Instr::SinCos { s, c, a } => {
-                    let (vs, vc) = r[a as usize].sin_cos();
-                    r[s as usize] = vs;
-                    r[c as usize] = vc;
+        macro_rules! sized {
+            ($($n:literal)*) => {
+                match r.len() {
+                    $($n => if let Ok(r) = <&mut [S; $n]>::try_from(&mut *r) { return self.run_on(r) },)*
+                    _ => {}
                 }
-                Instr::Powf { d, a, e } => r[d as usize] = r[a as usize].powf(self.exps[e as usize]),
-                Instr::Root { d, a, n } => r[d as usize] = r[a as usize].root(self.roots[n as usize]),
+            };
+        }
+        sized!(256 1024 4096 16384 65536); // FILE_LENS
+        unreachable!("`Scratch::bind` makes files of `FILE_LENS` entries");
+    }
+
+    /// The interpreter: one dispatch per run, then a tight loop over its
+    /// instructions. Masking with `N - 1` changes no register number (all are
+    /// below `n_regs <= N`) and lets the compiler drop the bounds checks
+    /// (measured: 8% of the time on `f64`, 14% on `Batch`, for the benchmark's recurrence).
+    #[inline]
+    fn run_on<S: Scalar, const N: usize>(&self, r: &mut [S; N]) {
+        let mut code = &self.code[..];
+        for &(op, len) in &self.runs {
+            let (seg, rest) = code.split_at(len as usize);
+            code = rest;
+            macro_rules! each {
+                (|$a:ident, $b:ident, $c:ident| $e:expr) => {
+                    for &Instr { d, a, b, c } in seg {
+                        let ($a, $b, $c) = (a as usize & (N - 1), b as usize & (N - 1), c as usize & (N - 1));
+                        r[d as usize & (N - 1)] = $e;
+                    }
+                };
+            }
+            match op {
+                Code::Add => each!(|a, b, _c| r[a] + r[b]),
+                Code::Sub => each!(|a, b, _c| r[a] - r[b]),
+                Code::Mul => each!(|a, b, _c| r[a] * r[b]),
+                Code::Div => each!(|a, b, _c| r[a] / r[b]),
+                Code::Neg => each!(|a, _b, _c| -r[a]),
+                Code::Sqrt => each!(|a, _b, _c| r[a].sqrt()),
+                Code::Cbrt => each!(|a, _b, _c| r[a].cbrt()),
+                Code::Sin => each!(|a, _b, _c| r[a].sin()),
+                Code::Cos => each!(|a, _b, _c| r[a].cos()),
+                Code::Tan => each!(|a, _b, _c| r[a].tan()),
+                Code::Exp => each!(|a, _b, _c| r[a].exp()),
+                Code::Ln => each!(|a, _b, _c| r[a].ln()),
+                Code::SinCos => each!(|a, b, _c| {
+                    let (s, c) = r[a].sin_cos();
+                    r[b] = c;
+                    s
+                }),
+                Code::Powf => {
+                    for &Instr { d, a, b, .. } in seg {
+                        r[d as usize & (N - 1)] = r[a as usize & (N - 1)].powf(self.exps[b as usize]);
+                    }
+                }
+                Code::Root => {
+                    for &Instr { d, a, b, .. } in seg {
+                        r[d as usize & (N - 1)] = r[a as usize & (N - 1)].root(self.roots[b as usize]);
+                    }
+                }
+                Code::MulAdd => each!(|a, b, c| r[a] * r[b] + r[c]),
+                Code::MulSub => each!(|a, b, c| r[a] * r[b] - r[c]),
+                Code::SubMul => each!(|a, b, c| r[c] - r[a] * r[b]),
             }
         }
     }
 }
+
+const FILE_LENS: [usize; 5] = [256, 1024, 4096, 16384, MAX_FILE];
 
 #[cfg(test)]
 mod tests {
@@ -1336,7 +1539,9 @@ mod tests {
         assert_eq!(s.nodes, 2 + 1 + 10 + 1 + 1 + 10 + 10 + 99, "{s}");
         assert_eq!(s.ops_simplified, 1, "{s}");
         assert_eq!(s.ops_merged, 99 + 100 + 99 + 90 + 90, "{s}"); // x1*x0 merges with x0*x1 from the first iteration on
-        assert_eq!(s.instructions, 1 + 1 + 10 + 10 + 99, "{s}");
+        // x0*x1, sin, the 10 products b*w fused into their sums b*w + a, the 99 accumulations
+        assert_eq!(s.instructions, 1 + 1 + 10 + 99, "{s}");
+        assert_eq!(s.count("mul_add"), 10, "{s}");
         assert_eq!(s.constants, 10, "{s}"); // the zero is dead
         // a chain: a handful of registers, however long the program
         assert!(s.registers <= 10 + 2 + 14, "{s}");
@@ -1363,7 +1568,7 @@ mod tests {
             ("-1 * x", |x| Sym::cst(-1.0) * x, |x| -1.0 * x, 1),
             ("0 - (-x)", |x| Sym::zero() - (-x), |x| 0.0 - (-x), 0), // -(-x) = x; the -x built on the way is dead
             ("x * 2 (no rule)", |x| x * 2.0, |x| x * 2.0, 1),
-            ("x / -1 (no rule)", |x| x / -1.0, |x| x / -1.0, 1),
+            ("x / -1", |x| x / -1.0, |x| x / -1.0, 1), // x * -1 (a power of two), then -x
         ];
         for (rule, f, g, left) in cases {
             let tape = trace(&[0.75], |x| [f(x[0])]).unwrap();
@@ -1376,6 +1581,75 @@ mod tests {
         // `0 - (-x)`: the negation built for it is the `-x` already there
         let tape = trace(&[0.5], |x| [Sym::zero() - (-x[0]), -x[0]]).unwrap();
         assert_eq!(tape.stats().instructions, 1, "{}", tape.stats());
+    }
+
+    /// The rewrites are exact for every input, bit for bit (zeros' signs,
+    /// infinities, subnormals, overflow; NaN is only required to stay NaN).
+    #[test]
+    fn each_rewrite_is_exact_bit_for_bit() {
+        // (rule, traced, direct, instructions left, one of them `kind`) on two inputs
+        type Case = (&'static str, fn(Sym, Sym) -> Sym, fn(f64, f64) -> f64, usize, &'static str);
+        let cases: [Case; 12] = [
+            ("x + (-y) = x - y", |x, y| x + (-y), |x, y| x + (-y), 1, "sub"),
+            ("(-x) + y = y - x", |x, y| -x + y, |x, y| -x + y, 1, "sub"),
+            ("x - (-y) = x + y", |x, y| x - (-y), |x, y| x - (-y), 1, "add"),
+            ("(-x)(-y) = xy", |x, y| -x * -y, |x, y| -x * -y, 1, "mul"),
+            ("(-x)/(-y) = x/y", |x, y| -x / -y, |x, y| -x / -y, 1, "div"),
+            ("(-x) 3 = x (-3)", |x, _| -x * 3.0, |x, _| -x * 3.0, 1, "mul"),
+            ("3 (-y) = (-3) y", |_, y| Sym::cst(3.0) * -y, |_, y| 3.0 * -y, 1, "mul"),
+            ("(-x) / 3 = x / (-3)", |x, _| -x / 3.0, |x, _| -x / 3.0, 1, "div"),
+            ("3 / (-y) = (-3) / y", |_, y| Sym::cst(3.0) / -y, |_, y| 3.0 / -y, 1, "div"),
+            ("x / 4 = x * 0.25", |x, _| x / 4.0, |x, _| x / 4.0, 1, "mul"),
+            ("x / 2^-1000 = x * 2^1000", |x, _| x / 2f64.powi(-1000), |x, _| x / 2f64.powi(-1000), 1, "mul"),
+            ("x / 2^1023 (reciprocal subnormal: kept)", |x, _| x / 2f64.powi(1023), |x, _| x / 2f64.powi(1023), 1, "div"),
+        ];
+        let special =
+            [0.0, -0.0, 1.0, -2.5, 3.0, 1e-310, -5e-324, 1e308, -1e308, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MIN_POSITIVE];
+        for (rule, f, g, left, kind) in cases {
+            let tape = trace(&[0.75, 1.5], |x| [f(x[0], x[1])]).unwrap();
+            let st = tape.stats();
+            assert!(st.instructions == left && st.count(kind) == 1, "{rule}: {st}");
+            for x in special {
+                for y in special {
+                    let (got, want) = (tape.eval_f64(&[x, y]).unwrap()[0], g(x, y));
+                    assert!(got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()), "{rule} at ({x}, {y}): {got} vs {want}");
+                }
+            }
+        }
+    }
+
+    /// Scheduling and fusion change neither the results (bit for bit) nor the
+    /// meaning: the same Taylor recurrence through every combination of options.
+    #[test]
+    fn options_do_not_change_the_bits() {
+        let f = |x: &[Sym]| pendula::<Sym, 4, 8>(x, 0);
+        let all = [(false, false), (false, true), (true, false), (true, true)]
+            .map(|(group_runs, fuse_mul_add)| trace_with(&[0.2; 8], TapeOptions { group_runs, fuse_mul_add }, f).unwrap());
+        let (plain, best) = (all[0].stats(), all[3].stats());
+        assert!(best.runs * 5 < plain.runs && best.instructions < plain.instructions, "{plain}\n{best}");
+        assert_eq!(plain.count("mul_add"), 0);
+        let mut rng = Rng(5);
+        for _ in 0..100 {
+            let x = rng.point(8, 2.0);
+            let want = all[0].eval_f64(&x).unwrap();
+            for t in &all[1..] {
+                let got = t.eval_f64(&x).unwrap();
+                assert!(got.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits()), "{got:?} vs {want:?}");
+            }
+        }
+    }
+
+    /// Register numbers are 16 bits: a tape that needs more registers is refused, one at the limit runs.
+    #[test]
+    fn register_file_limit() {
+        let wide = |n: usize| move |x: &[Sym]| [(0..n).fold(x[0], |acc, k| acc + (k as f64 + 0.5))]; // n constants
+        assert!(matches!(trace(&[1.0], wide(70_000)), Err(TraceError::TooLarge(_))));
+        let tape = trace(&[1.0], wide(65_000)).unwrap();
+        assert!(tape.stats().registers > 65_000);
+        assert_eq!(tape.eval_f64(&[1.0]).unwrap(), [wide_f64(1.0, 65_000)]);
+        fn wide_f64(x: f64, n: usize) -> f64 {
+            (0..n).fold(x, |acc, k| acc + (k as f64 + 0.5))
+        }
     }
 
     /// Constant folding uses the interpreter's functions, bit for bit (`fast_cbrt`, `root`, `powi`).
