@@ -191,7 +191,7 @@ enum Op {
     Bin(Bin, u32, u32),
     /// `x.powf(p)` with the bits of `p`.
     Powf(u32, u64),
-    /// `Scalar::root(x, n)`, `n` not 1, 2 or 3.
+    /// [`root_node`]`(x, n)`, `n` not 1, 2 or 3.
     Root(u32, u32),
 }
 
@@ -323,7 +323,7 @@ impl Graph {
             Op::Un(u, a) => u.apply(v(a)),
             Op::Bin(b, x, y) => b.apply(v(x), v(y)),
             Op::Powf(a, p) => v(a).powf(f64::from_bits(p)),
-            Op::Root(a, n) => Scalar::root(v(a), n),
+            Op::Root(a, n) => root_node(v(a), n),
         };
         self.push(op, value)
     }
@@ -653,7 +653,7 @@ impl Scalar for Sym {
                 match g.konst(a) {
                     Some(x) => {
                         g.simplified += 1;
-                        g.constant(Scalar::root(x, n))
+                        g.constant(root_node(x, n))
                     }
                     None => g.intern(Op::Root(a, n)),
                 }
@@ -751,6 +751,13 @@ pub fn trace_with<O: AsRef<[Sym]>>(x0: &[f64], options: TapeOptions, f: impl FnO
 
 // ---------------------------------------------------------------------------
 // The tape
+
+/// What a `root` node computes, on any scalar: the one definition for the
+/// trace point's values, constant folding and the interpreter.
+#[inline(always)]
+fn root_node<S: Scalar>(x: S, n: u32) -> S {
+    x.root(n)
+}
 
 /// An opcode of the tape.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -1333,7 +1340,7 @@ impl Tape {
                 }
                 Code::Root => {
                     for &Instr { d, a, b, .. } in seg {
-                        r[d as usize & (N - 1)] = r[a as usize & (N - 1)].root(self.roots[b as usize]);
+                        r[d as usize & (N - 1)] = root_node(r[a as usize & (N - 1)], self.roots[b as usize]);
                     }
                 }
                 Code::MulAdd => each!(|a, b, c| r[a] * r[b] + r[c]),
@@ -1732,6 +1739,17 @@ mod tests {
         // the error converts to the crate's error for callers that report it
         let e: Error = TraceError::Nested.into();
         assert!(e.to_string().contains("nested"));
+    }
+
+    /// A tape is shared by the threads of a sweep; each keeps its own scratch.
+    #[test]
+    fn tape_is_send_and_sync() {
+        fn shareable<T: Send + Sync>() {}
+        shareable::<Tape>();
+        shareable::<Scratch<Batch>>();
+        let tape = trace(&[0.5], |x| [x[0].sin() * 2.0]).unwrap();
+        let from_thread = std::thread::scope(|s| s.spawn(|| tape.eval_f64(&[0.25]).unwrap()).join().unwrap());
+        assert_eq!(from_thread, [0.25f64.sin() * 2.0]);
     }
 
     #[test]
