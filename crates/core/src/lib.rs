@@ -4,7 +4,9 @@
 //! [`DualJet`], a dual over jets, for energies differentiated on jets),
 //! the [`Plant`] / [`Controller`] plugin traits, the Lie-derivative engine
 //! ([`lie`]), linear design helpers ([`hurwitz`]), exact real-root counting
-//! ([`poly`]) and the error type for bad input.
+//! ([`poly`]), tracing a generic function into a hash-consed expression
+//! graph and a register tape that replays it on any scalar ([`trace`]), and
+//! the error type for bad input.
 //!
 //! ## Physics written once, used three ways
 //!
