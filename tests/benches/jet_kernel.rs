@@ -96,3 +96,32 @@ fn flexjoint2_batch(bencher: divan::Bencher) {
         divan::black_box(c.z_and_v_generic(&divan::black_box(xb)))
     });
 }
+
+/// The torque law compiled to a tape (`nrfl_controllers::compiled`), one state per call.
+#[divan::bench(sample_size = 100)]
+fn flexjoint2_tape(bencher: divan::Bencher) {
+    let (_, c, x) = robot();
+    let law = c.compiled().expect("the step law traces").clone();
+    let mut k = 0;
+    let mut u = [0.0; 2];
+    bencher.bench_local(|| {
+        k = (k + 1) % x.len();
+        law.eval(divan::black_box(&x[k]), &mut u);
+        divan::black_box(u)
+    });
+}
+
+/// The compiled law on lanes, 8 states per call (items/s counts states).
+#[divan::bench(sample_size = 100)]
+fn flexjoint2_tape_batch(bencher: divan::Bencher) {
+    let (_, c, x) = robot();
+    let law = c.compiled().expect("the step law traces").clone();
+    let mut k = 0;
+    let mut u = [Batch::splat(0.0); 2];
+    bencher.counter(divan::counter::ItemsCount::new(LANES)).bench_local(|| {
+        k = (k + LANES) % (x.len() - LANES);
+        let xb: [Batch; 8] = std::array::from_fn(|i| Lanes(std::array::from_fn(|l| x[k + l][i])));
+        law.eval_lanes(&divan::black_box(xb), &mut u);
+        divan::black_box(u)
+    });
+}

@@ -179,3 +179,28 @@ fn mechanical_plants_batch_equals_scalar() {
         }
     }
 }
+
+/// The backstepping paper's robot under its backstepping law, compiled to a tape
+/// (`nrfl_controllers::compiled`) and run on lanes: every sample's summary equals
+/// the scalar run's bit for bit (both designs; domain 1e3 as the shipped
+/// scenarios, so some of these starts leave it), and the sweep engine batches it.
+#[test]
+fn compiled_backstepping_batch_equals_scalar() {
+    use nrfl_controllers::backstepping::{design, flexjoint2::FlexJoint2Backstepping};
+    let plant = nrfl_models::FlexJoint2::default();
+    let unit = FlexJoint2Backstepping::new(&plant, [4.0; 8]).unwrap();
+    let bandwidth = unit.clone().with_bandwidth(None, design::DEFAULT_GAMMA).unwrap();
+    let mut rng = Rng::new(31);
+    for (what, c) in [("c = 4", &unit), ("bandwidth", &bandwidth)] {
+        let mut x0s: Vec<Vec<f64>> = (0..2 * LANES + 3).map(|_| rng.vec(&[1.5, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 1.0])).collect();
+        x0s[0] = c.equilibrium().to_vec();
+        x0s[0][1] += 0.3; // the section 4 start's size
+        let cfg = SimConfig { t_end: 3.0, domain_limit: 1e3, ..SimConfig::default() };
+        assert!(batchable(&plant, c, &cfg), "{what}: must take the batched path");
+        let batched = simulate_many(&plant, c, &x0s, 0.0, &cfg);
+        for (k, (x0, b)) in x0s.iter().zip(&batched).enumerate() {
+            assert_eq!(format!("{b:?}"), scalar(&plant, c, x0, &cfg), "{what}: sample {k} from {x0:?}");
+        }
+        assert!(batched.iter().all(|r| r.is_ok()), "{what}");
+    }
+}

@@ -43,6 +43,15 @@ use crate::run::{
 mod dop853;
 mod dopri5;
 
+/// Fewer samples than this run one at a time even when batchable: a batch
+/// costs all [`LANES`] lanes per step however few are busy, and a lane costs
+/// 0.25-0.7 of a scalar right-hand side (the chained kernel: 158 ns per 8 lanes
+/// against 29 ns scalar, break-even at 5.5 busy lanes; the robot's compiled
+/// law: 1.24 µs against 0.63 µs, break-even at 2), so batches of 1-3 gain nothing or lose.
+/// A sweep that varies a plant parameter gives every sample its own model,
+/// hence groups of one (`Case::same_model`). The rows are the same either way.
+pub const MIN_BATCH: usize = LANES / 2;
+
 /// Whether [`simulate_many`] batches this plant and controller under `cfg`
 /// (otherwise it runs each sample through [`simulate`]).
 pub fn batchable(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig) -> bool {
@@ -71,7 +80,7 @@ pub fn simulate_many(
     let (Some(lane_plant), Some(lane_control)) = (plant.on_lanes(), controller.on_lanes()) else {
         return x0s.iter().map(|x| scalar(x)).collect();
     };
-    if !batchable(plant, controller, cfg) || cfg.validate().is_err() {
+    if !batchable(plant, controller, cfg) || cfg.validate().is_err() || x0s.len() < MIN_BATCH {
         return x0s.iter().map(|x| scalar(x)).collect();
     }
     match cfg.method {
