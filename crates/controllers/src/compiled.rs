@@ -30,7 +30,13 @@ pub struct CompiledLaw {
 
 impl fmt::Debug for CompiledLaw {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "CompiledLaw({} inputs, {} outputs, {} instructions)", self.tape.n_inputs(), self.tape.n_outputs(), self.stats().instructions)
+        write!(
+            f,
+            "CompiledLaw({} inputs, {} outputs, {} instructions)",
+            self.tape.n_inputs(),
+            self.tape.n_outputs(),
+            self.stats().instructions
+        )
     }
 }
 

@@ -135,6 +135,8 @@ enum Un {
     Neg,
     Sqrt,
     Cbrt,
+    /// [`Scalar::cbrt_correctly_rounded`] (the value part of a jet's `cbrt`).
+    CbrtCr,
     Sin,
     Cos,
     Tan,
@@ -152,6 +154,7 @@ impl Un {
             Un::Neg => -x,
             Un::Sqrt => x.sqrt(),
             Un::Cbrt => x.cbrt(),
+            Un::CbrtCr => x.cbrt_correctly_rounded(),
             Un::Sin => x.sin(),
             Un::Cos => x.cos(),
             Un::Tan => x.tan(),
@@ -648,17 +651,17 @@ impl Scalar for Sym {
             1 => self,
             2 => self.sqrt(),
             3 => self.cbrt(),
-            _ => Sym::build([self], |g, [a]| {
-                g.requested += 1;
-                match g.konst(a) {
-                    Some(x) => {
-                        g.simplified += 1;
-                        g.constant(root_node(x, n))
-                    }
-                    None => g.intern(Op::Root(a, n)),
-                }
-            }),
+            _ => self.root_node(n),
         }
+    }
+    /// One node, as [`Sym::root`] (the default reads the sign): a jet's `root(n)`
+    /// value part, `powf(1/n)` with the odd sign rule, for every `n`.
+    fn root_powf(self, n: u32) -> Self {
+        self.root_node(n | ROOT_POWF)
+    }
+    /// Its own operation, so a tape of jet code keeps `Jet<f64>`'s bits.
+    fn cbrt_correctly_rounded(self) -> Self {
+        self.un(Un::CbrtCr)
     }
 }
 
@@ -752,11 +755,31 @@ pub fn trace_with<O: AsRef<[Sym]>>(x0: &[f64], options: TapeOptions, f: impl FnO
 // ---------------------------------------------------------------------------
 // The tape
 
+/// Flag on a `root` node's `n`: the node is [`Scalar::root_powf`]`(n)`, not [`Scalar::root`]`(n)`
+/// (they differ for `n = 3`: `cbrt` against `powf(1/3)`).
+const ROOT_POWF: u32 = 1 << 31;
+
 /// What a `root` node computes, on any scalar: the one definition for the
 /// trace point's values, constant folding and the interpreter.
 #[inline(always)]
 fn root_node<S: Scalar>(x: S, n: u32) -> S {
-    x.root(n)
+    if n & ROOT_POWF != 0 { x.root_powf(n & !ROOT_POWF) } else { x.root(n) }
+}
+
+impl Sym {
+    /// A `root` node for `n` (with or without [`ROOT_POWF`]), folded on a constant.
+    fn root_node(self, n: u32) -> Self {
+        Sym::build([self], |g, [a]| {
+            g.requested += 1;
+            match g.konst(a) {
+                Some(x) => {
+                    g.simplified += 1;
+                    g.constant(root_node(x, n))
+                }
+                None => g.intern(Op::Root(a, n)),
+            }
+        })
+    }
 }
 
 /// An opcode of the tape.
@@ -770,6 +793,7 @@ enum Code {
     Neg,
     Sqrt,
     Cbrt,
+    CbrtCr,
     Sin,
     Cos,
     Tan,
@@ -789,12 +813,12 @@ enum Code {
     SubMul,
 }
 
-const N_CODES: usize = 18;
+const N_CODES: usize = 19;
 
 /// The names reported by [`TapeStats`], in the order of [`Code`].
 const CODE_NAMES: [&str; N_CODES] = [
-    "add", "sub", "mul", "div", "neg", "sqrt", "cbrt", "sin", "cos", "tan", "exp", "ln", "sin_cos", "powf", "root", "mul_add", "mul_sub",
-    "sub_mul",
+    "add", "sub", "mul", "div", "neg", "sqrt", "cbrt", "cbrt_cr", "sin", "cos", "tan", "exp", "ln", "sin_cos", "powf", "root", "mul_add",
+    "mul_sub", "sub_mul",
 ];
 
 impl Code {
@@ -808,6 +832,7 @@ impl Code {
             Op::Un(Un::Neg, _) => Code::Neg,
             Op::Un(Un::Sqrt, _) => Code::Sqrt,
             Op::Un(Un::Cbrt, _) => Code::Cbrt,
+            Op::Un(Un::CbrtCr, _) => Code::CbrtCr,
             Op::Un(Un::Sin, _) => Code::Sin,
             Op::Un(Un::Cos, _) => Code::Cos,
             Op::Un(Un::Tan, _) => Code::Tan,
@@ -1323,6 +1348,7 @@ impl Tape {
                 Code::Neg => each!(|a, _b, _c| -r[a]),
                 Code::Sqrt => each!(|a, _b, _c| r[a].sqrt()),
                 Code::Cbrt => each!(|a, _b, _c| r[a].cbrt()),
+                Code::CbrtCr => each!(|a, _b, _c| r[a].cbrt_correctly_rounded()),
                 Code::Sin => each!(|a, _b, _c| r[a].sin()),
                 Code::Cos => each!(|a, _b, _c| r[a].cos()),
                 Code::Tan => each!(|a, _b, _c| r[a].tan()),
@@ -1500,6 +1526,33 @@ mod tests {
         // `(2a).sin_cos()` and `a.sin()` with `a.cos()` fuse; `(2a).cos()` is the fused cos
         assert_eq!(t.stats().count("sin_cos"), 2, "{}", t.stats());
         assert_eq!(t.stats().count("root"), 2, "{}", t.stats()); // root(5) and root(4); pow_ratio(_, 3) is cbrt
+    }
+
+    /// Jet code on `Jet<Sym>` reproduces `Jet<f64>` bit for bit, including the
+    /// value parts a jet computes by `cbrt_correctly_rounded` (its `cbrt`) and by
+    /// `root_powf` (its `root(3)`, `root(5)`, with the odd sign rule): each is its
+    /// own operation on the tape, not the scalar's `cbrt`/`root`, and neither reads a value.
+    #[test]
+    fn jets_of_symbols_reproduce_jets_of_f64() {
+        use crate::Jet;
+        fn jet_code<S: Scalar>(x: &[S]) -> [S; 6] {
+            // a(0) in [2, 8] (cbrt of a positive series), b(0) in [-7, -1] (odd roots of a negative one)
+            let mut a = Jet::from_coeffs(&[x[0] + 5.0, x[1], S::zero(), S::zero(), S::zero(), S::zero()]);
+            a.set_coeff(2, x[1] * 0.5);
+            let b = Jet::from_coeffs(&[x[1] - 4.0, x[0], x[0] * x[1], S::zero(), S::zero(), S::zero()]);
+            let y = a.cbrt() * b.root(5) + (a * b).root(3) - b.sin() * a.exp();
+            std::array::from_fn(|k| y.coeff(k))
+        }
+        let t = check_traced("jet roots", 2, 3.0, 300, jet_code::<Sym>, jet_code::<f64>);
+        assert_eq!(t.stats().count("cbrt_cr"), 1, "{}", t.stats());
+        assert_eq!(t.stats().count("cbrt"), 0, "{}", t.stats());
+        assert_eq!(t.stats().count("root"), 2, "{}", t.stats());
+        let r = crate::trace::trace(&[1.0], |x| [x[0].root_powf(3), x[0].cbrt_correctly_rounded()]).unwrap();
+        for v in [-27.5, -1e-300, 0.3, 8.0, 1e10] {
+            let out = r.eval_f64(&[v]).unwrap();
+            assert_eq!(out[0].to_bits(), v.root_powf(3).to_bits(), "root_powf(3) of {v}");
+            assert_eq!(out[1].to_bits(), f64::cbrt(v).to_bits(), "cbrt_correctly_rounded of {v}");
+        }
     }
 
     #[test]

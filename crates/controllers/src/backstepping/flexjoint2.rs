@@ -205,7 +205,8 @@ impl FlexJoint2Backstepping {
         }
         let s = design::step_scales(&step_couplings(plant), 1.0);
         let sigma = std::array::from_fn(|i| s[i]);
-        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains, sigma, omega: 1.0, bandwidth: false, path: None, compiled: None }.compile())
+        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains, sigma, omega: 1.0, bandwidth: false, path: None, compiled: None }
+            .compile())
     }
 
     /// The bandwidth design of [`design`]: scaled couplings $\omega$ (default
