@@ -15,6 +15,10 @@ t in [0, 20], rtol 1e-9, atol 1e-12, domain limit 1e3, at most 50000 steps:
       integrates the starts (k2, q1_2) of that CSV (its t_final is the horizon)
   python3 bench/flexjoint2/run.py --nrfl target/release/nrfl [--n 200]
       runs that nrfl sweep itself (--repeats times), then the C reference: one command
+  python3 bench/flexjoint2/run.py --nrfl target/release/nrfl --states
+      the same with k2 fixed at Table 1's 200 and only the start q1_2 varied: one
+      model for every sample, which nrfl integrates 8 samples at a time on SIMD lanes
+      (a sweep that varies k2 builds a controller per sample and runs them one by one)
 
 --law scaled (default) is nrfl's `backstepping` law (the chain scaled to unit couplings);
 --law unscaled backsteps on the chain as it stands, which is nrfl's
@@ -51,6 +55,7 @@ import benchlib as bl  # noqa: E402
 
 SCENARIO = os.path.join(bl.REPO, "scenarios", "flexjoint2-stiffness.toml")
 T_END, RTOL, ATOL, DOMAIN_LIMIT, MAX_STEPS = 20.0, 1e-9, 1e-12, 1e3, 50000
+K2_TABLE1 = 200.0  # Table 1's k2, fixed by --states
 Q21_0, Q22_0 = 0.0, 0.39269908169872414  # the scenario's q(0) but q1_2
 P7 = 50.0
 
@@ -83,6 +88,8 @@ def main():
     src.add_argument("--nrfl", metavar="BIN", help="an nrfl binary: run its sweep first, then the C reference")
     ap.add_argument("--n", type=int, default=200, help="samples of the nrfl sweep with --nrfl (default 200)")
     ap.add_argument("--law", choices=["scaled", "unscaled"], default="scaled")
+    ap.add_argument("--states", action="store_true",
+                    help="with --nrfl: k2 = 200 for every sample, only q1_2 varied (one model: batched in nrfl)")
     ap.add_argument("--regenerate", action="store_true", help="regenerate the C header with sympy first")
     ap.add_argument("--repeats", type=int, default=3, help="timed passes of C, and nrfl runs (default 3)")
     ap.add_argument("--cflags", default="-O2", help='C compiler flags (default "-O2")')
@@ -95,10 +102,16 @@ def main():
         nrfl_runs = None
         if a.nrfl:
             sets = [f"sweep.n={a.n}", 'sweep.sampler="uniform"', "sim.converge_tol=0", *law_sets(a.law)]
+            if a.states:
+                sets += [f"plant.k2={K2_TABLE1!r}", 'sweep.vary=["q1_2"]', "sweep.lower=[-1.5]", "sweep.upper=[1.5]"]
             rates, cpu, csv_path = bl.run_nrfl(a.nrfl, SCENARIO, sets, tmp, a.repeats, "nrfl")
         else:
             csv_path = a.from_csv
-        rows = bl.read_samples(csv_path, ["k2", "q1_2"])
+        if a.states:
+            # the CSV has no k2 column: every sample has the scenario's k2
+            rows = [dict(r, k2=repr(K2_TABLE1)) for r in bl.read_samples(csv_path, ["q1_2"])]
+        else:
+            rows = bl.read_samples(csv_path, ["k2", "q1_2"])
         if a.nrfl:
             nrfl_runs = (rates, cpu, statistics.fmean(int(r["rhs_evals"]) for r in rows))
         starts = [[0.0, bl.fnum(r["q1_2"]), Q21_0, Q22_0, 0.0, 0.0, 0.0, 0.0, bl.fnum(r["k2"])] for r in rows]

@@ -125,3 +125,24 @@ fn flexjoint2_tape_batch(bencher: divan::Bencher) {
         divan::black_box(u)
     });
 }
+
+/// 16 trajectories (t in [0, 1], the section 4 start's size) through the sweep's
+/// integrator, batched on lanes and one at a time (`--no-batch`).
+#[divan::bench(args = [true, false], sample_size = 5, sample_count = 10)]
+fn flexjoint2_trajectories(bencher: divan::Bencher, batched: bool) {
+    use nrfl_sim::SimConfig;
+    let (plant, c, x) = robot();
+    let eq = c.equilibrium();
+    let x0s: Vec<Vec<f64>> = x[..16].iter().map(|s| s.iter().zip(&eq).map(|(d, e)| e + 0.3 * d).collect()).collect();
+    let cfg = SimConfig { t_end: 1.0, domain_limit: 1e3, ..SimConfig::default() };
+    bencher.counter(divan::counter::ItemsCount::new(x0s.len())).bench_local(|| {
+        if batched {
+            divan::black_box(nrfl_sim::batch::simulate_many(&plant, &c, &x0s, 0.0, &cfg));
+        } else {
+            for x0 in &x0s {
+                let p = nrfl_sim::SimProblem { plant: &plant, controller: &c, x0, t0: 0.0 };
+                divan::black_box(nrfl_sim::simulate(&p, &cfg, &mut |_| {}).ok());
+            }
+        }
+    });
+}
