@@ -5,11 +5,11 @@
 //!
 //!     cargo bench -p nrfl-tests --bench mechanical_rhs
 //!
-//! `*_f64` is the plant's field now (Cholesky, motor-first blocks for the
+//! `*_f64` is the plant's field now ($LDL^T$, motor-first blocks for the
 //! flexible joints, no heap); `*_f64_lu` is the field as `lagrangian_xdot`
 //! computed it before (assembled $M$, $B$, $N$ in fresh `Vec`s, pivoting LU),
-//! from the same plant terms; `*_f64_whole_cholesky` assembles $M$ and solves
-//! by the generic Cholesky (the trait's default `solve_mass`), to separate
+//! from the same plant terms; `*_whole_ldlt` assembles $M$ and solves
+//! by the generic $LDL^T$ (the trait's default `solve_mass`), to separate
 //! the solver from the block structure; `*_lanes` is one call on all
 //! [`LANES`] lanes (divan's items/s counts lanes: time per lane = time / LANES).
 //! Compare within one command: the machine is noisy.
@@ -55,9 +55,9 @@ fn lu_xdot<P: MechanicsOf<f64>>(p: &P, x: &[f64], u: &[f64], out: &mut [f64]) {
     }
 }
 
-/// The same terms, $M$ solved by the generic Cholesky of the assembled matrix
+/// The same terms, $M$ solved by the generic $LDL^T$ of the assembled matrix
 /// (stack arrays; the trait's default `solve_mass`), on any scalar.
-fn whole_cholesky_xdot<S: Scalar, P: MechanicsOf<S>>(p: &P, x: &[S], u: &[S], out: &mut [S]) {
+fn whole_ldlt_xdot<S: Scalar, P: MechanicsOf<S>>(p: &P, x: &[S], u: &[S], out: &mut [S]) {
     let (n, m) = (p.n_q(), p.n_u());
     let (q, qd) = x.split_at(n);
     out[..n].copy_from_slice(qd);
@@ -128,9 +128,9 @@ fn flexjoint2_f64_lu(bencher: divan::Bencher) {
 }
 
 #[divan::bench(sample_size = 1000)]
-fn flexjoint2_f64_whole_cholesky(bencher: divan::Bencher) {
+fn flexjoint2_f64_whole_ldlt(bencher: divan::Bencher) {
     let p = FlexJoint2::default();
-    bench_f64(bencher, &p, |x, u, o| whole_cholesky_xdot::<f64, _>(&p, x, u, o));
+    bench_f64(bencher, &p, |x, u, o| whole_ldlt_xdot::<f64, _>(&p, x, u, o));
 }
 
 #[divan::bench(sample_size = 1000)]
@@ -152,9 +152,9 @@ fn flexjoint3_f64_lu(bencher: divan::Bencher) {
 }
 
 #[divan::bench(sample_size = 1000)]
-fn flexjoint3_f64_whole_cholesky(bencher: divan::Bencher) {
+fn flexjoint3_f64_whole_ldlt(bencher: divan::Bencher) {
     let p = three_link();
-    bench_f64(bencher, &p, |x, u, o| whole_cholesky_xdot::<f64, _>(&p, x, u, o));
+    bench_f64(bencher, &p, |x, u, o| whole_ldlt_xdot::<f64, _>(&p, x, u, o));
 }
 
 #[divan::bench(sample_size = 1000)]
@@ -181,7 +181,7 @@ fn ppr_lanes(bencher: divan::Bencher) {
     bench_lanes(bencher, &p, p.on_lanes().unwrap());
 }
 
-/// A field on lanes from a closure (the whole-matrix Cholesky variants).
+/// A field on lanes from a closure (the whole-matrix $LDL^T$ variants).
 struct LaneField<F>(F);
 impl<F: Fn(&[Batch], &[Batch], &mut [Batch])> Dynamics<Batch> for LaneField<F> {
     fn xdot(&self, _t: f64, x: &[Batch], u: &[Batch], out: &mut [Batch]) {
@@ -190,13 +190,13 @@ impl<F: Fn(&[Batch], &[Batch], &mut [Batch])> Dynamics<Batch> for LaneField<F> {
 }
 
 #[divan::bench(sample_size = 1000)]
-fn flexjoint2_lanes_whole_cholesky(bencher: divan::Bencher) {
+fn flexjoint2_lanes_whole_ldlt(bencher: divan::Bencher) {
     let p = FlexJoint2::default();
-    bench_lanes(bencher, &p, &LaneField(|x: &[Batch], u: &[Batch], o: &mut [Batch]| whole_cholesky_xdot(&p, x, u, o)));
+    bench_lanes(bencher, &p, &LaneField(|x: &[Batch], u: &[Batch], o: &mut [Batch]| whole_ldlt_xdot(&p, x, u, o)));
 }
 
 #[divan::bench(sample_size = 1000)]
-fn flexjoint3_lanes_whole_cholesky(bencher: divan::Bencher) {
+fn flexjoint3_lanes_whole_ldlt(bencher: divan::Bencher) {
     let p = three_link();
-    bench_lanes(bencher, &p, &LaneField(|x: &[Batch], u: &[Batch], o: &mut [Batch]| whole_cholesky_xdot(&p, x, u, o)));
+    bench_lanes(bencher, &p, &LaneField(|x: &[Batch], u: &[Batch], o: &mut [Batch]| whole_ldlt_xdot(&p, x, u, o)));
 }

@@ -138,7 +138,7 @@ impl Controller for JointPd {
     }
 }
 
-/// The mechanical plants (Cholesky solve on lanes) through the batched
+/// The mechanical plants ($LDL^T$ solve on lanes) through the batched
 /// integrator: every sample's summary equals the scalar run's bit for bit, for
 /// the backstepping paper's robot, a 3-link arm (the flexjoint3 scenarios' plant type) and the
 /// PPR robot (its Cartesian forces act on q2 and q1), with a refused start among them.

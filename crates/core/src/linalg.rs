@@ -8,32 +8,46 @@
 //! - [`solve_in_place`]: Gaussian elimination with partial pivoting on the
 //!   value part, for general square matrices. It branches on values
 //!   ([`Scalar::re`]), so it cannot run on [`crate::Lanes`].
-//! - [`cholesky_in_place`] and [`cholesky_solve_in_place`] (together
-//!   [`solve_spd_in_place`]): $A = LL^T$ for symmetric positive definite
+//! - [`ldlt_in_place`] and [`ldlt_solve_in_place`] (together
+//!   [`solve_spd_in_place`]): $A = LDL^T$ for symmetric positive definite
 //!   matrices (mass matrices), without pivoting and without reading a value:
 //!   the same operations in the same order on every scalar, so a lane of
 //!   [`crate::Batch`] reproduces the `f64` solve bit for bit.
 //!
-//! ## Why Cholesky, not $LDL^T$
+//! ## Stability
 //!
-//! Both are backward stable on symmetric positive definite matrices without
-//! pivoting. For Cholesky (Higham, *Accuracy and Stability of Numerical
-//! Algorithms*, 2nd ed., thm. 10.4): $(A + \Delta A)\hat x = b$ with
-//! $|\Delta A| \le \gamma_{3n+1}|L||L^T|$, and each entry of $|L||L^T|$ is at
-//! most $\sqrt{a_{ii}a_{jj}}$ (Cauchy–Schwarz on the rows of $L$), so
-//! $\|\Delta A\|_2 \le n\gamma_{3n+1}\|A\|_2$ whatever the condition number. They differ where
-//! $A$ is *not* positive definite, which for a mass matrix means a negative
-//! kinetic energy: the physics is wrong and the run must stop. Cholesky's
-//! pivot $l_{jj} = \sqrt{d_j}$ is NaN for $d_j < 0$ and makes every later
-//! entry of $L$ and every entry of every solution NaN (a NaN times anything,
-//! zero included, is NaN); an exactly zero pivot divides by zero, giving
-//! NaN or $\pm\infty$. So the failure shows in the result with no branch and
-//! no extra operation. $LDL^T$ would carry on with $d_j < 0$ and return finite,
-//! wrong-sign accelerations; catching that without a branch needs an
-//! arithmetic indicator per pivot (e.g. $\sqrt{d_j}/\sqrt{d_j}$, one root and
-//! one division), more work than Cholesky's roots. The roots are few ($n$ per
-//! factorization, against $n^3/6$ multiply-adds) and correctly rounded on
-//! every lane.
+//! On symmetric positive definite matrices both $LDL^T$ and Cholesky are
+//! backward stable without pivoting. For Cholesky $A = R^TR$ (Higham,
+//! *Accuracy and Stability of Numerical Algorithms*, 2nd ed., thm. 10.4):
+//! $(A + \Delta A)\hat x = b$ with $|\Delta A| \le \gamma_{3n+1}|R^T||R|$, and
+//! each entry of $|R^T||R|$ is at most $\sqrt{a_{ii}a_{jj}}$ (Cauchy–Schwarz
+//! on the columns of $R$), so $\|\Delta A\|_2 \le n\gamma_{3n+1}\|A\|_2$ whatever
+//! the condition number. $LDL^T$ is Cholesky with the roots taken out
+//! ($R = D^{1/2}L^T$) and has the same bound with $|L||D||L^T|$ (Higham
+//! §10.4); the tests check the residual against it.
+//!
+//! ## Why $LDL^T$, not Cholesky
+//!
+//! - $LDL^T$ divides by the pivots themselves, Cholesky twice by their
+//!   roots. Where the matrix decouples (a diagonal $M_1$ or $M_3$, a block
+//!   diagonal $M$) $LDL^T$ returns exactly $c_i/a_{ii}$, as the pivoting LU
+//!   did; Cholesky returns $(c_i/\sqrt{a_{ii}})/\sqrt{a_{ii}}$, a few ulps off.
+//!   Exact values matter downstream: the backstepping paper's rest point
+//!   $q_{2,2} = p_7/k_2 = 0.25$ comes out 0.25 (Cholesky: 0.24999999999999992),
+//!   and `tests/tests/seed002_triangular.rs` asserts it to the bit.
+//! - Where $A$ is *not* positive definite (for a mass matrix: a negative
+//!   kinetic energy, which `validate` refuses at sampled configurations but a
+//!   trajectory may reach), plain $LDL^T$ carries on with a negative pivot and
+//!   returns finite, wrong-sign accelerations. So each pivot is replaced by
+//!   $$\tilde d_j = d_j + (\sqrt{d_j} - \sqrt{d_j}),$$
+//!   exactly $d_j$ when $d_j \ge 0$ (the root is finite, its difference with
+//!   itself is $0$, and $d + 0 = d$), NaN when $d_j < 0$ (or $+\infty$). The NaN
+//!   reaches every later entry of $L$ and $D$ and every entry of every
+//!   solution (NaN times anything, zero included, is NaN); an exactly zero
+//!   pivot divides by zero, giving NaN or $\pm\infty$. No branch, no value
+//!   read: the failure shows in the result, and the simulator stops with a
+//!   non-finite outcome. The price is one root per pivot, as many as
+//!   Cholesky takes, and the roots never enter a solution's rounding.
 
 use std::ops::{Div, Mul};
 
@@ -90,93 +104,110 @@ pub fn solve_in_place<S: Scalar>(a: &mut [S], b: &mut [S]) -> bool {
     true
 }
 
-/// Cholesky factorization $A = LL^T$ in place, without pivoting and without
-/// reading a value (so it runs on lanes).
+/// $LDL^T$ factorization in place, without pivoting and without reading a
+/// value (so it runs on lanes).
 ///
 /// `a` is row-major $n \times n$ and symmetric; only its lower triangle
-/// ($j \le i$) is read, and it is overwritten with $L$ (the strict upper
-/// triangle is left as it was). Column by column:
-/// $$l_{jj} = \sqrt{a_{jj} - \textstyle\sum_{k<j} l_{jk}^2},\qquad
-/// l_{ij} = \big(a_{ij} - \textstyle\sum_{k<j} l_{ik}l_{jk}\big)/l_{jj}\quad (i > j).$$
-/// Where $A$ is not positive definite the first pivot under the root that is
-/// $\le 0$ yields $l_{jj}$ NaN (negative) or zero (and then divisions by zero):
-/// see the module docs for how that reaches the solution.
+/// ($j \le i$) is read. On return the strict lower triangle holds the unit
+/// lower triangular $L$, the diagonal the (guarded) pivots $D$, the strict
+/// upper triangle $U = DL^T$ (the entries before the division, kept for the
+/// later columns). Column by column (symmetric Gaussian elimination):
+/// $$d_j = a_{jj} - \textstyle\sum_{k<j} l_{jk}u_{kj},\qquad
+/// u_{ji} = a_{ij} - \textstyle\sum_{k<j} l_{ik}u_{kj},\quad l_{ij} = u_{ji}/\tilde d_j\quad (i > j),$$
+/// $\tilde d_j = d_j + (\sqrt{d_j} - \sqrt{d_j})$: NaN for a negative pivot (module docs).
+///
 /// Sizes up to 4 run a copy of the loops with $n$ known at compile time
 /// (unrolled, no bounds checks): the same operations in the same order, so
 /// the same bits as the general loop.
 #[inline]
-pub fn cholesky_in_place<S: Scalar>(a: &mut [S], n: usize) {
+pub fn ldlt_in_place<S: Scalar>(a: &mut [S], n: usize) {
     match n {
-        1 => cholesky_body(a, 1),
-        2 => cholesky_body(a, 2),
-        3 => cholesky_body(a, 3),
-        4 => cholesky_body(a, 4),
-        _ => cholesky_body(a, n),
+        1 => ldlt_body(a, 1),
+        2 => ldlt_body(a, 2),
+        3 => ldlt_body(a, 3),
+        4 => ldlt_body(a, 4),
+        _ => ldlt_body(a, n),
     }
 }
 
+/// $\tilde d = d + (\sqrt d - \sqrt d)$: $d$ itself for $d \ge 0$, NaN for $d < 0$.
 #[inline(always)]
-fn cholesky_body<S: Scalar>(a: &mut [S], n: usize) {
+pub fn guard_pivot<S: Scalar>(d: S) -> S {
+    let r = d.sqrt();
+    d + (r - r)
+}
+
+#[inline(always)]
+fn ldlt_body<S: Scalar>(a: &mut [S], n: usize) {
     let a = &mut a[..n * n];
     for j in 0..n {
         let mut d = a[j * n + j];
         for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
+            d -= a[j * n + k] * a[k * n + j];
         }
-        let l = d.sqrt();
-        a[j * n + j] = l;
+        let d = guard_pivot(d);
+        a[j * n + j] = d;
         for i in j + 1..n {
             let mut s = a[i * n + j];
             for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
+                s -= a[i * n + k] * a[k * n + j];
             }
-            a[i * n + j] = s / l;
+            a[j * n + i] = s;
+            a[i * n + j] = s / d;
         }
     }
 }
 
-/// Solves $LL^T X = C$ in place for the $k$ columns of row-major $C$
-/// ($n \times k$), with $L$ the lower triangle of `l` from
-/// [`cholesky_in_place`]: [`lower_solve_in_place`], then
-/// [`lower_transpose_solve_in_place`]. Branch-free; a NaN or zero pivot of
-/// $L$ makes every entry of the solution non-finite.
+/// Solves $LDL^T X = C$ in place for the $k$ columns of row-major $C$
+/// ($n \times k$), with the factors of [`ldlt_in_place`] in `f`:
+/// [`unit_lower_solve_in_place`], [`diagonal_solve_in_place`],
+/// [`unit_lower_transpose_solve_in_place`]. Branch-free; a NaN or zero pivot
+/// makes every entry of the solution non-finite.
 #[inline]
-pub fn cholesky_solve_in_place<S: Scalar>(l: &[S], n: usize, c: &mut [S], k: usize) {
-    lower_solve_in_place(l, n, c, k);
-    lower_transpose_solve_in_place(l, n, c, k);
+pub fn ldlt_solve_in_place<S: Scalar>(f: &[S], n: usize, c: &mut [S], k: usize) {
+    unit_lower_solve_in_place(f, n, c, k);
+    diagonal_solve_in_place(f, n, c, k);
+    unit_lower_transpose_solve_in_place(f, n, c, k);
 }
 
-/// Forward substitution $LY = C$ in place, $L$ the lower triangle of
-/// row-major `l` ($n \times n$), $C$ row-major $n \times k$. The factor may be
-/// of another type than the right-hand side (`f64` constants applied to
-/// lanes or jets: a constant block factored once in `f64`).
-/// Small $n$ (and $k = 1$) are unrolled as in [`cholesky_in_place`].
+/// Dispatches small $n$ (and $k = 1$) to copies of a body with the sizes
+/// known at compile time, as in [`ldlt_in_place`].
+macro_rules! small_sizes {
+    ($body:ident, $f:expr, $n:expr, $c:expr, $k:expr) => {
+        match ($n, $k) {
+            (1, 1) => $body($f, 1, $c, 1),
+            (2, 1) => $body($f, 2, $c, 1),
+            (3, 1) => $body($f, 3, $c, 1),
+            (4, 1) => $body($f, 4, $c, 1),
+            (2, _) => $body($f, 2, $c, $k),
+            (3, _) => $body($f, 3, $c, $k),
+            (4, _) => $body($f, 4, $c, $k),
+            _ => $body($f, $n, $c, $k),
+        }
+    };
+}
+
+/// $LY = C$ in place for the unit lower triangular $L$ in the strict lower
+/// triangle of row-major `l` ($n \times n$), $C$ row-major $n \times k$. The
+/// factor may be of another type than the right-hand side: `f64` constants
+/// applied to lanes or jets (a constant block factored once in `f64`).
 #[inline]
-pub fn lower_solve_in_place<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
+pub fn unit_lower_solve_in_place<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
 where
     T: Copy,
     S: Scalar + Mul<T, Output = S> + Div<T, Output = S>,
 {
-    match (n, k) {
-        (1, 1) => lower_body(l, 1, c, 1),
-        (2, 1) => lower_body(l, 2, c, 1),
-        (3, 1) => lower_body(l, 3, c, 1),
-        (4, 1) => lower_body(l, 4, c, 1),
-        (2, _) => lower_body(l, 2, c, k),
-        (3, _) => lower_body(l, 3, c, k),
-        (4, _) => lower_body(l, 4, c, k),
-        _ => lower_body(l, n, c, k),
-    }
+    small_sizes!(unit_lower_body, l, n, c, k)
 }
 
 #[inline(always)]
-fn lower_body<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
+fn unit_lower_body<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
 where
     T: Copy,
     S: Scalar + Mul<T, Output = S> + Div<T, Output = S>,
 {
     let (l, c) = (&l[..n * n], &mut c[..n * k]);
-    for i in 0..n {
+    for i in 1..n {
         for j in 0..i {
             let f = l[i * n + j];
             for col in 0..k {
@@ -184,34 +215,48 @@ where
                 c[i * k + col] -= t * f;
             }
         }
-        let d = l[i * n + i];
-        for col in 0..k {
-            c[i * k + col] = c[i * k + col] / d;
-        }
     }
 }
 
-/// Back substitution $L^T X = C$ in place (see [`lower_solve_in_place`]).
+/// $DY = C$ in place for the diagonal $D$ of row-major `d` (see
+/// [`unit_lower_solve_in_place`]).
 #[inline]
-pub fn lower_transpose_solve_in_place<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
+pub fn diagonal_solve_in_place<S, T>(d: &[T], n: usize, c: &mut [S], k: usize)
 where
     T: Copy,
     S: Scalar + Mul<T, Output = S> + Div<T, Output = S>,
 {
-    match (n, k) {
-        (1, 1) => upper_body(l, 1, c, 1),
-        (2, 1) => upper_body(l, 2, c, 1),
-        (3, 1) => upper_body(l, 3, c, 1),
-        (4, 1) => upper_body(l, 4, c, 1),
-        (2, _) => upper_body(l, 2, c, k),
-        (3, _) => upper_body(l, 3, c, k),
-        (4, _) => upper_body(l, 4, c, k),
-        _ => upper_body(l, n, c, k),
-    }
+    small_sizes!(diagonal_body, d, n, c, k)
 }
 
 #[inline(always)]
-fn upper_body<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
+fn diagonal_body<S, T>(d: &[T], n: usize, c: &mut [S], k: usize)
+where
+    T: Copy,
+    S: Scalar + Mul<T, Output = S> + Div<T, Output = S>,
+{
+    let (d, c) = (&d[..n * n], &mut c[..n * k]);
+    for i in 0..n {
+        let p = d[i * n + i];
+        for col in 0..k {
+            c[i * k + col] = c[i * k + col] / p;
+        }
+    }
+}
+
+/// $L^TY = C$ in place for the unit lower triangular $L$ of `l` (see
+/// [`unit_lower_solve_in_place`]).
+#[inline]
+pub fn unit_lower_transpose_solve_in_place<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
+where
+    T: Copy,
+    S: Scalar + Mul<T, Output = S> + Div<T, Output = S>,
+{
+    small_sizes!(unit_upper_body, l, n, c, k)
+}
+
+#[inline(always)]
+fn unit_upper_body<S, T>(l: &[T], n: usize, c: &mut [S], k: usize)
 where
     T: Copy,
     S: Scalar + Mul<T, Output = S> + Div<T, Output = S>,
@@ -225,23 +270,19 @@ where
                 c[i * k + col] -= t * f;
             }
         }
-        let d = l[i * n + i];
-        for col in 0..k {
-            c[i * k + col] = c[i * k + col] / d;
-        }
     }
 }
 
 /// Solves $AX = C$ for symmetric positive definite $A$ (row-major
-/// $n \times n$, destroyed: its lower triangle becomes the Cholesky factor)
+/// $n \times n$, destroyed: it becomes the $LDL^T$ factors)
 /// and the $k$ columns of row-major $C$ ($n \times k$, overwritten by $X$),
 /// with $n$ = `c.len() / k`. Branch-free (see the module docs): where $A$ is
 /// not positive definite the solution is non-finite instead of an error.
 #[inline]
 pub fn solve_spd_in_place<S: Scalar>(a: &mut [S], c: &mut [S], k: usize) {
     let n = if k == 0 { 0 } else { c.len() / k };
-    cholesky_in_place(a, n);
-    cholesky_solve_in_place(a, n, c, k);
+    ldlt_in_place(a, n);
+    ldlt_solve_in_place(a, n, c, k);
 }
 
 /// Runs `f` on a zeroed scratch slice of `len` scalars: on the stack up to 64
@@ -314,7 +355,7 @@ mod tests {
         v.iter().map(|x| x * x).sum::<f64>().sqrt()
     }
 
-    /// Cholesky against the pivoting LU on random SPD matrices, n = 1..10,
+    /// $LDL^T$ against the pivoting LU on random SPD matrices, n = 1..10,
     /// condition numbers 1 to 1e8, one and three right-hand sides.
     ///
     /// - Residual: backward stability (module docs) bounds
@@ -330,7 +371,7 @@ mod tests {
     ///   $2\kappa\,u\,(1 + 2^{n-1})\,n(3n+1)$ (to first order; the factor 2 for
     ///   the second-order terms and $\|A\|_2$'s rounding).
     #[test]
-    fn cholesky_matches_pivoting_lu_within_the_condition_bound() {
+    fn ldlt_matches_pivoting_lu_within_the_condition_bound() {
         let mut rng = Rng(0x2545_F491_4F6C_DD1D);
         let u = f64::EPSILON / 2.0;
         let mut worst = (0.0f64, 0.0f64);
@@ -356,21 +397,21 @@ mod tests {
                         let d: Vec<f64> = (0..n).map(|i| xc[i] - xl[i]).collect();
                         let fwd = norm2(&d) / norm2(&xl);
                         let fbound = 2.0 * kappa * u * (1.0 + 2f64.powi(n as i32 - 1)) * nf * (3.0 * nf + 1.0);
-                        assert!(fwd <= fbound, "n {n}, kappa {kappa:e}: |x_chol - x_lu| / |x| = {fwd:e} > {fbound:e}");
+                        assert!(fwd <= fbound, "n {n}, kappa {kappa:e}: |x_ldlt - x_lu| / |x| = {fwd:e} > {fbound:e}");
                         worst = (worst.0.max(rel / u), worst.1.max(fwd / (kappa * u)));
                     }
                 }
             }
         }
-        // measured: residuals below ~2u, differences below ~10 kappa u
-        eprintln!("worst residual / u = {:.2}, worst |x_chol - x_lu| / (|x| kappa u) = {:.2}", worst.0, worst.1);
+        // measured: residuals below ~2u, differences below ~2 kappa u
+        eprintln!("worst residual / u = {:.2}, worst |x_ldlt - x_lu| / (|x| kappa u) = {:.2}", worst.0, worst.1);
     }
 
     /// On lanes, each lane of the factorization and solve equals the f64
     /// computation on that lane's matrix bit for bit, a lane whose matrix is
     /// not positive definite included (NaN there, and only there).
     #[test]
-    fn cholesky_on_lanes_is_the_f64_cholesky_lane_by_lane() {
+    fn ldlt_on_lanes_is_the_f64_ldlt_lane_by_lane() {
         let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
         for n in [1, 2, 3, 4, 6, 8] {
             let k = 2;
@@ -434,11 +475,11 @@ mod tests {
         }
     }
 
-    /// On duals, Cholesky and the pivoting LU are two routes to the same
+    /// On duals, $LDL^T$ and the pivoting LU are two routes to the same
     /// derivative of the solution: value and eps parts agree to a few
     /// roundings (O(1) entries, condition ~10: 1e-14).
     #[test]
-    fn cholesky_differentiates_like_lu_on_duals() {
+    fn ldlt_differentiates_like_lu_on_duals() {
         let p = Dual64::new(0.3, 1.0);
         let a0 = [p + 4.0, p * 0.5, Dual64::from_re(1.0), p * 0.5, p * p + 3.0, -p, Dual64::from_re(1.0), -p, Dual64::from_re(2.5)];
         let b0 = [Dual64::from_re(1.0), p, Dual64::from_re(-2.0)];
@@ -448,6 +489,69 @@ mod tests {
         assert!(solve_in_place(&mut a, &mut bl));
         for i in 0..3 {
             assert!((b[i].re - bl[i].re).abs() < 1e-14 && (b[i].eps - bl[i].eps).abs() < 1e-14, "{:?} vs {:?}", b[i], bl[i]);
+        }
+    }
+
+    /// Where the matrix decouples, the solve is the division by the pivot
+    /// itself: on diagonal matrices bit for bit $c_i/a_{ii}$, what the pivoting
+    /// LU gives; block diagonal ones (2x2 blocks) agree with LU to roundings.
+    #[test]
+    fn decoupled_matrices_solve_exactly_like_lu() {
+        let mut rng = Rng(0x1357_9BDF_2468_ACE0);
+        for n in 1..=8 {
+            for blocks in [false, true] {
+                let mut a = vec![0.0; n * n];
+                for i in 0..n {
+                    a[i * n + i] = 1.0 + 9.0 * (rng.next() + 1.0);
+                }
+                if blocks {
+                    for i in (0..n - 1).step_by(2) {
+                        let v = 0.5 * rng.next();
+                        a[i * n + i + 1] = v;
+                        a[(i + 1) * n + i] = v;
+                    }
+                }
+                let c: Vec<f64> = (0..n).map(|_| 10.0 * rng.next()).collect();
+                let (mut f, mut x) = (a.clone(), c.clone());
+                solve_spd_in_place(&mut f, &mut x, 1);
+                let (mut lu, mut xl) = (a.clone(), c.clone());
+                assert!(solve_in_place(&mut lu, &mut xl));
+                if !blocks {
+                    for i in 0..n {
+                        assert_eq!(x[i].to_bits(), (c[i] / a[i * n + i]).to_bits(), "n {n}: x[{i}]");
+                    }
+                }
+                // 2x2 blocks: LU's back substitution divides once by the pivot where
+                // LDL^T scales first, so they differ by roundings amplified by the
+                // condition number: blocks with eigenvalues in [0.5, 20] (|v| <= 0.5),
+                // kappa <= 40, a few roundings each: 200 eps of the largest |x|
+                let xmax = xl.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                for i in 0..n {
+                    assert!((x[i] - xl[i]).abs() <= 200.0 * f64::EPSILON * xmax, "n {n}, blocks {blocks}: x[{i}] {} vs LU {}", x[i], xl[i]);
+                }
+            }
+        }
+    }
+
+    /// The pivot guard is the identity on $[0, \infty)$ (subnormals and zero
+    /// included) and NaN below, on f64 and on duals and jets (value and
+    /// derivative parts unchanged where it passes).
+    #[test]
+    fn pivot_guard_passes_nonnegative_pivots_unchanged() {
+        for d in [0.0, 5e-324, 1e-300, 0.3, 1.0, 7.5e10, f64::MAX] {
+            assert_eq!(guard_pivot(d).to_bits(), d.to_bits(), "{d}");
+        }
+        for d in [-5e-324, -1e-300, -2.0, f64::NEG_INFINITY, f64::INFINITY, f64::NAN] {
+            assert!(guard_pivot(d).is_nan(), "{d}");
+        }
+        let g = guard_pivot(Dual64::new(2.5, -1.25));
+        assert_eq!((g.re, g.eps), (2.5, -1.25));
+        assert!(guard_pivot(Dual64::new(-2.5, 1.0)).re.is_nan());
+        let j = crate::jet::Jet::from_coeffs(&[2.5, -1.0, 0.25, 3.0]);
+        assert_eq!(guard_pivot(j).coeffs(), j.coeffs());
+        let lanes = guard_pivot(Lanes([1.0, -1.0, 0.0, 2.0, -0.5, 3.0, 4.0, 5.0]));
+        for (l, want) in lanes.0.iter().zip([Some(1.0), None, Some(0.0), Some(2.0), None, Some(3.0), Some(4.0), Some(5.0)]) {
+            assert!(want.map_or(l.is_nan(), |w| *l == w), "{l}");
         }
     }
 

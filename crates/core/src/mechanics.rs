@@ -12,7 +12,7 @@
 //!
 //! From these, generically for any $n_q$ and scalar:
 //! - [`forward_dynamics`]: $\ddot q = M^{-1}(B\tau - N)$, the solve by
-//!   [`MechanicsOf::solve_mass`] (Cholesky, branch-free, so a plant's field
+//!   [`MechanicsOf::solve_mass`] ($LDL^T$, branch-free, so a plant's field
 //!   [`lagrangian_xdot`] runs on [`crate::Batch`] lanes bit for bit like on `f64`);
 //! - [`partial_feedback`]: the partial-feedback form of the backstepping paper, (2)-(3):
 //!   the torque $\tau(q, \dot q, u)$ under which $\ddot q_2 = u$ and
@@ -37,7 +37,7 @@
 //! $J^T$), where the printed (2) does not apply.
 
 use crate::error::Error;
-use crate::linalg::{cholesky_in_place, cholesky_solve_in_place, solve_in_place, with_scratch};
+use crate::linalg::{solve_in_place, solve_spd_in_place, with_scratch};
 use crate::scalar::{Dual64, Jet, Scalar};
 
 /// The split of $q$ into unactuated $q_1$ and actuated $q_2$ coordinates.
@@ -110,17 +110,16 @@ pub trait MechanicsOf<S: Scalar>: MechanicalDims {
     fn input_map(&self, q: &[S], out: &mut [S]);
     /// Solves $M(q)\,X = C$ in place for the $k$ columns of row-major $C$
     /// ($n_q \times k$). Default: [`mass_matrix`](MechanicsOf::mass_matrix),
-    /// then Cholesky ([`crate::linalg::solve_spd_in_place`]; stack scratch for
+    /// then $LDL^T$ ([`crate::linalg::solve_spd_in_place`]; stack scratch for
     /// $n_q \le 8$). An override exploits structure (constant blocks, known
     /// sparsity) and must stay free of branches on values, so the plant runs
     /// on lanes; where $M$ is not positive definite the result must be
-    /// non-finite (Cholesky's roots do that for free: see [`crate::linalg`]).
+    /// non-finite (the guarded pivots of [`crate::linalg`] do that).
     fn solve_mass(&self, q: &[S], c: &mut [S], k: usize) {
         let n = self.n_q();
         with_scratch(n * n, |m| {
             self.mass_matrix(q, m);
-            cholesky_in_place(m, n);
-            cholesky_solve_in_place(m, n, c, k);
+            solve_spd_in_place(m, &mut c[..n * k], k);
         });
     }
 }

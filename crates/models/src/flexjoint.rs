@@ -32,7 +32,10 @@
 //! `q1_i`, `q2_i`, `dq1_i`, `dq2_i`; inputs `tau_i`.
 
 use nrfl_core::error::{require_finite, require_positive, require_vector};
-use nrfl_core::linalg::{cholesky_in_place, cholesky_solve_in_place, lower_solve_in_place, lower_transpose_solve_in_place, with_scratch};
+use nrfl_core::linalg::{
+    diagonal_solve_in_place, ldlt_in_place, ldlt_solve_in_place, solve_spd_in_place, unit_lower_solve_in_place,
+    unit_lower_transpose_solve_in_place, with_scratch,
+};
 use nrfl_core::mechanics::{Lagrangian, is_positive_definite};
 use nrfl_core::{CascadeForm, Error, Plant, Scalar};
 use serde::{Deserialize, Serialize};
@@ -300,49 +303,54 @@ pub fn flex_xdot<S: Scalar, F: FlexJointModel>(f: &F, x: &[S], tau: &[S], out: &
 }
 
 /// Solves $M X = R$ in place for the $k$ columns of row-major $R = [R_1; R_2]$
-/// ($2n \times k$, link rows first), by Cholesky with the motor coordinates
+/// ($2n \times k$, link rows first), by $LDL^T$ with the motor coordinates
 /// eliminated first, so the constant blocks factor in `f64`:
 /// $$\begin{bmatrix} M_3 & M_2^T \\ M_2 & M_1 \end{bmatrix}
-/// = \begin{bmatrix} L_3 & 0 \\ W & L_S \end{bmatrix}\begin{bmatrix} L_3^T & W^T \\ 0 & L_S^T \end{bmatrix},\qquad
-/// L_3L_3^T = M_3,\quad W = M_2L_3^{-T},\quad L_SL_S^T = M_1(q_1) - WW^T,$$
-/// then $z_2 = L_3^{-1}R_2$, $X_1 = (L_SL_S^T)^{-1}(R_1 - Wz_2)$,
-/// $X_2 = L_3^{-T}(z_2 - W^TX_1)$. This is the Cholesky factorization of a
-/// symmetric permutation of $M$ (backward stable like any, see
-/// [`nrfl_core::linalg`]); only the $n \times n$ Schur complement
-/// $M_1 - M_2M_3^{-1}M_2^T$ is factored on the scalar, and $L_3$, $W$ enter as
-/// `f64` factors (cheap on lanes and jets). Branch-free: where $M$ is not
-/// positive definite ($M_3$, or the Schur complement at this $q_1$) the
-/// result is non-finite. No heap for $n \le 8$ links ([`with_scratch`]).
+/// = \begin{bmatrix} L_3 & 0 \\ W & L_S \end{bmatrix}
+/// \begin{bmatrix} D_3 & 0 \\ 0 & D_S \end{bmatrix}
+/// \begin{bmatrix} L_3^T & W^T \\ 0 & L_S^T \end{bmatrix},\qquad
+/// \begin{aligned} L_3D_3L_3^T &= M_3, & V &= M_2L_3^{-T}, & W &= VD_3^{-1},\\
+/// L_SD_SL_S^T &= S(q_1) = M_1(q_1) - VW^T, \end{aligned}$$
+/// the Schur complement $M_1 - M_2M_3^{-1}M_2^T$. Then $y_2 = L_3^{-1}R_2$,
+/// $X_1 = S^{-1}(R_1 - Wy_2)$, $X_2 = L_3^{-T}(D_3^{-1}y_2 - W^TX_1)$. This is
+/// the $LDL^T$ factorization of a symmetric permutation of $M$ (backward
+/// stable like any, see [`nrfl_core::linalg`]); only the $n \times n$ matrix
+/// $S$ is factored on the scalar, and $L_3$, $D_3$, $V$, $W$ enter as `f64`
+/// factors (cheap on lanes and jets; recomputed per call, a few dozen flops
+/// for $n \le 4$). A diagonal $M_3$ gives $L_3 = I$ exactly, so $y_2 = R_2$.
+/// Branch-free: where $M$ is not positive definite ($M_3$, or $S$ at this
+/// $q_1$) the result is non-finite. No heap for $n \le 8$ links ([`with_scratch`]).
 pub fn flex_solve_mass<S: Scalar, F: FlexJointModel>(f: &F, q1: &[S], r: &mut [S], k: usize) {
     let n = f.n();
-    with_scratch(2 * n * n, |cst: &mut [f64]| {
-        let (l3, wt) = cst.split_at_mut(n * n);
-        motor_blocks(f, l3, wt);
+    with_scratch(3 * n * n, |cst: &mut [f64]| {
+        let (l3, rest) = cst.split_at_mut(n * n);
+        let (vt, wt) = rest.split_at_mut(n * n);
+        motor_blocks(f, l3, vt, wt);
         with_scratch(n * n, |ls: &mut [S]| {
-            // L_S L_S^T = M1 - W W^T (the lower triangle is all Cholesky reads)
             f.link_inertia(q1, ls);
             for i in 0..n {
                 for j in 0..=i {
                     let mut c = 0.0;
                     for p in 0..n {
-                        c += wt[p * n + i] * wt[p * n + j];
+                        c += vt[p * n + i] * wt[p * n + j];
                     }
                     ls[i * n + j] = ls[i * n + j] - c;
                 }
             }
-            cholesky_in_place(ls, n);
+            ldlt_in_place(ls, n);
             let (r1, r2) = r[..2 * n * k].split_at_mut(n * k);
-            lower_solve_in_place(l3, n, r2, k); // z2
+            unit_lower_solve_in_place(l3, n, r2, k); // y2
             for i in 0..n {
                 for p in 0..n {
                     let w = wt[p * n + i];
                     for col in 0..k {
-                        let z = r2[p * k + col];
-                        r1[i * k + col] -= z * w;
+                        let y = r2[p * k + col];
+                        r1[i * k + col] -= y * w;
                     }
                 }
             }
-            cholesky_solve_in_place(ls, n, r1, k); // X1
+            diagonal_solve_in_place(l3, n, r2, k); // D3^-1 y2
+            ldlt_solve_in_place(ls, n, r1, k); // X1
             for i in 0..n {
                 for p in 0..n {
                     let w = wt[i * n + p];
@@ -352,24 +360,27 @@ pub fn flex_solve_mass<S: Scalar, F: FlexJointModel>(f: &F, q1: &[S], r: &mut [S
                     }
                 }
             }
-            lower_transpose_solve_in_place(l3, n, r2, k); // X2
+            unit_lower_transpose_solve_in_place(l3, n, r2, k); // X2
         });
     });
 }
 
-/// The constant blocks of [`flex_solve_mass`]: $L_3$ (lower triangle of
-/// `l3`) with $L_3L_3^T = M_3$, and $W^T = L_3^{-1}M_2^T$ (`wt`, row-major:
-/// `wt[p * n + i]` $= W_{ip}$). NaN where $M_3$ is not positive definite.
-fn motor_blocks<F: FlexJointModel>(f: &F, l3: &mut [f64], wt: &mut [f64]) {
+/// The constant blocks of [`flex_solve_mass`]: the $LDL^T$ factors of $M_3$
+/// in `l3` (as [`ldlt_in_place`] leaves them), $V^T = L_3^{-1}M_2^T$ in `vt` and
+/// $W^T = D_3^{-1}V^T$ in `wt` (row-major: `wt[p * n + i]` $= W_{ip}$). NaN
+/// where $M_3$ is not positive definite.
+fn motor_blocks<F: FlexJointModel>(f: &F, l3: &mut [f64], vt: &mut [f64], wt: &mut [f64]) {
     let n = f.n();
     for i in 0..n {
         for j in 0..n {
             l3[i * n + j] = f.m3_entry(i, j);
-            wt[i * n + j] = f.m2_entry(j, i);
+            vt[i * n + j] = f.m2_entry(j, i);
         }
     }
-    cholesky_in_place(l3, n);
-    lower_solve_in_place(l3, n, wt, n);
+    ldlt_in_place(l3, n);
+    unit_lower_solve_in_place(l3, n, vt, n);
+    wt.copy_from_slice(vt);
+    diagonal_solve_in_place(l3, n, wt, n);
 }
 
 /// $N = [C_1\dot q_1 + G_1 + F_1 + K_e(q_1 - q_2);\ K_e(q_2 - q_1) + F_2]$.
@@ -393,15 +404,14 @@ pub fn flex_input_map<S: Scalar>(n: usize, out: &mut [S]) {
     }
 }
 
-/// Solves $M_1 X = C$ for row-major $C$ ($n \times k$) by Cholesky
+/// Solves $M_1 X = C$ for row-major $C$ ($n \times k$) by $LDL^T$
 /// (branch-free, no heap for $n \le 8$); non-finite where $M_1$ is not
 /// positive definite.
 pub fn solve_link<S: Scalar, F: FlexJointModel>(f: &F, q1: &[S], c: &mut [S], k: usize) {
     let n = f.n();
     with_scratch(n * n, |m1: &mut [S]| {
         f.link_inertia(q1, m1);
-        cholesky_in_place(m1, n);
-        cholesky_solve_in_place(m1, n, c, k);
+        solve_spd_in_place(m1, &mut c[..n * k], k);
     });
 }
 

@@ -17,7 +17,7 @@
 //! $q_3 = \pi/2 + k\pi$.
 
 use nrfl_core::error::{require_finite, require_positive};
-use nrfl_core::linalg::solve_in_place;
+use nrfl_core::linalg::{guard_pivot, solve_in_place};
 use nrfl_core::mechanics::{Lagrangian, MechanicalDims, MechanicsOf, Split};
 use nrfl_core::{Dims, Dynamics, Error, NormalForm, Plant, Scalar};
 use serde::{Deserialize, Serialize};
@@ -92,30 +92,29 @@ impl PprRobot {
     }
 
     /// Solves $M(q_3) X = C$ for the $k$ columns of row-major $C$ ($3 \times k$)
-    /// by Cholesky. $M$'s leading block $\mathrm{diag}(a_1, a_2)$ is
-    /// constant, so $l_{11} = \sqrt{a_1}$, $l_{22} = \sqrt{a_2}$, $l_{21} = 0$
-    /// are `f64` and one root remains on the scalar:
-    /// $l_{31} = a_4c_3/l_{11}$, $l_{32} = -a_4s_3/l_{22}$,
-    /// $l_{33} = \sqrt{a_3 - l_{31}^2 - l_{32}^2}$ (the Schur complement,
-    /// $\det M/(a_1a_2)$, positive for every $q_3$ when `validate` passes; NaN
-    /// otherwise). The operations are the generic [`nrfl_core::linalg::cholesky_in_place`] and
-    /// [`nrfl_core::linalg::cholesky_solve_in_place`]'s on $M$ with the products by $l_{21} = 0$
-    /// left out, so both give the same numbers (the tests compare them).
+    /// by $LDL^T$. $M$'s leading block $\mathrm{diag}(a_1, a_2)$ is constant:
+    /// $d_1 = a_1$, $d_2 = a_2$, $l_{21} = 0$ (in `f64`), $l_{31} = a_4c_3/a_1$,
+    /// $l_{32} = -a_4s_3/a_2$, and one pivot remains on the scalar,
+    /// $d_3 = a_3 - l_{31}(l_{31}a_1) - l_{32}(l_{32}a_2)$, the Schur complement
+    /// $\det M/(a_1a_2)$: positive for every $q_3$ when `validate` passes,
+    /// guarded to NaN where not ([`nrfl_core::linalg::guard_pivot`]). The
+    /// operations are those of the generic [`nrfl_core::linalg::ldlt_in_place`]
+    /// and [`nrfl_core::linalg::ldlt_solve_in_place`] on $M$ with the terms of
+    /// $l_{21} = 0$ left out, so both give the same numbers (the tests compare them).
     fn solve_mass_at<S: Scalar>(&self, q3: S, c: &mut [S], k: usize) {
         let a = self.constants();
         let (s, co) = q3.sin_cos();
-        let (l11, l22) = (a.a1.sqrt(), a.a2.sqrt());
-        let l31 = co * a.a4 / l11;
-        let l32 = -s * a.a4 / l22;
-        let l33 = (S::cst(a.a3) - l31 * l31 - l32 * l32).sqrt();
+        let (d1, d2) = (guard_pivot(a.a1), guard_pivot(a.a2));
+        let (u13, u23) = (co * a.a4, -s * a.a4);
+        let (l31, l32) = (u13 / d1, u23 / d2);
+        let d3 = guard_pivot(S::cst(a.a3) - l31 * u13 - l32 * u23);
         for col in 0..k {
-            let y1 = c[col] / l11;
-            let y2 = c[k + col] / l22;
-            let y3 = (c[2 * k + col] - l31 * y1 - l32 * y2) / l33;
-            let x3 = y3 / l33;
+            let (y1, y2) = (c[col], c[k + col]);
+            let y3 = c[2 * k + col] - y1 * l31 - y2 * l32;
+            let x3 = y3 / d3;
             c[2 * k + col] = x3;
-            c[k + col] = (y2 - l32 * x3) / l22;
-            c[col] = (y1 - l31 * x3) / l11;
+            c[k + col] = y2 / d2 - x3 * l32;
+            c[col] = y1 / d1 - x3 * l31;
         }
     }
 }
@@ -596,12 +595,12 @@ mod tests {
     }
 
     /// The structured solve (constant leading block in f64) equals the generic
-    /// Cholesky of the assembled $M$ exactly (`==`: the same operations with
-    /// the products by $l_{21} = 0$ left out, which only could flip the sign of
+    /// $LDL^T$ of the assembled $M$ exactly (`==`: the same operations with
+    /// the terms of $l_{21} = 0$ left out, which only could flip the sign of
     /// a zero), and the pivoting LU to a few roundings ($\kappa(M) \le 30$ for
     /// Table 1 at these states: $10^{-13}$ relative).
     #[test]
-    fn structured_solve_is_the_generic_cholesky() {
+    fn structured_solve_is_the_generic_ldlt() {
         let p = PprRobot::default();
         for (x, f) in states(50) {
             let mut c = [f[0], f[1], x[5], -f[1], 2.0 * f[0], x[4]]; // two columns

@@ -610,20 +610,20 @@ fn lie_derivatives_through_the_lagrangian_equal_the_hand_written_ones() {
     check("planar n=3", &arm3, &LagrangianPlant(arm3.clone()), &mut rng);
 }
 
-/// The motor-first block Cholesky ([`flex_solve_mass`]) against the pivoting
+/// The motor-first block $LDL^T$ ([`flex_solve_mass`]) against the pivoting
 /// LU on the whole assembled $M$ ([`flex_mass`]), and against the generic
-/// Cholesky of the assembled $M$, for every variant, n = 2..9 (n = 9 takes the
+/// $LDL^T$ of the assembled $M$, for every variant, n = 2..9 (n = 9 takes the
 /// heap scratch), three right-hand sides at random states.
 ///
 /// Each solver is backward stable with normwise backward error
-/// $\eta \le n_q\gamma_{3n_q+1}$ (Cholesky; the block route is the Cholesky of a
+/// $\eta \le n_q\gamma_{3n_q+1}$ ($LDL^T$; the block route is the $LDL^T$ of a
 /// symmetric permutation of $M$) or $\rho\,n_q\gamma_{3n_q+1}$ (LU, growth $\rho \le 2^{n_q-1}$),
 /// so two solutions differ by at most $\kappa(\eta_1 + \eta_2)$ relative to
 /// $\|x\|$ (first order; factor 2 for the rest), $\kappa \le \kappa_F =
 /// \|M\|_F\|M^{-1}\|_F$ computed here. The residual of the block solve is
 /// bounded by its backward error alone: $\|Mx - r\| \le 2(\eta + (n_q+1)u)\|M\|_F\|x\|$.
 #[test]
-fn block_cholesky_solves_like_lu_on_the_whole_mass_matrix() {
+fn block_ldlt_solves_like_lu_on_the_whole_mass_matrix() {
     let mut rng = Rng(0x5EED_0F_B10C);
     fn check<F: FlexJointModel>(what: &str, f: &F, rng: &mut Rng) {
         let (n, k) = (f.n(), 3);
@@ -664,7 +664,7 @@ fn block_cholesky_solves_like_lu_on_the_whole_mass_matrix() {
                 let lu_bound = 2.0 * kappa * eta * (1.0 + 2f64.powi(nq as i32 - 1));
                 assert!(diff(&xb, &xl) <= lu_bound, "{what}: block vs LU {:e} > {lu_bound:e}", diff(&xb, &xl));
                 let chol_bound = 2.0 * kappa * 2.0 * eta;
-                assert!(diff(&xb, &xg) <= chol_bound, "{what}: block vs whole Cholesky {:e} > {chol_bound:e}", diff(&xb, &xg));
+                assert!(diff(&xb, &xg) <= chol_bound, "{what}: block vs whole-matrix LDL^T {:e} > {chol_bound:e}", diff(&xb, &xg));
                 let res: Vec<f64> = (0..nq).map(|i| (0..nq).map(|j| m[i * nq + j] * xb[j]).sum::<f64>() - r[i * k + col]).collect();
                 let res_bound = 2.0 * (eta + (nf + 1.0) * u) * fro(&m) * fro(&xb);
                 assert!(fro(&res) <= res_bound, "{what}: residual {:e} > {res_bound:e}", fro(&res));
