@@ -132,6 +132,8 @@ pub fn ldlt_in_place<S: Scalar>(a: &mut [S], n: usize) {
 
 /// $\tilde d = d + (\sqrt d - \sqrt d)$: $d$ itself for $d \ge 0$, NaN for $d < 0$.
 #[inline(always)]
+// `r - r` is the point: 0 for a finite root, NaN for the root of a negative pivot
+#[allow(clippy::eq_op)]
 pub fn guard_pivot<S: Scalar>(d: S) -> S {
     let r = d.sqrt();
     d + (r - r)
@@ -280,7 +282,7 @@ where
 /// not positive definite the solution is non-finite instead of an error.
 #[inline]
 pub fn solve_spd_in_place<S: Scalar>(a: &mut [S], c: &mut [S], k: usize) {
-    let n = if k == 0 { 0 } else { c.len() / k };
+    let n = c.len().checked_div(k).unwrap_or(0);
     ldlt_in_place(a, n);
     ldlt_solve_in_place(a, n, c, k);
 }

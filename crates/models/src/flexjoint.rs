@@ -140,7 +140,9 @@ pub trait FlexJointModel {
 /// (`MechanicalDims`, `MechanicsOf<S>`) and the cascade form (`CascadeDims`,
 /// `CascadeOf<S>`, `Assumption1Of<S>`, `CascadeForm`) of the flexible-joint
 /// robot (19). The type's `Plant` impl then offers `as_lagrangian` and
-/// `cascade_form` with `Some(self)`.
+/// `cascade_form` with `Some(self)`, and `on_lanes` too when the type's
+/// [`FlexJointModel`] terms are branch-free generic code: the generated
+/// dynamics ([`flex_xdot`], the $LDL^T$ solve [`flex_solve_mass`]) are.
 ///
 /// ```ignore
 /// nrfl_models::flexible_joint!(MyRobot);

@@ -76,7 +76,7 @@ fn check(what: &str, p: &dyn Plant, rng: &mut Rng) -> usize {
 
 #[test]
 fn mechanical_plants_on_lanes_equal_their_f64_dynamics_bit_for_bit() {
-    let mut rng = Rng(0xB17_F0B17);
+    let mut rng = Rng(0x0B17_F0B1);
     let shipped = shipped_mechanical_plants();
     for ty in ["flexjoint2", "flexjoint", "ppr"] {
         assert!(shipped.iter().any(|(_, p)| p.typetag_name() == ty), "no shipped scenario with a `{ty}` plant: the test lost its coverage");

@@ -93,4 +93,9 @@ impl Plant for Flex3 {
     fn cascade_form(&self) -> Option<&(dyn CascadeForm + 'static)> {
         Some(self)
     }
+    /// The terms above are branch-free generic code and do not read `t`, and
+    /// so is what `flexible_joint!` derives from them: batched sweeps.
+    fn on_lanes(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Batch>> {
+        Some(self)
+    }
 }
