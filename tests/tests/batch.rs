@@ -138,13 +138,15 @@ impl Controller for JointPd {
     }
 }
 
-/// The mechanical plants (Cholesky solve on lanes) through the batched
+/// The mechanical plants ($LDL^T$ solve on lanes) through the batched
 /// integrator: every sample's summary equals the scalar run's bit for bit, for
 /// the backstepping paper's robot, a 3-link arm (the flexjoint3 scenarios' plant type) and the
 /// PPR robot (its Cartesian forces act on q2 and q1), with a refused start among them.
 #[test]
 fn mechanical_plants_batch_equals_scalar() {
-    let plants: Vec<(&str, Box<dyn Plant>, JointPd, Vec<f64>)> = vec![
+    // (name, plant, law, scale of the random starts)
+    type Case = (&'static str, Box<dyn Plant>, JointPd, Vec<f64>);
+    let plants: Vec<Case> = vec![
         (
             "flexjoint2",
             Box::new(nrfl_models::FlexJoint2::default()),
