@@ -7,7 +7,8 @@ use std::f64::consts::PI;
 
 use nrfl_controllers::backstepping::flexjoint2::{self as fj2, FlexJoint2Backstepping};
 use nrfl_controllers::backstepping::triangular::{
-    DEFAULT_GAIN, Seed002Plant, TriangularBackstepping, ZeroDesign, chain_from_cascade, check_assumption_1, default_gain, triangulate,
+    DEFAULT_GAIN, PlantCascade, Seed002Plant, TriangularBackstepping, ZeroDesign, chain_from_cascade, check_assumption_1, default_gain,
+    triangulate,
 };
 use nrfl_core::mechanics::MechanicsOf;
 use nrfl_core::{Control, Controller, ControllerSpec, Dims, Dynamics, Error, Mode, Plant, Scalar};
@@ -652,4 +653,68 @@ fn unit_coupling_gains_reach_the_equilibrium_with_bounded_excursions() {
         excursion.push(r.x.iter().map(|x| dist(x, c.equilibrium_state())).fold(0.0, f64::max));
     }
     assert!(excursion[1] * 10.0 < excursion[0], "largest |x - x_e| for c = 4, 8: {excursion:?}");
+}
+
+// ---------------------------------------------------------------------------
+// the compiled law
+
+/// The 3-link arm of `scenarios/flexjoint3-triangular.toml`, as the scenario gives it.
+const FLEXJOINT3_SCENARIO_PLANT: &str = r#"{
+    "type": "flexjoint",
+    "m2": [[0.0, 0.25, 0.2], [0.0, 0.0, 0.2], [0.0, 0.0, 0.0]],
+    "m3": [[0.3, 0.0, 0.0], [0.0, 0.25, 0.0], [0.0, 0.0, 0.2]],
+    "stiffness": [100.0, 80.0, 60.0],
+    "links": {"kind": "planar-arm", "masses": [1.0, 0.8, 0.6], "lengths": [0.6, 0.5, 0.4], "inertias": [0.3, 0.23, 0.02], "gravity": 9.81}
+}"#;
+
+/// Checks the compiled chain input of `c` against the jet code at the
+/// equilibrium and `rounds` random states `amp` around it: `==` (the tape
+/// performs the jet code's `f64` operations on the same operands in the same
+/// order; only signs of zeros may differ, which `==` identifies), and the
+/// controller's torque is the one the jet code's $v$ gives, `==`.
+fn compiled_equals_jets<P: Seed002Plant>(what: &str, c: &TriangularBackstepping<P>, amp: f64, rng: &mut Rng) -> usize {
+    let law = c.compiled().unwrap_or_else(|| panic!("{what}: the step law is straight-line code, it traces"));
+    let ns = c.n_states();
+    assert_eq!((law.n_inputs(), law.n_outputs()), (ns, 1), "{what}");
+    println!("{what}: {}", law.stats());
+    let xe = c.equilibrium_state().to_vec();
+    for round in 0..30 {
+        let s: Vec<f64> = if round == 0 { xe.clone() } else { xe.iter().zip(rng.vec(&vec![amp; ns])).map(|(a, d)| a + d).collect() };
+        let jets = c.v_by_jets(&s);
+        assert!(jets.is_finite(), "{what}, {s:?}: v = {jets}");
+        let mut v = [f64::NAN];
+        law.eval(&c.cascade_state(&s), &mut v);
+        assert!(v[0] == jets, "{what}, state {s:?}: tape v = {:e}, jets v = {jets:e}", v[0]);
+        let mut u = vec![f64::NAN; c.n_inputs()];
+        Control::<f64>::control(c, 0.0, &s, &Mode::default(), &mut u);
+        assert_eq!(u, c.inputs_for_v(&s, jets).1, "{what}, state {s:?}");
+    }
+    law.stats().instructions
+}
+
+/// The traced chain input equals the jet law on the shipped scenarios'
+/// plants and designs: `flexjoint2-triangular` (c = 4, scaled and not, and
+/// the bandwidth design), the 3-link arm of `flexjoint3-triangular` (its
+/// bandwidth design, and uniform c = 8 unscaled), the concrete plant and the
+/// same plant behind `dyn Plant` (as the specs build it).
+#[test]
+fn compiled_chain_input_is_the_jet_law() {
+    let mut rng = Rng::new(90021);
+    let fj2 = FlexJoint2::default();
+    for scaled in [true, false] {
+        let c = TriangularBackstepping::new(fj2.clone(), vec![DEFAULT_GAIN; 8], scaled).unwrap();
+        compiled_equals_jets(&format!("flexjoint2 c = 4, scaled = {scaled}"), &c, 0.5, &mut rng);
+        let dynamic = TriangularBackstepping::new(PlantCascade::new(&fj2, "t").unwrap(), vec![DEFAULT_GAIN; 8], scaled).unwrap();
+        compiled_equals_jets(&format!("dyn flexjoint2 c = 4, scaled = {scaled}"), &dynamic, 0.5, &mut rng);
+    }
+    let bw = TriangularBackstepping::new(fj2.clone(), vec![1.0; 8], true).unwrap().with_bandwidth(None, 2.0).unwrap();
+    compiled_equals_jets("flexjoint2 bandwidth", &bw, 0.5, &mut rng);
+
+    let fj3: Box<dyn Plant> = serde_json::from_str(FLEXJOINT3_SCENARIO_PLANT).unwrap();
+    fj3.validate().unwrap();
+    let pc = PlantCascade::new(&*fj3, "t").unwrap();
+    let bw3 = TriangularBackstepping::new(pc.clone(), vec![1.0; 12], true).unwrap().with_bandwidth(None, 2.0).unwrap();
+    compiled_equals_jets("flexjoint3 bandwidth", &bw3, 0.05, &mut rng);
+    let unit3 = TriangularBackstepping::new(pc, vec![8.0; 12], false).unwrap();
+    compiled_equals_jets("flexjoint3 c = 8, scaled = false", &unit3, 0.05, &mut rng);
 }

@@ -239,7 +239,7 @@ where
 /// not positive definite the solution is non-finite instead of an error.
 #[inline]
 pub fn solve_spd_in_place<S: Scalar>(a: &mut [S], c: &mut [S], k: usize) {
-    let n = if k == 0 { 0 } else { c.len() / k };
+    let n = c.len().checked_div(k).unwrap_or(0);
     cholesky_in_place(a, n);
     cholesky_solve_in_place(a, n, c, k);
 }

@@ -227,6 +227,10 @@ macro_rules! flexible_joint {
                         Err(_) => false,
                     }
                 }
+                /// The form is generic code over the scalar (no branch on a value): it traces.
+                fn on_symbols(&self) -> Option<&dyn Assumption1Of<$crate::__core::Jet<$crate::__core::Sym>>> {
+                    Some(self)
+                }
             }
 
             impl Dims for $t {

@@ -69,6 +69,7 @@ use std::fmt::Debug;
 
 use nrfl_core::jet::JET_CAPACITY;
 use nrfl_core::mechanics::is_positive_definite;
+use nrfl_core::trace::Sym;
 use nrfl_core::{
     Assumption1Of, CascadeDims, CascadeForm, Control, Controller, Coordinates, Error, Jet, Mode, Plant, Scalar, Singular, SingularSurface,
     Switching,
@@ -77,6 +78,7 @@ use serde::{Deserialize, Serialize};
 
 use super::design::{self, Regulation};
 pub use super::design::{DEFAULT_TORQUE_BUDGET, Horizon};
+use crate::compiled::CompiledLaw;
 
 /// A level of the chain (20): an unactuated $x_i$ or an actuated $y_j$ (0-based indices).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -463,6 +465,12 @@ pub struct TriangularBackstepping<P: Seed002Plant, D: DesignFunctions = ZeroDesi
     nominal: Vec<f64>,
     eq_cascade: Vec<f64>,
     eq_plant: Vec<f64>,
+    /// The step-regulation chain input $w \mapsto v = \alpha_{2N}$ traced to a
+    /// tape ([`crate::compiled`]; inputs the cascade state $w$), if the plant's
+    /// form exists on symbols ([`CascadeForm::on_symbols`]); the jet code below
+    /// is the definition and the fallback. The map from $v$ to the plant input
+    /// ((19) and the plant's partial feedback) stays `f64` code.
+    compiled: Option<CompiledLaw>,
 }
 
 /// The planned path of a backstepping run ([`design`]).
@@ -488,8 +496,8 @@ pub fn default_gain(steps: usize) -> f64 {
     if steps <= 8 { DEFAULT_GAIN } else { 8.0 }
 }
 
-fn derivative_series(a: &Jet, order: usize) -> Jet {
-    let mut d = Jet::from_coeffs(&vec![0.0; order]);
+fn derivative_series<S: Scalar>(a: &Jet<S>, order: usize) -> Jet<S> {
+    let mut d = Jet::from_coeffs(&vec![S::zero(); order]);
     for k in 0..order - 1 {
         d.set_coeff(k, a.coeff(k + 1) * (k + 1) as f64);
     }
@@ -575,7 +583,37 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
             nominal,
             eq_cascade: w,
             eq_plant,
-        })
+            compiled: None,
+        }
+        .compile())
+    }
+
+    /// Traces the step-regulation chain input $w \mapsto v$ once, at the
+    /// equilibrium (the tape holds for every state: the code does not branch on
+    /// values), if the plant's form exists on symbols; else leaves the jet code.
+    fn compile(mut self) -> Self {
+        self.compiled = None;
+        let Some(form) = self.plant.form().on_symbols() else { return self };
+        let (n, m) = (self.n, self.m);
+        let law = CompiledLaw::trace(&self.eq_cascade, |w| {
+            let zero = Jet::from_coeffs(&vec![Sym::zero(); 2 * (n + m)]);
+            vec![self.alpha_recursion(form, &chain_from_cascade(w, n, m), zero, zero).1]
+        });
+        self.compiled = law;
+        self
+    }
+
+    /// The compiled chain input ($w \mapsto v$; `None` if the plant's form does not trace).
+    pub fn compiled(&self) -> Option<&CompiledLaw> {
+        self.compiled.as_ref()
+    }
+
+    /// The step-regulation chain input $v$ by the jet code itself (the
+    /// definition the compiled law is checked against).
+    pub fn v_by_jets(&self, state: &[f64]) -> f64 {
+        let ns = 2 * (self.n + self.m);
+        let zero = Jet::from_coeffs(&vec![0.0; ns]);
+        self.alpha_recursion(self.plant.form(), &self.chain_state(state), zero, zero).1
     }
 
     /// The first-order couplings $\bar A_j$ at the equilibrium, $2N - 1$ of them
@@ -601,7 +639,7 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
         self.bandwidth = true;
         self.omega = w;
         self.gains = vec![gamma * w; self.gains.len()];
-        Ok(self)
+        Ok(self.compile())
     }
 
     /// Track a planned path ([`design`]) from the run's start instead of a step.
@@ -730,12 +768,18 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
         out
     }
 
-    /// $\dot\xi$ of (20) on jets with $v = 0$ (the last velocity held).
-    fn chain_field_jets(&self, xi: &[Jet], w: &mut [Jet]) -> (Vec<Jet>, Triangulation<Jet>) {
+    /// $\dot\xi$ of (20) on jets with $v = 0$ (the last velocity held), over
+    /// any coefficient scalar (`f64`, or the tracing scalar through [`CascadeForm::on_symbols`]).
+    fn chain_field_jets<S: Scalar, F: Assumption1Of<Jet<S>> + ?Sized>(
+        &self,
+        form: &F,
+        xi: &[Jet<S>],
+        w: &mut [Jet<S>],
+    ) -> (Vec<Jet<S>>, Triangulation<Jet<S>>) {
         let big_n = self.n + self.m;
         cascade_from_chain(xi, self.n, self.m, w);
-        let t = triangulate(self.plant.form(), &self.design, w, Jet::constant(0.0));
-        let mut out = vec![Jet::constant(0.0); 2 * big_n];
+        let t = triangulate(form, &self.design, w, Jet::constant(S::zero()));
+        let mut out = vec![Jet::constant(S::zero()); 2 * big_n];
         for k in 0..big_n {
             out[2 * k] = xi[2 * k + 1];
             if k + 1 < big_n {
@@ -747,11 +791,15 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
 
     /// The chain's flow from the plant state with $v = 0$ as series (exact to order $2N - 1$).
     fn flow_series(&self, state: &[f64]) -> Vec<Jet> {
+        self.flow_series_from(self.plant.form(), &self.chain_state(state))
+    }
+
+    /// The chain's flow from the chain state `xi0` with $v = 0$, any coefficient scalar.
+    fn flow_series_from<S: Scalar, F: Assumption1Of<Jet<S>> + ?Sized>(&self, form: &F, xi0: &[S]) -> Vec<Jet<S>> {
         let ns = 2 * (self.n + self.m);
         let order = ns;
-        let xi0 = self.chain_state(state);
-        let zero = Jet::from_coeffs(&vec![0.0; order]);
-        let mut xi: Vec<Jet> = xi0
+        let zero = Jet::from_coeffs(&vec![S::zero(); order]);
+        let mut xi: Vec<Jet<S>> = xi0
             .iter()
             .map(|&v| {
                 let mut j = zero;
@@ -762,7 +810,7 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
         let mut w = vec![zero; ns];
         // Picard: after k sweeps the orders <= k of the flow are exact
         for _ in 0..order - 1 {
-            let (f, _) = self.chain_field_jets(&xi, &mut w);
+            let (f, _) = self.chain_field_jets(form, &xi, &mut w);
             let mut next = xi.clone();
             for i in 0..ns - 1 {
                 for k in 0..order - 1 {
@@ -782,13 +830,37 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
     /// $z_1..z_{2N}$ and $v = \alpha_{2N}$ at time `t` in `mode`: relative to the
     /// mode's planned path, if it latched one ([`design`]), else to the rest point.
     pub fn z_and_v_at(&self, t: f64, state: &[f64], mode: &Mode) -> (Vec<f64>, f64) {
+        let ns = 2 * (self.n + self.m);
+        let order = ns;
+        let zero = Jet::from_coeffs(&vec![0.0; order]);
+        // alpha_0: the planned path (scaled by sigma_1 = 1), with its own derivative
+        let (mut alpha, mut alpha_dot) = (zero, zero);
+        if let Some((t0, horizon, q)) = design::latched_path(mode, ns) {
+            let r = design::reference_jet(q, self.rest_value(), t0, horizon, t, order + 1);
+            alpha_dot = derivative_series(&r, order + 1);
+            alpha = Jet::from_coeffs(&r.coeffs()[..order.min(r.len())]);
+        }
+        self.alpha_recursion(self.plant.form(), &self.chain_state(state), alpha, alpha_dot)
+    }
+
+    /// The recursion $z_j = \tilde\xi_j - \alpha_{j-1}$,
+    /// $\alpha_j = G_j^{-1}(-c_j z_j - F_j + \dot\alpha_{j-1} - G_{j-1}z_{j-1})$ on the
+    /// flow series from the chain state `xi0`, from $\alpha_0$ and $\dot\alpha_0$ (zero,
+    /// or the planned path and its rate); any coefficient scalar, no branch on a value.
+    fn alpha_recursion<S: Scalar, F: Assumption1Of<Jet<S>> + ?Sized>(
+        &self,
+        form: &F,
+        xi0: &[S],
+        alpha0: Jet<S>,
+        alpha0_dot: Jet<S>,
+    ) -> (Vec<S>, S) {
         let big_n = self.n + self.m;
         let ns = 2 * big_n;
         let order = ns;
-        let zero = Jet::from_coeffs(&vec![0.0; order]);
-        let xi = self.flow_series(state);
+        let zero = Jet::from_coeffs(&vec![S::zero(); order]);
+        let xi = self.flow_series_from(form, xi0);
         let mut w = vec![zero; ns];
-        let (_, t_chain) = self.chain_field_jets(&xi, &mut w);
+        let (_, t_chain) = self.chain_field_jets(form, &xi, &mut w);
         // the scaled first-order chain: xi~_j' = F_j + G_j xi~_{j+1}
         let mut xs = Vec::with_capacity(ns);
         let mut ff = Vec::with_capacity(ns);
@@ -797,27 +869,21 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
         for k in 0..big_n {
             xs.push(xi[2 * k] * sg[2 * k]);
             xs.push(xi[2 * k + 1] * sg[2 * k + 1]);
-            ff.push(Jet::constant(0.0));
-            gg.push(Jet::constant(self.omega));
+            ff.push(Jet::constant(S::zero()));
+            gg.push(Jet::constant(S::cst(self.omega)));
             if k + 1 < big_n {
                 ff.push(t_chain.offset[k] * sg[2 * k + 1]);
                 gg.push(if self.scaled { t_chain.coupling[k] / self.nominal[k] * self.omega } else { t_chain.coupling[k] });
             } else {
-                ff.push(Jet::constant(0.0));
-                gg.push(Jet::constant(sg[2 * k + 1]));
+                ff.push(Jet::constant(S::zero()));
+                gg.push(Jet::constant(S::cst(sg[2 * k + 1])));
             }
         }
-        // alpha_0: the planned path (scaled by sigma_1 = 1), with its own derivative
-        let (mut alpha, mut alpha_dot) = (zero, zero);
-        if let Some((t0, horizon, q)) = design::latched_path(mode, ns) {
-            let r = design::reference_jet(q, self.rest_value(), t0, horizon, t, order + 1);
-            alpha_dot = derivative_series(&r, order + 1);
-            alpha = Jet::from_coeffs(&r.coeffs()[..order.min(r.len())]);
-        }
+        let mut alpha = alpha0;
         let mut z = vec![zero; ns];
         for j in 0..ns {
             z[j] = xs[j] - alpha;
-            let da = if j == 0 { alpha_dot } else { derivative_series(&alpha, order) };
+            let da = if j == 0 { alpha0_dot } else { derivative_series(&alpha, order) };
             let mut next = -ff[j] + da - z[j] * self.gains[j];
             if j > 0 {
                 next -= gg[j - 1] * z[j - 1];
@@ -871,7 +937,14 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
 
 impl<P: Seed002Plant, D: DesignFunctions> Control<f64> for TriangularBackstepping<P, D> {
     fn control(&self, t: f64, x: &[f64], mode: &Mode, u: &mut [f64]) {
-        let (_, tau) = self.inputs_at(t, x, mode);
+        let tau = match &self.compiled {
+            Some(law) if mode.id != design::MODE_PATH => {
+                let mut v = [0.0];
+                law.eval(&self.cascade_state(x), &mut v);
+                self.inputs_for_v(x, v[0]).1
+            }
+            _ => self.inputs_at(t, x, mode).1,
+        };
         u[..tau.len()].copy_from_slice(&tau);
     }
 }
