@@ -10,10 +10,16 @@
 //!   to order 7 by Picard iteration, then the $\alpha$ recursion);
 //! - `flexjoint2_batch`: the same law on `Jet<Batch>`, 8 states per call (items/s
 //!   counts states).
+//! - `triangular_*`: the generic Theorem 1 law (`triangular-backstepping`) on the
+//!   shipped scenarios' plants behind `dyn Plant` (`flexjoint2-triangular` with
+//!   `scaled = false`; the 3-link arm of `flexjoint3-triangular`, its bandwidth
+//!   design): the torque by jets, the torque with the chain input $v$ from the
+//!   tape (the rest, (19) and the partial feedback, `f64` code), and the tape alone.
 
 use nrfl_controllers::backstepping::design;
 use nrfl_controllers::backstepping::flexjoint2::{FlexJoint2Backstepping, step_couplings};
-use nrfl_core::{Batch, Jet, LANES, Lanes, Scalar};
+use nrfl_controllers::backstepping::triangular::{PlantCascade, TriangularBackstepping};
+use nrfl_core::{Batch, Control, Controller, Jet, LANES, Lanes, Mode, Scalar};
 use nrfl_models::FlexJoint2;
 use nrfl_tests::Rng;
 use nrfl_tests::jet_f64_baseline::{BaselineJet, flexjoint2_z_and_v};
@@ -144,5 +150,62 @@ fn flexjoint2_trajectories(bencher: divan::Bencher, batched: bool) {
                 divan::black_box(nrfl_sim::simulate(&p, &cfg, &mut |_| {}).ok());
             }
         }
+    });
+}
+
+fn triangular(plant: &str) -> (TriangularBackstepping<PlantCascade>, Vec<Vec<f64>>) {
+    let (p, c, amp): (Box<dyn nrfl_core::Plant>, _, f64) = match plant {
+        "flexjoint2" => (Box::new(FlexJoint2::default()), None, 0.5),
+        _ => (nrfl_tests::flexjoint3_scenario_plant(9.81), Some(design::DEFAULT_GAMMA), 0.05),
+    };
+    let pc = PlantCascade::new(&*p, "triangular-backstepping").unwrap();
+    let ns = p.n_states();
+    let c = match c {
+        None => TriangularBackstepping::new(pc, vec![4.0; ns], false).unwrap(),
+        Some(gamma) => TriangularBackstepping::new(pc, vec![1.0; ns], true).unwrap().with_bandwidth(None, gamma).unwrap(),
+    };
+    let mut r = Rng::new(5);
+    let xe = c.equilibrium_state().to_vec();
+    let x = (0..64).map(|_| xe.iter().zip(r.vec(&vec![amp; ns])).map(|(e, d)| e + d).collect()).collect();
+    (c, x)
+}
+
+/// The triangular law's torque by jets (the definition), one state per call.
+#[divan::bench(args = ["flexjoint2", "flexjoint3"], sample_size = 20)]
+fn triangular_jets(bencher: divan::Bencher, plant: &str) {
+    let (c, x) = triangular(plant);
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % x.len();
+        let s = divan::black_box(&x[k]);
+        divan::black_box(c.inputs_for_v(s, c.v_by_jets(s)).1)
+    });
+}
+
+/// The triangular law's torque as the controller computes it: $v$ from the tape.
+#[divan::bench(args = ["flexjoint2", "flexjoint3"], sample_size = 100)]
+fn triangular_tape(bencher: divan::Bencher, plant: &str) {
+    let (c, x) = triangular(plant);
+    let mut u = vec![0.0; c.n_inputs()];
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % x.len();
+        Control::<f64>::control(&c, 0.0, divan::black_box(&x[k]), &Mode::default(), &mut u);
+        divan::black_box(&u);
+    });
+}
+
+/// The traced chain input $v$ alone (from the cascade state).
+#[divan::bench(args = ["flexjoint2", "flexjoint3"], sample_size = 100)]
+fn triangular_v_tape(bencher: divan::Bencher, plant: &str) {
+    let (c, x) = triangular(plant);
+    let law = c.compiled().expect("the flexible-joint plants trace").clone();
+    let w: Vec<Vec<f64>> = x.iter().map(|s| c.cascade_state(s)).collect();
+    let mut v = [0.0];
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % w.len();
+        law.eval(divan::black_box(&w[k]), &mut v);
+        divan::black_box(v)
     });
 }

@@ -79,3 +79,21 @@ pub fn rate_along(f: impl Fn(&[f64]) -> Vec<f64>, v: impl Fn(&[f64]) -> f64, x: 
     let xm: Vec<f64> = x.iter().zip(&dx).map(|(a, d)| a - h * d).collect();
     (v(&xp) - v(&xm)) / (2.0 * h)
 }
+
+/// The 3-link vertical arm of `scenarios/flexjoint3-triangular.toml` and
+/// `flexjoint3-linearizing.toml`, as the scenarios give it (validated); the
+/// first has `gravity = 9.81`, the second 0.
+pub fn flexjoint3_scenario_plant(gravity: f64) -> Box<dyn nrfl_core::Plant> {
+    let plant: Box<dyn nrfl_core::Plant> = serde_json::from_str(&format!(
+        r#"{{
+            "type": "flexjoint",
+            "m2": [[0.0, 0.25, 0.2], [0.0, 0.0, 0.2], [0.0, 0.0, 0.0]],
+            "m3": [[0.3, 0.0, 0.0], [0.0, 0.25, 0.0], [0.0, 0.0, 0.2]],
+            "stiffness": [100.0, 80.0, 60.0],
+            "links": {{"kind": "planar-arm", "masses": [1.0, 0.8, 0.6], "lengths": [0.6, 0.5, 0.4], "inertias": [0.3, 0.23, 0.02], "gravity": {gravity:?}}}
+        }}"#
+    ))
+    .expect("the scenario's plant table");
+    plant.validate().expect("the scenario's plant is valid");
+    plant
+}

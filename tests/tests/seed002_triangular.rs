@@ -658,15 +658,6 @@ fn unit_coupling_gains_reach_the_equilibrium_with_bounded_excursions() {
 // ---------------------------------------------------------------------------
 // the compiled law
 
-/// The 3-link arm of `scenarios/flexjoint3-triangular.toml`, as the scenario gives it.
-const FLEXJOINT3_SCENARIO_PLANT: &str = r#"{
-    "type": "flexjoint",
-    "m2": [[0.0, 0.25, 0.2], [0.0, 0.0, 0.2], [0.0, 0.0, 0.0]],
-    "m3": [[0.3, 0.0, 0.0], [0.0, 0.25, 0.0], [0.0, 0.0, 0.2]],
-    "stiffness": [100.0, 80.0, 60.0],
-    "links": {"kind": "planar-arm", "masses": [1.0, 0.8, 0.6], "lengths": [0.6, 0.5, 0.4], "inertias": [0.3, 0.23, 0.02], "gravity": 9.81}
-}"#;
-
 /// Checks the compiled chain input of `c` against the jet code at the
 /// equilibrium and `rounds` random states `amp` around it: `==` (the tape
 /// performs the jet code's `f64` operations on the same operands in the same
@@ -710,8 +701,7 @@ fn compiled_chain_input_is_the_jet_law() {
     let bw = TriangularBackstepping::new(fj2.clone(), vec![1.0; 8], true).unwrap().with_bandwidth(None, 2.0).unwrap();
     compiled_equals_jets("flexjoint2 bandwidth", &bw, 0.5, &mut rng);
 
-    let fj3: Box<dyn Plant> = serde_json::from_str(FLEXJOINT3_SCENARIO_PLANT).unwrap();
-    fj3.validate().unwrap();
+    let fj3 = nrfl_tests::flexjoint3_scenario_plant(9.81);
     let pc = PlantCascade::new(&*fj3, "t").unwrap();
     let bw3 = TriangularBackstepping::new(pc.clone(), vec![1.0; 12], true).unwrap().with_bandwidth(None, 2.0).unwrap();
     compiled_equals_jets("flexjoint3 bandwidth", &bw3, 0.05, &mut rng);
