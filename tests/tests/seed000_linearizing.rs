@@ -451,3 +451,45 @@ fn closed_loop_n4_is_the_linear_chain_and_converges() {
         assert!(xmax < 30.0 && s.max_abs_input < 50.0, "max |x| {xmax}, max |tau| {}", s.max_abs_input);
     }
 }
+
+/// The compiled cascade input (traced once from the jet code, the gains as
+/// tape inputs) equals the jet code at random states, `==` (the tape performs
+/// the jet code's `f64` operations on the same operands in the same order;
+/// only signs of zeros may differ, which `==` identifies), and the controller's
+/// torque is the partial feedback (21) of the jet code's $u$: on the 3-link arm
+/// of `scenarios/flexjoint3-linearizing.toml` with its automatic design, and
+/// on 2- and 4-link arms with gravity, with the gains changed after building
+/// (the tape takes them as inputs).
+#[test]
+fn compiled_cascade_input_is_the_jet_law() {
+    let fj3 = nrfl_tests::flexjoint3_scenario_plant(0.0);
+    let scenario = nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec::default().build_with_design(&*fj3).unwrap().0;
+    let mut cases = vec![("flexjoint3-linearizing", scenario)];
+    for n in [2, 4] {
+        let mut c = FlexJointLinearizing::all_poles_at(arm(n, 9.81), 3.0).unwrap();
+        c.gains.iter_mut().enumerate().for_each(|(i, g)| *g *= 1.0 + 0.01 * i as f64);
+        cases.push(("arm with gravity", c));
+    }
+    let mut r = Rng::new(9000);
+    for (what, c) in &cases {
+        let n = c.plant().n_links();
+        let law = c.compiled().expect("the law is straight-line code: it traces");
+        assert_eq!((law.n_inputs(), law.n_outputs()), (8 * n, n));
+        println!("{what}, n = {n}: {}", law.stats());
+        for round in 0..20 {
+            let x = if round == 0 { c.rest() } else { random_state(&mut r, n, 0.5) };
+            let mut jets = vec![0.0; n];
+            c.cascade_input(&x, &mut jets);
+            assert!(jets.iter().all(|v| v.is_finite()), "{what}, {x:?}: {jets:?}");
+            let xl: Vec<f64> = x.iter().chain(&c.gains).copied().collect();
+            let mut u = vec![f64::NAN; n];
+            law.eval(&xl, &mut u);
+            assert_eq!(u, jets, "{what}, state {x:?}");
+            let mut tau = vec![f64::NAN; n];
+            c.control(0.0, &x, &Mode::default(), &mut tau);
+            let mut want = vec![f64::NAN; n];
+            partial_feedback::<f64, FlexJoint>(c.plant(), &x[..2 * n], &x[2 * n..]).unwrap().torque(&jets, &mut want);
+            assert_eq!(tau, want, "{what}, state {x:?}");
+        }
+    }
+}

@@ -12,6 +12,7 @@
 //! $w = 0$: exact (it is affine in $w$), with no finite difference.
 
 use crate::jet::{JET_CAPACITY, Jet, factorial};
+use crate::scalar::Scalar;
 use crate::system::Plant;
 
 /// Highest supported derivative order.
@@ -27,12 +28,18 @@ pub struct OrderTooHigh {
 /// The Taylor coefficients of the flow of `field` through `x0`, to `order`:
 /// jets of length `order + 1`.
 pub fn flow_jets(field: &dyn Fn(&[Jet], &mut [Jet]), x0: &[f64], order: usize) -> Result<Vec<Jet>, OrderTooHigh> {
+    flow_jets_of(field, x0, order)
+}
+
+/// [`flow_jets`] over any coefficient scalar (`f64`, [`crate::Batch`] lanes, the
+/// tracing scalar of [`crate::trace`]): the same operations, no branch on a value.
+pub fn flow_jets_of<S: Scalar>(field: &dyn Fn(&[Jet<S>], &mut [Jet<S>]), x0: &[S], order: usize) -> Result<Vec<Jet<S>>, OrderTooHigh> {
     if order > MAX_ORDER {
         return Err(OrderTooHigh { order });
     }
     let n = x0.len();
-    let mut x: Vec<Jet> = x0.iter().map(|&v| Jet::constant(v)).collect();
-    let mut fx = vec![Jet::constant(0.0); n];
+    let mut x: Vec<Jet<S>> = x0.iter().map(|&v| Jet::constant(v)).collect();
+    let mut fx = vec![Jet::constant(S::zero()); n];
     for k in 0..order {
         // x carries coefficients 0..=k; the k-th coefficient of f(x) depends on exactly those.
         field(&x, &mut fx);

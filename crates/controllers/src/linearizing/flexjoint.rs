@@ -35,9 +35,12 @@
 
 use nrfl_core::hurwitz::gains_all_at;
 use nrfl_core::mechanics::{MechanicsOf, partial_feedback};
+use nrfl_core::trace::Sym;
 use nrfl_core::{Control, Controller, Dims, Error, Mode, Plant, Scalar};
 use nrfl_models::FlexJoint;
 use serde::{Deserialize, Serialize};
+
+use crate::compiled::CompiledLaw;
 
 pub use super::Linearization;
 
@@ -47,6 +50,11 @@ pub struct FlexJointLinearizing {
     plant: FlexJoint,
     /// $l_1..l_{4n}$ of (26).
     pub gains: Vec<f64>,
+    /// The cascade input $[x, l] \mapsto u$ of (23), (26) traced to a tape
+    /// ([`crate::compiled`]) with the gains as inputs (so it holds for any
+    /// `gains`); the jet code is the definition and the fallback. The torque
+    /// (21) from $u$ stays `f64` code ([`partial_feedback`] reads values).
+    compiled: Option<CompiledLaw>,
 }
 
 impl FlexJointLinearizing {
@@ -58,7 +66,8 @@ impl FlexJointLinearizing {
         })?;
         let n = plant.n_links();
         super::check_gains(&gains, 4 * n)?;
-        let c = FlexJointLinearizing { plant, gains };
+        let mut c = FlexJointLinearizing { plant, gains, compiled: None };
+        c.compiled = c.trace();
         let probe: Vec<f64> = (0..4 * n).map(|i| 0.1 + 0.05 * i as f64).collect();
         let l = c.linearization(&probe);
         if !l.gamma1.is_finite() || l.gamma1.abs() <= 1e-12 {
@@ -159,14 +168,40 @@ impl FlexJointLinearizing {
         super::linearization_of(|wj, u1, out| self.field(wj, u1, out), x, 4 * self.n())
     }
 
-    /// $u = [u_1, A^{-1}\theta]$ of (23) with $v = -Lz$ (26): the input of (21).
+    /// $u = [u_1, A^{-1}\theta]$ of (23) with $v = -Lz$ (26): the input of (21),
+    /// by the jet code (the definition the compiled law is checked against).
     pub fn cascade_input(&self, x: &[f64], u: &mut [f64]) {
+        self.cascade_input_of(x, &self.gains, u);
+    }
+
+    /// [`Self::cascade_input`] over any coefficient scalar, the gains $l$ given:
+    /// the backward solution, the flow jets and the sum, no branch on a value.
+    pub fn cascade_input_of<S: Scalar>(&self, x: &[S], gains: &[S], u: &mut [S]) {
         let n = self.n();
-        let mut w = vec![0.0; n];
+        let mut w = vec![S::zero(); n];
         self.backward(x, &mut w, u);
-        let l = self.linearization(x);
-        let v: f64 = -(0..4 * n).map(|i| self.gains[i] * l.z[i]).sum::<f64>();
-        u[0] = (v - l.lf_r) / l.gamma1;
+        let (z, lf_r, gamma1) = super::linearization_terms(|wj, u1, out| self.field(wj, u1, out), x, 4 * n);
+        let mut lz = S::zero();
+        for i in 0..4 * n {
+            lz += gains[i] * z[i];
+        }
+        u[0] = (-lz - lf_r) / gamma1;
+    }
+
+    /// Traces $[x, l] \mapsto u$ at the rest point (the tape holds everywhere).
+    fn trace(&self) -> Option<CompiledLaw> {
+        let r = 4 * self.n();
+        let x0: Vec<f64> = self.rest().into_iter().chain(self.gains.iter().copied()).collect();
+        CompiledLaw::trace(&x0, |xl| {
+            let mut u = vec![Sym::zero(); self.n()];
+            self.cascade_input_of(&xl[..r], &xl[r..], &mut u);
+            u
+        })
+    }
+
+    /// The compiled cascade input (inputs: the state, then the gains; `None` if tracing failed).
+    pub fn compiled(&self) -> Option<&CompiledLaw> {
+        self.compiled.as_ref()
     }
 }
 
@@ -174,7 +209,13 @@ impl Control<f64> for FlexJointLinearizing {
     fn control(&self, _t: f64, x: &[f64], _mode: &Mode, tau: &mut [f64]) {
         let n = self.n();
         let mut u = vec![0.0; n];
-        self.cascade_input(x, &mut u);
+        match &self.compiled {
+            Some(law) => {
+                let xl: Vec<f64> = x[..4 * n].iter().chain(&self.gains).copied().collect();
+                law.eval(&xl, &mut u);
+            }
+            None => self.cascade_input(x, &mut u),
+        }
         match partial_feedback::<f64, FlexJoint>(&self.plant, &x[..2 * n], &x[2 * n..4 * n]) {
             Ok(pf) => pf.torque(&u, tau),
             Err(_) => tau.iter_mut().for_each(|t| *t = f64::NAN),

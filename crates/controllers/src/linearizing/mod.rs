@@ -14,8 +14,8 @@ pub mod high_order;
 use nrfl_core::design::{PoleRule, eigenvalues, place_from_spectrum};
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
 use nrfl_core::jet::factorial;
-use nrfl_core::lie::{MAX_ORDER, flow_jets};
-use nrfl_core::{Error, Jet};
+use nrfl_core::lie::{MAX_ORDER, flow_jets_of};
+use nrfl_core::{Error, Jet, Scalar};
 
 /// The scenario default `lambda = 1` (all poles at -1) of the linearizing specs.
 pub(crate) fn default_lambda() -> f64 {
@@ -131,17 +131,22 @@ pub struct Linearization {
 /// order `r` twice, with $u_1 = 0$ and $u_1 = 1$ (the $r$-th coefficient is affine
 /// in $u_1$, the others do not see it). NaN everywhere if the flow fails.
 pub(crate) fn linearization_of(field: impl Fn(&[Jet], Jet, &mut [Jet]), w: &[f64], r: usize) -> Linearization {
-    let run = |u1: f64| -> Option<Jet> {
-        let f = |wj: &[Jet], out: &mut [Jet]| field(wj, Jet::constant(u1), out);
-        flow_jets(&f, w, r).ok().map(|ws| ws[0])
+    let (z, lf_r, gamma1) = linearization_terms(field, w, r);
+    Linearization { z, lf_r, gamma1 }
+}
+
+/// $z$, $L_X^r h$, $\gamma_1$ of [`linearization_of`] over any coefficient
+/// scalar (the tracing scalar records the law; no branch on a value).
+pub(crate) fn linearization_terms<S: Scalar>(field: impl Fn(&[Jet<S>], Jet<S>, &mut [Jet<S>]), w: &[S], r: usize) -> (Vec<S>, S, S) {
+    let run = |u1: f64| -> Option<Jet<S>> {
+        let f = |wj: &[Jet<S>], out: &mut [Jet<S>]| field(wj, Jet::constant(S::cst(u1)), out);
+        flow_jets_of(&f, w, r).ok().map(|ws| ws[0])
     };
     match (run(0.0), run(1.0)) {
-        (Some(h0), Some(h1)) => Linearization {
-            z: (0..r).map(|k| h0.coeff(k) * factorial(k)).collect(),
-            lf_r: h0.coeff(r) * factorial(r),
-            gamma1: (h1.coeff(r) - h0.coeff(r)) * factorial(r),
-        },
-        _ => Linearization { z: vec![f64::NAN; r], lf_r: f64::NAN, gamma1: f64::NAN },
+        (Some(h0), Some(h1)) => {
+            ((0..r).map(|k| h0.coeff(k) * factorial(k)).collect(), h0.coeff(r) * factorial(r), (h1.coeff(r) - h0.coeff(r)) * factorial(r))
+        }
+        _ => (vec![S::cst(f64::NAN); r], S::cst(f64::NAN), S::cst(f64::NAN)),
     }
 }
 
