@@ -202,3 +202,49 @@ fn cascade_linearizing_spec_drives_both_robots_to_their_rest_points() {
     let e = spec.build(&nrfl_models::Chained::second_order()).unwrap_err().to_string();
     assert!(e.contains("cascade-linearizing"), "{e}");
 }
+
+/// The compiled cascade input (traced once from the jet code through the
+/// plant's form on symbols, the gains as tape inputs) equals the jet code at
+/// random states, `==` (same `f64` operations on the same operands in the same
+/// order; only signs of zeros may differ, which `==` identifies), and the
+/// controller's plant input is the one of the jet code's $u$: the robot of
+/// `flexjoint2-cascade-linearizing` (lambda = 4) concrete and behind
+/// `dyn Plant`, and the 3-link arm of `flexjoint3-linearizing`, with the gains
+/// changed after building. A user cascade ([`Cascade`]) does not trace
+/// (`on_symbols` is `None`) and keeps its jet law.
+#[test]
+fn compiled_cascade_input_is_the_jet_law() {
+    fn check<P: nrfl_controllers::backstepping::triangular::Seed002Plant>(what: &str, c: &CascadeLinearizing<P>, amp: f64, r: &mut Rng) {
+        let n = c.plant().form().n_x();
+        let law = c.compiled().unwrap_or_else(|| panic!("{what}: the law is straight-line code, it traces"));
+        assert_eq!((law.n_inputs(), law.n_outputs()), (8 * n, n));
+        println!("{what}: {}", law.stats());
+        for round in 0..20 {
+            let s = if round == 0 { vec![0.0; 4 * n] } else { r.vec(&vec![amp; 4 * n]) };
+            let mut w = vec![0.0; 4 * n];
+            c.plant().to_cascade(&s, &mut w);
+            let mut jets = vec![0.0; n];
+            c.cascade_input(&w, &mut jets);
+            assert!(jets.iter().all(|v| v.is_finite()), "{what}, {s:?}: {jets:?}");
+            let wl: Vec<f64> = w.iter().chain(&c.gains).copied().collect();
+            let mut u = vec![f64::NAN; n];
+            law.eval(&wl, &mut u);
+            assert_eq!(u, jets, "{what}, state {s:?}");
+            let mut tau = vec![f64::NAN; n];
+            c.control(0.0, &s, &Mode::default(), &mut tau);
+            let mut want = vec![f64::NAN; n];
+            assert!(c.plant().plant_input(&s, &jets, &mut want));
+            assert_eq!(tau, want, "{what}, state {s:?}");
+        }
+    }
+    let mut r = Rng::new(4242);
+    let fj2 = nrfl_models::FlexJoint2::default();
+    check("flexjoint2", &CascadeLinearizing::all_poles_at(fj2.clone(), 4.0).unwrap(), 0.5, &mut r);
+    let dynamic = nrfl_controllers::backstepping::triangular::PlantCascade::new(&fj2, "cascade-linearizing").unwrap();
+    check("dyn flexjoint2", &CascadeLinearizing::all_poles_at(dynamic, 4.0).unwrap(), 0.5, &mut r);
+    let fj3 = nrfl_controllers::backstepping::triangular::PlantCascade::new(&*nrfl_tests::flexjoint3_scenario_plant(0.0), "c").unwrap();
+    let mut c3 = CascadeLinearizing::all_poles_at(fj3, 2.0).unwrap();
+    c3.gains.iter_mut().enumerate().for_each(|(i, g)| *g *= 1.0 + 0.01 * i as f64);
+    check("dyn flexjoint3", &c3, 0.5, &mut r);
+    assert!(CascadeLinearizing::all_poles_at(Cascade(GOOD), 1.0).unwrap().compiled().is_none());
+}

@@ -69,7 +69,7 @@ pub use error::Error;
 pub use jet::Jet;
 pub use lanes::{Batch, LANES, Lanes};
 pub use scalar::{Dual64, Scalar};
-pub use structure::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf};
+pub use structure::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf, SymbolicForm};
 pub use system::{
     Certificate, Control, Controller, ControllerSpec, Coordinates, Crossing, Dims, Dynamics, MODE_MEMORY, Mode, NormalForm, Plant,
     PlantBoilerplate, Singular, SingularSurface, Switching, initial_mode, mode_name, n_guards, singular_at,

@@ -85,12 +85,18 @@ pub trait CascadeForm: Assumption1Of<f64> + Assumption1Of<Jet> + Send + Sync {
     fn from_cascade(&self, w: &[f64], state: &mut [f64]);
     /// The plant input that produces $\ddot y = u$ at `state`; `false` where there is none.
     fn plant_input(&self, state: &[f64], u: &[f64], out: &mut [f64]) -> bool;
-    /// The same form on jets of the tracing scalar ([`crate::trace`]), for a
-    /// form written generically over the scalar: a controller built on the
+    /// The same form on the tracing scalar ([`crate::trace`]) and its jets, for
+    /// a form written generically over the scalar: a controller built on the
     /// cascade then records its Taylor-mode law once as a tape. `None` (the
     /// default): the form exists on `f64` and [`Jet`] only, and the controller
     /// runs its jet code at every call.
-    fn on_symbols(&self) -> Option<&dyn Assumption1Of<Jet<Sym>>> {
+    fn on_symbols(&self) -> Option<&dyn SymbolicForm> {
         None
     }
 }
+
+/// A cascade form on the tracing scalar [`Sym`] and on `Jet<Sym>`
+/// ([`CascadeForm::on_symbols`]); every form generic over the scalar is one.
+pub trait SymbolicForm: Assumption1Of<Sym> + Assumption1Of<Jet<Sym>> {}
+
+impl<T: Assumption1Of<Sym> + Assumption1Of<Jet<Sym>> + ?Sized> SymbolicForm for T {}

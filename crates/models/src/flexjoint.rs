@@ -228,7 +228,7 @@ macro_rules! flexible_joint {
                     }
                 }
                 /// The form is generic code over the scalar (no branch on a value): it traces.
-                fn on_symbols(&self) -> Option<&dyn Assumption1Of<$crate::__core::Jet<$crate::__core::Sym>>> {
+                fn on_symbols(&self) -> Option<&dyn $crate::__core::SymbolicForm> {
                     Some(self)
                 }
             }

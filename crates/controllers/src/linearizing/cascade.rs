@@ -31,9 +31,11 @@
 //! corrected).
 
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
-use nrfl_core::{Assumption1Of, CascadeDims, CascadeOf, Control, Controller, Coordinates, Error, Mode, Scalar};
+use nrfl_core::trace::Sym;
+use nrfl_core::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf, Control, Controller, Coordinates, Error, Jet, Mode, Scalar};
 
 use crate::backstepping::triangular::{PlantCascade, Seed002Plant};
+use crate::compiled::CompiledLaw;
 
 pub use super::Linearization;
 
@@ -44,6 +46,11 @@ pub struct CascadeLinearizing<P: Seed002Plant> {
     n: usize,
     /// $l_1..l_{4n}$ of $v = -Lz$.
     pub gains: Vec<f64>,
+    /// The cascade input $[w, l] \mapsto u$ traced to a tape ([`crate::compiled`];
+    /// the gains are inputs, so it holds for any `gains`), if the plant's form
+    /// exists on symbols ([`CascadeForm::on_symbols`]); the jet code is the
+    /// definition and the fallback. The plant input from $u$ stays `f64` code.
+    compiled: Option<CompiledLaw>,
 }
 
 /// Relative size under which a structurally zero entry counts as zero.
@@ -64,7 +71,8 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
             return Err(Error::NotApplicable("a cascade needs at least one link".into()));
         }
         super::check_gains(&gains, 4 * n)?;
-        let c = CascadeLinearizing { plant, n, gains };
+        let mut c = CascadeLinearizing { plant, n, gains, compiled: None };
+        c.compiled = c.trace();
         for k in 0..4 {
             // the origin, then three spread states
             let w: Vec<f64> = (0..4 * n).map(|i| if k == 0 { 0.0 } else { 0.3 * ((i * 7 + k * 3) % 5) as f64 / 4.0 - 0.15 }).collect();
@@ -161,9 +169,14 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
     where
         P::Form: Assumption1Of<S>,
     {
+        self.backward_in(self.plant.form(), w, a, u)
+    }
+
+    /// [`Self::backward`] on a given form of the plant's cascade (the plant's
+    /// own, or the same on symbols).
+    fn backward_in<S: Scalar, F: Assumption1Of<S> + ?Sized>(&self, form: &F, w: &[S], a: &mut [S], u: &mut [S]) {
         let n = self.n;
         let (x, xd, y) = (&w[..n], &w[n..2 * n], &w[2 * n..3 * n]);
-        let form = self.plant.form();
         let mut f = vec![S::zero(); n];
         form.drift(x, xd, &mut f);
         let (mut minv, mut h0, mut g0) = (vec![S::zero(); n * n], vec![S::zero(); n * n], vec![S::zero(); n * n]);
@@ -194,10 +207,14 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
     where
         P::Form: Assumption1Of<S>,
     {
+        self.field_in(self.plant.form(), w, u1, out)
+    }
+
+    fn field_in<S: Scalar, F: Assumption1Of<S> + ?Sized>(&self, form: &F, w: &[S], u1: S, out: &mut [S]) {
         let n = self.n;
         let mut a = vec![S::zero(); n];
         let mut u = vec![S::zero(); n];
-        self.backward(w, &mut a, &mut u);
+        self.backward_in(form, w, &mut a, &mut u);
         u[0] = u1;
         out[..n].copy_from_slice(&w[n..2 * n]);
         out[n..2 * n].copy_from_slice(&a);
@@ -211,13 +228,47 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
     }
 
     /// The cascade input $u = (u_1, \alpha_2, \dots, \alpha_n)$ at cascade state `w`, $v = -Lz$.
+    /// By the jet code (the definition the compiled law is checked against).
     pub fn cascade_input(&self, w: &[f64], u: &mut [f64]) {
+        self.cascade_input_in(self.plant.form(), w, &self.gains, u)
+    }
+
+    /// [`Self::cascade_input`] on a given form over any coefficient scalar, the
+    /// gains $l$ given: no branch on a value.
+    fn cascade_input_in<S: Scalar, F: Assumption1Of<S> + Assumption1Of<Jet<S>> + ?Sized>(
+        &self,
+        form: &F,
+        w: &[S],
+        gains: &[S],
+        u: &mut [S],
+    ) {
         let n = self.n;
-        let mut a = vec![0.0; n];
-        self.backward(w, &mut a, u);
-        let l = self.linearization(w);
-        let v: f64 = -(0..4 * n).map(|i| self.gains[i] * l.z[i]).sum::<f64>();
-        u[0] = (v - l.lf_r) / l.gamma1;
+        let mut a = vec![S::zero(); n];
+        self.backward_in::<S, F>(form, w, &mut a, u);
+        let (z, lf_r, gamma1) = super::linearization_terms(|wj, u1, out| self.field_in::<Jet<S>, F>(form, wj, u1, out), w, 4 * n);
+        let mut lz = S::zero();
+        for i in 0..4 * n {
+            lz += gains[i] * z[i];
+        }
+        u[0] = (-lz - lf_r) / gamma1;
+    }
+
+    /// Traces $[w, l] \mapsto u$ at the origin (the tape holds everywhere), if
+    /// the plant's form exists on symbols.
+    fn trace(&self) -> Option<CompiledLaw> {
+        let form = self.plant.form().on_symbols()?;
+        let r = 4 * self.n;
+        let x0: Vec<f64> = vec![0.0; r].into_iter().chain(self.gains.iter().copied()).collect();
+        CompiledLaw::trace(&x0, |wl| {
+            let mut u = vec![Sym::zero(); self.n];
+            self.cascade_input_in(form, &wl[..r], &wl[r..], &mut u);
+            u
+        })
+    }
+
+    /// The compiled cascade input (inputs: the cascade state, then the gains).
+    pub fn compiled(&self) -> Option<&CompiledLaw> {
+        self.compiled.as_ref()
     }
 
     /// $z$ (11) at a plant state.
@@ -234,7 +285,13 @@ impl<P: Seed002Plant> Control<f64> for CascadeLinearizing<P> {
         let mut w = vec![0.0; 4 * n];
         self.plant.to_cascade(state, &mut w);
         let mut u = vec![0.0; n];
-        self.cascade_input(&w, &mut u);
+        match &self.compiled {
+            Some(law) => {
+                w.extend_from_slice(&self.gains);
+                law.eval(&w, &mut u);
+            }
+            None => self.cascade_input(&w, &mut u),
+        }
         if !self.plant.plant_input(state, &u, out) {
             out.iter_mut().for_each(|o| *o = f64::NAN);
         }
