@@ -15,10 +15,16 @@
 //!   `scaled = false`; the 3-link arm of `flexjoint3-triangular`, its bandwidth
 //!   design): the torque by jets, the torque with the chain input $v$ from the
 //!   tape (the rest, (19) and the partial feedback, `f64` code), and the tape alone.
+//! - `linearizing_*`: the linearization paper's controllers, torque by jets and
+//!   with the cascade input $u$ from the tape (the partial feedback `f64` code):
+//!   `flexjoint3` = `flexjoint-linearizing` on `flexjoint3-linearizing` (its
+//!   automatic design), `cascade2` = `cascade-linearizing` on
+//!   `flexjoint2-cascade-linearizing` (lambda = 4), `cascade3` = the same on the
+//!   3-link arm (lambda = 2).
 
 use nrfl_controllers::backstepping::design;
 use nrfl_controllers::backstepping::flexjoint2::{FlexJoint2Backstepping, step_couplings};
-use nrfl_controllers::backstepping::triangular::{PlantCascade, TriangularBackstepping};
+use nrfl_controllers::backstepping::triangular::{PlantCascade, Seed002Plant, TriangularBackstepping};
 use nrfl_core::{Batch, Control, Controller, Jet, LANES, Lanes, Mode, Scalar};
 use nrfl_models::FlexJoint2;
 use nrfl_tests::Rng;
@@ -207,5 +213,90 @@ fn triangular_v_tape(bencher: divan::Bencher, plant: &str) {
         k = (k + 1) % w.len();
         law.eval(divan::black_box(&w[k]), &mut v);
         divan::black_box(v)
+    });
+}
+
+enum Linearizing {
+    FlexJoint(nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing),
+    Cascade(nrfl_controllers::linearizing::cascade::CascadeLinearizing<PlantCascade>),
+}
+
+impl Linearizing {
+    fn new(which: &str) -> (Self, Vec<Vec<f64>>) {
+        use nrfl_controllers::linearizing::cascade::CascadeLinearizing;
+        let arm3 = nrfl_tests::flexjoint3_scenario_plant(0.0);
+        let c = match which {
+            "flexjoint3" => Linearizing::FlexJoint(
+                nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec::default().build_with_design(&*arm3).unwrap().0,
+            ),
+            "cascade2" => Linearizing::Cascade(
+                CascadeLinearizing::all_poles_at(PlantCascade::new(&FlexJoint2::default(), "c").unwrap(), 4.0).unwrap(),
+            ),
+            _ => Linearizing::Cascade(CascadeLinearizing::all_poles_at(PlantCascade::new(&*arm3, "c").unwrap(), 2.0).unwrap()),
+        };
+        let ns = c.controller().n_states();
+        let mut r = Rng::new(7);
+        (c, (0..64).map(|_| r.vec(&vec![0.3; ns])).collect())
+    }
+
+    fn controller(&self) -> &dyn Controller {
+        match self {
+            Linearizing::FlexJoint(c) => c,
+            Linearizing::Cascade(c) => c,
+        }
+    }
+
+    /// The torque by the jet code.
+    fn by_jets(&self, x: &[f64], tau: &mut [f64]) {
+        let n = tau.len();
+        let mut u = vec![0.0; n];
+        match self {
+            Linearizing::FlexJoint(c) => {
+                c.cascade_input(x, &mut u);
+                let pf = nrfl_core::mechanics::partial_feedback::<f64, nrfl_models::FlexJoint>(c.plant(), &x[..2 * n], &x[2 * n..]);
+                pf.unwrap().torque(&u, tau);
+            }
+            Linearizing::Cascade(c) => {
+                let mut w = vec![0.0; 4 * n];
+                c.plant().to_cascade(x, &mut w);
+                c.cascade_input(&w, &mut u);
+                c.plant().plant_input(x, &u, tau);
+            }
+        }
+    }
+}
+
+/// The linearizing torque by jets (the definition), one state per call.
+#[divan::bench(args = ["flexjoint3", "cascade2", "cascade3"], sample_size = 20)]
+fn linearizing_jets(bencher: divan::Bencher, which: &str) {
+    let (c, x) = Linearizing::new(which);
+    let mut tau = vec![0.0; c.controller().n_inputs()];
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % x.len();
+        c.by_jets(divan::black_box(&x[k]), &mut tau);
+        divan::black_box(&tau);
+    });
+}
+
+/// The linearizing torque as the controller computes it: $u$ from the tape.
+#[divan::bench(args = ["flexjoint3", "cascade2", "cascade3"], sample_size = 100)]
+fn linearizing_tape(bencher: divan::Bencher, which: &str) {
+    let (c, x) = Linearizing::new(which);
+    let mut tau = vec![0.0; c.controller().n_inputs()];
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % x.len();
+        Control::<f64>::control(c.controller(), 0.0, divan::black_box(&x[k]), &Mode::default(), &mut tau);
+        divan::black_box(&tau);
+    });
+}
+
+/// Building a controller (the trace included, once per build).
+#[divan::bench(args = ["triangular3", "flexjoint3", "cascade3"], sample_size = 1, sample_count = 10)]
+fn build_with_trace(bencher: divan::Bencher, which: &str) {
+    bencher.bench_local(|| match which {
+        "triangular3" => drop(divan::black_box(triangular("flexjoint3"))),
+        w => drop(divan::black_box(Linearizing::new(w))),
     });
 }
