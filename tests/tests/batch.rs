@@ -144,7 +144,9 @@ impl Controller for JointPd {
 /// PPR robot (its Cartesian forces act on q2 and q1), with a refused start among them.
 #[test]
 fn mechanical_plants_batch_equals_scalar() {
-    let plants: Vec<(&str, Box<dyn Plant>, JointPd, Vec<f64>)> = vec![
+    /// A case: name, plant, its controller, a start.
+    type Case = (&'static str, Box<dyn Plant>, JointPd, Vec<f64>);
+    let plants: Vec<Case> = vec![
         (
             "flexjoint2",
             Box::new(nrfl_models::FlexJoint2::default()),

@@ -33,7 +33,11 @@ pub fn flow_jets(field: &dyn Fn(&[Jet], &mut [Jet]), x0: &[f64], order: usize) -
 
 /// [`flow_jets`] over any coefficient scalar (`f64`, [`crate::Batch`] lanes, the
 /// tracing scalar of [`crate::trace`]): the same operations, no branch on a value.
-pub fn flow_jets_of<S: Scalar>(field: &dyn Fn(&[Jet<S>], &mut [Jet<S>]), x0: &[S], order: usize) -> Result<Vec<Jet<S>>, OrderTooHigh> {
+pub fn flow_jets_of<S: Scalar, F: Fn(&[Jet<S>], &mut [Jet<S>]) + ?Sized>(
+    field: &F,
+    x0: &[S],
+    order: usize,
+) -> Result<Vec<Jet<S>>, OrderTooHigh> {
     if order > MAX_ORDER {
         return Err(OrderTooHigh { order });
     }

@@ -64,6 +64,13 @@
 //! Taylor mode: the chain's flow from $\xi$ with $v = 0$ is expanded by Picard
 //! iteration on [`Jet`]s (the input reaches $\alpha_j$'s series only beyond
 //! the order $2N - j$ that $v$ uses).
+//!
+//! **Compiled.** For a plant whose form exists on symbols
+//! ([`CascadeForm::on_symbols`]: the flexible-joint robots) the step law's
+//! $w \mapsto v$ is traced once at build ([`crate::compiled`]) and the
+//! controller evaluates that tape (equal to the jet code, tested); (19) and the
+//! plant's partial feedback from $v$ stay `f64` code (the partial feedback
+//! pivots on values), so the law is not offered on lanes.
 
 use std::fmt::Debug;
 

@@ -624,7 +624,7 @@ fn lie_derivatives_through_the_lagrangian_equal_the_hand_written_ones() {
 /// bounded by its backward error alone: $\|Mx - r\| \le 2(\eta + (n_q+1)u)\|M\|_F\|x\|$.
 #[test]
 fn block_cholesky_solves_like_lu_on_the_whole_mass_matrix() {
-    let mut rng = Rng(0x5EED_0F_B10C);
+    let mut rng = Rng(0x005E_ED0F_B10C);
     fn check<F: FlexJointModel>(what: &str, f: &F, rng: &mut Rng) {
         let (n, k) = (f.n(), 3);
         let nq = 2 * n;
