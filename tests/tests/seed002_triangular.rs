@@ -312,7 +312,11 @@ fn generic_construction_equals_the_2_link_closed_forms() {
         assert!((a[0] - b[0]).abs() < 1e-9 * sc && (a[1] - b[1]).abs() < 1e-9 * sc, "{a:?} vs {b:?}");
     }
     println!("worst relative: chain (29)-(31)/(33) {worst_chain:.1e}, torque (32) {worst_tau:.1e}, z and v {worst_law:.1e}");
-    assert_eq!(generic.equilibrium_state(), &special.equilibrium()[..]);
+    // the generic rest point comes through M1^-1 in f and back through P^-1 = M1
+    // (0.24999999999999992 for p7/k2 = 0.25, and a -0.0): a few
+    // roundings of O(1) quantities, so 1e-14 absolute
+    let (ge, se) = (generic.equilibrium_state(), special.equilibrium());
+    assert!(ge.iter().zip(&se).all(|(a, b)| (a - b).abs() < 1e-14), "{ge:?} vs {se:?}");
 }
 
 /// The printed general formulas (29), (31) and (32) of section 4, with
