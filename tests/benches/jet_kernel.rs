@@ -300,3 +300,21 @@ fn build_with_trace(bencher: divan::Bencher, which: &str) {
         w => drop(divan::black_box(Linearizing::new(w))),
     });
 }
+
+/// The traced chain input on lanes, 8 states per call (items/s counts states;
+/// not used by the sweep, whose torque map from $v$ is `f64` code).
+#[divan::bench(args = ["flexjoint2", "flexjoint3"], sample_size = 100)]
+fn triangular_v_tape_lanes(bencher: divan::Bencher, plant: &str) {
+    let (c, x) = triangular(plant);
+    let law = c.compiled().expect("the flexible-joint plants trace").clone();
+    let w: Vec<Vec<f64>> = x.iter().map(|s| c.cascade_state(s)).collect();
+    let ns = w[0].len();
+    let mut v = [Batch::splat(0.0)];
+    let mut k = 0;
+    bencher.counter(divan::counter::ItemsCount::new(LANES)).bench_local(|| {
+        k = (k + LANES) % (w.len() - LANES);
+        let wb: Vec<Batch> = (0..ns).map(|i| Lanes(std::array::from_fn(|l| w[k + l][i]))).collect();
+        law.eval_lanes(&divan::black_box(wb), &mut v);
+        divan::black_box(v)
+    });
+}

@@ -11,7 +11,7 @@ use nrfl_controllers::backstepping::triangular::{
     triangulate,
 };
 use nrfl_core::mechanics::MechanicsOf;
-use nrfl_core::{Control, Controller, ControllerSpec, Dims, Dynamics, Error, Mode, Plant, Scalar};
+use nrfl_core::{Batch, Control, Controller, ControllerSpec, Dims, Dynamics, Error, LANES, Lanes, Mode, Plant, Scalar};
 use nrfl_models::cascade::{Assumption1Of, Cascade, CascadeDims, CascadeOf};
 use nrfl_models::{FlexJoint, FlexJoint2, PprRobot};
 use nrfl_sim::{Outcome, SimConfig, SimProblem, simulate};
@@ -673,6 +673,7 @@ fn compiled_equals_jets<P: Seed002Plant>(what: &str, c: &TriangularBackstepping<
     assert_eq!((law.n_inputs(), law.n_outputs()), (ns, 1), "{what}");
     println!("{what}: {}", law.stats());
     let xe = c.equilibrium_state().to_vec();
+    let mut states = Vec::new();
     for round in 0..30 {
         let s: Vec<f64> = if round == 0 { xe.clone() } else { xe.iter().zip(rng.vec(&vec![amp; ns])).map(|(a, d)| a + d).collect() };
         let jets = c.v_by_jets(&s);
@@ -683,6 +684,19 @@ fn compiled_equals_jets<P: Seed002Plant>(what: &str, c: &TriangularBackstepping<
         let mut u = vec![f64::NAN; c.n_inputs()];
         Control::<f64>::control(c, 0.0, &s, &Mode::default(), &mut u);
         assert_eq!(u, c.inputs_for_v(&s, jets).1, "{what}, state {s:?}");
+        states.push(c.cascade_state(&s));
+    }
+    // the tape on lanes (not offered to the sweep: the torque map from v is f64
+    // code) gives each lane's f64 value, bit for bit
+    for group in states.chunks_exact(LANES) {
+        let w: Vec<Batch> = (0..ns).map(|i| Lanes(std::array::from_fn(|l| group[l][i]))).collect();
+        let mut vl = [Batch::splat(f64::NAN)];
+        law.eval_lanes(&w, &mut vl);
+        for (l, wl) in group.iter().enumerate() {
+            let mut v = [f64::NAN];
+            law.eval(wl, &mut v);
+            assert_eq!(vl[0].0[l].to_bits(), v[0].to_bits(), "{what}, lane {l}");
+        }
     }
     law.stats().instructions
 }
