@@ -10,10 +10,22 @@
 //!   to order 7 by Picard iteration, then the $\alpha$ recursion);
 //! - `flexjoint2_batch`: the same law on `Jet<Batch>`, 8 states per call (items/s
 //!   counts states).
+//! - `triangular_*`: the generic Theorem 1 law (`triangular-backstepping`) on the
+//!   shipped scenarios' plants behind `dyn Plant` (`flexjoint2-triangular` with
+//!   `scaled = false`; the 3-link arm of `flexjoint3-triangular`, its bandwidth
+//!   design): the torque by jets, the torque with the chain input $v$ from the
+//!   tape (the rest, (19) and the partial feedback, `f64` code), and the tape alone.
+//! - `linearizing_*`: the linearization paper's controllers, torque by jets and
+//!   with the cascade input $u$ from the tape (the partial feedback `f64` code):
+//!   `flexjoint3` = `flexjoint-linearizing` on `flexjoint3-linearizing` (its
+//!   automatic design), `cascade2` = `cascade-linearizing` on
+//!   `flexjoint2-cascade-linearizing` (lambda = 4), `cascade3` = the same on the
+//!   3-link arm (lambda = 2).
 
 use nrfl_controllers::backstepping::design;
 use nrfl_controllers::backstepping::flexjoint2::{FlexJoint2Backstepping, step_couplings};
-use nrfl_core::{Batch, Jet, LANES, Lanes, Scalar};
+use nrfl_controllers::backstepping::triangular::{PlantCascade, Seed002Plant, TriangularBackstepping};
+use nrfl_core::{Batch, Control, Controller, Jet, LANES, Lanes, Mode, Scalar};
 use nrfl_models::FlexJoint2;
 use nrfl_tests::Rng;
 use nrfl_tests::jet_f64_baseline::{BaselineJet, flexjoint2_z_and_v};
@@ -144,5 +156,165 @@ fn flexjoint2_trajectories(bencher: divan::Bencher, batched: bool) {
                 divan::black_box(nrfl_sim::simulate(&p, &cfg, &mut |_| {}).ok());
             }
         }
+    });
+}
+
+fn triangular(plant: &str) -> (TriangularBackstepping<PlantCascade>, Vec<Vec<f64>>) {
+    let (p, c, amp): (Box<dyn nrfl_core::Plant>, _, f64) = match plant {
+        "flexjoint2" => (Box::new(FlexJoint2::default()), None, 0.5),
+        _ => (nrfl_tests::flexjoint3_scenario_plant(9.81), Some(design::DEFAULT_GAMMA), 0.05),
+    };
+    let pc = PlantCascade::new(&*p, "triangular-backstepping").unwrap();
+    let ns = p.n_states();
+    let c = match c {
+        None => TriangularBackstepping::new(pc, vec![4.0; ns], false).unwrap(),
+        Some(gamma) => TriangularBackstepping::new(pc, vec![1.0; ns], true).unwrap().with_bandwidth(None, gamma).unwrap(),
+    };
+    let mut r = Rng::new(5);
+    let xe = c.equilibrium_state().to_vec();
+    let x = (0..64).map(|_| xe.iter().zip(r.vec(&vec![amp; ns])).map(|(e, d)| e + d).collect()).collect();
+    (c, x)
+}
+
+/// The triangular law's torque by jets (the definition), one state per call.
+#[divan::bench(args = ["flexjoint2", "flexjoint3"], sample_size = 20)]
+fn triangular_jets(bencher: divan::Bencher, plant: &str) {
+    let (c, x) = triangular(plant);
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % x.len();
+        let s = divan::black_box(&x[k]);
+        divan::black_box(c.inputs_for_v(s, c.v_by_jets(s)).1)
+    });
+}
+
+/// The triangular law's torque as the controller computes it: $v$ from the tape.
+#[divan::bench(args = ["flexjoint2", "flexjoint3"], sample_size = 100)]
+fn triangular_tape(bencher: divan::Bencher, plant: &str) {
+    let (c, x) = triangular(plant);
+    let mut u = vec![0.0; c.n_inputs()];
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % x.len();
+        Control::<f64>::control(&c, 0.0, divan::black_box(&x[k]), &Mode::default(), &mut u);
+        divan::black_box(&u);
+    });
+}
+
+/// The traced chain input $v$ alone (from the cascade state).
+#[divan::bench(args = ["flexjoint2", "flexjoint3"], sample_size = 100)]
+fn triangular_v_tape(bencher: divan::Bencher, plant: &str) {
+    let (c, x) = triangular(plant);
+    let law = c.compiled().expect("the flexible-joint plants trace").clone();
+    let w: Vec<Vec<f64>> = x.iter().map(|s| c.cascade_state(s)).collect();
+    let mut v = [0.0];
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % w.len();
+        law.eval(divan::black_box(&w[k]), &mut v);
+        divan::black_box(v)
+    });
+}
+
+enum Linearizing {
+    FlexJoint(nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing),
+    Cascade(nrfl_controllers::linearizing::cascade::CascadeLinearizing<PlantCascade>),
+}
+
+impl Linearizing {
+    fn new(which: &str) -> (Self, Vec<Vec<f64>>) {
+        use nrfl_controllers::linearizing::cascade::CascadeLinearizing;
+        let arm3 = nrfl_tests::flexjoint3_scenario_plant(0.0);
+        let c = match which {
+            "flexjoint3" => Linearizing::FlexJoint(
+                nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec::default().build_with_design(&*arm3).unwrap().0,
+            ),
+            "cascade2" => Linearizing::Cascade(
+                CascadeLinearizing::all_poles_at(PlantCascade::new(&FlexJoint2::default(), "c").unwrap(), 4.0).unwrap(),
+            ),
+            _ => Linearizing::Cascade(CascadeLinearizing::all_poles_at(PlantCascade::new(&*arm3, "c").unwrap(), 2.0).unwrap()),
+        };
+        let ns = c.controller().n_states();
+        let mut r = Rng::new(7);
+        (c, (0..64).map(|_| r.vec(&vec![0.3; ns])).collect())
+    }
+
+    fn controller(&self) -> &dyn Controller {
+        match self {
+            Linearizing::FlexJoint(c) => c,
+            Linearizing::Cascade(c) => c,
+        }
+    }
+
+    /// The torque by the jet code.
+    fn by_jets(&self, x: &[f64], tau: &mut [f64]) {
+        let n = tau.len();
+        let mut u = vec![0.0; n];
+        match self {
+            Linearizing::FlexJoint(c) => {
+                c.cascade_input(x, &mut u);
+                let pf = nrfl_core::mechanics::partial_feedback::<f64, nrfl_models::FlexJoint>(c.plant(), &x[..2 * n], &x[2 * n..]);
+                pf.unwrap().torque(&u, tau);
+            }
+            Linearizing::Cascade(c) => {
+                let mut w = vec![0.0; 4 * n];
+                c.plant().to_cascade(x, &mut w);
+                c.cascade_input(&w, &mut u);
+                c.plant().plant_input(x, &u, tau);
+            }
+        }
+    }
+}
+
+/// The linearizing torque by jets (the definition), one state per call.
+#[divan::bench(args = ["flexjoint3", "cascade2", "cascade3"], sample_size = 20)]
+fn linearizing_jets(bencher: divan::Bencher, which: &str) {
+    let (c, x) = Linearizing::new(which);
+    let mut tau = vec![0.0; c.controller().n_inputs()];
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % x.len();
+        c.by_jets(divan::black_box(&x[k]), &mut tau);
+        divan::black_box(&tau);
+    });
+}
+
+/// The linearizing torque as the controller computes it: $u$ from the tape.
+#[divan::bench(args = ["flexjoint3", "cascade2", "cascade3"], sample_size = 100)]
+fn linearizing_tape(bencher: divan::Bencher, which: &str) {
+    let (c, x) = Linearizing::new(which);
+    let mut tau = vec![0.0; c.controller().n_inputs()];
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % x.len();
+        Control::<f64>::control(c.controller(), 0.0, divan::black_box(&x[k]), &Mode::default(), &mut tau);
+        divan::black_box(&tau);
+    });
+}
+
+/// Building a controller (the trace included, once per build).
+#[divan::bench(args = ["triangular3", "flexjoint3", "cascade3"], sample_size = 1, sample_count = 10)]
+fn build_with_trace(bencher: divan::Bencher, which: &str) {
+    bencher.bench_local(|| match which {
+        "triangular3" => drop(divan::black_box(triangular("flexjoint3"))),
+        w => drop(divan::black_box(Linearizing::new(w))),
+    });
+}
+
+/// The traced chain input on lanes, 8 states per call (items/s counts states;
+/// not used by the sweep, whose torque map from $v$ is `f64` code).
+#[divan::bench(args = ["flexjoint2", "flexjoint3"], sample_size = 100)]
+fn triangular_v_tape_lanes(bencher: divan::Bencher, plant: &str) {
+    let (c, x) = triangular(plant);
+    let law = c.compiled().expect("the flexible-joint plants trace").clone();
+    let w: Vec<Vec<f64>> = x.iter().map(|s| c.cascade_state(s)).collect();
+    let ns = w[0].len();
+    let mut v = [Batch::splat(0.0)];
+    let mut k = 0;
+    bencher.counter(divan::counter::ItemsCount::new(LANES)).bench_local(|| {
+        k = (k + LANES) % (w.len() - LANES);
+        let wb: Vec<Batch> = (0..ns).map(|i| Lanes(std::array::from_fn(|l| w[k + l][i]))).collect();
+        law.eval_lanes(&divan::black_box(wb), &mut v);
+        divan::black_box(v)
     });
 }

@@ -232,6 +232,10 @@ macro_rules! flexible_joint {
                         Err(_) => false,
                     }
                 }
+                /// The form is generic code over the scalar (no branch on a value): it traces.
+                fn on_symbols(&self) -> Option<&dyn $crate::__core::SymbolicForm> {
+                    Some(self)
+                }
             }
 
             impl Dims for $t {
