@@ -71,27 +71,29 @@ fn closed_loop_linearization_has_the_designed_poles() {
         assert!(d.rule.starts_with("auto"), "{}", d.rule);
         assert!(d.poles.iter().all(|p| p.0 <= -nrfl_core::design::DEFAULT_MIN_DECAY + 1e-12), "{:?}", d.poles);
         let p = predict(s.plant.as_ref(), s.controller.as_ref(), &d, &s.x0).unwrap();
-        // every designed pole has an achieved one nearby: simple poles to
-        // SIMPLE_TOL, repeated ones (split by the differences) to REPEATED_TOL
+        // every simple designed pole has an achieved one nearby (SIMPLE_TOL), and the
+        // report's distance, which compares a repeated pole with the centroid of its
+        // partners, is below CENTROID_TOL
         for &(re, im) in &d.poles {
             let scale = re.hypot(im);
             let mult = d.poles.iter().filter(|q| (q.0 - re).hypot(q.1 - im) <= 1e-9 * scale).count();
             let near = p.achieved.iter().map(|q| (q.0 - re).hypot(q.1 - im)).fold(f64::INFINITY, f64::min) / scale;
-            let tol = if mult == 1 { SIMPLE_TOL } else { REPEATED_TOL };
-            assert!(near < tol, "{file}: pole {re}+{im}i (multiplicity {mult}) nearest achieved at {near:e}: {:?}", p.achieved);
+            if mult == 1 {
+                assert!(near < SIMPLE_TOL, "{file}: pole {re}+{im}i nearest achieved at {near:e}: {:?}", p.achieved);
+            }
         }
+        assert!(p.mismatch < CENTROID_TOL, "{file}: distance {:e}: {:?}", p.mismatch, p.achieved);
     }
 }
 
-/// Five-point central differences of the real closed loop (torque a sum of
-/// terms ~1e3 times larger than itself) give a simple pole to ~1e-9 relative
-/// (measured 1e-11-2e-7 on the 3-link arm): 1e-6 is five times the worst.
-/// A double pole splits by the square root of the Jacobian's error (measured
-/// 8e-4 on the 3-link, 5.3e-2 on the 4-link arm): 0.1, still below the
-/// spacing of distinct poles (the closest, -2 and -2 +- 0.91i, are 0.45
-/// apart relative).
-const SIMPLE_TOL: f64 = 1e-6;
-const REPEATED_TOL: f64 = 0.1;
+/// Five-point central differences of the real closed loop with relative step
+/// 1e-4 give a simple pole to ~1e-9 relative (measured 7e-10 on the 3-link,
+/// 9e-7 on the 4-link arm, where the step of 1e-3 gave 9e-3 by truncation):
+/// 1e-5 is ten times the worst. A double pole splits by the square root of the
+/// Jacobian's error, but the mean of the pair moves by that error only, so the
+/// centroid distance of the report meets the same bound.
+const SIMPLE_TOL: f64 = 1e-5;
+const CENTROID_TOL: f64 = 1e-5;
 
 /// Spring-loaded starts of the 3-link scenario (~30 s each at opt-level 1)
 /// converge under the default design: the example with peak
@@ -198,8 +200,8 @@ fn backstepping_design_lines_match_the_closed_loop() {
         let text = lines.join("\n");
         assert!(text.contains(rule), "{file} {set:?}:\n{text}");
         assert!(text.contains("poles of the error dynamics"), "{file} {set:?}:\n{text}");
-        // five-point differences with relative step 1e-3: entries good to ~1e-10 and simple
-        // poles to about that (the report's threshold is 1e-3 relative)
+        // five-point differences with relative step 1e-4: simple poles to ~1e-6 at
+        // worst, repeated ones by their centroid (the report's threshold is 1e-3 relative)
         assert!(text.contains("poles match the design"), "{file} {set:?}:\n{text}");
         assert!(text.contains("V is nonincreasing"), "{file} {set:?}:\n{text}");
     }

@@ -174,16 +174,24 @@ pub fn jacobian(field: impl Fn(&[Jet], &mut [Jet]), x: &[f64]) -> Vec<f64> {
     a
 }
 
-/// The largest distance from a pole of `a` to its nearest unused partner in
-/// `b`, relative to $\max(1, |p|)$ (greedy matching in `a`'s order; `a` and
+/// The largest distance from a pole of `a` to its partner in `b`, relative to
+/// $\max(1, |p|)$, where a pole of multiplicity $m$ in `a` is compared with the
+/// centroid of its $m$ partners (greedy nearest matching in `a`'s order; `a` and
 /// `b` of equal length). For comparing designed and achieved spectra.
+///
+/// Why centroids: a perturbation $\varepsilon$ of a matrix splits an eigenvalue of
+/// multiplicity $m$ into $m$ eigenvalues $\sim\varepsilon^{1/m}$ apart, while their mean
+/// moves by $O(\varepsilon)$ only (Kato, *Perturbation Theory for Linear Operators*,
+/// II.2). Designed poles are often repeated (all at $-\lambda$, or decays clamped
+/// to the same minimum), and a finite-difference linearization has errors of
+/// $\sim10^{-8}$: per-root distances would report $10^{-4}$ for a design that holds.
 pub fn spectrum_distance(a: &[(f64, f64)], b: &[(f64, f64)]) -> f64 {
     if a.len() != b.len() {
         return f64::INFINITY;
     }
+    let mut partner = vec![usize::MAX; a.len()];
     let mut used = vec![false; b.len()];
-    let mut worst = 0.0f64;
-    for &(ra, ia) in a {
+    for (i, &(ra, ia)) in a.iter().enumerate() {
         let mut best: Option<(usize, f64)> = None;
         for (j, &(rb, ib)) in b.iter().enumerate() {
             if !used[j] {
@@ -193,9 +201,29 @@ pub fn spectrum_distance(a: &[(f64, f64)], b: &[(f64, f64)]) -> f64 {
                 }
             }
         }
-        let (j, d) = best.expect("equal lengths");
+        let Some((j, _)) = best else { return f64::INFINITY };
         used[j] = true;
-        worst = worst.max(d / ra.hypot(ia).max(1.0));
+        partner[i] = j;
+    }
+    // groups of equal poles of `a` (to rounding of the design: 1e-9 relative)
+    let mut worst = 0.0f64;
+    let mut grouped = vec![false; a.len()];
+    for i in 0..a.len() {
+        if grouped[i] {
+            continue;
+        }
+        let (ra, ia) = a[i];
+        let scale = ra.hypot(ia).max(1.0);
+        let (mut sr, mut si, mut m) = (0.0, 0.0, 0.0);
+        for k in i..a.len() {
+            if !grouped[k] && (a[k].0 - ra).hypot(a[k].1 - ia) <= 1e-9 * scale {
+                grouped[k] = true;
+                sr += b[partner[k]].0;
+                si += b[partner[k]].1;
+                m += 1.0;
+            }
+        }
+        worst = worst.max((sr / m - ra).hypot(si / m - ia) / scale);
     }
     worst
 }
@@ -218,6 +246,16 @@ mod tests {
         let e = eigenvalues(&c, 4).unwrap();
         assert!(spectrum_distance(&e, &[(0.0, 2.0), (0.0, -2.0), (-1.0, 0.0), (-2.0, 0.0)]) < 1e-10, "{e:?}");
         assert!(eigenvalues(&[1.0, f64::NAN, 0.0, 1.0], 2).is_err());
+        // (s + 2)^2 with its constant term perturbed by 1e-10: the double root
+        // splits to -2 +- 1e-5 i, their mean stays at -2 (to rounding, ~1e-15):
+        // the distance is that of the centroid, far below the 1e-5 split
+        let j = [0.0, 1.0, -4.0 - 1e-10, -4.0];
+        let e = eigenvalues(&j, 2).unwrap();
+        let split = (e[0].0 - e[1].0).hypot(e[0].1 - e[1].1);
+        assert!(split > 1e-6, "{e:?}");
+        assert!(spectrum_distance(&[(-2.0, 0.0), (-2.0, 0.0)], &e) < 1e-12, "{e:?}");
+        // a real mismatch of a repeated pole is still seen
+        assert!(spectrum_distance(&[(-2.0, 0.0), (-2.0, 0.0)], &[(-2.1, 0.0), (-2.1, 0.0)]) > 0.04);
         assert!(eigenvalues(&[1.0; 3], 2).is_err());
     }
 

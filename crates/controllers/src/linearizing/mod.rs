@@ -172,11 +172,15 @@ pub struct Prediction {
 }
 
 /// Step of the five-point central difference for the closed loop's Jacobian,
-/// relative to $\max(1, |x_{e,j}|)$: truncation $\sim h^4 |f^{(5)}|$ stays near
-/// 1e-12 and rounding $\sim \epsilon\,C|f|/h$ (cancellation $C \sim 10^3$ in the
-/// torque) near 1e-10, so the entries are good to ~1e-10 and a double pole
-/// splits by only $\sim\sqrt{10^{-10}}$.
-const FD_STEP: f64 = 1e-3;
+/// relative to $\max(1, |x_{e,j}|)$. Truncation goes as $h^4 |f^{(5)}|$, and the
+/// torque of a relative-degree-$4n$ law has large high derivatives in $x$ (the
+/// spring modes' $\omega^{k}$): at $h = 10^{-3}$ the 4-link arm's poles came out
+/// $8.7\cdot10^{-3}$ off, at $10^{-4}$ $8.6\cdot10^{-7}$, at $10^{-5}$ $2\cdot10^{-8}$ but
+/// the 3-link triangular chain's rounding ($\sim\epsilon\,C|f|/h$, cancellation in
+/// the torque) grew to $1.5\cdot10^{-3}$. $10^{-4}$ keeps every shipped scenario
+/// below $10^{-4}$ (`nrfl check`); repeated poles are compared by their centroid
+/// ([`nrfl_core::design::spectrum_distance`]).
+const FD_STEP: f64 = 1e-4;
 
 /// The closed loop linearized at rest by five-point central differences (the real `f64`
 /// plant and controller, not the design's formulas), its eigenvalues, and a
