@@ -12,6 +12,7 @@ pub mod output;
 pub mod plot;
 pub mod scenario;
 pub mod sweep;
+pub mod tune;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -164,6 +165,32 @@ enum Command {
         /// Write the report as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+    /// Choose gains by Monte Carlo: run the scenario's [sweep] of starts at every point
+    /// of a grid over scenario keys, rank the points by starts converged within the
+    /// torque budget, then by median peak |u|, and print the best as scenario keys.
+    Tune {
+        file: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// A grid axis, repeatable: KEY=v1,v2,... (e.g. controller.omega=1,1.5,2,3).
+        #[arg(long = "grid", value_name = "KEY=V1,V2,...", required = true)]
+        grid: Vec<String>,
+        /// Starts per point (default: the file's sweep.n).
+        #[arg(long)]
+        n: Option<u64>,
+        /// Torque budget, N m: a converged run whose peak |u| exceeds it does not count.
+        #[arg(long)]
+        budget: Option<f64>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Write the ranked points as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Overwrite an existing --json file.
+        #[arg(long)]
+        force: bool,
     },
     /// List the plant and controller types a scenario may name; with TYPE, its
     /// keys, defaults, units and paper equations.
@@ -520,6 +547,19 @@ pub fn run() -> ExitCode {
                     100.0 * r.simulated as f64 / r.full_grid as f64,
                     r.basin_area_fraction
                 );
+            }
+            Ok(())
+        })(),
+        Command::Tune { file, set, grid, n, budget, threads, json, force } => (|| {
+            let axes = grid.iter().map(|g| tune::parse_axis(g)).collect::<Result<Vec<_>>>()?;
+            if let Some(p) = &json {
+                distinct_outputs(&[&file], &[("--json", Some(p), force)])?;
+            }
+            let budget = budget.unwrap_or(f64::INFINITY);
+            let points = tune::tune(&file, &set, &axes, n, budget, threads)?;
+            print!("{}", tune::report(&points, budget));
+            if let Some(p) = &json {
+                output::write_json(p, &points)?;
             }
             Ok(())
         })(),

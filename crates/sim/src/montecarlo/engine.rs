@@ -13,9 +13,19 @@ use super::summary::{Summary, SummaryBuilder};
 use crate::run::{SimProblem, check_problem, simulate};
 use crate::sampling::UnitCube;
 
-/// Samples per parallel task: enough to keep the 8 SIMD lanes of a batched
-/// run full while a chunk still splits over the threads.
+/// Most samples per parallel task: enough to keep the 8 SIMD lanes of a
+/// batched run full and the per-task overhead small ([`task_size`]).
 const TASK: u64 = 64;
+
+/// Samples per parallel task for `len` samples on `threads` threads: about four
+/// tasks per thread (so a slow robot sweep of 16 or 64 starts still uses every
+/// core; a fixed 64 ran such sweeps on one), a multiple of
+/// [`nrfl_core::LANES`] (full lanes) between `LANES` and [`TASK`]. Rows do not
+/// depend on it: a batched run equals the scalar runs bit for bit.
+pub fn task_size(len: u64, threads: usize) -> u64 {
+    let lanes = nrfl_core::LANES as u64;
+    len.div_ceil(4 * threads.max(1) as u64).next_multiple_of(lanes).clamp(lanes, TASK)
+}
 
 /// Most worker threads a sweep accepts (a typo like 100000 must not spawn them).
 pub const MAX_THREADS: usize = 1024;
@@ -207,7 +217,8 @@ impl<F: CaseFactory> MonteCarlo<F> {
         let mut delivered = 0u64;
         let total = range.end.saturating_sub(range.start);
         let run = |r: Range<u64>| self.run_indices(&r.collect::<Vec<_>>());
-        run_ordered_batches(range, self.chunk, TASK, &pool, run, |_, row| {
+        let task = task_size(total.min(self.chunk), pool.current_num_threads());
+        run_ordered_batches(range, self.chunk, task, &pool, run, |_, row| {
             if self.cancelled() {
                 return Err(SweepError::Interrupted.into());
             }
@@ -248,5 +259,27 @@ impl<F: CaseFactory> MonteCarlo<F> {
         let mut s = b.finish();
         s.timing(s.n, t0.elapsed().as_secs_f64(), self.threads);
         Ok(s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::task_size;
+
+    #[test]
+    fn small_sweeps_split_over_the_threads_in_full_lanes() {
+        let lanes = nrfl_core::LANES as u64;
+        for threads in [1usize, 2, 3, 8, 64] {
+            for len in [1u64, 7, 8, 16, 33, 64, 100, 2048, 1 << 20] {
+                let t = task_size(len, threads);
+                assert!(t % lanes == 0 && (lanes..=super::TASK).contains(&t), "len {len}, {threads} threads: {t}");
+                // every thread gets a task whenever there are lanes enough for it
+                if len >= lanes * threads as u64 {
+                    assert!(len.div_ceil(t) >= threads as u64, "len {len}, {threads} threads: task {t}");
+                }
+            }
+        }
+        // the former fixed size where the chunk is large
+        assert_eq!(task_size(2048, 2), super::TASK);
     }
 }
