@@ -272,7 +272,7 @@ mod tests {
         for threads in [1usize, 2, 3, 8, 64] {
             for len in [1u64, 7, 8, 16, 33, 64, 100, 2048, 1 << 20] {
                 let t = task_size(len, threads);
-                assert!(t % lanes == 0 && (lanes..=super::TASK).contains(&t), "len {len}, {threads} threads: {t}");
+                assert!(t.is_multiple_of(lanes) && (lanes..=super::TASK).contains(&t), "len {len}, {threads} threads: {t}");
                 // every thread gets a task whenever there are lanes enough for it
                 if len >= lanes * threads as u64 {
                     assert!(len.div_ceil(t) >= threads as u64, "len {len}, {threads} threads: task {t}");
