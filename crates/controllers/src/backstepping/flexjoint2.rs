@@ -268,20 +268,25 @@ impl FlexJoint2Backstepping {
         let p = &self.plant;
         let xi0 = chain_state(x);
         // Picard iteration: after k sweeps, orders <= k of the flow are exact.
+        // Sweep s needs the series only to order s (coefficient k of the right-hand
+        // side depends on coefficients <= k alone, by the same operations at any
+        // length), so it runs on jets cut to s + 1 coefficients: 140 instead of
+        // 448 coefficient products, and the same bits. Never shorter than 2: a
+        // length-1 jet multiplies as a constant, whose zeros could differ in sign.
         let mut xi: [Jet<S>; 8] = std::array::from_fn(|i| {
             let mut c = [S::zero(); ORDER];
             c[0] = xi0[i];
             Jet::from_coeffs(&c)
         });
-        for _ in 0..ORDER - 1 {
-            let f = chain_rhs(p, &xi, xi[7]);
-            let mut next = xi;
+        for s in 0..ORDER - 1 {
+            let len = (s + 1).max(2);
+            let cut: [Jet<S>; 8] = std::array::from_fn(|i| Jet::from_coeffs(&xi[i].coeffs()[..len]));
+            let f = chain_rhs(p, &cut, cut[7]);
             for i in 0..7 {
-                for k in 0..ORDER - 1 {
-                    next[i].set_coeff(k + 1, f[i].coeff(k) / (k + 1) as f64);
+                for k in 0..len {
+                    xi[i].set_coeff(k + 1, f[i].coeff(k) / (k + 1) as f64);
                 }
             }
-            xi = next;
         }
         xi
     }

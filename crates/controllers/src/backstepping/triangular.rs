@@ -815,16 +815,21 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
             })
             .collect();
         let mut w = vec![zero; ns];
-        // Picard: after k sweeps the orders <= k of the flow are exact
-        for _ in 0..order - 1 {
-            let (f, _) = self.chain_field_jets(form, &xi, &mut w);
-            let mut next = xi.clone();
+        // Picard: after k sweeps the orders <= k of the flow are exact. Sweep s
+        // needs the series to order s only (truncated series arithmetic: coefficient
+        // k depends on coefficients <= k, by the same operations at any length), so
+        // it runs on jets cut to s + 1 coefficients, never fewer than 2 (a length-1
+        // jet multiplies as a constant, whose zeros could differ in sign): about a
+        // third of the coefficient products at order 12, the same bits.
+        for s in 0..order - 1 {
+            let len = (s + 1).max(2);
+            let cut: Vec<Jet<S>> = xi.iter().map(|j| Jet::from_coeffs(&j.coeffs()[..len])).collect();
+            let (f, _) = self.chain_field_jets(form, &cut, &mut w);
             for i in 0..ns - 1 {
-                for k in 0..order - 1 {
-                    next[i].set_coeff(k + 1, f[i].coeff(k) / (k + 1) as f64);
+                for k in 0..len {
+                    xi[i].set_coeff(k + 1, f[i].coeff(k) / (k + 1) as f64);
                 }
             }
-            xi = next;
         }
         xi
     }
