@@ -694,6 +694,37 @@ fn compiled_equals_jets<P: Seed002Plant>(what: &str, c: &TriangularBackstepping<
             assert_eq!(vl[0].0[l].to_bits(), v[0].to_bits(), "{what}, lane {l}");
         }
     }
+    // the whole step law [w, x] -> tau as one tape (the flexible-joint robots'
+    // input map traces): the controller's f64 torque is the parts' (chain input
+    // tape, then (19) and the input map on f64), `==`; on lanes, bit for bit
+    let whole = c.compiled_torque().unwrap_or_else(|| panic!("{what}: the input map traces, so the whole law does"));
+    println!("{what}, whole law: {}", whole.stats());
+    let on_lanes = c.on_lanes().unwrap_or_else(|| panic!("{what}: the whole tape runs on lanes"));
+    let plant_states: Vec<Vec<f64>> = states
+        .iter()
+        .map(|w| {
+            let mut x = vec![0.0; ns];
+            c.plant().from_cascade(w, &mut x);
+            x
+        })
+        .collect();
+    for x in &plant_states {
+        let mut u = vec![f64::NAN; c.n_inputs()];
+        Control::<f64>::control(c, 0.0, x, &Mode::default(), &mut u);
+        assert_eq!(u, c.torque_by_parts(x), "{what}, state {x:?}");
+    }
+    for group in plant_states.chunks_exact(LANES) {
+        let xl: Vec<Batch> = (0..ns).map(|i| Lanes(std::array::from_fn(|l| group[l][i]))).collect();
+        let mut ul = vec![Batch::splat(f64::NAN); c.n_inputs()];
+        on_lanes.control(f64::NAN, &xl, &Mode::default(), &mut ul);
+        for (l, x) in group.iter().enumerate() {
+            let mut u = vec![f64::NAN; c.n_inputs()];
+            Control::<f64>::control(c, 0.0, x, &Mode::default(), &mut u);
+            for (k, uk) in u.iter().enumerate() {
+                assert_eq!(ul[k].0[l].to_bits(), uk.to_bits(), "{what}, lane {l}, input {k}");
+            }
+        }
+    }
     law.stats().instructions
 }
 

@@ -93,6 +93,13 @@ pub trait CascadeForm: Assumption1Of<f64> + Assumption1Of<Jet> + Send + Sync {
     fn on_symbols(&self) -> Option<&dyn SymbolicForm> {
         None
     }
+    /// [`CascadeForm::plant_input`] on the tracing scalar, for a plant whose input
+    /// map is generic, branch-free code: a controller then records its whole law,
+    /// torque included, as one tape (which also runs on lanes). `false` (the
+    /// default): not available, the controller applies `plant_input` on `f64`.
+    fn plant_input_on_symbols(&self, _state: &[Sym], _u: &[Sym], _out: &mut [Sym]) -> bool {
+        false
+    }
 }
 
 /// A cascade form on the tracing scalar [`Sym`] and on `Jet<Sym>`

@@ -223,14 +223,25 @@ macro_rules! flexible_joint {
                     fj::flex_from_cascade(FlexJointModel::n(self), w, s)
                 }
                 fn plant_input(&self, s: &[f64], u: &[f64], out: &mut [f64]) -> bool {
-                    let nq = 2 * FlexJointModel::n(self);
-                    match $crate::__core::mechanics::partial_feedback::<f64, _>(self, &s[..nq], &s[nq..2 * nq]) {
-                        Ok(pf) => {
-                            pf.torque(u, out);
-                            true
-                        }
-                        Err(_) => false,
+                    if !self.is_consistent() {
+                        return false;
                     }
+                    let n = FlexJointModel::n(self);
+                    fj::flex_plant_input(self, s, u, out);
+                    out[..n].iter().all(|t| t.is_finite())
+                }
+                /// [`fj::flex_plant_input`] is generic and branch-free: the whole law traces.
+                fn plant_input_on_symbols(
+                    &self,
+                    s: &[$crate::__core::Sym],
+                    u: &[$crate::__core::Sym],
+                    out: &mut [$crate::__core::Sym],
+                ) -> bool {
+                    if !self.is_consistent() {
+                        return false;
+                    }
+                    fj::flex_plant_input(self, s, u, out);
+                    true
                 }
                 /// The form is generic code over the scalar (no branch on a value): it traces.
                 fn on_symbols(&self) -> Option<&dyn $crate::__core::SymbolicForm> {
@@ -408,6 +419,40 @@ pub fn flex_input_map<S: Scalar>(n: usize, out: &mut [S]) {
     for i in 0..n {
         out[(n + i) * n + i] = S::one();
     }
+}
+
+/// The torque that gives the motors the accelerations $u$ ($\ddot q_2 = u$, the
+/// partial feedback of the backstepping paper's (2)) at the state $s = [q, \dot q]$:
+/// the link rows of (19), $M_1\ddot q_1 + M_2u + N_1 = 0$, give
+/// $\ddot q_1 = -M_1^{-1}(N_1 + M_2u)$, and the motor rows
+/// $$\tau = M_2^T\ddot q_1 + M_3u + N_2.$$
+/// Branch-free ([`solve_link`]: non-finite where $M_1$ is not positive definite)
+/// and without heap for $n \le 8$, so it traces and runs on lanes; it equals the
+/// general [`nrfl_core::mechanics::partial_feedback`] torque (test: to 1e-13).
+pub fn flex_plant_input<S: Scalar, F: FlexJointModel>(f: &F, s: &[S], u: &[S], tau: &mut [S]) {
+    let n = f.n();
+    let nq = 2 * n;
+    let (q, qd) = (&s[..nq], &s[nq..2 * nq]);
+    with_scratch(nq, |bias: &mut [S]| {
+        flex_bias(f, q, qd, bias);
+        with_scratch(n, |acc1: &mut [S]| {
+            for i in 0..n {
+                let mut c = bias[i];
+                for j in 0..n {
+                    c += u[j] * f.m2_entry(i, j);
+                }
+                acc1[i] = -c;
+            }
+            solve_link(f, &q[..n], acc1, 1);
+            for i in 0..n {
+                let mut t = bias[n + i];
+                for j in 0..n {
+                    t += acc1[j] * f.m2_entry(j, i) + u[j] * f.m3_entry(i, j);
+                }
+                tau[i] = t;
+            }
+        });
+    });
 }
 
 /// Solves $M_1 X = C$ for row-major $C$ ($n \times k$) by $LDL^T$

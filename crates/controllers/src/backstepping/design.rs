@@ -44,6 +44,20 @@
 //! size: the converged box starts peak at a median $1.2\cdot10^4$ N m (max $1.2\cdot 10^5$)
 //! for any $\omega$ of the scan.
 //!
+//! **Where the rule fails: tune by simulation.** On the vertical 3-link arm of
+//! `scenarios/flexjoint3-triangular.toml` (12 steps) the rule gives $\omega = 4.57$, and
+//! from starts at rest at the static balance with the link angles in $\pm1.5$ rad 3 of
+//! 64 converge (links within $\pm0.05$ rad: all 64, but at a median peak of
+//! $1.5\cdot10^4$ N m). The closed loop linearized at the equilibrium ranks a grid of
+//! $(\omega, \gamma)$ the other way round (its predicted peak torque from a 0.2 rad start
+//! is lowest near the rule), so the choice cannot come from the linearization: the
+//! nonlinear terms of the virtual controls of a 12-step chain dominate from a few
+//! hundredths of a radian on. `nrfl tune` measures instead (a grid over scenario
+//! keys, the scenario's sweep at each point, ranked by starts within a torque budget):
+//! $\omega = 1.25$, $\gamma = 3.5$ brings all 32 of those starts to rest and 15 within
+//! 500 N m (`scenarios/flexjoint3-basin.toml`). On the 2-link box above no grid point
+//! brings more than 12 of 64 starts to rest within 1,000 N m.
+//!
 //! ## Planned path: regulation without a step
 //!
 //! Regulating $\xi_1$ to its rest value $\xi_{1,e}$ from a step puts the whole start

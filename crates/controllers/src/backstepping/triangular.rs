@@ -68,9 +68,11 @@
 //! **Compiled.** For a plant whose form exists on symbols
 //! ([`CascadeForm::on_symbols`]: the flexible-joint robots) the step law's
 //! $w \mapsto v$ is traced once at build ([`crate::compiled`]) and the
-//! controller evaluates that tape (equal to the jet code, tested); (19) and the
-//! plant's partial feedback from $v$ stay `f64` code (the partial feedback
-//! pivots on values), so the law is not offered on lanes.
+//! controller evaluates that tape (equal to the jet code, tested). Where the
+//! plant's input map traces too ([`CascadeForm::plant_input_on_symbols`]: the
+//! flexible-joint robots' explicit motor torque), the whole step law
+//! $[w, x] \mapsto \tau$, (19) included, is one tape, evaluated on `f64` and on
+//! lanes (batched sweeps); elsewhere (19) and the partial feedback stay `f64` code.
 
 use std::fmt::Debug;
 
@@ -475,9 +477,12 @@ pub struct TriangularBackstepping<P: Seed002Plant, D: DesignFunctions = ZeroDesi
     /// The step-regulation chain input $w \mapsto v = \alpha_{2N}$ traced to a
     /// tape ([`crate::compiled`]; inputs the cascade state $w$), if the plant's
     /// form exists on symbols ([`CascadeForm::on_symbols`]); the jet code below
-    /// is the definition and the fallback. The map from $v$ to the plant input
-    /// ((19) and the plant's partial feedback) stays `f64` code.
+    /// is the definition and the fallback.
     compiled: Option<CompiledLaw>,
+    /// The whole step law $[w, x] \mapsto \tau$ (the chain input, (19) and the
+    /// plant's input map) as one tape, if the plant's input map traces
+    /// ([`CascadeForm::plant_input_on_symbols`]).
+    compiled_torque: Option<CompiledLaw>,
 }
 
 /// The planned path of a backstepping run ([`design`]).
@@ -591,6 +596,7 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
             eq_cascade: w,
             eq_plant,
             compiled: None,
+            compiled_torque: None,
         }
         .compile())
     }
@@ -600,14 +606,56 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
     /// values), if the plant's form exists on symbols; else leaves the jet code.
     fn compile(mut self) -> Self {
         self.compiled = None;
+        self.compiled_torque = None;
         let Some(form) = self.plant.form().on_symbols() else { return self };
         let (n, m) = (self.n, self.m);
-        let law = CompiledLaw::trace(&self.eq_cascade, |w| {
-            let zero = Jet::from_coeffs(&vec![Sym::zero(); 2 * (n + m)]);
-            vec![self.alpha_recursion(form, &chain_from_cascade(w, n, m), zero, zero).1]
+        let ns = 2 * (n + m);
+        let v_of = |w: &[Sym]| {
+            let zero = Jet::from_coeffs(&vec![Sym::zero(); ns]);
+            self.alpha_recursion(form, &chain_from_cascade(w, n, m), zero, zero).1
+        };
+        let chain_input = CompiledLaw::trace(&self.eq_cascade, |w| vec![v_of(w)]);
+        // the whole law, inputs [w, x]: w for the chain, x for the plant's input map
+        let m_in = self.plant.n_plant_inputs();
+        let at = [self.eq_cascade.as_slice(), self.eq_plant.as_slice()].concat();
+        let whole = CompiledLaw::trace(&at, |wx| {
+            let (w, x) = wx.split_at(ns);
+            let t = triangulate(form, &self.design, w, v_of(w));
+            let mut tau = vec![Sym::zero(); m_in];
+            // not available: no outputs, and the tape is dropped below
+            if self.plant.form().plant_input_on_symbols(x, &t.u, &mut tau) { tau } else { Vec::new() }
         });
-        self.compiled = law;
+        self.compiled = chain_input;
+        self.compiled_torque = whole.filter(|l| l.n_outputs() == m_in && m_in > 0);
         self
+    }
+
+    /// The whole compiled step law ($[w, x] \mapsto \tau$; `None` if the plant's
+    /// input map does not trace).
+    pub fn compiled_torque(&self) -> Option<&CompiledLaw> {
+        self.compiled_torque.as_ref()
+    }
+
+    /// The step-regulation torque by the compiled chain input and the `f64`
+    /// input map (the definition the whole compiled law is checked against).
+    pub fn torque_by_parts(&self, state: &[f64]) -> Vec<f64> {
+        let v = match &self.compiled {
+            Some(law) => {
+                let mut v = [0.0];
+                law.eval(&self.cascade_state(state), &mut v);
+                v[0]
+            }
+            None => self.v_by_jets(state),
+        };
+        self.inputs_for_v(state, v).1
+    }
+
+    /// `[w, x]` for the whole compiled law, in `buf` (length $2(n + m)$ + the plant's states).
+    fn whole_inputs(&self, x: &[f64], buf: &mut [f64]) {
+        let ns = 2 * (self.n + self.m);
+        self.plant.to_cascade(x, &mut buf[..ns]);
+        let nx = buf.len() - ns;
+        buf[ns..].copy_from_slice(&x[..nx]);
     }
 
     /// The compiled chain input ($w \mapsto v$; `None` if the plant's form does not trace).
@@ -949,6 +997,17 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
 
 impl<P: Seed002Plant, D: DesignFunctions> Control<f64> for TriangularBackstepping<P, D> {
     fn control(&self, t: f64, x: &[f64], mode: &Mode, u: &mut [f64]) {
+        if let Some(law) = &self.compiled_torque
+            && mode.id != design::MODE_PATH
+        {
+            let len = 2 * (self.n + self.m) + self.plant.n_plant_states();
+            let m_in = self.plant.n_plant_inputs();
+            nrfl_core::linalg::with_scratch(len, |buf: &mut [f64]| {
+                self.whole_inputs(x, buf);
+                law.eval(buf, &mut u[..m_in]);
+            });
+            return;
+        }
         let tau = match &self.compiled {
             Some(law) if mode.id != design::MODE_PATH => {
                 let mut v = [0.0];
@@ -958,6 +1017,37 @@ impl<P: Seed002Plant, D: DesignFunctions> Control<f64> for TriangularBacksteppin
             _ => self.inputs_at(t, x, mode).1,
         };
         u[..tau.len()].copy_from_slice(&tau);
+    }
+}
+
+/// The whole compiled step law on lanes ([`Controller::on_lanes`] offers it only
+/// without a path): each lane's $[w, x]$ assembled as on `f64`, one tape for all.
+impl<P: Seed002Plant, D: DesignFunctions> Control<nrfl_core::Batch> for TriangularBackstepping<P, D> {
+    fn control(&self, _t: f64, x: &[nrfl_core::Batch], _mode: &Mode, u: &mut [nrfl_core::Batch]) {
+        use nrfl_core::{Batch, LANES};
+        let Some(law) = &self.compiled_torque else {
+            u.fill(Batch::splat(f64::NAN));
+            return;
+        };
+        let nx = self.plant.n_plant_states();
+        let len = 2 * (self.n + self.m) + nx;
+        let m_in = self.plant.n_plant_inputs();
+        nrfl_core::linalg::with_scratch(len, |buf: &mut [f64]| {
+            nrfl_core::linalg::with_scratch(nx, |xl: &mut [f64]| {
+                nrfl_core::linalg::with_scratch(len, |wx: &mut [Batch]| {
+                    for lane in 0..LANES {
+                        for (k, v) in xl.iter_mut().enumerate() {
+                            *v = x[k].0[lane];
+                        }
+                        self.whole_inputs(xl, buf);
+                        for (k, v) in buf.iter().enumerate() {
+                            wx[k].0[lane] = *v;
+                        }
+                    }
+                    law.eval_lanes(wx, &mut u[..m_in]);
+                });
+            });
+        });
     }
 }
 
@@ -976,6 +1066,10 @@ impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<
     }
     fn coordinates(&self) -> Option<&dyn Coordinates> {
         Some(self)
+    }
+    /// The whole compiled step law, time-invariant and branch-free: sweeps batch it.
+    fn on_lanes(&self) -> Option<&dyn Control<nrfl_core::Batch>> {
+        (self.path.is_none() && self.compiled_torque.is_some()).then_some(self as &dyn Control<nrfl_core::Batch>)
     }
     fn switching(&self) -> Option<&dyn Switching> {
         self.path.as_ref().map(|_| self as &dyn Switching)

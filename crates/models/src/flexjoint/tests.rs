@@ -230,6 +230,14 @@ fn partial_feedback_reproduces_the_forward_dynamics() {
                 assert!(close(tau[i], tau_p[i], 1e-10), "{what}: tau[{i}] {} vs printed (20) {}", tau[i], tau_p[i]);
                 assert!(close(q1dd[i], q1dd_p[i], 1e-10), "{what}: q1''[{i}] vs printed (21)");
             }
+            // the explicit motor-torque formula of the plants' `plant_input` (what the
+            // traced controllers record): the same torque by another elimination order
+            let state = [q.clone(), qd.clone()].concat();
+            let mut tau_x = vec![0.0; n];
+            flex_plant_input(f, &state, &u, &mut tau_x);
+            for i in 0..n {
+                assert!(close(tau_x[i], tau[i], 1e-10), "{what}: explicit tau[{i}] {} vs partial feedback {}", tau_x[i], tau[i]);
+            }
             let mut m1inv_m2: Vec<f64> = (0..n * n).map(|k| f.m2_entry(k / n, k % n)).collect();
             solve_link(f, &q[..n], &mut m1inv_m2, n);
             for k in 0..n * n {
