@@ -219,6 +219,11 @@ fn compiled_cascade_input_is_the_jet_law() {
         let law = c.compiled().unwrap_or_else(|| panic!("{what}: the law is straight-line code, it traces"));
         assert_eq!((law.n_inputs(), law.n_outputs()), (8 * n, n));
         println!("{what}: {}", law.stats());
+        // the whole law (the flexible-joint input map traces too) runs on lanes
+        let whole = c.compiled_torque().unwrap_or_else(|| panic!("{what}: the input map traces"));
+        println!("{what}, whole law: {}", whole.stats());
+        let on_lanes = c.on_lanes().unwrap_or_else(|| panic!("{what}: the whole law is offered on lanes"));
+        let mut states = Vec::new();
         for round in 0..20 {
             let s = if round == 0 { vec![0.0; 4 * n] } else { r.vec(&vec![amp; 4 * n]) };
             let mut w = vec![0.0; 4 * n];
@@ -235,6 +240,21 @@ fn compiled_cascade_input_is_the_jet_law() {
             let mut want = vec![f64::NAN; n];
             assert!(c.plant().plant_input(&s, &jets, &mut want));
             assert_eq!(tau, want, "{what}, state {s:?}");
+            states.push(s);
+        }
+        // each lane of the whole law is its f64 value, bit for bit
+        let nx = 4 * n;
+        for group in states.chunks_exact(nrfl_core::LANES) {
+            let xl: Vec<nrfl_core::Batch> = (0..nx).map(|i| nrfl_core::Lanes(std::array::from_fn(|l| group[l][i]))).collect();
+            let mut ul = vec![nrfl_core::Batch::splat(f64::NAN); n];
+            on_lanes.control(f64::NAN, &xl, &Mode::default(), &mut ul);
+            for (l, x) in group.iter().enumerate() {
+                let mut u = vec![f64::NAN; n];
+                c.control(0.0, x, &Mode::default(), &mut u);
+                for k in 0..n {
+                    assert_eq!(ul[k].0[l].to_bits(), u[k].to_bits(), "{what}, lane {l}, input {k}");
+                }
+            }
         }
     }
     let mut r = Rng::new(4242);
@@ -246,5 +266,6 @@ fn compiled_cascade_input_is_the_jet_law() {
     let mut c3 = CascadeLinearizing::all_poles_at(fj3, 2.0).unwrap();
     c3.gains.iter_mut().enumerate().for_each(|(i, g)| *g *= 1.0 + 0.01 * i as f64);
     check("dyn flexjoint3", &c3, 0.5, &mut r);
-    assert!(CascadeLinearizing::all_poles_at(Cascade(GOOD), 1.0).unwrap().compiled().is_none());
+    let user = CascadeLinearizing::all_poles_at(Cascade(GOOD), 1.0).unwrap();
+    assert!(user.compiled().is_none() && user.compiled_torque().is_none() && user.on_lanes().is_none());
 }

@@ -476,6 +476,8 @@ fn compiled_cascade_input_is_the_jet_law() {
         let law = c.compiled().expect("the law is straight-line code: it traces");
         assert_eq!((law.n_inputs(), law.n_outputs()), (8 * n, n));
         println!("{what}, n = {n}: {}", law.stats());
+        println!("{what}, whole law: {}", c.compiled_torque().expect("the whole law traces").stats());
+        let mut states = Vec::new();
         for round in 0..20 {
             let x = if round == 0 { c.rest() } else { random_state(&mut r, n, 0.5) };
             let mut jets = vec![0.0; n];
@@ -485,11 +487,34 @@ fn compiled_cascade_input_is_the_jet_law() {
             let mut u = vec![f64::NAN; n];
             law.eval(&xl, &mut u);
             assert_eq!(u, jets, "{what}, state {x:?}");
+            // the whole law's torque is (21) of the jet code's u in its explicit form,
+            // `==`, and the general partial feedback's to rounding (two elimination
+            // orders on O(1e2) terms: 1e-10 relative)
             let mut tau = vec![f64::NAN; n];
             c.control(0.0, &x, &Mode::default(), &mut tau);
             let mut want = vec![f64::NAN; n];
-            partial_feedback::<f64, FlexJoint>(c.plant(), &x[..2 * n], &x[2 * n..]).unwrap().torque(&jets, &mut want);
+            nrfl_models::flexjoint::flex_plant_input(c.plant(), &x, &jets, &mut want);
             assert_eq!(tau, want, "{what}, state {x:?}");
+            let mut general = vec![f64::NAN; n];
+            partial_feedback::<f64, FlexJoint>(c.plant(), &x[..2 * n], &x[2 * n..]).unwrap().torque(&jets, &mut general);
+            for k in 0..n {
+                assert!((tau[k] - general[k]).abs() <= 1e-10 * (1.0 + general[k].abs()), "{what}, {x:?}: {tau:?} vs {general:?}");
+            }
+            states.push(x);
+        }
+        // on lanes, each lane is the f64 law bit for bit
+        let on_lanes = c.on_lanes().expect("the whole law is offered on lanes");
+        for group in states.chunks_exact(nrfl_core::LANES) {
+            let xl: Vec<nrfl_core::Batch> = (0..4 * n).map(|i| nrfl_core::Lanes(std::array::from_fn(|l| group[l][i]))).collect();
+            let mut ul = vec![nrfl_core::Batch::splat(f64::NAN); n];
+            on_lanes.control(f64::NAN, &xl, &Mode::default(), &mut ul);
+            for (l, x) in group.iter().enumerate() {
+                let mut u = vec![f64::NAN; n];
+                c.control(0.0, x, &Mode::default(), &mut u);
+                for k in 0..n {
+                    assert_eq!(ul[k].0[l].to_bits(), u[k].to_bits(), "{what}, lane {l}, input {k}");
+                }
+            }
         }
     }
 }

@@ -90,6 +90,32 @@ impl CompiledLaw {
         }
     }
 
+    /// The law on lanes whose tape inputs are assembled from each lane's plant
+    /// state by `assemble(x, inputs)` (`f64` code, lane by lane: e.g. the state
+    /// reordered into cascade coordinates, gains appended), `n_inputs` of them;
+    /// then one evaluation for all lanes. Each lane equals
+    /// `assemble` followed by [`CompiledLaw::eval`], bit for bit.
+    pub fn eval_lanes_assembled(&self, x: &[Batch], n_inputs: usize, assemble: impl Fn(&[f64], &mut [f64]), u: &mut [Batch]) {
+        use nrfl_core::LANES;
+        use nrfl_core::linalg::with_scratch;
+        with_scratch(x.len(), |xl: &mut [f64]| {
+            with_scratch(n_inputs, |buf: &mut [f64]| {
+                with_scratch(n_inputs, |inputs: &mut [Batch]| {
+                    for lane in 0..LANES {
+                        for (k, v) in xl.iter_mut().enumerate() {
+                            *v = x[k].0[lane];
+                        }
+                        assemble(xl, buf);
+                        for (k, v) in buf.iter().enumerate() {
+                            inputs[k].0[lane] = *v;
+                        }
+                    }
+                    self.eval_lanes(inputs, u);
+                });
+            });
+        });
+    }
+
     /// Runs `f` with this thread's scratch (a fresh one if it is in use, which
     /// only a law evaluating another law inside itself would cause).
     fn with<S: Scalar>(key: &'static std::thread::LocalKey<RefCell<Scratch<S>>>, f: impl FnOnce(&mut Scratch<S>)) {

@@ -1024,30 +1024,12 @@ impl<P: Seed002Plant, D: DesignFunctions> Control<f64> for TriangularBacksteppin
 /// without a path): each lane's $[w, x]$ assembled as on `f64`, one tape for all.
 impl<P: Seed002Plant, D: DesignFunctions> Control<nrfl_core::Batch> for TriangularBackstepping<P, D> {
     fn control(&self, _t: f64, x: &[nrfl_core::Batch], _mode: &Mode, u: &mut [nrfl_core::Batch]) {
-        use nrfl_core::{Batch, LANES};
         let Some(law) = &self.compiled_torque else {
-            u.fill(Batch::splat(f64::NAN));
+            u.fill(nrfl_core::Batch::splat(f64::NAN));
             return;
         };
-        let nx = self.plant.n_plant_states();
-        let len = 2 * (self.n + self.m) + nx;
-        let m_in = self.plant.n_plant_inputs();
-        nrfl_core::linalg::with_scratch(len, |buf: &mut [f64]| {
-            nrfl_core::linalg::with_scratch(nx, |xl: &mut [f64]| {
-                nrfl_core::linalg::with_scratch(len, |wx: &mut [Batch]| {
-                    for lane in 0..LANES {
-                        for (k, v) in xl.iter_mut().enumerate() {
-                            *v = x[k].0[lane];
-                        }
-                        self.whole_inputs(xl, buf);
-                        for (k, v) in buf.iter().enumerate() {
-                            wx[k].0[lane] = *v;
-                        }
-                    }
-                    law.eval_lanes(wx, &mut u[..m_in]);
-                });
-            });
-        });
+        let len = 2 * (self.n + self.m) + self.plant.n_plant_states();
+        law.eval_lanes_assembled(x, len, |xl, buf| self.whole_inputs(xl, buf), &mut u[..self.plant.n_plant_inputs()]);
     }
 }
 

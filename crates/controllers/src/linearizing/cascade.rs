@@ -49,8 +49,12 @@ pub struct CascadeLinearizing<P: Seed002Plant> {
     /// The cascade input $[w, l] \mapsto u$ traced to a tape ([`crate::compiled`];
     /// the gains are inputs, so it holds for any `gains`), if the plant's form
     /// exists on symbols ([`CascadeForm::on_symbols`]); the jet code is the
-    /// definition and the fallback. The plant input from $u$ stays `f64` code.
+    /// definition and the fallback.
     compiled: Option<CompiledLaw>,
+    /// The whole law $[w, l, x] \mapsto \tau$ (the cascade input and the plant's
+    /// input map) as one tape, if the plant's input map traces too
+    /// ([`CascadeForm::plant_input_on_symbols`]); on `f64` and on lanes.
+    compiled_torque: Option<CompiledLaw>,
 }
 
 /// Relative size under which a structurally zero entry counts as zero.
@@ -71,8 +75,9 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
             return Err(Error::NotApplicable("a cascade needs at least one link".into()));
         }
         super::check_gains(&gains, 4 * n)?;
-        let mut c = CascadeLinearizing { plant, n, gains, compiled: None };
+        let mut c = CascadeLinearizing { plant, n, gains, compiled: None, compiled_torque: None };
         c.compiled = c.trace();
+        c.compiled_torque = c.trace_whole();
         for k in 0..4 {
             // the origin, then three spread states
             let w: Vec<f64> = (0..4 * n).map(|i| if k == 0 { 0.0 } else { 0.3 * ((i * 7 + k * 3) % 5) as f64 / 4.0 - 0.15 }).collect();
@@ -266,6 +271,62 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
         })
     }
 
+    /// The whole law: inputs $[w, l, x]$ (the cascade state, the gains, the plant
+    /// state), outputs the plant inputs; `None` where the input map does not trace.
+    fn trace_whole(&self) -> Option<CompiledLaw> {
+        let form = self.plant.form().on_symbols()?;
+        let r = 4 * self.n;
+        let m_in = self.plant.n_plant_inputs();
+        let mut xe = vec![0.0; self.plant.n_plant_states()];
+        self.plant.from_cascade(&vec![0.0; r], &mut xe);
+        let x0: Vec<f64> = [vec![0.0; r], self.gains.clone(), xe].concat();
+        let ng = self.gains.len();
+        CompiledLaw::trace(&x0, |wlx| {
+            let (w, rest) = wlx.split_at(r);
+            let (l, x) = rest.split_at(ng);
+            let mut u = vec![Sym::zero(); self.n];
+            self.cascade_input_in(form, w, l, &mut u);
+            let mut tau = vec![Sym::zero(); m_in];
+            // not available: no outputs, and the tape is dropped
+            if self.plant.form().plant_input_on_symbols(x, &u, &mut tau) { tau } else { Vec::new() }
+        })
+        .filter(|law| law.n_outputs() == m_in && m_in > 0)
+    }
+
+    /// $[w, l, x]$ for the whole compiled law, in `buf`.
+    fn whole_inputs(&self, state: &[f64], buf: &mut [f64]) {
+        let r = 4 * self.n;
+        let ng = self.gains.len();
+        self.plant.to_cascade(state, &mut buf[..r]);
+        buf[r..r + ng].copy_from_slice(&self.gains);
+        let nx = buf.len() - r - ng;
+        buf[r + ng..].copy_from_slice(&state[..nx]);
+    }
+
+    /// The whole compiled law (`None` if the plant's input map does not trace).
+    pub fn compiled_torque(&self) -> Option<&CompiledLaw> {
+        self.compiled_torque.as_ref()
+    }
+
+    /// The torque by the parts: the compiled cascade input (or the jet code),
+    /// then the plant's `f64` input map (what the whole law is checked against).
+    pub fn torque_by_parts(&self, state: &[f64], out: &mut [f64]) {
+        let n = self.n;
+        let mut w = vec![0.0; 4 * n];
+        self.plant.to_cascade(state, &mut w);
+        let mut u = vec![0.0; n];
+        match &self.compiled {
+            Some(law) => {
+                w.extend_from_slice(&self.gains);
+                law.eval(&w, &mut u);
+            }
+            None => self.cascade_input(&w, &mut u),
+        }
+        if !self.plant.plant_input(state, &u, out) {
+            out.iter_mut().for_each(|o| *o = f64::NAN);
+        }
+    }
+
     /// The compiled cascade input (inputs: the cascade state, then the gains).
     pub fn compiled(&self) -> Option<&CompiledLaw> {
         self.compiled.as_ref()
@@ -281,20 +342,28 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
 
 impl<P: Seed002Plant> Control<f64> for CascadeLinearizing<P> {
     fn control(&self, _t: f64, state: &[f64], _mode: &Mode, out: &mut [f64]) {
-        let n = self.n;
-        let mut w = vec![0.0; 4 * n];
-        self.plant.to_cascade(state, &mut w);
-        let mut u = vec![0.0; n];
-        match &self.compiled {
+        match &self.compiled_torque {
             Some(law) => {
-                w.extend_from_slice(&self.gains);
-                law.eval(&w, &mut u);
+                let len = 4 * self.n + self.gains.len() + self.plant.n_plant_states();
+                nrfl_core::linalg::with_scratch(len, |buf: &mut [f64]| {
+                    self.whole_inputs(state, buf);
+                    law.eval(buf, &mut out[..self.plant.n_plant_inputs()]);
+                });
             }
-            None => self.cascade_input(&w, &mut u),
+            None => self.torque_by_parts(state, out),
         }
-        if !self.plant.plant_input(state, &u, out) {
-            out.iter_mut().for_each(|o| *o = f64::NAN);
-        }
+    }
+}
+
+/// The whole compiled law on lanes ([`Controller::on_lanes`]).
+impl<P: Seed002Plant> Control<nrfl_core::Batch> for CascadeLinearizing<P> {
+    fn control(&self, _t: f64, x: &[nrfl_core::Batch], _mode: &Mode, u: &mut [nrfl_core::Batch]) {
+        let Some(law) = &self.compiled_torque else {
+            u.fill(nrfl_core::Batch::splat(f64::NAN));
+            return;
+        };
+        let len = 4 * self.n + self.gains.len() + self.plant.n_plant_states();
+        law.eval_lanes_assembled(x, len, |xl, buf| self.whole_inputs(xl, buf), &mut u[..self.plant.n_plant_inputs()]);
     }
 }
 
@@ -335,6 +404,10 @@ impl<P: Seed002Plant> Controller for CascadeLinearizing<P> {
     }
     fn coordinates(&self) -> Option<&dyn Coordinates> {
         Some(self)
+    }
+    /// The whole compiled law, time-invariant and branch-free: sweeps batch it.
+    fn on_lanes(&self) -> Option<&dyn Control<nrfl_core::Batch>> {
+        self.compiled_torque.is_some().then_some(self as &dyn Control<nrfl_core::Batch>)
     }
 }
 

@@ -4,8 +4,10 @@
 //!
 //! **Partial feedback (20)-(21).** The torque
 //! $\tau = M_2^T\ddot q_1 + M_3 u + K_e(q_2 - q_1) + F_2$ with
-//! $\ddot q_1 = N + M_1^{-1}(K_e q_2 - M_2 u)$ (computed by
-//! [`nrfl_core::mechanics::partial_feedback`]) makes $\ddot q_2 = u$.
+//! $\ddot q_1 = N + M_1^{-1}(K_e q_2 - M_2 u)$ (computed in the branch-free form of
+//! [`nrfl_models::flexjoint::flex_plant_input`], equal to the general
+//! [`nrfl_core::mechanics::partial_feedback`] to rounding) makes $\ddot q_2 = u$.
+//! The whole law, (21) included, is traced once to a tape and runs on lanes.
 //!
 //! **Backward solution (9), (23).** Write $w = \ddot q_1$ and impose (8),
 //! $w = [q_{1,2}, \dots, q_{1,n}, \eta_1]$. Row $n$ of
@@ -34,7 +36,7 @@
 //! since the first column of $M_2$ vanishes ($M_2 e_1 = 0$).
 
 use nrfl_core::hurwitz::gains_all_at;
-use nrfl_core::mechanics::{MechanicsOf, partial_feedback};
+use nrfl_core::mechanics::MechanicsOf;
 use nrfl_core::trace::Sym;
 use nrfl_core::{Control, Controller, Dims, Error, Mode, Plant, Scalar};
 use nrfl_models::FlexJoint;
@@ -52,9 +54,12 @@ pub struct FlexJointLinearizing {
     pub gains: Vec<f64>,
     /// The cascade input $[x, l] \mapsto u$ of (23), (26) traced to a tape
     /// ([`crate::compiled`]) with the gains as inputs (so it holds for any
-    /// `gains`); the jet code is the definition and the fallback. The torque
-    /// (21) from $u$ stays `f64` code ([`partial_feedback`] reads values).
+    /// `gains`); the jet code is the definition and the fallback.
     compiled: Option<CompiledLaw>,
+    /// The whole law $[x, l] \mapsto \tau$: the cascade input, then the motor
+    /// torque (21) in the explicit branch-free form of
+    /// [`nrfl_models::flexjoint::flex_plant_input`], as one tape (on `f64` and lanes).
+    compiled_torque: Option<CompiledLaw>,
 }
 
 impl FlexJointLinearizing {
@@ -66,8 +71,9 @@ impl FlexJointLinearizing {
         })?;
         let n = plant.n_links();
         super::check_gains(&gains, 4 * n)?;
-        let mut c = FlexJointLinearizing { plant, gains, compiled: None };
+        let mut c = FlexJointLinearizing { plant, gains, compiled: None, compiled_torque: None };
         c.compiled = c.trace();
+        c.compiled_torque = c.trace_whole();
         let probe: Vec<f64> = (0..4 * n).map(|i| 0.1 + 0.05 * i as f64).collect();
         let l = c.linearization(&probe);
         if !l.gamma1.is_finite() || l.gamma1.abs() <= 1e-12 {
@@ -199,14 +205,27 @@ impl FlexJointLinearizing {
         })
     }
 
-    /// The compiled cascade input (inputs: the state, then the gains; `None` if tracing failed).
-    pub fn compiled(&self) -> Option<&CompiledLaw> {
-        self.compiled.as_ref()
+    /// The whole law $[x, l] \mapsto \tau$ traced (`None` if tracing failed).
+    fn trace_whole(&self) -> Option<CompiledLaw> {
+        let (n, r) = (self.n(), 4 * self.n());
+        let x0: Vec<f64> = self.rest().into_iter().chain(self.gains.iter().copied()).collect();
+        CompiledLaw::trace(&x0, |xl| {
+            let mut u = vec![Sym::zero(); n];
+            self.cascade_input_of(&xl[..r], &xl[r..], &mut u);
+            let mut tau = vec![Sym::zero(); n];
+            nrfl_models::flexjoint::flex_plant_input(&self.plant, &xl[..r], &u, &mut tau);
+            tau
+        })
     }
-}
 
-impl Control<f64> for FlexJointLinearizing {
-    fn control(&self, _t: f64, x: &[f64], _mode: &Mode, tau: &mut [f64]) {
+    /// The whole compiled law (`None` if tracing failed).
+    pub fn compiled_torque(&self) -> Option<&CompiledLaw> {
+        self.compiled_torque.as_ref()
+    }
+
+    /// The torque by the parts: the compiled cascade input (or the jet code),
+    /// then (21) on `f64` (what the whole law is checked against).
+    pub fn torque_by_parts(&self, x: &[f64], tau: &mut [f64]) {
         let n = self.n();
         let mut u = vec![0.0; n];
         match &self.compiled {
@@ -216,16 +235,54 @@ impl Control<f64> for FlexJointLinearizing {
             }
             None => self.cascade_input(x, &mut u),
         }
-        match partial_feedback::<f64, FlexJoint>(&self.plant, &x[..2 * n], &x[2 * n..4 * n]) {
-            Ok(pf) => pf.torque(&u, tau),
-            Err(_) => tau.iter_mut().for_each(|t| *t = f64::NAN),
+        nrfl_models::flexjoint::flex_plant_input(&self.plant, &x[..4 * n], &u, tau);
+    }
+
+    /// `[x, l]` for the whole compiled law, in `buf`.
+    fn whole_inputs(&self, x: &[f64], buf: &mut [f64]) {
+        let r = 4 * self.n();
+        buf[..r].copy_from_slice(&x[..r]);
+        buf[r..].copy_from_slice(&self.gains);
+    }
+
+    /// The compiled cascade input (inputs: the state, then the gains; `None` if tracing failed).
+    pub fn compiled(&self) -> Option<&CompiledLaw> {
+        self.compiled.as_ref()
+    }
+}
+
+impl Control<f64> for FlexJointLinearizing {
+    fn control(&self, _t: f64, x: &[f64], _mode: &Mode, tau: &mut [f64]) {
+        let n = self.n();
+        match &self.compiled_torque {
+            Some(law) => nrfl_core::linalg::with_scratch(4 * n + self.gains.len(), |buf: &mut [f64]| {
+                self.whole_inputs(x, buf);
+                law.eval(buf, &mut tau[..n]);
+            }),
+            None => self.torque_by_parts(x, tau),
         }
+    }
+}
+
+/// The whole compiled law on lanes ([`Controller::on_lanes`]).
+impl Control<nrfl_core::Batch> for FlexJointLinearizing {
+    fn control(&self, _t: f64, x: &[nrfl_core::Batch], _mode: &Mode, u: &mut [nrfl_core::Batch]) {
+        let Some(law) = &self.compiled_torque else {
+            u.fill(nrfl_core::Batch::splat(f64::NAN));
+            return;
+        };
+        let n = self.n();
+        law.eval_lanes_assembled(x, 4 * n + self.gains.len(), |xl, buf| self.whole_inputs(xl, buf), &mut u[..n]);
     }
 }
 
 impl Controller for FlexJointLinearizing {
     fn n_states(&self) -> usize {
         self.plant.n_states()
+    }
+    /// The whole compiled law, time-invariant and branch-free: sweeps batch it.
+    fn on_lanes(&self) -> Option<&dyn Control<nrfl_core::Batch>> {
+        self.compiled_torque.is_some().then_some(self as &dyn Control<nrfl_core::Batch>)
     }
     fn n_inputs(&self) -> usize {
         self.plant.n_inputs()
