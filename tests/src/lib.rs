@@ -97,3 +97,24 @@ pub fn flexjoint3_scenario_plant(gravity: f64) -> Box<dyn nrfl_core::Plant> {
     plant.validate().expect("the scenario's plant is valid");
     plant
 }
+
+/// Asserts that the controller's law on lanes ([`nrfl_core::Controller::on_lanes`],
+/// which must be offered) gives each lane its `f64` torque bit for bit, on the
+/// states taken [`nrfl_core::LANES`] at a time (a last partial group is left out).
+pub fn assert_lanes_match_f64<C: nrfl_core::Controller + ?Sized>(what: &str, c: &C, states: &[Vec<f64>]) {
+    use nrfl_core::{Batch, LANES, Lanes, Mode};
+    let on_lanes = c.on_lanes().unwrap_or_else(|| panic!("{what}: the law is offered on lanes"));
+    let (nx, nu) = (c.n_states(), c.n_inputs());
+    for group in states.chunks_exact(LANES) {
+        let xl: Vec<Batch> = (0..nx).map(|i| Lanes(std::array::from_fn(|l| group[l][i]))).collect();
+        let mut ul = vec![Batch::splat(f64::NAN); nu];
+        on_lanes.control(f64::NAN, &xl, &Mode::default(), &mut ul);
+        for (l, x) in group.iter().enumerate() {
+            let mut u = vec![f64::NAN; nu];
+            c.control(0.0, x, &Mode::default(), &mut u);
+            for (k, uk) in u.iter().enumerate() {
+                assert_eq!(ul[k].0[l].to_bits(), uk.to_bits(), "{what}, lane {l}, input {k}");
+            }
+        }
+    }
+}

@@ -222,7 +222,6 @@ fn compiled_cascade_input_is_the_jet_law() {
         // the whole law (the flexible-joint input map traces too) runs on lanes
         let whole = c.compiled_torque().unwrap_or_else(|| panic!("{what}: the input map traces"));
         println!("{what}, whole law: {}", whole.stats());
-        let on_lanes = c.on_lanes().unwrap_or_else(|| panic!("{what}: the whole law is offered on lanes"));
         let mut states = Vec::new();
         for round in 0..20 {
             let s = if round == 0 { vec![0.0; 4 * n] } else { r.vec(&vec![amp; 4 * n]) };
@@ -243,19 +242,7 @@ fn compiled_cascade_input_is_the_jet_law() {
             states.push(s);
         }
         // each lane of the whole law is its f64 value, bit for bit
-        let nx = 4 * n;
-        for group in states.chunks_exact(nrfl_core::LANES) {
-            let xl: Vec<nrfl_core::Batch> = (0..nx).map(|i| nrfl_core::Lanes(std::array::from_fn(|l| group[l][i]))).collect();
-            let mut ul = vec![nrfl_core::Batch::splat(f64::NAN); n];
-            on_lanes.control(f64::NAN, &xl, &Mode::default(), &mut ul);
-            for (l, x) in group.iter().enumerate() {
-                let mut u = vec![f64::NAN; n];
-                c.control(0.0, x, &Mode::default(), &mut u);
-                for k in 0..n {
-                    assert_eq!(ul[k].0[l].to_bits(), u[k].to_bits(), "{what}, lane {l}, input {k}");
-                }
-            }
-        }
+        nrfl_tests::assert_lanes_match_f64(what, c, &states);
     }
     let mut r = Rng::new(4242);
     let fj2 = nrfl_models::FlexJoint2::default();

@@ -503,18 +503,6 @@ fn compiled_cascade_input_is_the_jet_law() {
             states.push(x);
         }
         // on lanes, each lane is the f64 law bit for bit
-        let on_lanes = c.on_lanes().expect("the whole law is offered on lanes");
-        for group in states.chunks_exact(nrfl_core::LANES) {
-            let xl: Vec<nrfl_core::Batch> = (0..4 * n).map(|i| nrfl_core::Lanes(std::array::from_fn(|l| group[l][i]))).collect();
-            let mut ul = vec![nrfl_core::Batch::splat(f64::NAN); n];
-            on_lanes.control(f64::NAN, &xl, &Mode::default(), &mut ul);
-            for (l, x) in group.iter().enumerate() {
-                let mut u = vec![f64::NAN; n];
-                c.control(0.0, x, &Mode::default(), &mut u);
-                for k in 0..n {
-                    assert_eq!(ul[k].0[l].to_bits(), u[k].to_bits(), "{what}, lane {l}, input {k}");
-                }
-            }
-        }
+        nrfl_tests::assert_lanes_match_f64(what, c, &states);
     }
 }

@@ -699,7 +699,6 @@ fn compiled_equals_jets<P: Seed002Plant>(what: &str, c: &TriangularBackstepping<
     // tape, then (19) and the input map on f64), `==`; on lanes, bit for bit
     let whole = c.compiled_torque().unwrap_or_else(|| panic!("{what}: the input map traces, so the whole law does"));
     println!("{what}, whole law: {}", whole.stats());
-    let on_lanes = c.on_lanes().unwrap_or_else(|| panic!("{what}: the whole tape runs on lanes"));
     let plant_states: Vec<Vec<f64>> = states
         .iter()
         .map(|w| {
@@ -713,18 +712,7 @@ fn compiled_equals_jets<P: Seed002Plant>(what: &str, c: &TriangularBackstepping<
         Control::<f64>::control(c, 0.0, x, &Mode::default(), &mut u);
         assert_eq!(u, c.torque_by_parts(x), "{what}, state {x:?}");
     }
-    for group in plant_states.chunks_exact(LANES) {
-        let xl: Vec<Batch> = (0..ns).map(|i| Lanes(std::array::from_fn(|l| group[l][i]))).collect();
-        let mut ul = vec![Batch::splat(f64::NAN); c.n_inputs()];
-        on_lanes.control(f64::NAN, &xl, &Mode::default(), &mut ul);
-        for (l, x) in group.iter().enumerate() {
-            let mut u = vec![f64::NAN; c.n_inputs()];
-            Control::<f64>::control(c, 0.0, x, &Mode::default(), &mut u);
-            for (k, uk) in u.iter().enumerate() {
-                assert_eq!(ul[k].0[l].to_bits(), uk.to_bits(), "{what}, lane {l}, input {k}");
-            }
-        }
-    }
+    nrfl_tests::assert_lanes_match_f64(what, c, &plant_states);
     law.stats().instructions
 }
 
