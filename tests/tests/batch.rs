@@ -82,6 +82,23 @@ fn batch_equals_scalar_for_every_outcome() {
         let tight = SimConfig { max_steps: 150, ..cfg.clone() };
         let outcomes = assert_batch_equals_scalar(&x0s, &tight, &format!("{method:?}: step budget"));
         assert!(outcomes.iter().any(|o| o == "step_limit"), "{method:?}: {outcomes:?}");
+        // A torque limit (`input_limit`): exceeded at the start (1e-6), at a step end or
+        // an event point mid-run, or never (quartiles of the free runs' peaks); every
+        // run ends as `simulate` ends it.
+        let plant = Chained::second_order();
+        let c = ChainedLinearizing::all_poles_at(1.0).unwrap();
+        let mut peaks: Vec<f64> =
+            simulate_many(&plant, &c, &x0s, 0.0, &cfg).iter().filter_map(|r| r.as_ref().ok()).map(|r| r.max_abs_input).collect();
+        peaks.sort_by(f64::total_cmp);
+        let quartile = |q: usize| peaks[q * (peaks.len() - 1) / 4];
+        for limit in [1e-6, quartile(1), quartile(2), quartile(3)] {
+            let limited = SimConfig { input_limit: Some(limit), ..cfg.clone() };
+            let outcomes = assert_batch_equals_scalar(&x0s, &limited, &format!("{method:?}: input limit {limit}"));
+            assert!(outcomes.iter().any(|o| o == "input_limit"), "{method:?}, limit {limit}: {outcomes:?}");
+            if limit > 1.0 {
+                assert!(outcomes.iter().any(|o| o != "input_limit" && o != "error"), "{method:?}, limit {limit}: {outcomes:?}");
+            }
+        }
     }
 }
 
@@ -198,11 +215,14 @@ fn compiled_backstepping_batch_equals_scalar() {
         x0s[0] = c.equilibrium().to_vec();
         x0s[0][1] += 0.3; // the section 4 start's size
         let cfg = SimConfig { t_end: 3.0, domain_limit: 1e3, ..SimConfig::default() };
-        assert!(batchable(&plant, c, &cfg), "{what}: must take the batched path");
-        let batched = simulate_many(&plant, c, &x0s, 0.0, &cfg);
-        for (k, (x0, b)) in x0s.iter().zip(&batched).enumerate() {
-            assert_eq!(format!("{b:?}"), scalar(&plant, c, x0, &cfg), "{what}: sample {k} from {x0:?}");
+        // and with a torque budget (`input_limit`) that some of these starts exceed
+        for cfg in [cfg.clone(), SimConfig { input_limit: Some(500.0), ..cfg }] {
+            assert!(batchable(&plant, c, &cfg), "{what}: must take the batched path");
+            let batched = simulate_many(&plant, c, &x0s, 0.0, &cfg);
+            for (k, (x0, b)) in x0s.iter().zip(&batched).enumerate() {
+                assert_eq!(format!("{b:?}"), scalar(&plant, c, x0, &cfg), "{what}: sample {k} from {x0:?}");
+            }
+            assert!(batched.iter().all(|r| r.is_ok()), "{what}");
         }
-        assert!(batched.iter().all(|r| r.is_ok()), "{what}");
     }
 }

@@ -60,8 +60,6 @@ pub fn batchable(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig
         && plant.on_lanes().is_some()
         && controller.on_lanes().is_some()
         && controller.switching().is_none()
-        // the lanes do not check an input limit: such sweeps run one sample at a time
-        && cfg.input_limit.is_none()
         && plant.n_states() <= MAX_STATES
         && plant.n_inputs() <= MAX_INPUTS
 }
@@ -301,6 +299,11 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         }
     }
 
+    /// Whether a peak input `max_u` exceeds `sim.input_limit` (as [`simulate`] decides).
+    fn over_limit(&self, max_u: f64) -> bool {
+        self.cfg.input_limit.is_some_and(|l| max_u > l)
+    }
+
     /// Starts sample `i` in lane `l` exactly as [`simulate`] starts it.
     fn start(&mut self, l: usize, i: usize, x0: &[f64], t0: f64) -> Start {
         let p = SimProblem { plant: self.plant, controller: self.controller, x0, t0 };
@@ -323,6 +326,10 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         }
         let mut max_u = 0.0f64;
         emit(&sys, &mut |_| {}, t0, x0, &mut max_u);
+        // as `simulate`: the input limit at the start, before the convergence check
+        if self.over_limit(max_u) {
+            return Start::Done(Ok(self.summary(Outcome::InputLimit, t0, x0.to_vec(), max_u, self.scalar.stats())));
+        }
         if converge_tol > 0.0 && distance(x0, &self.target) <= converge_tol {
             let outcome = converged_outcome(self.controller, t0, x0, &mode, x0);
             return Start::Done(Ok(self.summary(outcome, t0, x0.to_vec(), max_u, self.scalar.stats())));
@@ -561,6 +568,10 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
                 let x_event = self.ws.event_state().to_vec();
                 let mut max_u = st.max_u;
                 emit(&sys, &mut |_| {}, t, &x_event, &mut max_u);
+                // as `simulate`: the input at the event point is checked first
+                if self.over_limit(max_u) {
+                    return Some(self.summary(Outcome::InputLimit, t, x_event, max_u, stats));
+                }
                 let outcome = match index {
                     MON_SINGULAR => Outcome::Singular {
                         surface: singular_at(self.controller, t, &x_event, &mode).map_or("?", |s| s.surface).to_string(),
@@ -573,9 +584,16 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             // (No event after all: the run goes on, with the dense stages counted.)
             self.lane[l].stats = stats;
         }
+        let limit = self.cfg.input_limit;
         let st = &mut self.lane[l];
         for u in &self.u_end[..self.m] {
             st.max_u = st.max_u.max(u.0[l].abs());
+        }
+        // as `simulate` (`Advance::Stopped`): an accepted step whose end exceeds the limit ends the run there
+        if limit.is_some_and(|lim| st.max_u > lim) {
+            let (t, max_u, stats) = (st.t, st.max_u, st.stats);
+            let x = self.lane_x(&self.x, l)[..n].to_vec();
+            return Some(self.summary(Outcome::InputLimit, t, x, max_u, stats));
         }
         st.g_start = g_end;
         if st.t < self.cfg.t_end {
