@@ -506,3 +506,85 @@ fn compiled_cascade_input_is_the_jet_law() {
         nrfl_tests::assert_lanes_match_f64(what, c, &states);
     }
 }
+
+/// The planned path (`regulation = "path"`) on the 2-link arm with gravity, from
+/// a start with the springs unloaded: $z(t)$ follows $(r, \dot r, \dots, r^{(7)})$ of
+/// the latched path, the x-space run checked against the z-space reference at
+/// every output sample, and the arm is at rest once the horizon ends.
+#[test]
+fn planned_path_keeps_the_chain_error_at_zero() {
+    use nrfl_controllers::backstepping::design::{Horizon, MODE_PATH, latched_path, reference_jet};
+    let p = arm(2, 9.81);
+    let (c, _) = nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec::default().build_with_design(&p).unwrap();
+    let c = c.with_path(Horizon::LeastPeak).unwrap();
+    let xe = c.equilibrium().unwrap();
+    let mut x0 = xe.clone();
+    x0[0] += 0.2;
+    x0[1] -= 0.1;
+    x0[2] += 0.2; // q2 = q1 + the gravity deflection: springs carry what they carried at rest
+    x0[3] -= 0.1;
+    let m0 = c.switching().unwrap().initial_mode(0.0, &x0);
+    assert_eq!(m0.id, MODE_PATH);
+    let (_, horizon, q) = latched_path(&m0, 8).unwrap();
+    let q = q.to_vec();
+    let cfg =
+        SimConfig { t_end: horizon + 1.0, rtol: 1e-11, atol: 1e-13, converge_tol: Some(0.0), output_dt: Some(0.01), ..Default::default() };
+    let (mut err, mut scale) = ([0.0f64; 8], [0.0f64; 8]);
+    let summary = simulate(&SimProblem { plant: &p, controller: &c, x0: &x0, t0: 0.0 }, &cfg, &mut |r| {
+        let z = c.linearization(r.x).z;
+        let rj = reference_jet(&q, 0.0, 0.0, horizon, r.t, 9);
+        for k in 0..8 {
+            err[k] = err[k].max((z[k] - rj.derivative(k)).abs());
+            scale[k] = scale[k].max(z[k].abs());
+        }
+    })
+    .unwrap();
+    assert_eq!(summary.outcome, Outcome::Horizon);
+    // the error obeys the stable chain from e(0) = 0 (path matches z(0) to ~1e-13
+    // relative); what remains is the integrator's local error (rtol 1e-11) fed
+    // through z's high derivatives: measured <= 4e-9 of each coordinate's own range
+    for k in 0..8 {
+        assert!(err[k] <= 1e-7 * scale[k].max(1e-9), "z{}: error {:e} of range {:e}", k + 1, err[k], scale[k]);
+    }
+    let dist = summary.final_state.iter().zip(&xe).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(dist < 1e-6, "after the horizon the arm rests at the equilibrium: off by {dist:e}");
+}
+
+/// `TorqueModel`'s prediction of the torque along a path against the
+/// controller's real torque along the run (a second route: central differences of
+/// the f64 law and of $\Phi$, inverted, against the nonlinear closed loop), from a
+/// start small enough for the linearization: the difference is second order.
+#[test]
+fn torque_model_predicts_the_path_torque_near_rest() {
+    use nrfl_controllers::backstepping::design::{Horizon, latched_path, reference_jet};
+    let p = arm(3, 9.81);
+    let (c, _) = nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec::default().build_with_design(&p).unwrap();
+    let tm = c.torque_model();
+    let c = c.with_path(Horizon::Fixed(3.0)).unwrap();
+    let xe = c.equilibrium().unwrap();
+    let mut x0 = xe.clone();
+    for (i, d) in [1e-3, -5e-4, 3e-4].into_iter().enumerate() {
+        x0[i] += d;
+        x0[3 + i] += d;
+    }
+    let mode = c.switching().unwrap().initial_mode(0.0, &x0);
+    let (_, horizon, q) = latched_path(&mode, 12).unwrap();
+    let q = q.to_vec();
+    let cfg = SimConfig { t_end: horizon, rtol: 1e-11, atol: 1e-14, converge_tol: Some(0.0), output_dt: Some(0.02), ..Default::default() };
+    let (mut diff, mut dev) = (0.0f64, 0.0f64);
+    let mut pred = [0.0; 3];
+    simulate(&SimProblem { plant: &p, controller: &c, x0: &x0, t0: 0.0 }, &cfg, &mut |r| {
+        let rj = reference_jet(&q, 0.0, 0.0, horizon, r.t, 13);
+        let z: Vec<f64> = (0..12).map(|k| rj.derivative(k)).collect();
+        tm.torque(&z, rj.derivative(12), &mut pred);
+        for i in 0..3 {
+            diff = diff.max((r.u[i] - pred[i]).abs());
+            dev = dev.max((pred[i] - tm.tau_e[i]).abs());
+        }
+    })
+    .unwrap();
+    assert!(dev > 0.0);
+    // starts of 1e-3 rad: the quadratic terms are ~1e-3 of the linear ones (measured
+    // 1.9e-3); 1e-2 leaves room for the path's excursions, a wrong G or g_v misses by O(1)
+    assert!(diff <= 1e-2 * dev, "predicted vs real torque: {diff:e} of a deviation {dev:e}");
+}

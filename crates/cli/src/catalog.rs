@@ -179,7 +179,19 @@ pub static TYPES: &[TypeDoc] = &[
         name: "flexjoint-linearizing",
         summary: "global nonregular linearizing controller for the n-link flexible-joint robot (partial feedback (20), u2..un by the backward solution (23), v = -Lz)",
         source: "section 3, eq. (20)-(27)",
-        params: &[p("lambda", "1/s", "all 4n poles at -lambda (default: the automatic design)"), POLES, DAMPING, MIN_DECAY],
+        params: &[
+            p("lambda", "1/s", "all 4n poles at -lambda (default: the automatic design)"),
+            POLES,
+            DAMPING,
+            MIN_DECAY,
+            p(
+                "regulation",
+                "-",
+                "\"step\" (default: v = -Lz) or \"path\": track a planned path of h = q1_1 to rest (opt-in: it peaks higher)",
+            ),
+            p("horizon", "s", "duration of the planned path (regulation = \"path\"); default: least predicted peak torque"),
+            p("torque_budget", "N m", "the planned path's shortest horizon whose linearized torque prediction fits this"),
+        ],
         example: include_str!("../../../scenarios/flexjoint3-linearizing.toml"),
     },
     TypeDoc {

@@ -200,6 +200,48 @@ pub fn horizon_for_budget(taylor: &[f64], rest: f64, gain: f64, budget: f64) -> 
     hi.exp()
 }
 
+/// Points of the log-spaced scan of [`shortest_horizon_scan`] (ratio 1.064 between neighbours).
+const HORIZON_SCAN: usize = 97;
+
+/// The shortest $T \in [$[`MIN_HORIZON`], [`MAX_HORIZON`]$]$ whose predicted peak
+/// `peak(T)` is within `budget`, for predictions that are not monotone in $T$
+/// (short horizons need large top derivatives, long ones follow the start's
+/// Taylor polynomial, whose terms grow as $T^k$): a log-spaced scan finds the
+/// first fitting point, bisection on $\ln T$ the boundary below it; if no point
+/// fits, the scan's minimizer.
+pub fn shortest_horizon_scan(peak: impl Fn(f64) -> f64, budget: f64) -> f64 {
+    let (lo, hi) = (MIN_HORIZON.ln(), MAX_HORIZON.ln());
+    let at = |i: usize| match i {
+        0 => MIN_HORIZON,
+        i if i + 1 == HORIZON_SCAN => MAX_HORIZON,
+        i => (lo + (hi - lo) * i as f64 / (HORIZON_SCAN - 1) as f64).exp(),
+    };
+    let mut best = (f64::INFINITY, MAX_HORIZON);
+    for i in 0..HORIZON_SCAN {
+        let t = at(i);
+        let p = peak(t);
+        if p <= budget {
+            if i == 0 {
+                return t;
+            }
+            let (mut a, mut b) = (at(i - 1).ln(), t.ln());
+            for _ in 0..30 {
+                let mid = 0.5 * (a + b);
+                if peak(mid.exp()) <= budget {
+                    b = mid;
+                } else {
+                    a = mid;
+                }
+            }
+            return b.exp();
+        }
+        if p < best.0 {
+            best = (p, t);
+        }
+    }
+    best.1
+}
+
 /// The mode that latches a path: $t_0$, $T$, then the coefficients.
 pub fn path_mode(t0: f64, horizon: f64, q: &[f64]) -> Mode {
     let mut v = vec![t0, horizon];
@@ -217,6 +259,8 @@ pub fn latched_path(mode: &Mode, n: usize) -> Option<(f64, f64, &[f64])> {
 pub enum Horizon {
     Fixed(f64),
     Budget(f64),
+    /// The horizon of least predicted peak ([`shortest_horizon_scan`] with budget 0).
+    LeastPeak,
 }
 
 impl Horizon {
@@ -362,6 +406,20 @@ mod tests {
         let t = horizon_for_budget(&taylor, 0.0, 0.01, 50.0);
         assert!(0.01 * predicted_peak_top_derivative(&taylor, 0.0, t) <= 50.0);
         assert!(0.01 * predicted_peak_top_derivative(&taylor, 0.0, t * 0.99) > 50.0);
+    }
+
+    /// The scan finds the first fitting horizon of a U-shaped prediction (which the
+    /// bisection of [`horizon_for_budget`] misses: both ends fail) and else its minimizer.
+    #[test]
+    fn horizon_scan_handles_u_shaped_predictions() {
+        let peak = |t: f64| (t - 3.0) * (t - 3.0) + 1.0;
+        let t = shortest_horizon_scan(peak, 2.0);
+        // the boundary t = 2 by 30 bisections of a grid cell of ratio 1.064
+        assert!((t - 2.0).abs() < 1e-6, "{t}");
+        let m = shortest_horizon_scan(peak, 0.5);
+        // no point fits: the grid point nearest the minimum, within a cell (6.4 %) of t = 3
+        assert!((m - 3.0).abs() < 0.065 * 3.0, "{m}");
+        assert_eq!(shortest_horizon_scan(|_| 0.0, 1.0), MIN_HORIZON);
     }
 
     /// The bandwidth design's error dynamics $\omega(-\gamma I + S)$ have the closed-form

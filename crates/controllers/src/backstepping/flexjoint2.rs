@@ -308,6 +308,7 @@ impl FlexJoint2Backstepping {
                 let (e1, e2) = eta(&self.plant);
                 design::horizon_for_budget(&taylor, 0.0, self.plant.p5.abs() / (e1 * e2).abs(), b)
             }
+            Horizon::LeastPeak => design::shortest_horizon_scan(|t| design::predicted_peak_top_derivative(&taylor, 0.0, t), 0.0),
         };
         design::path_mode(t0, horizon, &design::path_coefficients(&taylor, 0.0, horizon))
     }

@@ -748,6 +748,7 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
                 let prod: f64 = self.step_couplings().iter().product();
                 design::horizon_for_budget(&taylor, rest, p.input_gain / prod.abs(), b)
             }
+            Horizon::LeastPeak => design::shortest_horizon_scan(|t| design::predicted_peak_top_derivative(&taylor, rest, t), 0.0),
         };
         design::path_mode(t0, horizon, &design::path_coefficients(&taylor, rest, horizon))
     }

@@ -42,9 +42,10 @@ use nrfl_core::{Control, Controller, Dims, Error, Mode, Plant, Scalar};
 use nrfl_models::FlexJoint;
 use serde::{Deserialize, Serialize};
 
+use crate::backstepping::design::{self as path_design, Horizon, Regulation};
 use crate::compiled::CompiledLaw;
 
-pub use super::Linearization;
+pub use super::{Linearization, TorqueModel};
 
 /// The controller (27) (corrected) for a [`FlexJoint`] plant.
 #[derive(Debug, Clone)]
@@ -60,6 +61,8 @@ pub struct FlexJointLinearizing {
     /// torque (21) in the explicit branch-free form of
     /// [`nrfl_models::flexjoint::flex_plant_input`], as one tape (on `f64` and lanes).
     compiled_torque: Option<CompiledLaw>,
+    /// The planned path's horizon rule, if the run tracks one ([`Self::with_path`]).
+    path: Option<Horizon>,
 }
 
 impl FlexJointLinearizing {
@@ -71,7 +74,7 @@ impl FlexJointLinearizing {
         })?;
         let n = plant.n_links();
         super::check_gains(&gains, 4 * n)?;
-        let mut c = FlexJointLinearizing { plant, gains, compiled: None, compiled_torque: None };
+        let mut c = FlexJointLinearizing { plant, gains, compiled: None, compiled_torque: None, path: None };
         c.compiled = c.trace();
         c.compiled_torque = c.trace_whole();
         let probe: Vec<f64> = (0..4 * n).map(|i| 0.1 + 0.05 * i as f64).collect();
@@ -249,12 +252,92 @@ impl FlexJointLinearizing {
     pub fn compiled(&self) -> Option<&CompiledLaw> {
         self.compiled.as_ref()
     }
+
+    /// Track a planned path for $h = q_{1,1}$ from the run's start instead of
+    /// regulating $z$ from a step ([`path_design`]: the polynomial of degree
+    /// $2\cdot 4n - 1$ matching $z(t_0)$ and resting at $t_0 + T$).
+    pub fn with_path(mut self, horizon: Horizon) -> Result<Self, Error> {
+        self.path = Some(horizon.check()?);
+        Ok(self)
+    }
+
+    /// The planned path's horizon rule, if the run tracks one.
+    pub fn path(&self) -> Option<Horizon> {
+        self.path
+    }
+
+    /// The rest value of $h = q_{1,1}$ (0: the equilibrium has $q_1 = 0$).
+    fn rest_value(&self) -> f64 {
+        self.rest()[0]
+    }
+
+    /// The run's start mode: latches the path from the start `x` at `t0`
+    /// (step regulation: the default mode).
+    pub fn start_mode(&self, t0: f64, x: &[f64]) -> Mode {
+        let Some(h) = self.path else { return Mode::default() };
+        let r = 4 * self.n();
+        let z = self.linearization(x).z;
+        let taylor: Vec<f64> = (0..r).map(|k| z[k] / nrfl_core::jet::factorial(k)).collect();
+        let rest = self.rest_value();
+        let horizon = match h {
+            Horizon::Fixed(t) => t,
+            Horizon::Budget(b) => self.torque_model().horizon_for_budget(&taylor, rest, b),
+            Horizon::LeastPeak => self.torque_model().horizon_for_budget(&taylor, rest, 0.0),
+        };
+        path_design::path_mode(t0, horizon, &path_design::path_coefficients(&taylor, rest, horizon))
+    }
+
+    /// The chain input $v$ at time `t` in `mode`: $-Lz$ (26) under step
+    /// regulation; on a latched path $r$,
+    /// $v = r^{(4n)} - \sum_i l_i\,(z_i - r^{(i-1)})$, so the error $z - (r, \dots, r^{(4n-1)})$
+    /// obeys the designed chain and starts at 0. Returns $v$ and the linearization at `x`.
+    fn v_at(&self, t: f64, x: &[f64], mode: &Mode) -> (f64, Linearization) {
+        let r = 4 * self.n();
+        let lin = self.linearization(x);
+        let v = match path_design::latched_path(mode, r) {
+            Some((t0, horizon, q)) => {
+                let rj = path_design::reference_jet(q, self.rest_value(), t0, horizon, t, r + 1);
+                rj.derivative(r) - (0..r).map(|i| self.gains[i] * (lin.z[i] - rj.derivative(i))).sum::<f64>()
+            }
+            None => -(0..r).map(|i| self.gains[i] * lin.z[i]).sum::<f64>(),
+        };
+        (v, lin)
+    }
+
+    /// The torque at time `t` in `mode` by the jet code: the chain input of
+    /// [`Self::v_at`], $u_1 = (v - L_X^{4n}h)/\gamma_1$ (23), the backward solution, (21).
+    pub fn torque_at(&self, t: f64, x: &[f64], mode: &Mode, tau: &mut [f64]) {
+        let n = self.n();
+        let (v, lin) = self.v_at(t, x, mode);
+        let mut w = vec![0.0; n];
+        let mut u = vec![0.0; n];
+        self.backward(x, &mut w, &mut u);
+        u[0] = (v - lin.lf_r) / lin.gamma1;
+        nrfl_models::flexjoint::flex_plant_input(&self.plant, &x[..4 * n], &u, &mut tau[..n]);
+    }
+
+    /// The torque as a function of the state and the chain input, $\tau(x, v)$,
+    /// linearized at rest together with the coordinates $z = \Phi(x)$ ([`TorqueModel`]).
+    pub fn torque_model(&self) -> TorqueModel {
+        let (n, r) = (self.n(), 4 * self.n());
+        let xe = self.rest();
+        let tau_xv = |x: &[f64], v: f64, tau: &mut [f64]| {
+            let lin = self.linearization(x);
+            let mut w = vec![0.0; n];
+            let mut u = vec![0.0; n];
+            self.backward(x, &mut w, &mut u);
+            u[0] = (v - lin.lf_r) / lin.gamma1;
+            nrfl_models::flexjoint::flex_plant_input(&self.plant, &x[..r], &u, tau);
+        };
+        TorqueModel::at_rest(&xe, n, tau_xv, |x: &[f64], z: &mut [f64]| z.copy_from_slice(&self.linearization(x).z))
+    }
 }
 
 impl Control<f64> for FlexJointLinearizing {
-    fn control(&self, _t: f64, x: &[f64], _mode: &Mode, tau: &mut [f64]) {
+    fn control(&self, t: f64, x: &[f64], mode: &Mode, tau: &mut [f64]) {
         let n = self.n();
         match &self.compiled_torque {
+            _ if mode.id == path_design::MODE_PATH => self.torque_at(t, x, mode, tau),
             Some(law) => nrfl_core::linalg::with_scratch(4 * n + self.gains.len(), |buf: &mut [f64]| {
                 self.whole_inputs(x, buf);
                 law.eval(buf, &mut tau[..n]);
@@ -280,9 +363,13 @@ impl Controller for FlexJointLinearizing {
     fn n_states(&self) -> usize {
         self.plant.n_states()
     }
-    /// The whole compiled law, time-invariant and branch-free: sweeps batch it.
+    /// The whole compiled step law, time-invariant and branch-free: sweeps batch it
+    /// (a planned path depends on time and the start: it runs on `f64`).
     fn on_lanes(&self) -> Option<&dyn Control<nrfl_core::Batch>> {
-        self.compiled_torque.is_some().then_some(self as &dyn Control<nrfl_core::Batch>)
+        (self.path.is_none() && self.compiled_torque.is_some()).then_some(self as &dyn Control<nrfl_core::Batch>)
+    }
+    fn switching(&self) -> Option<&dyn nrfl_core::Switching> {
+        self.path.as_ref().map(|_| self as &dyn nrfl_core::Switching)
     }
     fn n_inputs(&self) -> usize {
         self.plant.n_inputs()
@@ -307,6 +394,23 @@ impl Controller for FlexJointLinearizing {
     }
 }
 
+/// A planned path is latched in the start mode; there are no switches.
+impl nrfl_core::Switching for FlexJointLinearizing {
+    fn initial_mode(&self, t: f64, x: &[f64]) -> Mode {
+        self.start_mode(t, x)
+    }
+    fn n_guards(&self, _mode: &Mode) -> usize {
+        0
+    }
+    fn guards(&self, _t: f64, _x: &[f64], _mode: &Mode, _out: &mut [f64]) {}
+    fn on_guard(&self, _t: f64, _x: &[f64], mode: &Mode, _index: usize) -> Mode {
+        *mode
+    }
+    fn mode_name(&self, mode: &Mode) -> String {
+        if mode.id == path_design::MODE_PATH { "path".into() } else { "step".into() }
+    }
+}
+
 impl nrfl_core::Coordinates for FlexJointLinearizing {
     fn names(&self) -> Vec<String> {
         (1..=4 * self.n()).map(|i| format!("z{i}")).collect()
@@ -326,6 +430,23 @@ impl nrfl_core::Coordinates for FlexJointLinearizing {
 /// transient ($z_k(0) \sim \omega^{k-1}\delta$ with spring modes $\omega$ up to
 /// ~40 rad/s; errata, Ge-Sun-Lee, n = 4); the automatic rule keeps the poles at
 /// the spectrum of $X$ linearized at rest, mirrored and damped.
+///
+/// `regulation = "path"` tracks a planned path $r(t)$ for $h = q_{1,1}$ instead
+/// ([`FlexJointLinearizing::with_path`]; the polynomial of degree $8n - 1$ of
+/// [`crate::backstepping::design`] that matches $z(t_0)$ and rests at $t_0 + T$), with
+/// $v = r^{(4n)} - \sum_i l_i (z_i - r^{(i-1)})$: the chain error starts at 0 and stays
+/// at the integration error. $T$ is `horizon`, or the shortest horizon whose torque
+/// predicted by [`TorqueModel`] (the law linearized at rest in $z$ and $v$, drift
+/// included) fits `torque_budget`, or by default the horizon of least predicted peak.
+/// **Opt-in: measured, it peaks higher than the step.** On the 3-link arm from the
+/// scenario's start the step peaks at 1.9 N m, the path at 32 N m (default horizon
+/// 3.48 s; budgets of 100 and 200 N m pick horizons that peak at 5,000 and 3e5 N m:
+/// the linear prediction holds near rest only); from the spring-loaded start
+/// `q = [0.6, 0, 0.1, 0.3, -0.2, 0.1]` (step: 66 N m) no horizon of 0.1-16 s
+/// converges; on the 4-link arm 8.5e6 N m against 0.97. The path matches the start's
+/// $4n$ derivatives, whose spring modes grow as $\omega^k$, and its Taylor terms grow
+/// as $T^k$: short horizons need a large $r^{(4n)}$, long ones follow the start's
+/// Taylor polynomial away from rest.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FlexJointLinearizingSpec {
@@ -339,6 +460,15 @@ pub struct FlexJointLinearizingSpec {
     /// $\sigma_{\min}$ of the automatic rule, 1/s (default 2).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_decay: Option<f64>,
+    /// `"step"` (regulate $z$ to 0, the paper's (26)) or `"path"` (track a planned path for $h$).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub regulation: Option<Regulation>,
+    /// The path's horizon, s (with `regulation = "path"`; default: from `torque_budget`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<f64>,
+    /// The torque budget of the horizon rule, N m ([`TorqueModel::horizon_for_budget`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_budget: Option<f64>,
 }
 
 impl FlexJointLinearizingSpec {
@@ -359,6 +489,13 @@ impl FlexJointLinearizingSpec {
             4 * n,
         )?;
         c.gains = d.gains.clone();
+        if let Some(h) = path_design::check_design_keys(false, None, None, self.regulation, self.horizon, self.torque_budget)? {
+            // no horizon and no budget: the horizon of least predicted peak (the
+            // backstepping default budget of 200 N m picks horizons that peak at
+            // 3e5 N m on the 3-link arm: the prediction is linear, see TorqueModel)
+            let h = if self.horizon.is_none() && self.torque_budget.is_none() { Horizon::LeastPeak } else { h };
+            c = c.with_path(h)?;
+        }
         Ok((c, d))
     }
 }

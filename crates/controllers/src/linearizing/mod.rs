@@ -150,6 +150,109 @@ pub(crate) fn linearization_terms<S: Scalar>(field: impl Fn(&[Jet<S>], Jet<S>, &
     }
 }
 
+/// The torque of a linearizing controller linearized at rest, as a function of
+/// its coordinates and chain input: with $z = \Phi(x)$ and the torque
+/// $\tau(x, v)$ (affine in $v$),
+/// $$\tau \approx \tau_e + G\,(z - z_e) + g_v\,v,\qquad G = \frac{\partial\tau}{\partial x}\Big(\frac{\partial\Phi}{\partial x}\Big)^{-1},\quad g_v = \frac{\partial\tau}{\partial v},$$
+/// all at rest. Along a planned path $z = (r, \dot r, \dots, r^{(r-1)})$ and
+/// $v = r^{(r)}$, so this predicts the whole torque, the drift $L_X^r h$ included
+/// (the backstepping rule, [`crate::backstepping::design::horizon_for_budget`], uses
+/// $g_v$ alone).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TorqueModel {
+    pub tau_e: Vec<f64>,
+    pub z_e: Vec<f64>,
+    /// $G$, row-major $m \times r$.
+    pub g: Vec<f64>,
+    pub g_v: Vec<f64>,
+}
+
+impl TorqueModel {
+    /// By five-point central differences in $x$ at the rest point `xe` (step
+    /// [`FD_STEP`]) and a central difference in $v$ (exact: $\tau$ is affine in $v$);
+    /// `m` inputs, `tau(x, v, out)`, `phi(x, z)` with $r$ = `xe.len()` coordinates.
+    pub fn at_rest(xe: &[f64], m: usize, tau: impl Fn(&[f64], f64, &mut [f64]), phi: impl Fn(&[f64], &mut [f64])) -> Self {
+        let r = xe.len();
+        let (mut jx, mut t) = (vec![0.0; m * r], vec![0.0; r * r]);
+        let (mut tu, mut z) = (vec![0.0; m], vec![0.0; r]);
+        for j in 0..r {
+            let h = FD_STEP * xe[j].abs().max(1.0);
+            let mut x = xe.to_vec();
+            for (k, w) in [(2.0, -1.0), (1.0, 8.0), (-1.0, -8.0), (-2.0, 1.0)] {
+                x[j] = xe[j] + k * h;
+                tau(&x, 0.0, &mut tu);
+                phi(&x, &mut z);
+                for i in 0..m {
+                    jx[i * r + j] += w * tu[i] / (12.0 * h);
+                }
+                for i in 0..r {
+                    t[i * r + j] += w * z[i] / (12.0 * h);
+                }
+            }
+        }
+        let mut tau_e = vec![0.0; m];
+        tau(xe, 0.0, &mut tau_e);
+        let (mut tp, mut tm) = (vec![0.0; m], vec![0.0; m]);
+        tau(xe, 1.0, &mut tp);
+        tau(xe, -1.0, &mut tm);
+        let g_v = tp.iter().zip(&tm).map(|(a, b)| 0.5 * (a - b)).collect();
+        let mut z_e = vec![0.0; r];
+        phi(xe, &mut z_e);
+        // G = Jx T^-1, row by row: T^T g_i = (Jx)_i
+        let mut tt = vec![0.0; r * r];
+        for i in 0..r {
+            for j in 0..r {
+                tt[i * r + j] = t[j * r + i];
+            }
+        }
+        let mut g = vec![f64::NAN; m * r];
+        for i in 0..m {
+            let (mut a, mut b) = (tt.clone(), jx[i * r..(i + 1) * r].to_vec());
+            if nrfl_core::linalg::solve_in_place(&mut a, &mut b) {
+                g[i * r..(i + 1) * r].copy_from_slice(&b);
+            }
+        }
+        TorqueModel { tau_e, z_e, g, g_v }
+    }
+
+    /// The predicted torque for coordinates `z` and chain input `v`.
+    pub fn torque(&self, z: &[f64], v: f64, out: &mut [f64]) {
+        let r = self.z_e.len();
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = self.tau_e[i] + self.g_v[i] * v + (0..r).map(|j| self.g[i * r + j] * (z[j] - self.z_e[j])).sum::<f64>();
+        }
+    }
+
+    /// The predicted peak $\lVert\tau\rVert_\infty$ along the planned path from
+    /// the start's Taylor coefficients `taylor` ($h^{(k)}(t_0)/k!$) to `rest` over
+    /// `horizon` (65 points of $[0, T]$).
+    pub fn peak_on_path(&self, taylor: &[f64], rest: f64, horizon: f64) -> f64 {
+        use crate::backstepping::design::{path_coefficients, reference_jet};
+        let r = taylor.len();
+        let q = path_coefficients(taylor, rest, horizon);
+        let (mut z, mut tau) = (vec![0.0; r], vec![0.0; self.tau_e.len()]);
+        let mut peak = 0.0f64;
+        for i in 0..=64 {
+            let t = horizon * i as f64 / 64.0 * (1.0 - 1e-12);
+            let j = reference_jet(&q, rest, 0.0, horizon, t, r + 1);
+            for (k, zk) in z.iter_mut().enumerate() {
+                *zk = j.derivative(k);
+            }
+            self.torque(&z, j.derivative(r), &mut tau);
+            peak = tau.iter().fold(peak, |p, v| if v.is_nan() { f64::INFINITY } else { p.max(v.abs()) });
+        }
+        peak
+    }
+
+    /// The shortest horizon whose predicted peak torque along the path stays
+    /// within `budget` (the horizon of least predicted peak if none does):
+    /// [`crate::backstepping::design::shortest_horizon_scan`], since the
+    /// prediction is U-shaped in $T$.
+    pub fn horizon_for_budget(&self, taylor: &[f64], rest: f64, budget: f64) -> f64 {
+        crate::backstepping::design::shortest_horizon_scan(|t| self.peak_on_path(taylor, rest, t), budget)
+    }
+}
+
 /// What the linearized closed loop predicts from a start ([`predict`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prediction {
