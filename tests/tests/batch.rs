@@ -226,3 +226,99 @@ fn compiled_backstepping_batch_equals_scalar() {
         }
     }
 }
+
+/// Samples of different models (a parameter sweep: each sample its own robot
+/// and the controller built for it) share the lanes when their laws run the
+/// same program (`nrfl_sim::batch::simulate_family`): each lane's summary equals
+/// its scalar run bit for bit, with the lanes' own rest points (the
+/// convergence monitor) and torque budgets, and samples outside the family
+/// (another program, another plant) run alone among them.
+#[test]
+fn family_of_models_batch_equals_scalar() {
+    use nrfl_controllers::backstepping::flexjoint2::FlexJoint2Backstepping;
+    use nrfl_sim::batch::{Sample, same_family, simulate_family};
+    use std::sync::Arc;
+    let mut rng = Rng::new(7);
+    // the stiffness sweep's robots: k2 and the link inertia p3 vary, c = 4
+    let mut models: Vec<(Arc<dyn Plant>, Arc<dyn Controller>)> = (0..2 * LANES + 5)
+        .map(|_| {
+            let p = nrfl_models::FlexJoint2 { k2: 202.5 + 197.5 * rng.uniform(), p3: 2.0 + 0.5 * rng.uniform(), ..Default::default() };
+            let c = FlexJoint2Backstepping::new(&p, [4.0; 8]).unwrap();
+            (Arc::new(p) as Arc<dyn Plant>, Arc::new(c) as Arc<dyn Controller>)
+        })
+        .collect();
+    let (p0, c0) = (models[0].0.clone(), models[0].1.clone());
+    let cfg = SimConfig { t_end: 3.0, domain_limit: 1e3, ..SimConfig::default() };
+    assert!(same_family((p0.as_ref(), c0.as_ref()), (models[1].0.as_ref(), models[1].1.as_ref()), &cfg));
+    // outside the family: the 2-link seed 000 robot under its linearizing law
+    let arm = nrfl_tests::planar_arm(2, 9.81);
+    let lin = nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing::all_poles_at(arm.clone(), 4.0).unwrap();
+    assert!(!same_family((p0.as_ref(), c0.as_ref()), (&arm, &lin), &cfg));
+    models[5] = (Arc::new(arm), Arc::new(lin));
+    let x0s: Vec<Vec<f64>> = models
+        .iter()
+        .map(|(p, c)| {
+            let mut x = c.equilibrium().unwrap_or_else(|| vec![0.0; p.n_states()]);
+            for v in x.iter_mut().take(4) {
+                *v += 0.8 * rng.uniform();
+            }
+            x
+        })
+        .collect();
+    for method in METHODS {
+        for cfg in [SimConfig { method, ..cfg.clone() }, SimConfig { method, input_limit: Some(300.0), ..cfg.clone() }] {
+            let samples: Vec<Sample> =
+                models.iter().zip(&x0s).map(|((p, c), x0)| Sample { plant: p.as_ref(), controller: c.as_ref(), x0 }).collect();
+            let batched = simulate_family(&samples, 0.0, &cfg);
+            let mut outcomes = std::collections::BTreeSet::new();
+            for (k, (s, b)) in samples.iter().zip(&batched).enumerate() {
+                assert_eq!(format!("{b:?}"), scalar(s.plant, s.controller, s.x0, &cfg), "{method:?}: sample {k}");
+                outcomes.insert(b.as_ref().map(|r| r.outcome.name().to_string()).unwrap_or_default());
+            }
+            // the family runs reach more than one ending (else the lanes' monitors went untested)
+            assert!(outcomes.len() >= 2, "{method:?}: {outcomes:?}");
+        }
+    }
+}
+
+/// The linearizing family: 3-link vertical arms of different stiffnesses, each
+/// under its automatic design, so the gains (the tape's fixed inputs) and the
+/// rest points (the springs carry gravity: $q_2 = q_1 + K^{-1}G$) differ per lane.
+#[test]
+fn linearizing_family_batch_equals_scalar() {
+    use nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec;
+    use nrfl_sim::batch::{Sample, simulate_family};
+    let mut rng = Rng::new(11);
+    let models: Vec<(nrfl_models::FlexJoint, nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing)> = (0..LANES + 3)
+        .map(|_| {
+            let mut p = nrfl_tests::planar_arm(3, 9.81);
+            for k in p.stiffness.iter_mut() {
+                *k *= 1.0 + 0.3 * rng.uniform();
+            }
+            let c = FlexJointLinearizingSpec::default().build_with_design(&p).unwrap().0;
+            (p, c)
+        })
+        .collect();
+    let x0s: Vec<Vec<f64>> = models
+        .iter()
+        .map(|(_, c)| {
+            let mut x = c.equilibrium().unwrap();
+            for i in 0..3 {
+                let d = 0.05 * rng.uniform();
+                x[i] += d;
+                x[3 + i] += d;
+            }
+            x
+        })
+        .collect();
+    let cfg = SimConfig { t_end: 15.0, domain_limit: 1e3, ..SimConfig::default() };
+    let samples: Vec<Sample> = models.iter().zip(&x0s).map(|((p, c), x0)| Sample { plant: p, controller: c, x0 }).collect();
+    let batched = simulate_family(&samples, 0.0, &cfg);
+    for (k, (s, b)) in samples.iter().zip(&batched).enumerate() {
+        assert_eq!(format!("{b:?}"), scalar(s.plant, s.controller, s.x0, &cfg), "sample {k}");
+    }
+    assert!(
+        batched.iter().any(|r| r.as_ref().is_ok_and(|r| r.outcome.name() == "converged")),
+        "some runs converge to their own rest point"
+    );
+}

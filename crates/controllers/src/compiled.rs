@@ -62,6 +62,11 @@ impl CompiledLaw {
         trace(x0, law).ok().map(|t| CompiledLaw { tape: Arc::new(t) })
     }
 
+    /// The tape (shared).
+    pub fn tape(&self) -> &Arc<Tape> {
+        &self.tape
+    }
+
     pub fn stats(&self) -> &TapeStats {
         self.tape.stats()
     }

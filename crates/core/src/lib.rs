@@ -72,6 +72,6 @@ pub use scalar::{Dual64, Scalar};
 pub use structure::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf, SymbolicForm};
 pub use system::{
     Certificate, Control, Controller, ControllerSpec, Coordinates, Crossing, Dims, Dynamics, MODE_MEMORY, Mode, NormalForm, Plant,
-    PlantBoilerplate, Singular, SingularSurface, Switching, initial_mode, mode_name, n_guards, singular_at,
+    PlantBoilerplate, Singular, SingularSurface, StraightLine, Switching, initial_mode, mode_name, n_guards, singular_at,
 };
-pub use trace::{Scratch, Sym, Tape, TapeStats, TraceError};
+pub use trace::{LaneFile, Scratch, Sym, Tape, TapeStats, TraceError};

@@ -197,6 +197,17 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     fn on_lanes(&self) -> Option<&dyn Control<Batch>> {
         None
     }
+    /// The feedback as one straight-line program of the state: offer it only
+    /// if, in the default mode, `control(t, x, &Mode::default(), u)` is
+    /// `tape.eval([x, fixed])` bit for bit for every `t` and `x` (no switching,
+    /// no time). A sweep that varies a model parameter builds a controller per
+    /// sample; those whose tapes run the same program
+    /// ([`crate::trace::Tape::same_program`]) share the lanes of one batched run,
+    /// each lane with its own constants ([`crate::trace::LaneFile`]) and its
+    /// own plant.
+    fn straight_line(&self) -> Option<StraightLine<'_>> {
+        None
+    }
     /// Hybrid switching: modes, guards and the mode update at events.
     fn switching(&self) -> Option<&dyn Switching> {
         None
@@ -218,6 +229,15 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     fn gain_design(&self) -> Option<crate::design::GainDesign> {
         None
     }
+}
+
+/// A controller's law as a tape ([`Controller::straight_line`]).
+#[derive(Clone, Copy)]
+pub struct StraightLine<'a> {
+    /// Inputs: the state (all of it), then `fixed`; outputs: the plant's inputs.
+    pub tape: &'a std::sync::Arc<crate::trace::Tape>,
+    /// The trailing inputs this controller fixes (e.g. its gains).
+    pub fixed: &'a [f64],
 }
 
 /// A hybrid controller's discrete part ([`Controller::switching`]).

@@ -124,6 +124,7 @@ use std::hash::{BuildHasherDefault, Hasher};
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
+use crate::Batch;
 use crate::error::Error;
 use crate::scalar::Scalar;
 
@@ -848,7 +849,7 @@ impl Code {
 /// The operands of one instruction, eight bytes: `r[d] = op(r[a], r[b], r[c])`
 /// (unused ones 0; `b` is a table index for `Powf` and `Root`, the second
 /// destination for `SinCos`). The opcode is its run's.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Instr {
     d: u16,
     a: u16,
@@ -1256,6 +1257,69 @@ impl<S: Scalar> Scratch<S> {
     }
 }
 
+/// A register file on [`Batch`] lanes for a family of tapes with the same
+/// program ([`Tape::same_program`]): lane `l` holds tape `l`'s constants and its
+/// own trailing inputs (per-model values such as gains), so one run of the
+/// program evaluates every lane's own tape, bit for bit as [`Tape::eval`] of
+/// that tape would.
+pub struct LaneFile {
+    tape: std::sync::Arc<Tape>,
+    regs: Vec<Batch>,
+    /// The trailing inputs of every lane (copied in at each run: the
+    /// program may reuse an input's register once the input is read).
+    fixed: Vec<Batch>,
+}
+
+impl LaneFile {
+    /// A file for `tape`'s program whose last `n_fixed` inputs are per-lane
+    /// values ([`LaneFile::load_lane`]), every lane loaded with `tape`'s
+    /// constants and NaN fixed inputs.
+    pub fn new(tape: std::sync::Arc<Tape>, n_fixed: usize) -> Self {
+        let mut regs: Vec<Batch> = tape.consts.iter().map(|&c| Batch::splat(c)).collect();
+        regs.resize(tape.file_len(), Batch::splat(0.0));
+        let fixed = vec![Batch::splat(f64::NAN); n_fixed.min(tape.n_inputs)];
+        LaneFile { tape, regs, fixed }
+    }
+
+    pub fn tape(&self) -> &Tape {
+        &self.tape
+    }
+
+    /// Loads lane `l` with `tape`'s constants and the trailing inputs `fixed`
+    /// (inputs `n_inputs - fixed.len()..`). `false` (lane unchanged) unless
+    /// `tape` runs this file's program with as many fixed inputs.
+    pub fn load_lane(&mut self, l: usize, tape: &Tape, fixed: &[f64]) -> bool {
+        if !self.tape.same_program(tape) || fixed.len() != self.fixed.len() {
+            return false;
+        }
+        for (r, &c) in self.regs.iter_mut().zip(&tape.consts) {
+            r.0[l] = c;
+        }
+        for (r, &v) in self.fixed.iter_mut().zip(fixed) {
+            r.0[l] = v;
+        }
+        true
+    }
+
+    /// Runs the program with the leading inputs `x` (the trailing ones as
+    /// loaded) into `out`; NaN outputs on a dimension mismatch (`x` and the
+    /// loaded inputs not the tape's inputs).
+    pub fn eval(&mut self, x: &[Batch], out: &mut [Batch]) {
+        let t = &*self.tape;
+        if x.len() + self.fixed.len() != t.n_inputs || out.len() != t.outputs.len() {
+            out.fill(Batch::splat(f64::NAN));
+            return;
+        }
+        let nc = t.consts.len();
+        self.regs[nc..nc + x.len()].copy_from_slice(x);
+        self.regs[nc + x.len()..nc + t.n_inputs].copy_from_slice(&self.fixed);
+        t.run(&mut self.regs);
+        for (o, &k) in out.iter_mut().zip(&t.outputs) {
+            *o = self.regs[k as usize];
+        }
+    }
+}
+
 impl Tape {
     pub fn n_inputs(&self) -> usize {
         self.n_inputs
@@ -1267,6 +1331,28 @@ impl Tape {
 
     pub fn stats(&self) -> &TapeStats {
         &self.stats
+    }
+
+    /// The tape's constants (registers `0..n`, in order).
+    pub fn constants(&self) -> &[f64] {
+        &self.consts
+    }
+
+    /// Whether `other` runs the same program: the same instructions on the same
+    /// registers, inputs and outputs, with as many constants, whose values may
+    /// differ. Two models of one family traced by the same code (a robot with
+    /// another stiffness) give such tapes, unless a parameter's value changed
+    /// what the tracer simplified (a zero or a one, two equal constants merged).
+    /// Then [`LaneFile`] evaluates them together, each lane with its own constants.
+    pub fn same_program(&self, other: &Tape) -> bool {
+        self.n_inputs == other.n_inputs
+            && self.consts.len() == other.consts.len()
+            && self.n_regs == other.n_regs
+            && self.runs == other.runs
+            && self.code == other.code
+            && self.exps.iter().map(|e| e.to_bits()).eq(other.exps.iter().map(|e| e.to_bits()))
+            && self.roots == other.roots
+            && self.outputs == other.outputs
     }
 
     /// A scratch bound to this tape (the first [`Tape::eval`] would bind it otherwise).
@@ -1838,6 +1924,47 @@ mod tests {
                         let (a, b) = (ob[j].0[l], of[j]);
                         assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "lane {l} output {j}: {a} vs {b}");
                     }
+                }
+            }
+        }
+    }
+
+    /// A family of tapes: one code traced with different parameters runs one
+    /// program; a [`LaneFile`] evaluates every lane's own tape (its constants,
+    /// its fixed trailing inputs) bit for bit, also on repeated runs (the
+    /// program may reuse input registers), and refuses another program.
+    #[test]
+    fn lane_file_runs_each_lanes_own_tape() {
+        // y = k1 sin(x0) + x1 g / k2 + x0 x1 g, k1 and k2 constants, g a fixed input (no
+        // k of 1 or a power of two: the tracer simplifies x * 1 and x / 2^k, another program)
+        let law = |k1: f64, k2: f64| {
+            move |x: &[Sym]| {
+                let g = x[2];
+                vec![x[0].sin() * k1 + x[1] * g / k2 + x[0] * x[1] * g, (x[0] - k2).sqrt()]
+            }
+        };
+        let params: Vec<(f64, f64, f64)> = (0..LANES).map(|l| (1.1 + 0.3 * l as f64, 2.1 + 0.7 * l as f64, 9.81 - l as f64)).collect();
+        let tapes: Vec<Tape> = params.iter().map(|&(k1, k2, g)| trace(&[0.3, 0.4, g], law(k1, k2)).unwrap()).collect();
+        assert!(tapes.iter().all(|t| t.same_program(&tapes[0])));
+        let mut file = LaneFile::new(std::sync::Arc::new(tapes[0].clone()), 1);
+        for (l, t) in tapes.iter().enumerate() {
+            assert!(file.load_lane(l, t, &[params[l].2]));
+        }
+        // another program (no sine) and a wrong count of fixed inputs are refused
+        let other = trace(&[0.3, 0.4, 1.0], |x: &[Sym]| vec![x[0] * x[2] + x[1], x[0].sqrt()]).unwrap();
+        assert!(!tapes[0].same_program(&other) && !file.load_lane(0, &other, &[1.0]));
+        assert!(!file.load_lane(0, &tapes[0], &[]));
+        let mut rng = Rng(5);
+        for _ in 0..3 {
+            let pts: Vec<[f64; 2]> = (0..LANES).map(|_| [3.0 * rng.next(), rng.next()]).collect();
+            let xb: Vec<Batch> = (0..2).map(|i| Lanes(std::array::from_fn(|l| pts[l][i]))).collect();
+            let mut out = [Batch::zero(); 2];
+            file.eval(&xb, &mut out);
+            for l in 0..LANES {
+                let own = tapes[l].eval_f64(&[pts[l][0], pts[l][1], params[l].2]).unwrap();
+                for j in 0..2 {
+                    let (a, b) = (out[j].0[l], own[j]);
+                    assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "lane {l} output {j}: {a} vs {b}");
                 }
             }
         }

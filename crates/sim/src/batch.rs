@@ -30,8 +30,20 @@
 //! [`nrfl_core::Controller::on_lanes`]), a non-switching controller. Anything
 //! else (and any sample whose start differs, e.g. in its mode) runs through
 //! [`simulate`].
+//!
+//! **Families of models.** A sweep over a model parameter (a stiffness, a link
+//! mass) gives each sample its own plant and controller. When the controllers'
+//! laws are tapes of one program ([`nrfl_core::Controller::straight_line`],
+//! [`nrfl_core::Tape::same_program`]: the same code traced with other
+//! constants), [`simulate_family`] runs such samples together: each lane loads
+//! its own tape's constants and fixed inputs into one register file
+//! ([`nrfl_core::LaneFile`]), evaluates its own plant on `f64`, and keeps its
+//! own rest point for the convergence monitor, so each lane is still its
+//! scalar run bit for bit.
 
-use nrfl_core::{Batch, Control, Controller, Dynamics, LANES, Lanes, Mode, Plant, Scalar, initial_mode, n_guards, singular_at};
+use std::cell::RefCell;
+
+use nrfl_core::{Batch, Control, Controller, Dynamics, LANES, LaneFile, Lanes, Mode, Plant, Scalar, initial_mode, n_guards, singular_at};
 
 use crate::ode::events::earliest_event;
 use crate::ode::{AdaptiveConfig, Direction, EventWorkspace, Guards, Stats, StepFailure, Stepper};
@@ -48,8 +60,9 @@ mod dopri5;
 /// 0.25-0.7 of a scalar right-hand side (the chained kernel: 158 ns per 8 lanes
 /// against 29 ns scalar, break-even at 5.5 busy lanes; the robot's compiled
 /// law: 1.24 µs against 0.63 µs, break-even at 2), so batches of 1-3 gain nothing or lose.
-/// A sweep that varies a plant parameter gives every sample its own model,
-/// hence groups of one (`Case::same_model`). The rows are the same either way.
+/// A sweep that varies a plant parameter gives every sample its own model;
+/// those share lanes as a family ([`simulate_family`]) when their laws run one
+/// program. The rows are the same either way.
 pub const MIN_BATCH: usize = LANES / 2;
 
 /// Whether [`simulate_many`] batches this plant and controller under `cfg`
@@ -74,16 +87,79 @@ pub fn simulate_many(
     t0: f64,
     cfg: &SimConfig,
 ) -> Vec<Result<RunSummary, SimError>> {
-    let scalar = |x0: &[f64]| simulate_one(plant, controller, x0, t0, cfg);
+    let samples: Vec<Sample> = x0s.iter().map(|x0| Sample { plant, controller, x0 }).collect();
     let (Some(lane_plant), Some(lane_control)) = (plant.on_lanes(), controller.on_lanes()) else {
-        return x0s.iter().map(|x| scalar(x)).collect();
+        return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
     };
     if !batchable(plant, controller, cfg) || cfg.validate().is_err() || x0s.len() < MIN_BATCH {
-        return x0s.iter().map(|x| scalar(x)).collect();
+        return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
     }
+    run_batch(LaneEval::Shared { plant: lane_plant, control: lane_control }, &samples, t0, cfg)
+}
+
+/// One sample of a batch: its own plant and controller (the same for every
+/// sample of a [`simulate_many`]; each sample's own in a [`simulate_family`]).
+#[derive(Clone, Copy)]
+pub struct Sample<'a> {
+    pub plant: &'a dyn Plant,
+    pub controller: &'a dyn Controller,
+    pub x0: &'a [f64],
+}
+
+impl Sample<'_> {
+    /// The sample through the scalar run, as `nrfl sweep` runs it unbatched.
+    fn run_alone(&self, t0: f64, cfg: &SimConfig) -> Result<RunSummary, SimError> {
+        simulate_one(self.plant, self.controller, self.x0, t0, cfg)
+    }
+}
+
+/// Whether two samples' models can share the lanes of one [`simulate_family`]
+/// run under `cfg`: both controllers are straight-line programs
+/// ([`Controller::straight_line`]) running the same program with as many fixed
+/// inputs, neither switches nor has a singular surface, and both plants offer
+/// lanes (the promise of time-invariant dynamics; each lane evaluates its own
+/// plant on `f64`) with the same dimensions.
+pub fn same_family(a: (&dyn Plant, &dyn Controller), b: (&dyn Plant, &dyn Controller), cfg: &SimConfig) -> bool {
+    let family = |p: &dyn Plant, c: &dyn Controller| {
+        matches!(cfg.method, Method::Dopri5 | Method::Dop853)
+            && cfg.output_dt.is_none()
+            && p.on_lanes().is_some()
+            && c.switching().is_none()
+            && c.singular_surface().is_none()
+            && p.n_states() <= MAX_STATES
+            && p.n_inputs() <= MAX_INPUTS
+    };
+    let (Some(la), Some(lb)) = (a.1.straight_line(), b.1.straight_line()) else { return false };
+    family(a.0, a.1)
+        && family(b.0, b.1)
+        && a.0.n_states() == b.0.n_states()
+        && a.0.n_inputs() == b.0.n_inputs()
+        && la.fixed.len() == lb.fixed.len()
+        && la.tape.same_program(lb.tape)
+}
+
+/// Runs samples of different models (a parameter sweep: each sample its own
+/// plant and controller) together on lanes, as [`simulate`] runs each alone
+/// (same results, bit for bit): each lane evaluates its own plant on `f64` and
+/// its own controller's tape, all lanes' tapes in one run of their shared
+/// program ([`LaneFile`]). Samples outside the first one's family
+/// ([`same_family`]) run alone.
+pub fn simulate_family(samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
+    let first = samples.first().map(|s| (s.plant, s.controller));
+    let Some(law) = first.filter(|f| same_family(*f, *f, cfg)).and_then(|f| f.1.straight_line()) else {
+        return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
+    };
+    if cfg.validate().is_err() || samples.len() < MIN_BATCH {
+        return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
+    }
+    let file = RefCell::new(LaneFile::new(law.tape.clone(), law.fixed.len()));
+    run_batch(LaneEval::Family { file: &file, plants: [first.expect("non-empty").0; LANES] }, samples, t0, cfg)
+}
+
+fn run_batch(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
     match cfg.method {
-        Method::Dop853 => run_lanes::<dop853::Dop853Lanes>(plant, controller, lane_plant, lane_control, x0s, t0, cfg),
-        _ => run_lanes::<dopri5::Dopri5Lanes>(plant, controller, lane_plant, lane_control, x0s, t0, cfg),
+        Method::Dop853 => run_lanes::<dop853::Dop853Lanes>(eval, samples, t0, cfg),
+        _ => run_lanes::<dopri5::Dopri5Lanes>(eval, samples, t0, cfg),
     }
 }
 
@@ -93,29 +169,20 @@ fn simulate_one(plant: &dyn Plant, controller: &dyn Controller, x0: &[f64], t0: 
     check_problem(&p, cfg).and_then(|_| simulate(&p, cfg, &mut |_| {}))
 }
 
-/// The batched loop of [`simulate_many`] for method `M`.
-fn run_lanes<M: LaneMethod>(
-    plant: &dyn Plant,
-    controller: &dyn Controller,
-    lane_plant: &dyn Dynamics<Batch>,
-    lane_control: &dyn Control<Batch>,
-    x0s: &[Vec<f64>],
-    t0: f64,
-    cfg: &SimConfig,
-) -> Vec<Result<RunSummary, SimError>> {
-    let scalar = |x0: &[f64]| simulate_one(plant, controller, x0, t0, cfg);
-    let mut results: Vec<Option<Result<RunSummary, SimError>>> = (0..x0s.len()).map(|_| None).collect();
-    let mut batch = LaneRun::<M>::new(plant, controller, lane_plant, lane_control, cfg);
-    let mut pending = 0..x0s.len();
+/// The batched loop for method `M`.
+fn run_lanes<M: LaneMethod>(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
+    let mut results: Vec<Option<Result<RunSummary, SimError>>> = (0..samples.len()).map(|_| None).collect();
+    let mut batch = LaneRun::<M>::new(samples[0].plant, eval, cfg);
+    let mut pending = 0..samples.len();
     loop {
         // Refill idle lanes; samples that cannot start in a lane finish here.
         for l in 0..LANES {
             while batch.sample[l].is_none() {
                 let Some(i) = pending.next() else { break };
-                match batch.start(l, i, &x0s[i], t0) {
+                match batch.start(l, i, &samples[i], t0) {
                     Start::Lane => {}
                     Start::Done(r) => results[i] = Some(r),
-                    Start::Scalar => results[i] = Some(scalar(&x0s[i])),
+                    Start::Scalar => results[i] = Some(samples[i].run_alone(t0, cfg)),
                 }
             }
         }
@@ -129,10 +196,18 @@ fn run_lanes<M: LaneMethod>(
     results.into_iter().map(|r| r.expect("every sample is run exactly once")).collect()
 }
 
+/// What the lanes evaluate: one model on all lanes (its plant and controller
+/// on [`Batch`]), or a family: each lane's own plant on `f64` and the lanes'
+/// tapes, each with its own constants, in one run of their program.
+#[derive(Clone, Copy)]
+enum LaneEval<'a> {
+    Shared { plant: &'a dyn Dynamics<Batch>, control: &'a dyn Control<Batch> },
+    Family { file: &'a RefCell<LaneFile>, plants: [&'a dyn Plant; LANES] },
+}
+
 /// The lane right-hand side: the controller and the plant on all lanes at once.
 struct LaneRhs<'a> {
-    plant: &'a dyn Dynamics<Batch>,
-    control: &'a dyn Control<Batch>,
+    eval: LaneEval<'a>,
     mode: Mode,
     m: usize,
 }
@@ -140,9 +215,31 @@ struct LaneRhs<'a> {
 impl LaneRhs<'_> {
     #[inline(always)]
     fn eval(&self, x: &[Batch], dx: &mut [Batch], u: &mut [Batch; MAX_INPUTS]) {
-        // Lanes are at different times; batchable models do not read t.
-        self.control.control(f64::NAN, x, &self.mode, &mut u[..self.m]);
-        self.plant.xdot(f64::NAN, x, &u[..self.m], dx);
+        match self.eval {
+            LaneEval::Shared { plant, control } => {
+                // Lanes are at different times; batchable models do not read t.
+                control.control(f64::NAN, x, &self.mode, &mut u[..self.m]);
+                plant.xdot(f64::NAN, x, &u[..self.m], dx);
+            }
+            LaneEval::Family { file, plants } => {
+                file.borrow_mut().eval(x, &mut u[..self.m]);
+                // each lane's own plant, on f64 (time-invariant: t is NaN as above)
+                let n = x.len();
+                let (mut xl, mut ul, mut dl) = ([0.0; MAX_STATES], [0.0; MAX_INPUTS], [0.0; MAX_STATES]);
+                for (l, plant) in plants.iter().enumerate() {
+                    for j in 0..n {
+                        xl[j] = x[j].0[l];
+                    }
+                    for k in 0..self.m {
+                        ul[k] = u[k].0[l];
+                    }
+                    Dynamics::<f64>::xdot(*plant, f64::NAN, &xl[..n], &ul[..self.m], &mut dl[..n]);
+                    for j in 0..n {
+                        dx[j].0[l] = dl[j];
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -233,18 +330,23 @@ struct LaneState {
     g_start: [f64; 3],
 }
 
-struct LaneRun<'a, M: LaneMethod> {
+/// A busy lane's model: its sample's plant and controller and the controller's rest point.
+struct LaneModel<'a> {
     plant: &'a dyn Plant,
     controller: &'a dyn Controller,
-    lane_plant: &'a dyn Dynamics<Batch>,
-    lane_control: &'a dyn Control<Batch>,
+    target: Vec<f64>,
+}
+
+struct LaneRun<'a, M: LaneMethod> {
+    eval: LaneEval<'a>,
+    /// Each busy lane's model (idle: the last one it ran).
+    models: [Option<LaneModel<'a>>; LANES],
     cfg: &'a SimConfig,
     ac: AdaptiveConfig,
     n: usize,
     m: usize,
     /// The mode every lane runs in (the first sample's start mode).
     mode: Option<Mode>,
-    target: Vec<f64>,
     /// Sample index in each lane (`None`: idle).
     sample: [Option<usize>; LANES],
     /// Each lane's initial state (the mode's start: lanes do not switch).
@@ -264,27 +366,19 @@ struct LaneRun<'a, M: LaneMethod> {
 }
 
 impl<'a, M: LaneMethod> LaneRun<'a, M> {
-    fn new(
-        plant: &'a dyn Plant,
-        controller: &'a dyn Controller,
-        lane_plant: &'a dyn Dynamics<Batch>,
-        lane_control: &'a dyn Control<Batch>,
-        cfg: &'a SimConfig,
-    ) -> Self {
+    /// `plant`: the first sample's (every sample's dimensions).
+    fn new(plant: &'a dyn Plant, eval: LaneEval<'a>, cfg: &'a SimConfig) -> Self {
         let n = plant.n_states();
         let ac = adaptive_config(cfg);
         let zeros = || vec![Batch::splat(0.0); n];
         LaneRun {
-            plant,
-            controller,
-            lane_plant,
-            lane_control,
+            eval,
+            models: std::array::from_fn(|_| None),
             cfg,
             ac,
             n,
             m: plant.n_inputs(),
             mode: None,
-            target: controller.equilibrium().filter(|e| e.len() == n).unwrap_or_default(),
             sample: [None; LANES],
             start: [[0.0; MAX_STATES]; LANES],
             lane: [LaneState::default(); LANES],
@@ -305,38 +399,50 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
     }
 
     /// Starts sample `i` in lane `l` exactly as [`simulate`] starts it.
-    fn start(&mut self, l: usize, i: usize, x0: &[f64], t0: f64) -> Start {
-        let p = SimProblem { plant: self.plant, controller: self.controller, x0, t0 };
+    fn start(&mut self, l: usize, i: usize, sample: &Sample<'a>, t0: f64) -> Start {
+        let (plant, controller, x0) = (sample.plant, sample.controller, sample.x0);
+        let p = SimProblem { plant, controller, x0, t0 };
         if let Err(e) = check_problem(&p, self.cfg) {
             return Start::Done(Err(e));
         }
-        let mode = initial_mode(self.controller, t0, x0);
-        if n_guards(self.controller, &mode) != 0 || self.mode.is_some_and(|m| m != mode) {
+        let mode = initial_mode(controller, t0, x0);
+        if n_guards(controller, &mode) != 0 || self.mode.is_some_and(|m| m != mode) {
             return Start::Scalar;
         }
+        if let LaneEval::Family { file, mut plants } = self.eval {
+            // this lane's constants and fixed inputs (a sample outside the family runs alone)
+            let loaded = controller.straight_line().is_some_and(|law| file.borrow_mut().load_lane(l, law.tape, law.fixed));
+            if !loaded || plant.n_states() != self.n || plant.n_inputs() != self.m {
+                return Start::Scalar;
+            }
+            plants[l] = plant;
+            self.eval = LaneEval::Family { file, plants };
+        }
         self.mode = Some(mode);
-        let has_singular = singular_at(self.controller, t0, x0, &mode).is_some();
-        let converge_tol = self.cfg.converge_tol_for(distance(x0, &self.target));
-        let sys = ClosedLoop::new(self.plant, self.controller, mode, self.m);
+        let target = controller.equilibrium().filter(|e| e.len() == self.n).unwrap_or_default();
+        let has_singular = singular_at(controller, t0, x0, &mode).is_some();
+        let converge_tol = self.cfg.converge_tol_for(distance(x0, &target));
+        self.models[l] = Some(LaneModel { plant, controller, target });
+        let sys = ClosedLoop::new(plant, controller, mode, self.m);
         // A fresh stepper's counters (Stats survive `init`).
         *M::scalar_stats(&mut self.scalar) = Stats::default();
         if let Err(e) = self.scalar.init(&sys, t0, x0) {
             let stats = self.scalar.stats();
-            return Start::Done(Ok(self.summary(failure_outcome(e), t0, x0.to_vec(), 0.0, stats)));
+            return Start::Done(Ok(self.summary(l, failure_outcome(e), t0, x0.to_vec(), 0.0, stats)));
         }
         let mut max_u = 0.0f64;
         emit(&sys, &mut |_| {}, t0, x0, &mut max_u);
         // as `simulate`: the input limit at the start, before the convergence check
         if self.over_limit(max_u) {
-            return Start::Done(Ok(self.summary(Outcome::InputLimit, t0, x0.to_vec(), max_u, self.scalar.stats())));
+            return Start::Done(Ok(self.summary(l, Outcome::InputLimit, t0, x0.to_vec(), max_u, self.scalar.stats())));
         }
-        if converge_tol > 0.0 && distance(x0, &self.target) <= converge_tol {
-            let outcome = converged_outcome(self.controller, t0, x0, &mode, x0);
-            return Start::Done(Ok(self.summary(outcome, t0, x0.to_vec(), max_u, self.scalar.stats())));
+        let target = &self.models[l].as_ref().expect("just set").target;
+        if converge_tol > 0.0 && distance(x0, target) <= converge_tol {
+            let outcome = converged_outcome(controller, t0, x0, &mode, x0);
+            return Start::Done(Ok(self.summary(l, outcome, t0, x0.to_vec(), max_u, self.scalar.stats())));
         }
         let mut g_start = [0.0; 3];
-        RunGuards { controller: self.controller, mode, n_controller: 0, has_singular, cfg: self.cfg, target: &self.target, converge_tol }
-            .eval(t0, x0, &mut g_start);
+        RunGuards { controller, mode, n_controller: 0, has_singular, cfg: self.cfg, target, converge_tol }.eval(t0, x0, &mut g_start);
         let s = M::scalar_start(&self.scalar);
         let k1 = self.method.k1();
         for j in 0..self.n {
@@ -366,13 +472,18 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         Start::Lane
     }
 
-    fn summary(&self, outcome: Outcome, t: f64, x: Vec<f64>, max_u: f64, stats: Stats) -> RunSummary {
+    /// Lane `l`'s model (set by `start` before any use).
+    fn model(&self, l: usize) -> &LaneModel<'a> {
+        self.models[l].as_ref().expect("a lane's model is set when its sample starts")
+    }
+
+    fn summary(&self, l: usize, outcome: Outcome, t: f64, x: Vec<f64>, max_u: f64, stats: Stats) -> RunSummary {
         RunSummary {
             outcome,
             t_final: t,
             switches: 0,
             switch_log: Vec::new(),
-            final_norm: distance(&x, &self.target),
+            final_norm: distance(&x, &self.model(l).target),
             final_state: x,
             max_abs_input: max_u,
             n_rhs: stats.n_rhs,
@@ -390,7 +501,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
     }
 
     fn lane_rhs(&self) -> LaneRhs<'a> {
-        LaneRhs { plant: self.lane_plant, control: self.lane_control, mode: self.mode.unwrap_or_default(), m: self.m }
+        LaneRhs { eval: self.eval, mode: self.mode.unwrap_or_default(), m: self.m }
     }
 
     /// One attempt in every busy lane, then each lane's accept/reject, monitors
@@ -420,7 +531,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
                 let (t, stats, max_u) = (st.t, st.stats, st.max_u);
                 let x = self.lane_x(&self.x, l)[..self.n].to_vec();
                 let i = self.sample[l].take().expect("busy lane");
-                done.push((i, self.summary(failure_outcome(f), t, x, max_u, stats)));
+                done.push((i, self.summary(l, failure_outcome(f), t, x, max_u, stats)));
                 continue;
             }
             st.truncated = st.t + 1.01 * st.h >= t_end;
@@ -488,7 +599,14 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             }
             // The singular-surface monitor for all lanes at once, where the controller offers it.
             let mode = self.mode.unwrap_or_default();
-            let monitors = self.controller.singular_surface().and_then(|s| s.singular_lanes(&self.x, &mode)).map(|s| self.monitors(s));
+            let monitors = match self.eval {
+                LaneEval::Shared { .. } => {
+                    let first = self.models.iter().flatten().next().map(|m| m.controller);
+                    first.and_then(|c| c.singular_surface()).and_then(|s| s.singular_lanes(&self.x, &mode)).map(|s| self.monitors(s))
+                }
+                // a family has no singular surfaces (`same_family`)
+                LaneEval::Family { .. } => Some(self.monitors(Batch::splat(f64::NAN))),
+            };
             for l in (0..LANES).filter(|&l| accepted[l]) {
                 if let Some(r) = self.after_step(l, monitors.map(|g| g[l])) {
                     let i = self.sample[l].take().expect("busy lane");
@@ -506,11 +624,14 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
     /// surface, convergence, domain) at every lane's state, given the
     /// controller's singular values there: the same operations lane-wise.
     fn monitors(&self, singular: Batch) -> [[f64; 3]; LANES] {
-        let (cfg, target) = (self.cfg, &self.target);
+        let cfg = self.cfg;
+        // each lane's rest point (x - 0.0 is x, bit for bit, as `distance` without a target)
+        let target =
+            |i: usize| Lanes(std::array::from_fn(|l| self.models[l].as_ref().and_then(|m| m.target.get(i)).copied().unwrap_or(0.0)));
         let mut dist2 = Batch::splat(0.0);
         let mut max_abs = [0.0f64; LANES];
         for (i, xi) in self.x.iter().enumerate() {
-            let d = if target.is_empty() { *xi } else { *xi - target[i] };
+            let d = *xi - target(i);
             dist2 += d * d;
             for (m, v) in max_abs.iter_mut().zip(xi.0) {
                 *m = m.max(v.abs());
@@ -536,13 +657,15 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         let n = self.n;
         let mode = self.mode.unwrap_or_default();
         let st = &self.lane[l];
+        let model = self.models[l].as_ref().expect("a busy lane has its model");
+        let (plant, controller) = (model.plant, model.controller);
         let guards = RunGuards {
-            controller: self.controller,
+            controller,
             mode,
             n_controller: 0,
             has_singular: st.has_singular,
             cfg: self.cfg,
-            target: &self.target,
+            target: &model.target,
             converge_tol: st.converge_tol,
         };
         let mut g_end = [0.0; 3];
@@ -555,10 +678,10 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             // Locate the event on this lane's dense output with the scalar code,
             // as `advance` does: the dense output made ready, then the search.
             self.method.load(&mut self.scalar, l, st, &self.x, &self.x_prev);
-            let sys = ClosedLoop::new(self.plant, self.controller, mode, self.m);
+            let sys = ClosedLoop::new(plant, controller, mode, self.m);
             if let Err(e) = self.scalar.prepare_dense(&sys) {
                 let x = self.lane_x(&self.x, l)[..n].to_vec();
-                return Some(self.summary(failure_outcome(e), st.t, x, st.max_u, self.scalar.stats()));
+                return Some(self.summary(l, failure_outcome(e), st.t, x, st.max_u, self.scalar.stats()));
             }
             let stats = self.scalar.stats();
             self.ws.fit(n, 3);
@@ -570,16 +693,16 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
                 emit(&sys, &mut |_| {}, t, &x_event, &mut max_u);
                 // as `simulate`: the input at the event point is checked first
                 if self.over_limit(max_u) {
-                    return Some(self.summary(Outcome::InputLimit, t, x_event, max_u, stats));
+                    return Some(self.summary(l, Outcome::InputLimit, t, x_event, max_u, stats));
                 }
                 let outcome = match index {
-                    MON_SINGULAR => Outcome::Singular {
-                        surface: singular_at(self.controller, t, &x_event, &mode).map_or("?", |s| s.surface).to_string(),
-                    },
-                    MON_CONVERGED => converged_outcome(self.controller, t, &x_event, &mode, &self.start[l][..n]),
+                    MON_SINGULAR => {
+                        Outcome::Singular { surface: singular_at(controller, t, &x_event, &mode).map_or("?", |s| s.surface).to_string() }
+                    }
+                    MON_CONVERGED => converged_outcome(controller, t, &x_event, &mode, &self.start[l][..n]),
                     _ => Outcome::LeftDomain,
                 };
-                return Some(self.summary(outcome, t, x_event, max_u, stats));
+                return Some(self.summary(l, outcome, t, x_event, max_u, stats));
             }
             // (No event after all: the run goes on, with the dense stages counted.)
             self.lane[l].stats = stats;
@@ -593,7 +716,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         if limit.is_some_and(|lim| st.max_u > lim) {
             let (t, max_u, stats) = (st.t, st.max_u, st.stats);
             let x = self.lane_x(&self.x, l)[..n].to_vec();
-            return Some(self.summary(Outcome::InputLimit, t, x, max_u, stats));
+            return Some(self.summary(l, Outcome::InputLimit, t, x, max_u, stats));
         }
         st.g_start = g_end;
         if st.t < self.cfg.t_end {
@@ -601,7 +724,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         }
         let (t, max_u, stats) = (st.t, st.max_u, st.stats);
         let x = self.lane_x(&self.x, l)[..n].to_vec();
-        Some(self.summary(Outcome::Horizon, t, x, max_u, stats))
+        Some(self.summary(l, Outcome::Horizon, t, x, max_u, stats))
     }
 }
 

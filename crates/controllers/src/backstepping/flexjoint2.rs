@@ -438,6 +438,11 @@ impl Controller for FlexJoint2Backstepping {
     fn on_lanes(&self) -> Option<&dyn Control<Batch>> {
         (self.path.is_none() && self.compiled.is_some()).then_some(self as &dyn Control<Batch>)
     }
+    /// The compiled step law (inputs: the state), without a path.
+    fn straight_line(&self) -> Option<nrfl_core::StraightLine<'_>> {
+        let law = self.compiled.as_ref().filter(|_| self.path.is_none())?;
+        Some(nrfl_core::StraightLine { tape: law.tape(), fixed: &[] })
+    }
     /// Every scaled coupling of the error dynamics is $\omega$ ([`design::error_poles`]).
     fn gain_design(&self) -> Option<nrfl_core::design::GainDesign> {
         design::gain_design(self.bandwidth.then_some(self.omega), &self.gains, &[self.omega; 7])

@@ -371,6 +371,11 @@ impl Controller for FlexJointLinearizing {
     fn switching(&self) -> Option<&dyn nrfl_core::Switching> {
         self.path.as_ref().map(|_| self as &dyn nrfl_core::Switching)
     }
+    /// The whole compiled step law, inputs `[x, l]`: the gains are fixed inputs.
+    fn straight_line(&self) -> Option<nrfl_core::StraightLine<'_>> {
+        let law = self.compiled_torque.as_ref().filter(|_| self.path.is_none())?;
+        Some(nrfl_core::StraightLine { tape: law.tape(), fixed: &self.gains })
+    }
     fn n_inputs(&self) -> usize {
         self.plant.n_inputs()
     }

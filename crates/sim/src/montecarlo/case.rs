@@ -26,6 +26,17 @@ impl Case {
     pub fn same_model(&self, other: &Case) -> bool {
         Arc::ptr_eq(&self.plant, &other.plant) && Arc::ptr_eq(&self.controller, &other.controller) && self.sim == other.sim
     }
+
+    /// Whether `self` and `other` can share the lanes of one batched run with
+    /// their own models ([`crate::batch::same_family`]) under the same settings.
+    pub fn same_family(&self, other: &Case) -> bool {
+        self.sim == other.sim
+            && crate::batch::same_family(
+                (self.plant.as_ref(), self.controller.as_ref()),
+                (other.plant.as_ref(), other.controller.as_ref()),
+                &self.sim,
+            )
+    }
 }
 
 /// Makes the case of a sample from its varied values (in the order of the

@@ -168,7 +168,9 @@ impl<F: CaseFactory> MonteCarlo<F> {
 
     /// Runs the samples `indices` (in this order) to their rows: consecutive
     /// samples that share their model run together on SIMD lanes when it is
-    /// batchable ([`crate::batch::simulate_many`]), the rest one at a time.
+    /// batchable ([`crate::batch::simulate_many`]), consecutive samples of one
+    /// family of models (a parameter sweep under a straight-line law) too
+    /// ([`crate::batch::simulate_family`]), the rest one at a time.
     pub fn run_indices(&self, indices: &[u64]) -> Vec<Row> {
         if self.cancelled() {
             // placeholders: never delivered, the sink stops at the flag first
@@ -187,12 +189,30 @@ impl<F: CaseFactory> MonteCarlo<F> {
                 k += 1;
                 continue;
             };
-            let mut end = k + 1;
-            while end < indices.len() && cases[end].as_ref().is_ok_and(|c| c.same_model(first)) {
-                end += 1;
+            let run_while = |same: &dyn Fn(&Case) -> bool| {
+                let mut end = k + 1;
+                while end < indices.len() && cases[end].as_ref().is_ok_and(same) {
+                    end += 1;
+                }
+                end
+            };
+            let mut end = run_while(&|c| c.same_model(first));
+            // too few samples of one model to fill lanes (a sweep over a model
+            // parameter): samples of one family of models share the lanes instead
+            let mut family = false;
+            if end - k < crate::batch::MIN_BATCH {
+                let fam = run_while(&|c| c.same_family(first));
+                (family, end) = if fam > end { (true, fam) } else { (false, end) };
             }
-            let x0s: Vec<Vec<f64>> = cases[k..end].iter().map(|c| c.as_ref().map(|c| c.x0.clone()).unwrap_or_default()).collect();
-            let results = crate::batch::simulate_many(first.plant.as_ref(), first.controller.as_ref(), &x0s, 0.0, &first.sim);
+            let group = cases[k..end].iter().map(|c| c.as_ref().expect("grouped cases are Ok"));
+            let results = if family {
+                let samples: Vec<crate::batch::Sample> =
+                    group.map(|c| crate::batch::Sample { plant: c.plant.as_ref(), controller: c.controller.as_ref(), x0: &c.x0 }).collect();
+                crate::batch::simulate_family(&samples, 0.0, &first.sim)
+            } else {
+                let x0s: Vec<Vec<f64>> = group.map(|c| c.x0.clone()).collect();
+                crate::batch::simulate_many(first.plant.as_ref(), first.controller.as_ref(), &x0s, 0.0, &first.sim)
+            };
             for (j, r) in (k..end).zip(results) {
                 let c = cases[j].as_ref().expect("grouped cases are Ok");
                 rows.push(Row::from_run(indices[j], values[j].clone(), &c.x0, self.certified(c), r));
