@@ -315,3 +315,23 @@ fn boxes_at_the_edge_of_f64_are_sampled_and_mapped_or_refused() {
     ok(&run(&out, Some(&map), "[-1e307,-1e-308]", "[1e307,1e-308]"));
     assert!(std::fs::metadata(&map).unwrap().len() > 1000);
 }
+
+/// A parameter sweep (every sample its own robot and controller, sharing lanes
+/// as a family of models, `nrfl_sim::batch::simulate_family`) writes the same
+/// bytes batched (2 threads, chunks of 11) as `--no-batch` on one thread.
+#[test]
+fn parameter_sweep_bytes_do_not_depend_on_batching() {
+    let d = tmpdir("family");
+    let scen = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/flexjoint2-stiffness.toml");
+    let run = |out: &Path, extra: &[&str]| {
+        let mut c = nrfl();
+        c.arg("sweep").arg(&scen).args(["--quiet", "--set", "sweep.n=27", "--set", "sim.t_end=1.5", "--set", "sweep.chunk=11", "--out"]);
+        c.arg(out).args(extra);
+        ok(&c.output().unwrap());
+        std::fs::read(out).unwrap()
+    };
+    let batched = run(&d.join("b.csv"), &["--threads", "2"]);
+    let scalar = run(&d.join("s.csv"), &["--threads", "1", "--no-batch"]);
+    assert_eq!(batched.iter().filter(|&&b| b == b'\n').count(), 28);
+    assert_eq!(batched, scalar, "parameter sweep: batched vs --no-batch");
+}
