@@ -254,6 +254,32 @@ pub fn latched_path(mode: &Mode, n: usize) -> Option<(f64, f64, &[f64])> {
     (mode.id == MODE_PATH).then(|| (mode.memory[0], mode.memory[1], &mode.memory[2..2 + n]))
 }
 
+/// The [`nrfl_core::Switching`] of a controller whose only mode is a planned
+/// path latched at the start by its `start_mode(t0, x)`: no guards, no
+/// switches, modes named `path` and `step`. `path_switching!(for Type)` or, for a
+/// generic type, `path_switching!(<P: Bound> for Type<P>)`.
+macro_rules! path_switching {
+    ($(<$($g:ident: $b:path),*>)? for $t:ty) => {
+        /// A planned path is latched in the start mode; there are no switches.
+        impl$(<$($g: $b),*>)? nrfl_core::Switching for $t {
+            fn initial_mode(&self, t: f64, x: &[f64]) -> nrfl_core::Mode {
+                self.start_mode(t, x)
+            }
+            fn n_guards(&self, _mode: &nrfl_core::Mode) -> usize {
+                0
+            }
+            fn guards(&self, _t: f64, _x: &[f64], _mode: &nrfl_core::Mode, _out: &mut [f64]) {}
+            fn on_guard(&self, _t: f64, _x: &[f64], mode: &nrfl_core::Mode, _index: usize) -> nrfl_core::Mode {
+                *mode
+            }
+            fn mode_name(&self, mode: &nrfl_core::Mode) -> String {
+                if mode.id == $crate::backstepping::design::MODE_PATH { "path".into() } else { "step".into() }
+            }
+        }
+    };
+}
+pub(crate) use path_switching;
+
 /// A planned path's horizon: fixed, or from a torque budget ([`horizon_for_budget`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Horizon {

@@ -449,22 +449,7 @@ impl Controller for FlexJoint2Backstepping {
     }
 }
 
-/// A planned path is latched in the start mode; there are no switches.
-impl Switching for FlexJoint2Backstepping {
-    fn initial_mode(&self, t: f64, x: &[f64]) -> Mode {
-        self.start_mode(t, x)
-    }
-    fn n_guards(&self, _mode: &Mode) -> usize {
-        0
-    }
-    fn guards(&self, _t: f64, _x: &[f64], _mode: &Mode, _out: &mut [f64]) {}
-    fn on_guard(&self, _t: f64, _x: &[f64], mode: &Mode, _index: usize) -> Mode {
-        *mode
-    }
-    fn mode_name(&self, mode: &Mode) -> String {
-        if mode.id == design::MODE_PATH { "path".into() } else { "step".into() }
-    }
-}
+design::path_switching!(for FlexJoint2Backstepping);
 
 impl nrfl_core::Coordinates for FlexJoint2Backstepping {
     fn names(&self) -> Vec<String> {

@@ -1062,22 +1062,7 @@ impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<
     }
 }
 
-/// A planned path is latched in the start mode; there are no switches.
-impl<P: Seed002Plant, D: DesignFunctions> Switching for TriangularBackstepping<P, D> {
-    fn initial_mode(&self, t: f64, x: &[f64]) -> Mode {
-        self.start_mode(t, x)
-    }
-    fn n_guards(&self, _mode: &Mode) -> usize {
-        0
-    }
-    fn guards(&self, _t: f64, _x: &[f64], _mode: &Mode, _out: &mut [f64]) {}
-    fn on_guard(&self, _t: f64, _x: &[f64], mode: &Mode, _index: usize) -> Mode {
-        *mode
-    }
-    fn mode_name(&self, mode: &Mode) -> String {
-        if mode.id == design::MODE_PATH { "path".into() } else { "step".into() }
-    }
-}
+design::path_switching!(<P: Seed002Plant, D: DesignFunctions> for TriangularBackstepping<P, D>);
 
 impl<P: Seed002Plant, D: DesignFunctions> SingularSurface for TriangularBackstepping<P, D> {
     /// Where a coupling $a_k$ of (20) ($l$ or an $e_k$) vanishes the law divides

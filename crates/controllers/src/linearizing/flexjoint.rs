@@ -399,22 +399,7 @@ impl Controller for FlexJointLinearizing {
     }
 }
 
-/// A planned path is latched in the start mode; there are no switches.
-impl nrfl_core::Switching for FlexJointLinearizing {
-    fn initial_mode(&self, t: f64, x: &[f64]) -> Mode {
-        self.start_mode(t, x)
-    }
-    fn n_guards(&self, _mode: &Mode) -> usize {
-        0
-    }
-    fn guards(&self, _t: f64, _x: &[f64], _mode: &Mode, _out: &mut [f64]) {}
-    fn on_guard(&self, _t: f64, _x: &[f64], mode: &Mode, _index: usize) -> Mode {
-        *mode
-    }
-    fn mode_name(&self, mode: &Mode) -> String {
-        if mode.id == path_design::MODE_PATH { "path".into() } else { "step".into() }
-    }
-}
+path_design::path_switching!(for FlexJointLinearizing);
 
 impl nrfl_core::Coordinates for FlexJointLinearizing {
     fn names(&self) -> Vec<String> {
@@ -468,7 +453,8 @@ pub struct FlexJointLinearizingSpec {
     /// `"step"` (regulate $z$ to 0, the paper's (26)) or `"path"` (track a planned path for $h$).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub regulation: Option<Regulation>,
-    /// The path's horizon, s (with `regulation = "path"`; default: from `torque_budget`).
+    /// The path's horizon, s (with `regulation = "path"`; default: from `torque_budget`,
+    /// or without one the horizon of least predicted peak torque).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub horizon: Option<f64>,
     /// The torque budget of the horizon rule, N m ([`TorqueModel::horizon_for_budget`]).

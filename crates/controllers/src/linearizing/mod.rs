@@ -173,23 +173,8 @@ impl TorqueModel {
     /// `m` inputs, `tau(x, v, out)`, `phi(x, z)` with $r$ = `xe.len()` coordinates.
     pub fn at_rest(xe: &[f64], m: usize, tau: impl Fn(&[f64], f64, &mut [f64]), phi: impl Fn(&[f64], &mut [f64])) -> Self {
         let r = xe.len();
-        let (mut jx, mut t) = (vec![0.0; m * r], vec![0.0; r * r]);
-        let (mut tu, mut z) = (vec![0.0; m], vec![0.0; r]);
-        for j in 0..r {
-            let h = FD_STEP * xe[j].abs().max(1.0);
-            let mut x = xe.to_vec();
-            for (k, w) in [(2.0, -1.0), (1.0, 8.0), (-1.0, -8.0), (-2.0, 1.0)] {
-                x[j] = xe[j] + k * h;
-                tau(&x, 0.0, &mut tu);
-                phi(&x, &mut z);
-                for i in 0..m {
-                    jx[i * r + j] += w * tu[i] / (12.0 * h);
-                }
-                for i in 0..r {
-                    t[i * r + j] += w * z[i] / (12.0 * h);
-                }
-            }
-        }
+        let jx = five_point_jacobian(|x: &[f64], out: &mut [f64]| tau(x, 0.0, out), xe, m);
+        let t = five_point_jacobian(&phi, xe, r);
         let mut tau_e = vec![0.0; m];
         tau(xe, 0.0, &mut tau_e);
         let (mut tp, mut tm) = (vec![0.0; m], vec![0.0; m]);
@@ -301,25 +286,8 @@ pub fn predict(plant: &dyn nrfl_core::Plant, c: &dyn nrfl_core::Controller, desi
         torque(x, &mut u);
         nrfl_core::Dynamics::<f64>::xdot(plant, 0.0, x, &u, out);
     };
-    let mut a = vec![0.0; n * n];
-    let mut kt = vec![0.0; m * n];
-    let (mut f_, mut u_) = (vec![0.0; n], vec![0.0; m]);
-    for j in 0..n {
-        let h = FD_STEP * xe[j].abs().max(1.0);
-        let mut x = xe.clone();
-        // f'(x) = (-f(x+2h) + 8 f(x+h) - 8 f(x-h) + f(x-2h)) / 12h
-        for (k, w) in [(2.0, -1.0), (1.0, 8.0), (-1.0, -8.0), (-2.0, 1.0)] {
-            x[j] = xe[j] + k * h;
-            field(&x, &mut f_);
-            torque(&x, &mut u_);
-            for i in 0..n {
-                a[i * n + j] += w * f_[i] / (12.0 * h);
-            }
-            for i in 0..m {
-                kt[i * n + j] += w * u_[i] / (12.0 * h);
-            }
-        }
-    }
+    let a = five_point_jacobian(field, &xe, n);
+    let kt = five_point_jacobian(torque, &xe, m);
     let achieved =
         nrfl_core::design::eigenvalues(&a, n).map_err(|e| Error::NotApplicable(format!("the closed loop linearized at rest: {e}")))?;
     let mismatch = nrfl_core::design::spectrum_distance(&design.poles, &achieved);
@@ -370,6 +338,27 @@ pub fn predict(plant: &dyn nrfl_core::Plant, c: &dyn nrfl_core::Controller, desi
         _ => (None, None),
     };
     Ok(Prediction { achieved, mismatch, peak_state, peak_torque, z0_max, peak_h, horizon })
+}
+
+/// The Jacobian of `f` ($m$ outputs) at `xe` by five-point central differences,
+/// $f'(x) \approx (-f(x+2h) + 8f(x+h) - 8f(x-h) + f(x-2h))/12h$ with
+/// $h$ = [`FD_STEP`] $\cdot\max(1, |x_{e,j}|)$; row-major $m \times n$.
+fn five_point_jacobian(f: impl Fn(&[f64], &mut [f64]), xe: &[f64], m: usize) -> Vec<f64> {
+    let n = xe.len();
+    let mut jac = vec![0.0; m * n];
+    let mut out = vec![0.0; m];
+    for j in 0..n {
+        let h = FD_STEP * xe[j].abs().max(1.0);
+        let mut x = xe.to_vec();
+        for (k, w) in [(2.0, -1.0), (1.0, 8.0), (-1.0, -8.0), (-2.0, 1.0)] {
+            x[j] = xe[j] + k * h;
+            f(&x, &mut out);
+            for i in 0..m {
+                jac[i * n + j] += w * out[i] / (12.0 * h);
+            }
+        }
+    }
+    jac
 }
 
 fn rk4(f: &impl Fn(&[f64], &mut [f64]), x: &mut [f64], dt: f64) {
