@@ -99,6 +99,17 @@ fn batch_equals_scalar_for_every_outcome() {
                 assert!(outcomes.iter().any(|o| o != "input_limit" && o != "error"), "{method:?}, limit {limit}: {outcomes:?}");
             }
         }
+        // Output sampling (`output_dt`): the inputs at its samples count in the peak.
+        // DOPRI5 batches it on each lane's dense output, also with a torque limit;
+        // DOP853 (which then computes its dense stages at every step) runs one at a time.
+        for limit in [None, Some(quartile(2))] {
+            let sampled = SimConfig { output_dt: Some(0.07), input_limit: limit, ..cfg.clone() };
+            if method == Method::Dop853 {
+                assert!(!batchable(&plant, &c, &sampled));
+                continue;
+            }
+            assert_batch_equals_scalar(&x0s, &sampled, &format!("{method:?}: output_dt, limit {limit:?}"));
+        }
     }
 }
 
@@ -210,13 +221,15 @@ fn compiled_backstepping_batch_equals_scalar() {
     let unit = FlexJoint2Backstepping::new(&plant, [4.0; 8]).unwrap();
     let bandwidth = unit.clone().with_bandwidth(None, design::DEFAULT_GAMMA).unwrap();
     let mut rng = Rng::new(31);
+    let mut raised = 0;
     for (what, c) in [("c = 4", &unit), ("bandwidth", &bandwidth)] {
         let mut x0s: Vec<Vec<f64>> = (0..2 * LANES + 3).map(|_| rng.vec(&[1.5, 1.0, 1.5, 1.0, 1.0, 1.0, 1.0, 1.0])).collect();
         x0s[0] = c.equilibrium().to_vec();
         x0s[0][1] += 0.3; // the section 4 start's size
         let cfg = SimConfig { t_end: 3.0, domain_limit: 1e3, ..SimConfig::default() };
         // and with a torque budget (`input_limit`) that some of these starts exceed
-        for cfg in [cfg.clone(), SimConfig { input_limit: Some(500.0), ..cfg }] {
+        let sampled = SimConfig { output_dt: Some(0.05), ..cfg.clone() };
+        for cfg in [cfg.clone(), SimConfig { input_limit: Some(500.0), ..cfg }, sampled] {
             assert!(batchable(&plant, c, &cfg), "{what}: must take the batched path");
             let batched = simulate_many(&plant, c, &x0s, 0.0, &cfg);
             for (k, (x0, b)) in x0s.iter().zip(&batched).enumerate() {
@@ -224,7 +237,26 @@ fn compiled_backstepping_batch_equals_scalar() {
             }
             assert!(batched.iter().all(|r| r.is_ok()), "{what}");
         }
+        // Starts at rest at the equilibrium with link velocities: the torque peaks
+        // mid-run, between steps, so dense samples raise the peak (the samples are
+        // not skipped), and the batched runs still equal the scalar ones.
+        let moving: Vec<Vec<f64>> = (0..LANES + 1)
+            .map(|k| {
+                let mut x = c.equilibrium().to_vec();
+                x[4] = 0.2 + 0.05 * k as f64;
+                x[6] = -0.1 * k as f64;
+                x
+            })
+            .collect();
+        let base = SimConfig { t_end: 3.0, domain_limit: 1e3, ..SimConfig::default() };
+        let sampled = SimConfig { output_dt: Some(0.001), ..base.clone() };
+        let (with, without) = (simulate_many(&plant, c, &moving, 0.0, &sampled), simulate_many(&plant, c, &moving, 0.0, &base));
+        for (k, (x0, b)) in moving.iter().zip(&with).enumerate() {
+            assert_eq!(format!("{b:?}"), scalar(&plant, c, x0, &sampled), "{what}: moving start {k}");
+        }
+        raised += with.iter().zip(&without).filter(|(a, b)| a.as_ref().unwrap().max_abs_input > b.as_ref().unwrap().max_abs_input).count();
     }
+    assert!(raised > 0, "output_dt raised no peak: the samples went untested");
 }
 
 /// Samples of different models (a parameter sweep: each sample its own robot
@@ -266,7 +298,11 @@ fn family_of_models_batch_equals_scalar() {
         })
         .collect();
     for method in METHODS {
-        for cfg in [SimConfig { method, ..cfg.clone() }, SimConfig { method, input_limit: Some(300.0), ..cfg.clone() }] {
+        let sampled = SimConfig { method, output_dt: Some(0.05), ..cfg.clone() };
+        let sampled = (method == Method::Dopri5).then_some(sampled); // DOP853 with output_dt runs one at a time
+        for cfg in
+            [SimConfig { method, ..cfg.clone() }, SimConfig { method, input_limit: Some(300.0), ..cfg.clone() }].into_iter().chain(sampled)
+        {
             let samples: Vec<Sample> =
                 models.iter().zip(&x0s).map(|((p, c), x0)| Sample { plant: p.as_ref(), controller: c.as_ref(), x0 }).collect();
             let batched = simulate_family(&samples, 0.0, &cfg);

@@ -25,7 +25,9 @@
 //! monitors, events) is shared; a method is a `LaneMethod` (its stages, step
 //! factor, FSAL pair and scalar stepper).
 //!
-//! Eligible: DOPRI5 or DOP853, no output sampling, a plant and controller that
+//! Eligible: DOPRI5 (with output sampling: the inputs at the `output_dt`
+//! samples of each lane's dense output count in its peak, as in the scalar
+//! run) or DOP853 without output sampling, a plant and controller that
 //! offer themselves on lanes ([`nrfl_core::Plant::on_lanes`],
 //! [`nrfl_core::Controller::on_lanes`]), a non-switching controller. Anything
 //! else (and any sample whose start differs, e.g. in its mode) runs through
@@ -68,13 +70,23 @@ pub const MIN_BATCH: usize = LANES / 2;
 /// Whether [`simulate_many`] batches this plant and controller under `cfg`
 /// (otherwise it runs each sample through [`simulate`]).
 pub fn batchable(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig) -> bool {
-    matches!(cfg.method, Method::Dopri5 | Method::Dop853)
-        && cfg.output_dt.is_none()
+    lanes_method(cfg)
         && plant.on_lanes().is_some()
         && controller.on_lanes().is_some()
         && controller.switching().is_none()
         && plant.n_states() <= MAX_STATES
         && plant.n_inputs() <= MAX_INPUTS
+}
+
+/// Whether the method and output settings have a batched path: DOPRI5, and
+/// DOP853 without `output_dt` (with it the scalar DOP853 computes its three
+/// dense stages at every step, which the lanes do not).
+fn lanes_method(cfg: &SimConfig) -> bool {
+    match cfg.method {
+        Method::Dopri5 => true,
+        Method::Dop853 => cfg.output_dt.is_none(),
+        _ => false,
+    }
 }
 
 /// Runs every initial state in `x0s` from `t0` to its outcome, as
@@ -121,8 +133,7 @@ impl Sample<'_> {
 /// plant on `f64`) with the same dimensions.
 pub fn same_family(a: (&dyn Plant, &dyn Controller), b: (&dyn Plant, &dyn Controller), cfg: &SimConfig) -> bool {
     let family = |p: &dyn Plant, c: &dyn Controller| {
-        matches!(cfg.method, Method::Dopri5 | Method::Dop853)
-            && cfg.output_dt.is_none()
+        lanes_method(cfg)
             && p.on_lanes().is_some()
             && c.switching().is_none()
             && c.singular_surface().is_none()
@@ -327,6 +338,8 @@ struct LaneState {
     has_singular: bool,
     /// This run's convergence tolerance (it scales with the start).
     converge_tol: f64,
+    /// The next `output_dt` sample (its input counts in the peak, as in the scalar run).
+    next_output: f64,
     g_start: [f64; 3],
 }
 
@@ -465,6 +478,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             max_u,
             has_singular,
             converge_tol,
+            next_output: t0 + self.cfg.output_dt.unwrap_or(0.0),
             g_start,
         };
         self.sample[l] = Some(i);
@@ -690,6 +704,14 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             if let Some((index, t)) = earliest_event(&self.scalar, &guards, &mut self.ws, st.t_prev, st.t) {
                 let x_event = self.ws.event_state().to_vec();
                 let mut max_u = st.max_u;
+                if let Some(dt) = self.cfg.output_dt {
+                    // as `simulate`: the samples up to the event and the step end's input
+                    let mut next = st.next_output;
+                    output_samples(&self.scalar, &sys, dt, t, &mut next, &mut max_u);
+                    for u in &self.u_end[..self.m] {
+                        max_u = max_u.max(u.0[l].abs());
+                    }
+                }
                 emit(&sys, &mut |_| {}, t, &x_event, &mut max_u);
                 // as `simulate`: the input at the event point is checked first
                 if self.over_limit(max_u) {
@@ -706,6 +728,16 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             }
             // (No event after all: the run goes on, with the dense stages counted.)
             self.lane[l].stats = stats;
+        }
+        if let Some(dt) = self.cfg.output_dt {
+            let st = &self.lane[l];
+            if st.next_output <= st.t {
+                // the output samples in this step, on its dense output (the scalar code)
+                self.method.load(&mut self.scalar, l, st, &self.x, &self.x_prev);
+                let sys = ClosedLoop::new(plant, controller, mode, self.m);
+                let st = &mut self.lane[l];
+                output_samples(&self.scalar, &sys, dt, st.t, &mut st.next_output, &mut st.max_u);
+            }
         }
         let limit = self.cfg.input_limit;
         let st = &mut self.lane[l];
@@ -725,6 +757,20 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         let (t, max_u, stats) = (st.t, st.max_u, st.stats);
         let x = self.lane_x(&self.x, l)[..n].to_vec();
         Some(self.summary(l, Outcome::Horizon, t, x, max_u, stats))
+    }
+}
+
+/// The `output_dt` samples of `simulate`'s `emit_step` in the step that
+/// `stepper` holds, up to `t_until`: their inputs into `max_u`.
+fn output_samples(stepper: &dyn Stepper, sys: &ClosedLoop, dt: f64, t_until: f64, next_output: &mut f64, max_u: &mut f64) {
+    let mut x = [0.0; MAX_STATES];
+    let x = &mut x[..stepper.x().len()];
+    while *next_output <= t_until && *next_output <= stepper.t() {
+        if *next_output > stepper.t_prev() || *next_output == stepper.t() {
+            stepper.dense(*next_output, x);
+            emit(sys, &mut |_| {}, *next_output, x, max_u);
+        }
+        *next_output += dt;
     }
 }
 
