@@ -8,16 +8,20 @@
 //!    into exactly the single-run file, an interrupted shard resumed, and a
 //!    refined 2-D grid near the basin boundary;
 //! 2. the backstepping paper's flexible-joint robot under the generic triangulating
-//!    backstepping, link angles swept with the motors at the static balance.
+//!    backstepping, link angles swept with the motors at the static balance;
+//! 3. a parameter sweep: the same robot's stiffness k2 and start varied, a robot
+//!    and a controller built per sample by a closure (the samples' compiled laws
+//!    share SIMD lanes as a family of models), batched and one at a time.
 
 use std::error::Error;
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use nrfl_controllers::backstepping::flexjoint2::FlexJoint2Backstepping;
 use nrfl_controllers::backstepping::triangular::TriangularBackstepping;
 use nrfl_controllers::linearizing::chained::ChainedLinearizing;
 use nrfl_models::{Chained, FlexJoint2};
-use nrfl_sim::montecarlo::{CsvOptions, MonteCarlo, Space, StateSweep, StaticBalance, merge};
+use nrfl_sim::montecarlo::{Case, CsvOptions, MonteCarlo, Space, StateSweep, StaticBalance, merge};
 use nrfl_sim::{Sampler, SimConfig};
 
 fn main() -> Result<(), Box<dyn Error>> {
@@ -89,6 +93,31 @@ fn main() -> Result<(), Box<dyn Error>> {
             "  not converged: q1_1 = {}, q1_2 = {}: {} at t = {:.2}, |x - x_e| = {:.2e}",
             r.values[0], r.values[1], r.verdict, r.t_final, r.final_norm
         );
+    }
+
+    // --- 3. a parameter sweep: every sample its own robot and controller ---------
+    let sim = SimConfig { t_end: 10.0, domain_limit: 1e3, ..SimConfig::default() };
+    let family = move |v: &[f64]| -> Result<Case, String> {
+        let robot = FlexJoint2 { k2: v[0], ..FlexJoint2::default() };
+        let law = FlexJoint2Backstepping::new(&robot, [4.0; 8]).map_err(|e| e.to_string())?;
+        let mut x0 = law.equilibrium().to_vec();
+        x0[1] += v[1]; // the second link's angle off its rest
+        Ok(Case { plant: Arc::new(robot), controller: Arc::new(law), x0, sim: sim.clone() })
+    };
+    let space = Space::new(Sampler::Sobol, 64).axis("k2", 50.0, 400.0).axis("dq1_2", -0.5, 0.5);
+    let batched = MonteCarlo::new(family.clone(), space.clone())?.threads(2);
+    let (t0, rows) = (std::time::Instant::now(), batched.collect()?);
+    let t_batched = t0.elapsed().as_secs_f64();
+    let (t0, alone) = (std::time::Instant::now(), MonteCarlo::new(family, space)?.threads(2).batched(false).collect()?);
+    let t_alone = t0.elapsed().as_secs_f64();
+    let converged = rows.iter().filter(|r| r.verdict.is_success()).count();
+    let same = rows.iter().zip(&alone).all(|(a, b)| batched.line(a) == batched.line(b));
+    println!(
+        "stiffness sweep: {converged} of {} converge; batched {t_batched:.2} s, one at a time {t_alone:.2} s; rows identical: {same}",
+        rows.len()
+    );
+    if !same {
+        return Err("the batched parameter sweep differs from the one-at-a-time run".into());
     }
     Ok(())
 }

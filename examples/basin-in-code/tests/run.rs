@@ -9,5 +9,7 @@ fn the_basin_example_runs_and_its_shards_merge_exactly() {
     assert!(stdout.contains("identical to the single run: true"), "{stdout}");
     // with the motors at the static balance every sampled link start converges (exact model)
     assert!(stdout.contains("25 of 25 converge"), "{stdout}");
+    // the parameter sweep: batched as a family of models, the same rows as one at a time
+    assert!(stdout.contains("rows identical: true"), "{stdout}");
     let _ = std::fs::remove_dir_all(&dir);
 }
