@@ -386,6 +386,8 @@ pub fn design_report(table: &toml::Table) -> Option<Vec<String>> {
     let scenario = scenario::build_unchecked(table.clone(), "check").ok()?;
     let plant = scenario.plant.as_ref();
     let mut lines = Vec::new();
+    // the planned path's horizon and predicted peak torque (flexjoint-linearizing with regulation = "path")
+    let mut path: Option<(f64, f64)> = None;
     let d = if kind == "flexjoint-linearizing" || kind == "cascade-linearizing" {
         let mut spec_table = ctable.clone();
         for k in ["type", "model"] {
@@ -394,7 +396,10 @@ pub fn design_report(table: &toml::Table) -> Option<Vec<String>> {
         let spec = toml::Value::Table(spec_table);
         let design = if kind == "flexjoint-linearizing" {
             let s: nrfl_controllers::linearizing::flexjoint::FlexJointLinearizingSpec = spec.try_into().ok()?;
-            s.build_with_design(plant).map(|(_, d)| d)
+            s.build_with_design(plant).map(|(c, d)| {
+                path = c.path_prediction(&scenario.x0);
+                d
+            })
         } else {
             let s: nrfl_controllers::linearizing::cascade::CascadeLinearizingSpec = spec.try_into().ok()?;
             s.build_with_design(plant).map(|(_, d)| d)
@@ -406,6 +411,11 @@ pub fn design_report(table: &toml::Table) -> Option<Vec<String>> {
         lines.push(format!("design  {kind}: {}", d.rule));
         lines.push(format!("design  spectrum of X linearized at rest (u1 = 0): {}", fmt_poles(&d.spectrum)));
         lines.push(format!("design  closed-loop poles: {}", fmt_poles(&d.poles)));
+        if let Some((horizon, peak)) = path {
+            lines.push(format!(
+                "design  planned path from the start: horizon {horizon:.3} s, predicted peak |tau| = {peak:.3e} (the law linearized at rest in z and v: it holds near rest only)"
+            ));
+        }
         d
     } else {
         let g = scenario.controller.gain_design()?;
@@ -451,6 +461,11 @@ pub fn design_report(table: &toml::Table) -> Option<Vec<String>> {
                 && !(p.peak_torque <= tm)
             {
                 lines.push(format!("warning: the predicted peak |tau| = {:.3e} exceeds sim.input_limit = {tm:e}", p.peak_torque));
+            }
+            if let (Some(tm), Some((_, peak))) = (tmax, path)
+                && !(peak <= tm)
+            {
+                lines.push(format!("warning: the planned path's predicted peak |tau| = {peak:.3e} exceeds sim.input_limit = {tm:e}"));
             }
         }
     }

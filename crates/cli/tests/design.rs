@@ -206,3 +206,23 @@ fn backstepping_design_lines_match_the_closed_loop() {
         assert!(text.contains("V is nonincreasing"), "{file} {set:?}:\n{text}");
     }
 }
+
+/// `regulation = "path"` on the 3-link linearizing scenario: `nrfl check` prints the
+/// path's horizon and its predicted peak torque, and warns when that exceeds
+/// `sim.input_limit` (the prediction itself is checked against the run in
+/// `tests/tests/seed000_linearizing.rs`).
+#[test]
+fn path_design_lines_and_torque_warning() {
+    let mut t = scenario::load_table(&scenario_path("flexjoint3-linearizing.toml"), &[]).unwrap();
+    let c = t.get_mut("controller").and_then(|c| c.as_table_mut()).unwrap();
+    c.insert("regulation".into(), toml::Value::String("path".into()));
+    let text = nrfl_cli::design_report(&t).unwrap().join("\n");
+    let line = text.lines().find(|l| l.contains("planned path from the start")).unwrap_or_else(|| panic!("no path line:\n{text}"));
+    let peak: f64 = line.split("predicted peak |tau| = ").nth(1).and_then(|s| s.split_whitespace().next()).unwrap().parse().unwrap();
+    assert!(peak.is_finite() && peak > 0.0, "{line}");
+    assert!(!text.contains("planned path's predicted peak"), "no limit, no warning:\n{text}");
+    let sim = t.get_mut("sim").and_then(|s| s.as_table_mut()).unwrap();
+    sim.insert("input_limit".into(), toml::Value::Float(0.5 * peak));
+    let text = nrfl_cli::design_report(&t).unwrap().join("\n");
+    assert!(text.contains("warning: the planned path's predicted peak"), "{text}");
+}

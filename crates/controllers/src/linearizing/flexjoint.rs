@@ -287,6 +287,18 @@ impl FlexJointLinearizing {
         path_design::path_mode(t0, horizon, &path_design::path_coefficients(&taylor, rest, horizon))
     }
 
+    /// What the planned path from the start `x0` holds: its horizon $T$ and the
+    /// peak torque [`TorqueModel`] predicts along it (`None` under step regulation).
+    pub fn path_prediction(&self, x0: &[f64]) -> Option<(f64, f64)> {
+        self.path?;
+        let r = 4 * self.n();
+        let mode = self.start_mode(0.0, x0);
+        let (_, horizon, _) = path_design::latched_path(&mode, r)?;
+        let z = self.linearization(x0).z;
+        let taylor: Vec<f64> = (0..r).map(|k| z[k] / nrfl_core::jet::factorial(k)).collect();
+        Some((horizon, self.torque_model().peak_on_path(&taylor, self.rest_value(), horizon)))
+    }
+
     /// The chain input $v$ at time `t` in `mode`: $-Lz$ (26) under step
     /// regulation; on a latched path $r$,
     /// $v = r^{(4n)} - \sum_i l_i\,(z_i - r^{(i-1)})$, so the error $z - (r, \dots, r^{(4n-1)})$
