@@ -70,9 +70,15 @@ pub const MIN_BATCH: usize = LANES / 2;
 /// Whether [`simulate_many`] batches this plant and controller under `cfg`
 /// (otherwise it runs each sample through [`simulate`]).
 pub fn batchable(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig) -> bool {
+    lanes_eligible(plant, controller, cfg) && controller.on_lanes().is_some()
+}
+
+/// What both batched paths need: a method with a lanes path, a plant that
+/// offers lanes (generic, branch-free, time-invariant dynamics), a controller
+/// that does not switch, and dimensions within the lanes' buffers.
+fn lanes_eligible(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig) -> bool {
     lanes_method(cfg)
         && plant.on_lanes().is_some()
-        && controller.on_lanes().is_some()
         && controller.switching().is_none()
         && plant.n_states() <= MAX_STATES
         && plant.n_inputs() <= MAX_INPUTS
@@ -132,14 +138,7 @@ impl Sample<'_> {
 /// lanes (the promise of time-invariant dynamics; each lane evaluates its own
 /// plant on `f64`) with the same dimensions.
 pub fn same_family(a: (&dyn Plant, &dyn Controller), b: (&dyn Plant, &dyn Controller), cfg: &SimConfig) -> bool {
-    let family = |p: &dyn Plant, c: &dyn Controller| {
-        lanes_method(cfg)
-            && p.on_lanes().is_some()
-            && c.switching().is_none()
-            && c.singular_surface().is_none()
-            && p.n_states() <= MAX_STATES
-            && p.n_inputs() <= MAX_INPUTS
-    };
+    let family = |p: &dyn Plant, c: &dyn Controller| lanes_eligible(p, c, cfg) && c.singular_surface().is_none();
     let (Some(la), Some(lb)) = (a.1.straight_line(), b.1.straight_line()) else { return false };
     family(a.0, a.1)
         && family(b.0, b.1)
