@@ -282,6 +282,8 @@ fn family_of_models_batch_equals_scalar() {
     let (p0, c0) = (models[0].0.clone(), models[0].1.clone());
     let cfg = SimConfig { t_end: 3.0, domain_limit: 1e3, ..SimConfig::default() };
     assert!(same_family((p0.as_ref(), c0.as_ref()), (models[1].0.as_ref(), models[1].1.as_ref()), &cfg));
+    // the robots trace, so the lanes run their plants as tapes too (not lane by lane)
+    assert!(nrfl_core::trace_dynamics(p0.on_symbols().unwrap(), &[0.1; 8], &[0.0; 2]).is_ok());
     // outside the family: the 2-link seed 000 robot under its linearizing law
     let arm = nrfl_tests::planar_arm(2, 9.81);
     let lin = nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing::all_poles_at(arm.clone(), 4.0).unwrap();

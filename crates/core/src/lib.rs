@@ -74,4 +74,4 @@ pub use system::{
     Certificate, Control, Controller, ControllerSpec, Coordinates, Crossing, Dims, Dynamics, MODE_MEMORY, Mode, NormalForm, Plant,
     PlantBoilerplate, Singular, SingularSurface, StraightLine, Switching, initial_mode, mode_name, n_guards, singular_at,
 };
-pub use trace::{LaneFile, Scratch, Sym, Tape, TapeStats, TraceError};
+pub use trace::{LaneFile, Scratch, Sym, Tape, TapeStats, TraceError, trace_dynamics};

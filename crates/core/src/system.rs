@@ -89,6 +89,17 @@ pub trait Plant: Dims + Dynamics<f64> + Dynamics<Dual64> + Dynamics<Jet> + Plant
     fn on_lanes(&self) -> Option<&dyn Dynamics<Batch>> {
         None
     }
+    /// The dynamics on [`crate::trace::Sym`], so that they can be traced once
+    /// into a [`crate::trace::Tape`] of $(x, u)$ ([`crate::trace::trace_dynamics`]).
+    /// A sweep over a model parameter then evaluates every lane's own plant
+    /// as one run of one program (each lane with its own constants) instead of
+    /// lane by lane. Offer it with `Some(self)` under the same promise as
+    /// [`Plant::on_lanes`]: generic code that does not branch on a value nor
+    /// read `t` (code that does is detected at trace time, and the plant then
+    /// runs on `f64`).
+    fn on_symbols(&self) -> Option<&dyn Dynamics<crate::trace::Sym>> {
+        None
+    }
 }
 
 /// Implemented for every `Clone` plant: deep copies behind `dyn Plant`, so

@@ -753,6 +753,19 @@ pub fn trace_with<O: AsRef<[Sym]>>(x0: &[f64], options: TapeOptions, f: impl FnO
     compile(&g, &outputs, options)
 }
 
+/// A plant's field $\dot x = f(x, u)$ traced at $(x_0, u_0)$ into a tape whose
+/// inputs are $[x, u]$ and whose outputs are $\dot x$ (`t` is NaN: only
+/// time-invariant plants are traced, see [`crate::Plant::on_symbols`]).
+pub fn trace_dynamics(f: &dyn crate::Dynamics<Sym>, x0: &[f64], u0: &[f64]) -> Result<Tape, TraceError> {
+    let n = x0.len();
+    let xu: Vec<f64> = x0.iter().chain(u0).copied().collect();
+    trace(&xu, |s| {
+        let mut out = vec![Sym::cst(f64::NAN); n];
+        f.xdot(f64::NAN, &s[..n], &s[n..], &mut out);
+        out
+    })
+}
+
 // ---------------------------------------------------------------------------
 // The tape
 

@@ -897,6 +897,10 @@ impl Plant for FlexJoint {
     fn on_lanes(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Batch>> {
         Some(self)
     }
+    /// The same generic code, traced once per model (a parameter sweep's lanes).
+    fn on_symbols(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Sym>> {
+        Some(self)
+    }
 }
 
 /// An $n \times n$ matrix of finite entries, symmetric if asked.
@@ -1046,6 +1050,10 @@ impl Plant for FlexJoint2 {
     }
     /// [`flex_xdot`]: generic, branch-free code (the solve included) that does not read `t`.
     fn on_lanes(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Batch>> {
+        Some(self)
+    }
+    /// The same generic code, traced once per model (a parameter sweep's lanes).
+    fn on_symbols(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Sym>> {
         Some(self)
     }
 }

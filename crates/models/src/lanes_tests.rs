@@ -5,8 +5,11 @@
 //! payload), for the plant of every shipped scenario that is a mechanical
 //! system, the defaults, n-link arms up to n = 9 (past the stack scratch) and
 //! plants whose mass matrix is not positive definite at some lanes' states.
+//! The same for the field traced once into a tape (`Plant::on_symbols`),
+//! evaluated at every lane's state: equal up to the sign of a zero where
+//! finite, and non-finite where the `f64` field is.
 
-use nrfl_core::{Batch, LANES, Lanes, Plant};
+use nrfl_core::{Batch, LANES, Lanes, Plant, trace_dynamics};
 
 use crate::test_rng::Rng;
 use crate::{FlexJoint, FlexJoint2, PprRobot};
@@ -46,6 +49,7 @@ fn same(a: f64, b: f64) -> bool {
 /// lanes came out non-finite.
 fn check(what: &str, p: &dyn Plant, rng: &mut Rng) -> usize {
     let lanes = p.on_lanes().unwrap_or_else(|| panic!("{what}: a mechanical plant must offer itself on lanes"));
+    let symbols = p.on_symbols().unwrap_or_else(|| panic!("{what}: a mechanical plant must offer itself on symbols"));
     let (ns, nu) = (p.n_states(), p.n_inputs());
     let mut non_finite = 0;
     for round in 0..20 {
@@ -60,11 +64,24 @@ fn check(what: &str, p: &dyn Plant, rng: &mut Rng) -> usize {
         let u: Vec<Batch> = (0..nu).map(|i| Lanes(std::array::from_fn(|l| us[l][i]))).collect();
         let mut f = vec![Batch::splat(0.0); ns];
         lanes.xdot(f64::NAN, &x, &u, &mut f);
+        // the field traced once at lane 0's point, then evaluated at every lane's
+        let tape = trace_dynamics(symbols, &xs[0], &us[0]).unwrap_or_else(|e| panic!("{what}: the field must trace: {e}"));
         for l in 0..LANES {
             let mut fl = vec![0.0; ns];
             p.xdot(0.0, &xs[l], &us[l], &mut fl);
             for i in 0..ns {
                 assert!(same(f[i].0[l], fl[i]), "{what}: lane {l}, entry {i}: {} on lanes vs {} on f64", f[i].0[l], fl[i]);
+            }
+            let xu: Vec<f64> = xs[l].iter().chain(&us[l]).copied().collect();
+            let ft = tape.eval_f64(&xu).unwrap();
+            if fl.iter().all(|v| v.is_finite()) {
+                // the tracer's contract: the same f64 operations, equal up to the sign of a zero
+                for i in 0..ns {
+                    assert!(ft[i] == fl[i], "{what}: lane {l}, entry {i}: {} traced vs {} on f64", ft[i], fl[i]);
+                }
+            } else {
+                // `x * 0` folded away may keep some entries finite, but the step still fails
+                assert!(ft.iter().any(|v| !v.is_finite()), "{what}: lane {l}: the traced field hides a failure: {ft:?}");
             }
             if fl.iter().any(|v| !v.is_finite()) {
                 non_finite += 1;

@@ -218,6 +218,10 @@ impl Plant for PprRobot {
     fn on_lanes(&self) -> Option<&dyn Dynamics<nrfl_core::Batch>> {
         Some(self)
     }
+    /// The same generic code, traced once per model (a parameter sweep's lanes).
+    fn on_symbols(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Sym>> {
+        Some(self)
+    }
 }
 
 impl NormalForm for PprRobot {

@@ -98,4 +98,8 @@ impl Plant for Flex3 {
     fn on_lanes(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Batch>> {
         Some(self)
     }
+    /// The same generic code, traced once per model (a parameter sweep's lanes).
+    fn on_symbols(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Sym>> {
+        Some(self)
+    }
 }
