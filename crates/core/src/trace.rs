@@ -116,6 +116,18 @@
 //! tape with the [`Scalar`] operations of any scalar; on [`crate::Lanes`] every
 //! lane therefore performs exactly the `f64` operations of the scalar run, bit
 //! for bit.
+//!
+//! ## Lane code
+//!
+//! On [`Batch`] lanes, where the CPU has AVX, a tape's program is compiled
+//! once (at its first run on lanes) to straight-line machine code and run as
+//! such: no dispatch, no operand decoding, 32-byte operations
+//! (`trace/lane_code.rs`). Only correctly rounded IEEE operations are emitted
+//! inline, every other opcode calls the interpreter's own `Batch` operation,
+//! so the results are the interpreter's bit for bit (tested on every opcode).
+//! Measured on the robot sweep `flexjoint2-stiffness` (1 thread, 400 samples,
+//! one command): 705-733 traj/s interpreted, 957-1,053 compiled. `NRFL_JIT=0`
+//! turns it off.
 
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -126,6 +138,9 @@ use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
 use crate::Batch;
 use crate::error::Error;
+
+#[cfg(target_arch = "x86_64")]
+mod lane_code;
 use crate::scalar::Scalar;
 
 // ---------------------------------------------------------------------------
@@ -902,6 +917,10 @@ pub struct Tape {
     outputs: Vec<u16>,
     n_regs: usize,
     stats: TapeStats,
+    /// The program as machine code for [`Batch`] lanes, compiled at the first
+    /// run on lanes ([`lane_code`]; `None` where it cannot be had).
+    #[cfg(target_arch = "x86_64")]
+    lane_code: std::sync::OnceLock<Option<std::sync::Arc<lane_code::LaneCode>>>,
 }
 
 /// Sizes of a tape and of the trace it came from.
@@ -1232,6 +1251,8 @@ fn compile(g: &Graph, outputs: &[u32], options: TapeOptions) -> Result<Tape, Tra
         outputs: outputs.iter().map(|&o| reg[o as usize] as u16).collect(),
         n_regs,
         stats,
+        #[cfg(target_arch = "x86_64")]
+        lane_code: std::sync::OnceLock::new(),
     })
 }
 
@@ -1407,8 +1428,25 @@ impl Tape {
         FILE_LENS.into_iter().find(|&n| n >= self.n_regs).unwrap_or(MAX_FILE)
     }
 
-    /// Runs the code on a register file of [`Tape::file_len`] entries.
+    /// Runs the code on a register file of [`Tape::file_len`] entries: on
+    /// [`Batch`] lanes as machine code where the CPU allows ([`lane_code`]),
+    /// else (and on every other scalar) by the interpreter.
     fn run<S: Scalar>(&self, r: &mut [S]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::any::TypeId::of::<S>() == std::any::TypeId::of::<Batch>() && lane_code::enabled() {
+            // SAFETY: `S` is `Batch` (same type id), so the slice is one of `Batch`.
+            let lanes = unsafe { &mut *(r as *mut [S] as *mut [Batch]) };
+            if let Some(code) = self.lane_code.get_or_init(|| lane_code::compile(self).map(std::sync::Arc::new))
+                && code.run(lanes)
+            {
+                return;
+            }
+        }
+        self.interpret(r);
+    }
+
+    /// [`Tape::run`] by the interpreter.
+    fn interpret<S: Scalar>(&self, r: &mut [S]) {
         macro_rules! sized {
             ($($n:literal)*) => {
                 match r.len() {
