@@ -295,14 +295,24 @@ struct Graph {
     full: bool,
 }
 
+/// A finished graph's buffers, cleared, for the next trace on this thread: a
+/// parameter sweep traces a closed loop per sample, and growing a fresh table
+/// and fresh vectors each time was a fifth of such a small trace (perf).
+type Buffers = (Vec<Op>, Vec<f64>, FxMap<Op, u32>);
+
+thread_local! {
+    static SPARE: RefCell<Option<Buffers>> = const { RefCell::new(None) };
+}
+
 impl Graph {
     fn new(trace: u32, x0: &[f64]) -> Self {
+        let (ops, values, index) = SPARE.with(|s| s.borrow_mut().take()).unwrap_or_default();
         let mut g = Graph {
             trace,
             n_inputs: x0.len(),
-            ops: Vec::new(),
-            values: Vec::new(),
-            index: FxMap::default(),
+            ops,
+            values,
+            index,
             requested: 0,
             merged: 0,
             simplified: 0,
@@ -315,6 +325,14 @@ impl Graph {
             g.push(Op::Input(i as u32), v);
         }
         g
+    }
+
+    /// Returns the buffers (cleared) for the next trace on this thread.
+    fn recycle(mut self) {
+        self.ops.clear();
+        self.values.clear();
+        self.index.clear();
+        SPARE.with(|s| *s.borrow_mut() = Some((self.ops, self.values, self.index)));
     }
 
     fn push(&mut self, op: Op, value: f64) -> u32 {
@@ -765,7 +783,9 @@ pub fn trace_with<O: AsRef<[Sym]>>(x0: &[f64], options: TapeOptions, f: impl FnO
     if g.full {
         return Err(TraceError::TooLarge(format!("more than {} nodes", u32::MAX)));
     }
-    compile(&g, &outputs, options)
+    let tape = compile(&g, &outputs, options);
+    g.recycle();
+    tape
 }
 
 /// A plant's field $\dot x = f(x, u)$ traced at $(x_0, u_0)$ into a tape whose
@@ -1078,19 +1098,34 @@ fn schedule(n_nodes: usize, steps: Vec<Step>) -> Vec<Step> {
             producer[d as usize] = k;
         }
     }
+    // Each step's distinct producers, and the consumers of each step in one
+    // flat array (`consumer_list[first[p]..first[p + 1]]`): a vector per step
+    // was most of the allocations of a small trace.
     let mut waiting = vec![0usize; steps.len()];
-    let mut consumers: Vec<Vec<usize>> = vec![Vec::new(); steps.len()];
+    let mut producers = vec![[usize::MAX; 3]; steps.len()];
+    let mut first = vec![0usize; steps.len() + 1];
     for (k, st) in steps.iter().enumerate() {
-        let mut seen = [usize::MAX; 3];
         for (j, &x) in st.args().iter().enumerate() {
             let p = producer[x as usize];
-            if p != usize::MAX && !seen.contains(&p) {
-                seen[j] = p;
+            if p != usize::MAX && !producers[k].contains(&p) {
+                producers[k][j] = p;
                 waiting[k] += 1;
-                consumers[p].push(k);
+                first[p + 1] += 1;
             }
         }
     }
+    for p in 0..steps.len() {
+        first[p + 1] += first[p];
+    }
+    let mut fill = first.clone();
+    let mut consumer_list = vec![0usize; first[steps.len()]];
+    for (k, ps) in producers.iter().enumerate() {
+        for &p in ps.iter().filter(|&&p| p != usize::MAX) {
+            consumer_list[fill[p]] = k;
+            fill[p] += 1;
+        }
+    }
+    let consumers = |p: usize| &consumer_list[first[p]..first[p + 1]];
     let mut ready: Vec<VecDeque<usize>> = vec![VecDeque::new(); N_CODES];
     for (k, st) in steps.iter().enumerate() {
         if waiting[k] == 0 {
@@ -1104,7 +1139,7 @@ fn schedule(n_nodes: usize, steps: Vec<Step>) -> Vec<Step> {
         ready[cur].pop_front()
     }) {
         order.push(k);
-        for &c in &consumers[k] {
+        for &c in consumers(k) {
             waiting[c] -= 1;
             if waiting[c] == 0 {
                 ready[steps[c].code as usize].push_back(c);

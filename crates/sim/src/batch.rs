@@ -51,7 +51,7 @@ use std::cell::RefCell;
 use std::sync::Arc;
 
 use nrfl_core::{
-    Batch, Control, Controller, Dynamics, LANES, LaneFile, Lanes, Mode, Plant, Scalar, Tape, initial_mode, n_guards, singular_at,
+    Batch, Control, Controller, Dynamics, LANES, LaneFile, Lanes, Mode, Plant, Scalar, Sym, Tape, initial_mode, n_guards, singular_at,
 };
 
 use crate::ode::events::earliest_event;
@@ -119,7 +119,50 @@ pub fn simulate_many(
     if !batchable(plant, controller, cfg) || cfg.validate().is_err() || x0s.len() < MIN_BATCH {
         return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
     }
+    // One closed-loop tape for every lane when the law is one and the plant traces.
+    let closed = controller.singular_surface().is_none().then(|| ClosedTape::trace(plant, controller, &x0s[0])).flatten();
+    if let Some(closed) = closed {
+        let fixed = controller.straight_line().map_or(&[][..], |l| l.fixed);
+        let tape = Arc::new(closed.0);
+        let mut file = LaneFile::new(tape.clone(), fixed.len());
+        for l in 0..LANES {
+            let loaded = file.load_lane(l, &tape, fixed);
+            debug_assert!(loaded, "a tape runs its own program");
+        }
+        let file = RefCell::new(file);
+        return run_batch(LaneEval::Closed { file: &file, per_sample: false }, &samples, t0, cfg);
+    }
     run_batch(LaneEval::Shared { plant: lane_plant, control: lane_control }, &samples, t0, cfg)
+}
+
+/// The closed loop as one tape: inputs $[x, \text{fixed}]$ (the law's fixed
+/// inputs), outputs $[u, \dot x]$ with $u$ the controller's tape
+/// ([`Controller::straight_line`]) and $\dot x$ the plant's field on it
+/// ([`Plant::on_symbols`]), traced together so that what both compute (on the
+/// robots: $\sin$ and $\cos$ of the link angles, the link inertia, the
+/// bias forces that the torque cancels) is computed once. The same operations
+/// as the law's tape followed by the plant's `f64` code, so each lane is
+/// still the scalar run bit for bit.
+struct ClosedTape(Tape);
+
+impl ClosedTape {
+    fn trace(plant: &dyn Plant, controller: &dyn Controller, x0: &[f64]) -> Option<Self> {
+        let (f, law) = (plant.on_symbols()?, controller.straight_line()?);
+        let (n, m) = (plant.n_states(), plant.n_inputs());
+        if x0.len() != n || law.tape.n_inputs() != n + law.fixed.len() || law.tape.n_outputs() != m {
+            return None;
+        }
+        let inputs: Vec<f64> = x0.iter().chain(law.fixed).copied().collect();
+        let tape = nrfl_core::trace::trace(&inputs, |s| {
+            let mut out = vec![Sym::cst(f64::NAN); m + n];
+            let (u, dx) = out.split_at_mut(m);
+            if law.tape.eval(s, u, &mut nrfl_core::Scratch::new()).is_ok() {
+                f.xdot(f64::NAN, &s[..n], u, dx);
+            }
+            out
+        });
+        tape.ok().map(ClosedTape)
+    }
 }
 
 /// One sample of a batch: its own plant and controller (the same for every
@@ -169,22 +212,14 @@ pub fn simulate_family(samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Resu
     if cfg.validate().is_err() || samples.len() < MIN_BATCH {
         return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
     }
-    let file = RefCell::new(LaneFile::new(law.tape.clone(), law.fixed.len()));
     let first = samples[0];
-    // The plants as one program too, when they trace (else each lane's on `f64`).
-    let plant_file = plant_tape(first.plant, first.x0).map(|t| RefCell::new(LaneFile::new(Arc::new(t), 0)));
-    let plants = PlantLanes { each: [first.plant; LANES], file: plant_file.as_ref() };
-    run_batch(LaneEval::Family { file: &file, plants }, samples, t0, cfg)
-}
-
-/// A plant's field traced into a tape of $(x, u)$ ([`Plant::on_symbols`]) at
-/// the start `x0` with zero input, or `None` if it does not trace.
-fn plant_tape(plant: &dyn Plant, x0: &[f64]) -> Option<Tape> {
-    let f = plant.on_symbols()?;
-    if x0.len() != plant.n_states() {
-        return None;
+    // Law and plant in one tape per sample when the plants trace (else each lane's plant on `f64`).
+    if let Some(closed) = ClosedTape::trace(first.plant, first.controller, first.x0) {
+        let file = RefCell::new(LaneFile::new(Arc::new(closed.0), law.fixed.len()));
+        return run_batch(LaneEval::Closed { file: &file, per_sample: true }, samples, t0, cfg);
     }
-    nrfl_core::trace_dynamics(f, x0, &vec![0.0; plant.n_inputs()]).ok()
+    let file = RefCell::new(LaneFile::new(law.tape.clone(), law.fixed.len()));
+    run_batch(LaneEval::Family { file: &file, plants: [first.plant; LANES] }, samples, t0, cfg)
 }
 
 fn run_batch(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
@@ -232,18 +267,21 @@ fn run_lanes<M: LaneMethod>(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &S
 /// constants, in one run of their program, and the lanes' plants.
 #[derive(Clone, Copy)]
 enum LaneEval<'a> {
-    Shared { plant: &'a dyn Dynamics<Batch>, control: &'a dyn Control<Batch> },
-    Family { file: &'a RefCell<LaneFile>, plants: PlantLanes<'a> },
-}
-
-/// The plants of a family's lanes: each lane's own, and their tapes in one
-/// register file when the first sample's plant traced (then every lane's
-/// plant runs that program with its own constants; a sample whose plant
-/// traces to another program runs alone).
-#[derive(Clone, Copy)]
-struct PlantLanes<'a> {
-    each: [&'a dyn Plant; LANES],
-    file: Option<&'a RefCell<LaneFile>>,
+    Shared {
+        plant: &'a dyn Dynamics<Batch>,
+        control: &'a dyn Control<Batch>,
+    },
+    Family {
+        file: &'a RefCell<LaneFile>,
+        plants: [&'a dyn Plant; LANES],
+    },
+    /// Law and plant as one tape ([`ClosedTape`]), outputs $[u, \dot x]$: one
+    /// model's on every lane, or (`per_sample`) each sample's own, traced
+    /// when its lane starts (a sample whose tape runs another program runs alone).
+    Closed {
+        file: &'a RefCell<LaneFile>,
+        per_sample: bool,
+    },
 }
 
 /// The lane right-hand side: the controller and the plant on all lanes at once.
@@ -262,20 +300,19 @@ impl LaneRhs<'_> {
                 control.control(f64::NAN, x, &self.mode, &mut u[..self.m]);
                 plant.xdot(f64::NAN, x, &u[..self.m], dx);
             }
+            LaneEval::Closed { file, .. } => {
+                let n = x.len();
+                let mut out = [Batch::splat(0.0); MAX_INPUTS + MAX_STATES];
+                file.borrow_mut().eval(x, &mut out[..self.m + n]);
+                u[..self.m].copy_from_slice(&out[..self.m]);
+                dx.copy_from_slice(&out[self.m..self.m + n]);
+            }
             LaneEval::Family { file, plants } => {
                 file.borrow_mut().eval(x, &mut u[..self.m]);
                 let n = x.len();
-                if let Some(plant_file) = plants.file {
-                    // every lane's own plant tape, one run (inputs [x, u])
-                    let mut xu = [Batch::splat(0.0); MAX_STATES + MAX_INPUTS];
-                    xu[..n].copy_from_slice(x);
-                    xu[n..n + self.m].copy_from_slice(&u[..self.m]);
-                    plant_file.borrow_mut().eval(&xu[..n + self.m], dx);
-                    return;
-                }
                 // each lane's own plant, on f64 (time-invariant: t is NaN as above)
                 let (mut xl, mut ul, mut dl) = ([0.0; MAX_STATES], [0.0; MAX_INPUTS], [0.0; MAX_STATES]);
-                for (l, plant) in plants.each.iter().enumerate() {
+                for (l, plant) in plants.iter().enumerate() {
                     for j in 0..n {
                         xl[j] = x[j].0[l];
                     }
@@ -466,14 +503,18 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             if !loaded || plant.n_states() != self.n || plant.n_inputs() != self.m {
                 return Start::Scalar;
             }
-            if let Some(plant_file) = plants.file {
-                let traced = plant_tape(plant, x0).is_some_and(|t| plant_file.borrow_mut().load_lane(l, &t, &[]));
-                if !traced {
-                    return Start::Scalar;
-                }
-            }
-            plants.each[l] = plant;
+            plants[l] = plant;
             self.eval = LaneEval::Family { file, plants };
+        }
+        if let LaneEval::Closed { file, per_sample: true } = self.eval {
+            // this sample's law and plant, traced; its constants and fixed inputs into lane l
+            let loaded = controller
+                .straight_line()
+                .zip(ClosedTape::trace(plant, controller, x0))
+                .is_some_and(|(law, closed)| file.borrow_mut().load_lane(l, &closed.0, law.fixed));
+            if !loaded || plant.n_states() != self.n || plant.n_inputs() != self.m {
+                return Start::Scalar;
+            }
         }
         self.mode = Some(mode);
         let target = controller.equilibrium().filter(|e| e.len() == self.n).unwrap_or_default();
@@ -663,7 +704,8 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
                     first.and_then(|c| c.singular_surface()).and_then(|s| s.singular_lanes(&self.x, &mode)).map(|s| self.monitors(s))
                 }
                 // a family has no singular surfaces (`same_family`)
-                LaneEval::Family { .. } => Some(self.monitors(Batch::splat(f64::NAN))),
+                // nor does a closed-loop tape (`simulate_many` takes it only without one)
+                LaneEval::Family { .. } | LaneEval::Closed { .. } => Some(self.monitors(Batch::splat(f64::NAN))),
             };
             for l in (0..LANES).filter(|&l| accepted[l]) {
                 if let Some(r) = self.after_step(l, monitors.map(|g| g[l])) {
