@@ -832,7 +832,7 @@ impl Sym {
 }
 
 /// An opcode of the tape.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u8)]
 enum Code {
     Add,
@@ -897,7 +897,7 @@ impl Code {
 /// The operands of one instruction, eight bytes: `r[d] = op(r[a], r[b], r[c])`
 /// (unused ones 0; `b` is a table index for `Powf` and `Root`, the second
 /// destination for `SinCos`). The opcode is its run's.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 struct Instr {
     d: u16,
     a: u16,
@@ -1471,7 +1471,7 @@ impl Tape {
         if std::any::TypeId::of::<S>() == std::any::TypeId::of::<Batch>() && lane_code::enabled() {
             // SAFETY: `S` is `Batch` (same type id), so the slice is one of `Batch`.
             let lanes = unsafe { &mut *(r as *mut [S] as *mut [Batch]) };
-            if let Some(code) = self.lane_code.get_or_init(|| lane_code::compile(self).map(std::sync::Arc::new))
+            if let Some(code) = self.lane_code.get_or_init(|| lane_code::for_program(self))
                 && code.run(lanes)
             {
                 return;

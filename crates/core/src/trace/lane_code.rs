@@ -38,7 +38,8 @@
 //! Used when the CPU has AVX (checked at run time) and `NRFL_JIT` is not `0`
 //! (the interpreter then runs, e.g. to measure the difference).
 
-use std::sync::OnceLock;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
 
 use memmap2::Mmap;
 
@@ -80,6 +81,46 @@ impl LaneCode {
 pub(crate) fn enabled() -> bool {
     static ON: OnceLock<bool> = OnceLock::new();
     *ON.get_or_init(|| std::env::var("NRFL_JIT").map_or(true, |v| v != "0") && std::arch::is_x86_feature_detected!("avx"))
+}
+
+/// What the machine code depends on: the program, not its constants (which
+/// are registers) nor where its inputs and outputs are.
+#[derive(PartialEq, Eq, Hash)]
+struct Program {
+    runs: Vec<(Code, u32)>,
+    code: Vec<Instr>,
+    exps: Vec<u64>,
+    roots: Vec<u32>,
+    n_regs: usize,
+}
+
+/// At most this many programs keep their code for the process (a sweep runs
+/// a handful; past it, tapes compile their own).
+const CACHED_PROGRAMS: usize = 64;
+
+/// The code of `tape`'s program, compiled once per process: a parameter
+/// sweep traces a tape per sample, all with one program, and compiling each
+/// (executable pages mapped and unmapped, whose TLB shootdowns stall the
+/// other threads) cost its 2-thread efficiency.
+pub(crate) fn for_program(tape: &Tape) -> Option<Arc<LaneCode>> {
+    static CACHE: OnceLock<Mutex<HashMap<Program, Arc<LaneCode>>>> = OnceLock::new();
+    let key = Program {
+        runs: tape.runs.clone(),
+        code: tape.code.clone(),
+        exps: tape.exps.iter().map(|e| e.to_bits()).collect(),
+        roots: tape.roots.clone(),
+        n_regs: tape.n_regs,
+    };
+    let cache = CACHE.get_or_init(Default::default);
+    if let Some(code) = cache.lock().ok()?.get(&key) {
+        return Some(code.clone());
+    }
+    let code = Arc::new(compile(tape)?);
+    let mut cache = cache.lock().ok()?;
+    if cache.len() < CACHED_PROGRAMS {
+        cache.entry(key).or_insert_with(|| code.clone());
+    }
+    Some(code)
 }
 
 /// Compiles `tape`'s program (`None` if the executable memory cannot be had).
