@@ -36,7 +36,10 @@
 //! operands), a dozen lines. Executable memory comes from `memmap2`.
 //!
 //! Used when the CPU has AVX (checked at run time) and `NRFL_JIT` is not `0`
-//! (the interpreter then runs, e.g. to measure the difference).
+//! (the interpreter then runs, e.g. to measure the difference). 512-bit EVEX
+//! code (one instruction per 8-lane value, the file aligned to 64 bytes) was
+//! tried on this AVX-512 machine and was slower: 1.84-2.21 s of CPU against
+//! 1.73-1.93 s for a 2,000-sample `flexjoint2-stiffness` sweep, 5 alternating runs.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
