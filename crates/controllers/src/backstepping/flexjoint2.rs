@@ -192,6 +192,13 @@ pub fn step_couplings(p: &FlexJoint2) -> [f64; 7] {
 impl FlexJoint2Backstepping {
     /// Checks the gains ($c_i > 0$, finite) and the plant ($m_{1,2} = p_4 \ne 0$, as the paper assumes).
     pub fn new(plant: &FlexJoint2, gains: [f64; 8]) -> Result<Self, Error> {
+        Ok(Self::untraced(plant, gains)?.compile())
+    }
+
+    /// [`FlexJoint2Backstepping::new`] without tracing the law, for a builder
+    /// that changes the gains next ([`FlexJoint2Backstepping::with_bandwidth`]
+    /// traces then; a parameter sweep builds one controller per sample).
+    fn untraced(plant: &FlexJoint2, gains: [f64; 8]) -> Result<Self, Error> {
         for (i, &c) in gains.iter().enumerate() {
             if !(c.is_finite() && c > 0.0) {
                 return Err(Error::invalid(format!("controller.gains[{i}]"), c, "backstepping gains must be positive and finite"));
@@ -205,8 +212,7 @@ impl FlexJoint2Backstepping {
         }
         let s = design::step_scales(&step_couplings(plant), 1.0);
         let sigma = std::array::from_fn(|i| s[i]);
-        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains, sigma, omega: 1.0, bandwidth: false, path: None, compiled: None }
-            .compile())
+        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains, sigma, omega: 1.0, bandwidth: false, path: None, compiled: None })
     }
 
     /// The bandwidth design of [`design`]: scaled couplings $\omega$ (default
@@ -526,10 +532,9 @@ impl BacksteppingSpec {
         let given = self.gains()?;
         let bandwidth = given.is_none();
         let path = design::check_design_keys(!bandwidth, self.omega, self.gamma, self.regulation, self.horizon, self.torque_budget)?;
-        let mut c = FlexJoint2Backstepping::new(robot, given.unwrap_or([1.0; 8]))?;
-        if bandwidth {
-            c = c.with_bandwidth(self.omega, self.gamma.unwrap_or(design::DEFAULT_GAMMA))?;
-        }
+        let c = FlexJoint2Backstepping::untraced(robot, given.unwrap_or([1.0; 8]))?;
+        // traced once, with the final gains
+        let mut c = if bandwidth { c.with_bandwidth(self.omega, self.gamma.unwrap_or(design::DEFAULT_GAMMA))? } else { c.compile() };
         if let Some(h) = path {
             c = c.with_path(h)?;
         }

@@ -519,7 +519,15 @@ fn derivative_series<S: Scalar>(a: &Jet<S>, order: usize) -> Jet<S> {
 impl<P: Seed002Plant> TriangularBackstepping<P, ZeroDesign> {
     /// With $\psi = \varphi = 0$.
     pub fn new(plant: P, gains: Vec<f64>, scaled: bool) -> Result<Self, Error> {
-        Self::with_design(plant, ZeroDesign, gains, scaled)
+        Ok(Self::untraced(plant, gains, scaled)?.compile())
+    }
+
+    /// [`TriangularBackstepping::new`] without tracing the law, for a builder
+    /// that changes the gains next ([`TriangularBackstepping::with_bandwidth`]
+    /// traces then): a 3-link law takes milliseconds to trace, and a sweep over
+    /// a plant parameter builds one per sample.
+    fn untraced(plant: P, gains: Vec<f64>, scaled: bool) -> Result<Self, Error> {
+        Self::untraced_with_design(plant, ZeroDesign, gains, scaled)
     }
 }
 
@@ -528,6 +536,11 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
     /// positive, finite), that the Taylor order fits a [`Jet`], and that the chain's
     /// couplings do not vanish at the equilibrium.
     pub fn with_design(plant: P, design: D, gains: Vec<f64>, scaled: bool) -> Result<Self, Error> {
+        Ok(Self::untraced_with_design(plant, design, gains, scaled)?.compile())
+    }
+
+    /// [`TriangularBackstepping::with_design`] without tracing the law (see `untraced`).
+    fn untraced_with_design(plant: P, design: D, gains: Vec<f64>, scaled: bool) -> Result<Self, Error> {
         let form = plant.form();
         check_assumption_1(form)?;
         let (n, m) = (form.n_x(), form.n_y());
@@ -597,8 +610,7 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
             eq_plant,
             compiled: None,
             compiled_torque: None,
-        }
-        .compile())
+        })
     }
 
     /// Traces the step-regulation chain input $w \mapsto v$ once, at the
@@ -1155,10 +1167,9 @@ impl TriangularBacksteppingSpec {
                 "the bandwidth design scales the chain: `scaled = false` needs `c` or `gains`",
             ));
         }
-        let mut c = TriangularBackstepping::new(p.clone(), given.unwrap_or_else(|| vec![1.0; steps]), self.scaled.unwrap_or(true))?;
-        if bandwidth {
-            c = c.with_bandwidth(self.omega, self.gamma.unwrap_or(design::DEFAULT_GAMMA))?;
-        }
+        let c = TriangularBackstepping::untraced(p.clone(), given.unwrap_or_else(|| vec![1.0; steps]), self.scaled.unwrap_or(true))?;
+        // traced once, with the final gains
+        let mut c = if bandwidth { c.with_bandwidth(self.omega, self.gamma.unwrap_or(design::DEFAULT_GAMMA))? } else { c.compile() };
         if let Some(h) = path {
             c = c.with_path(h)?;
         }
