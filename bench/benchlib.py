@@ -191,6 +191,8 @@ def speed_report(n, timing, nrfl_runs=None):
         rep["nrfl_sweep_ns_per_rhs"] = min(cpu) / (n * rhs_per_traj) * 1e9
         rep["nrfl_over_c"] = rep["nrfl_traj_per_s"]["best"] / rep["c_traj_per_s"]["best"]
         rep["nrfl_over_c_cpu"] = rep["nrfl_traj_per_cpu_s"]["best"] / rep["c_traj_per_cpu_s"]["best"]
+        rep["nrfl_over_c_median"] = rep["nrfl_traj_per_s"]["median"] / rep["c_traj_per_s"]["median"]
+        rep["nrfl_over_c_cpu_median"] = rep["nrfl_traj_per_cpu_s"]["median"] / rep["c_traj_per_cpu_s"]["median"]
     return rep
 
 

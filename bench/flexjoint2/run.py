@@ -104,7 +104,8 @@ def main():
             sets = [f"sweep.n={a.n}", 'sweep.sampler="uniform"', "sim.converge_tol=0", *law_sets(a.law)]
             if a.states:
                 sets += [f"plant.k2={K2_TABLE1!r}", 'sweep.vary=["q1_2"]', "sweep.lower=[-1.5]", "sweep.upper=[1.5]"]
-            rates, cpu, csv_path = bl.run_nrfl(a.nrfl, SCENARIO, sets, tmp, a.repeats, "nrfl")
+            # one run for the starts; the other repeats alternate with C's passes below
+            rates, cpu, csv_path = bl.run_nrfl(a.nrfl, SCENARIO, sets, tmp, 1, "nrfl")
         else:
             csv_path = a.from_csv
         if a.states:
@@ -112,14 +113,24 @@ def main():
             rows = [dict(r, k2=repr(K2_TABLE1)) for r in bl.read_samples(csv_path, ["q1_2"])]
         else:
             rows = bl.read_samples(csv_path, ["k2", "q1_2"])
-        if a.nrfl:
-            nrfl_runs = (rates, cpu, statistics.fmean(int(r["rhs_evals"]) for r in rows))
         starts = [[0.0, bl.fnum(r["q1_2"]), Q21_0, Q22_0, 0.0, 0.0, 0.0, 0.0, bl.fnum(r["k2"])] for r in rows]
         t_end = bl.t_end_of(rows, T_END)
 
         exe = os.path.join(tmp, "fj2")
         bl.compile_c(os.path.join(HERE, "fj2.c"), exe, a.cflags, [f'FJ2_HEADER="{hpath}"'])
-        timing, res = bl.c_sweep(exe, starts, tmp, 8, t_end, RTOL, ATOL, MAX_STEPS, DOMAIN_LIMIT, a.repeats)
+        # Interleaved rounds (C, nrfl, C, ...): this VM's speed drifts by up to 2x
+        # within a minute, and back-to-back blocks of one program would carry the drift.
+        timing, res = bl.c_sweep(exe, starts, tmp, 8, t_end, RTOL, ATOL, MAX_STEPS, DOMAIN_LIMIT, 1)
+        for _ in range(a.repeats - 1):
+            if a.nrfl:
+                more_rates, more_cpu, _ = bl.run_nrfl(a.nrfl, SCENARIO, sets, tmp, 1, "nrfl")
+                rates += more_rates
+                cpu += more_cpu
+            more, _ = bl.c_sweep(exe, starts, tmp, 8, t_end, RTOL, ATOL, MAX_STEPS, DOMAIN_LIMIT, 1)
+            timing["wall_s"] += more["wall_s"]
+            timing["cpu_s"] += more["cpu_s"]
+        if a.nrfl:
+            nrfl_runs = (rates, cpu, statistics.fmean(int(r["rhs_evals"]) for r in rows))
         report = {"reference": f"C DOPRI5, flexjoint2 backstepping ({a.law}, sympy cse), {a.cflags}",
                   "t_end": t_end, "ops_after_cse": ops}
         report.update(bl.speed_report(len(starts), timing, nrfl_runs))
