@@ -12,8 +12,9 @@
 //! overhead), and `picard`, the same coefficients by 8 Picard sweeps over whole
 //! series, as the law computes its jets (~9900 operations, of which the tape
 //! keeps the same ~570 instructions: hash-consing merges the recomputed
-//! coefficients). Also the tape without its scheduling and fusion, and the
-//! cost of tracing and compiling.
+//! coefficients). Also the tape without its scheduling and fusion, the tape
+//! on lanes interpreted against its machine code (the default where the CPU
+//! has AVX), and the cost of tracing and compiling.
 
 use nrfl_core::trace::{Sym, Tape, TapeOptions, trace_with};
 use nrfl_core::{Batch, LANES, Lanes, Scalar};
@@ -158,6 +159,19 @@ fn tape_batch(bencher: divan::Bencher, picard: usize) {
     });
 }
 
+/// [`tape_batch`] by the interpreter (the tape's default on lanes is machine code, where the CPU has AVX).
+fn tape_batch_interpreted(bencher: divan::Bencher, picard: usize) {
+    let (t, xs) = (tape(picard), batches());
+    let mut s = t.scratch::<Batch>();
+    let mut k = 0;
+    bencher.counter(divan::counter::ItemsCount::new(LANES)).bench_local(|| {
+        k = (k + 1) % xs.len();
+        let mut out = [Batch::zero(); 2];
+        t.eval_interpreted(divan::black_box(&xs[k]), &mut out, &mut s).unwrap();
+        out
+    });
+}
+
 fn direct_batch(bencher: divan::Bencher, picard: usize) {
     let xs = batches();
     let mut k = 0;
@@ -204,6 +218,14 @@ fn picard_tape_f64(b: divan::Bencher) {
 #[divan::bench]
 fn picard_tape_batch(b: divan::Bencher) {
     tape_batch(b, PICARD);
+}
+#[divan::bench]
+fn picard_tape_batch_interpreted(b: divan::Bencher) {
+    tape_batch_interpreted(b, PICARD);
+}
+#[divan::bench]
+fn series_tape_batch_interpreted(b: divan::Bencher) {
+    tape_batch_interpreted(b, SERIES);
 }
 #[divan::bench]
 fn picard_direct_batch(b: divan::Bencher) {

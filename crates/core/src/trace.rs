@@ -1434,18 +1434,38 @@ impl Tape {
     /// Evaluates the tape at `x` into `out` with the operations of `S`; no
     /// allocation once `scratch` is bound to this tape.
     pub fn eval<S: Scalar>(&self, x: &[S], out: &mut [S], scratch: &mut Scratch<S>) -> Result<(), Error> {
-        if x.len() != self.n_inputs {
-            return Err(Error::Dimension { key: "tape input".into(), expected: self.n_inputs, got: x.len() });
-        }
-        if out.len() != self.outputs.len() {
-            return Err(Error::Dimension { key: "tape output".into(), expected: self.outputs.len(), got: out.len() });
-        }
+        self.check_dims(x.len(), out.len())?;
         let r = scratch.bind(self);
         let nc = self.consts.len();
         r[nc..nc + self.n_inputs].copy_from_slice(x);
         self.run(r);
         for (o, &k) in out.iter_mut().zip(&self.outputs) {
             *o = r[k as usize];
+        }
+        Ok(())
+    }
+
+    /// [`Tape::eval`] by the interpreter on every scalar, [`Batch`] included
+    /// (which [`Tape::eval`] runs as lane code where it can): the baseline of
+    /// the lane code's benchmark, with the same results.
+    pub fn eval_interpreted<S: Scalar>(&self, x: &[S], out: &mut [S], scratch: &mut Scratch<S>) -> Result<(), Error> {
+        self.check_dims(x.len(), out.len())?;
+        let r = scratch.bind(self);
+        let nc = self.consts.len();
+        r[nc..nc + self.n_inputs].copy_from_slice(x);
+        self.interpret(r);
+        for (o, &k) in out.iter_mut().zip(&self.outputs) {
+            *o = r[k as usize];
+        }
+        Ok(())
+    }
+
+    fn check_dims(&self, n_x: usize, n_out: usize) -> Result<(), Error> {
+        if n_x != self.n_inputs {
+            return Err(Error::Dimension { key: "tape input".into(), expected: self.n_inputs, got: n_x });
+        }
+        if n_out != self.outputs.len() {
+            return Err(Error::Dimension { key: "tape output".into(), expected: self.outputs.len(), got: n_out });
         }
         Ok(())
     }
