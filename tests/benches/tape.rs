@@ -147,27 +147,16 @@ fn batches() -> Vec<[Batch; 8]> {
     xs.chunks(LANES).map(|c| std::array::from_fn(|i| Lanes(std::array::from_fn(|l| c[l][i])))).collect()
 }
 
-fn tape_batch(bencher: divan::Bencher, picard: usize) {
+/// The tape on lanes: as machine code where the CPU has AVX (the default), or `interpreted`.
+fn tape_batch(bencher: divan::Bencher, picard: usize, interpreted: bool) {
     let (t, xs) = (tape(picard), batches());
     let mut s = t.scratch::<Batch>();
     let mut k = 0;
     bencher.counter(divan::counter::ItemsCount::new(LANES)).bench_local(|| {
         k = (k + 1) % xs.len();
         let mut out = [Batch::zero(); 2];
-        t.eval(divan::black_box(&xs[k]), &mut out, &mut s).unwrap();
-        out
-    });
-}
-
-/// [`tape_batch`] by the interpreter (the tape's default on lanes is machine code, where the CPU has AVX).
-fn tape_batch_interpreted(bencher: divan::Bencher, picard: usize) {
-    let (t, xs) = (tape(picard), batches());
-    let mut s = t.scratch::<Batch>();
-    let mut k = 0;
-    bencher.counter(divan::counter::ItemsCount::new(LANES)).bench_local(|| {
-        k = (k + 1) % xs.len();
-        let mut out = [Batch::zero(); 2];
-        t.eval_interpreted(divan::black_box(&xs[k]), &mut out, &mut s).unwrap();
+        let x = divan::black_box(&xs[k]);
+        if interpreted { t.eval_interpreted(x, &mut out, &mut s) } else { t.eval(x, &mut out, &mut s) }.unwrap();
         out
     });
 }
@@ -201,7 +190,7 @@ fn series_tape_f64_unfused(b: divan::Bencher) {
 }
 #[divan::bench]
 fn series_tape_batch(b: divan::Bencher) {
-    tape_batch(b, SERIES);
+    tape_batch(b, SERIES, false);
 }
 #[divan::bench]
 fn series_direct_batch(b: divan::Bencher) {
@@ -217,15 +206,15 @@ fn picard_tape_f64(b: divan::Bencher) {
 }
 #[divan::bench]
 fn picard_tape_batch(b: divan::Bencher) {
-    tape_batch(b, PICARD);
+    tape_batch(b, PICARD, false);
 }
 #[divan::bench]
 fn picard_tape_batch_interpreted(b: divan::Bencher) {
-    tape_batch_interpreted(b, PICARD);
+    tape_batch(b, PICARD, true);
 }
 #[divan::bench]
 fn series_tape_batch_interpreted(b: divan::Bencher) {
-    tape_batch_interpreted(b, SERIES);
+    tape_batch(b, SERIES, true);
 }
 #[divan::bench]
 fn picard_direct_batch(b: divan::Bencher) {

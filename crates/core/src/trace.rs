@@ -1434,26 +1434,23 @@ impl Tape {
     /// Evaluates the tape at `x` into `out` with the operations of `S`; no
     /// allocation once `scratch` is bound to this tape.
     pub fn eval<S: Scalar>(&self, x: &[S], out: &mut [S], scratch: &mut Scratch<S>) -> Result<(), Error> {
-        self.check_dims(x.len(), out.len())?;
-        let r = scratch.bind(self);
-        let nc = self.consts.len();
-        r[nc..nc + self.n_inputs].copy_from_slice(x);
-        self.run(r);
-        for (o, &k) in out.iter_mut().zip(&self.outputs) {
-            *o = r[k as usize];
-        }
-        Ok(())
+        self.eval_by(x, out, scratch, Self::run)
     }
 
     /// [`Tape::eval`] by the interpreter on every scalar, [`Batch`] included
     /// (which [`Tape::eval`] runs as lane code where it can): the baseline of
     /// the lane code's benchmark, with the same results.
     pub fn eval_interpreted<S: Scalar>(&self, x: &[S], out: &mut [S], scratch: &mut Scratch<S>) -> Result<(), Error> {
+        self.eval_by(x, out, scratch, Self::interpret)
+    }
+
+    /// Inputs in, `run` on the register file, outputs out.
+    fn eval_by<S: Scalar>(&self, x: &[S], out: &mut [S], scratch: &mut Scratch<S>, run: fn(&Self, &mut [S])) -> Result<(), Error> {
         self.check_dims(x.len(), out.len())?;
         let r = scratch.bind(self);
         let nc = self.consts.len();
         r[nc..nc + self.n_inputs].copy_from_slice(x);
-        self.interpret(r);
+        run(self, r);
         for (o, &k) in out.iter_mut().zip(&self.outputs) {
             *o = r[k as usize];
         }
