@@ -267,6 +267,52 @@ fn compiled_backstepping_batch_equals_scalar() {
 /// (another program, another plant) run alone among them.
 #[test]
 fn family_of_models_batch_equals_scalar() {
+    // the robots trace, so law and plant run as one closed-loop tape per lane
+    let robot = nrfl_models::FlexJoint2::default();
+    assert!(nrfl_core::trace_dynamics(robot.on_symbols().unwrap(), &[0.1; 8], &[0.0; 2]).is_ok());
+    family_of(|p| std::sync::Arc::new(p));
+}
+
+/// The same with robots that do not offer their dynamics on symbols: each
+/// lane's plant is then evaluated lane by lane on `f64`, with the law's tapes in one run.
+#[test]
+fn family_of_untraced_plants_batch_equals_scalar() {
+    family_of(|p| std::sync::Arc::new(Untraced(p)));
+}
+
+/// A 2-link robot that keeps its dynamics off symbols (`Plant::on_symbols` is `None`).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct Untraced(nrfl_models::FlexJoint2);
+
+impl nrfl_core::Dims for Untraced {
+    fn n_states(&self) -> usize {
+        self.0.n_states()
+    }
+    fn n_inputs(&self) -> usize {
+        self.0.n_inputs()
+    }
+}
+
+impl<S: nrfl_core::Scalar> nrfl_core::Dynamics<S> for Untraced {
+    fn xdot(&self, t: f64, x: &[S], u: &[S], out: &mut [S]) {
+        self.0.xdot(t, x, u, out)
+    }
+}
+
+#[typetag::serde(name = "test-untraced-flexjoint2")]
+impl Plant for Untraced {
+    fn state_names(&self) -> Vec<String> {
+        self.0.state_names()
+    }
+    fn input_names(&self) -> Vec<String> {
+        self.0.input_names()
+    }
+    fn on_lanes(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Batch>> {
+        Some(self)
+    }
+}
+
+fn family_of(wrap: fn(nrfl_models::FlexJoint2) -> std::sync::Arc<dyn Plant>) {
     use nrfl_controllers::backstepping::flexjoint2::FlexJoint2Backstepping;
     use nrfl_sim::batch::{Sample, same_family, simulate_family};
     use std::sync::Arc;
@@ -276,14 +322,12 @@ fn family_of_models_batch_equals_scalar() {
         .map(|_| {
             let p = nrfl_models::FlexJoint2 { k2: 202.5 + 197.5 * rng.uniform(), p3: 2.0 + 0.5 * rng.uniform(), ..Default::default() };
             let c = FlexJoint2Backstepping::new(&p, [4.0; 8]).unwrap();
-            (Arc::new(p) as Arc<dyn Plant>, Arc::new(c) as Arc<dyn Controller>)
+            (wrap(p), Arc::new(c) as Arc<dyn Controller>)
         })
         .collect();
     let (p0, c0) = (models[0].0.clone(), models[0].1.clone());
     let cfg = SimConfig { t_end: 3.0, domain_limit: 1e3, ..SimConfig::default() };
     assert!(same_family((p0.as_ref(), c0.as_ref()), (models[1].0.as_ref(), models[1].1.as_ref()), &cfg));
-    // the robots trace, so the lanes run their plants as tapes too (not lane by lane)
-    assert!(nrfl_core::trace_dynamics(p0.on_symbols().unwrap(), &[0.1; 8], &[0.0; 2]).is_ok());
     // outside the family: the 2-link seed 000 robot under its linearizing law
     let arm = nrfl_tests::planar_arm(2, 9.81);
     let lin = nrfl_controllers::linearizing::flexjoint::FlexJointLinearizing::all_poles_at(arm.clone(), 4.0).unwrap();
