@@ -25,8 +25,9 @@
 //! calls a Rust function that performs the interpreter's own [`Scalar`]
 //! operation on the instruction's [`Batch`] registers, so the same libm
 //! function runs on the same value. Tested against the interpreter on every
-//! opcode and on random, zero, infinite and NaN inputs (`tests` below), and by
-//! every batched sweep test, which compares rows with the scalar run.
+//! opcode and on random, zero, infinite and NaN inputs (`tests` below; NaN
+//! payloads aside, as everywhere in Rust), and by every batched sweep test,
+//! which compares rows with the scalar run.
 //!
 //! Written by hand rather than with Cranelift (the JIT that the project's
 //! dependency notes name): Cranelift's x86 backend has only 128-bit vectors,
@@ -317,9 +318,12 @@ mod tests {
     use super::*;
     use crate::{LANES, Lanes};
 
-    /// Bit for bit, NaN payloads included (the code performs the same operations).
+    /// Bit for bit (the sign of a zero included), or both NaN: which NaN an
+    /// operation on two NaNs returns depends on the order of its operands in
+    /// the machine instruction, which Rust leaves to the compiler (a debug
+    /// build of the interpreter returned `+NaN` where the code returned `-NaN`).
     fn same(a: f64, b: f64) -> bool {
-        a.to_bits() == b.to_bits()
+        a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
     }
 
     /// Every opcode, fused forms and register reuse included.
