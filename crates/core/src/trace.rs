@@ -1374,16 +1374,23 @@ impl LaneFile {
     /// loaded) into `out`; NaN outputs on a dimension mismatch (`x` and the
     /// loaded inputs not the tape's inputs).
     pub fn eval(&mut self, x: &[Batch], out: &mut [Batch]) {
+        self.eval_split(x, out, &mut []);
+    }
+
+    /// [`LaneFile::eval`] with the outputs written to `head` and then `tail`
+    /// (e.g. a closed loop's inputs $u$ and field $\dot x$), without a buffer between.
+    pub fn eval_split(&mut self, x: &[Batch], head: &mut [Batch], tail: &mut [Batch]) {
         let t = &*self.tape;
-        if x.len() + self.fixed.len() != t.n_inputs || out.len() != t.outputs.len() {
-            out.fill(Batch::splat(f64::NAN));
+        if x.len() + self.fixed.len() != t.n_inputs || head.len() + tail.len() != t.outputs.len() {
+            head.fill(Batch::splat(f64::NAN));
+            tail.fill(Batch::splat(f64::NAN));
             return;
         }
         let nc = t.consts.len();
         self.regs[nc..nc + x.len()].copy_from_slice(x);
         self.regs[nc + x.len()..nc + t.n_inputs].copy_from_slice(&self.fixed);
         t.run(&mut self.regs);
-        for (o, &k) in out.iter_mut().zip(&t.outputs) {
+        for (o, &k) in head.iter_mut().chain(tail.iter_mut()).zip(&t.outputs) {
             *o = self.regs[k as usize];
         }
     }

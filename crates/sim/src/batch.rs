@@ -301,11 +301,7 @@ impl LaneRhs<'_> {
                 plant.xdot(f64::NAN, x, &u[..self.m], dx);
             }
             LaneEval::Closed { file, .. } => {
-                let n = x.len();
-                let mut out = [Batch::splat(0.0); MAX_INPUTS + MAX_STATES];
-                file.borrow_mut().eval(x, &mut out[..self.m + n]);
-                u[..self.m].copy_from_slice(&out[..self.m]);
-                dx.copy_from_slice(&out[self.m..self.m + n]);
+                file.borrow_mut().eval_split(x, &mut u[..self.m], dx);
             }
             LaneEval::Family { file, plants } => {
                 file.borrow_mut().eval(x, &mut u[..self.m]);
