@@ -27,6 +27,82 @@ pub const LANES: usize = 8;
 /// The batched scalar of the simulator.
 pub type Batch = Lanes<LANES>;
 
+/// Whether lane code may run its AVX2 build ([`Vectorized`]): the CPU has
+/// AVX2 (detected once per process by `std`).
+///
+/// A baseline x86-64 build emits the lane loops as 128-bit SSE2, two lanes per
+/// instruction; compiled with AVX2 the same loops run four. So the hot lane
+/// code is compiled twice, the second time inside a
+/// `#[target_feature(enable = "avx2")]` function into which it is
+/// `#[inline(always)]`, and this picks one at run time: one portable binary
+/// gets the wide vectors without `-C target-cpu`. The results are the same bits:
+/// AVX2 has the same IEEE operations, and `fma` is not enabled (nor does Rust
+/// ever contract `a * b + c`), so nothing fuses. On the chained benchmark sweep
+/// (`scenarios/bench-chained.toml`, one thread) a build with AVX2 everywhere
+/// ran 1.27x the baseline build, with identical rows.
+#[inline(always)]
+pub fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// A lane implementation offered behind a trait object (`Plant::on_lanes`,
+/// `Controller::on_lanes`) that runs its AVX2 build where the CPU has it
+/// ([`has_avx2`]): return `Some(Vectorized::of(self))` instead of `Some(self)`,
+/// same results. The wrapped `xdot`/`control` should be `#[inline(always)]`
+/// (a call that is not inlined runs the baseline code).
+#[repr(transparent)]
+pub struct Vectorized<T>(pub T);
+
+impl<T> Vectorized<T> {
+    /// `t` seen as a `Vectorized<T>` (no copy).
+    pub fn of(t: &T) -> &Self {
+        // SAFETY: `Vectorized<T>` is `repr(transparent)` over `T`: same layout,
+        // so a `&T` is a valid `&Vectorized<T>` for the same lifetime.
+        unsafe { &*(t as *const T as *const Self) }
+    }
+}
+
+impl<T: crate::system::Dynamics<Batch>> crate::system::Dynamics<Batch> for Vectorized<T> {
+    fn xdot(&self, t: f64, x: &[Batch], u: &[Batch], out: &mut [Batch]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            fn wide<T: crate::system::Dynamics<Batch>>(p: &T, t: f64, x: &[Batch], u: &[Batch], out: &mut [Batch]) {
+                p.xdot(t, x, u, out)
+            }
+            if has_avx2() {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { wide(&self.0, t, x, u, out) };
+            }
+        }
+        self.0.xdot(t, x, u, out)
+    }
+}
+
+impl<T: crate::system::Control<Batch>> crate::system::Control<Batch> for Vectorized<T> {
+    fn control(&self, t: f64, x: &[Batch], mode: &crate::system::Mode, u: &mut [Batch]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            fn wide<T: crate::system::Control<Batch>>(c: &T, t: f64, x: &[Batch], mode: &crate::system::Mode, u: &mut [Batch]) {
+                c.control(t, x, mode, u)
+            }
+            if has_avx2() {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { wide(&self.0, t, x, mode, u) };
+            }
+        }
+        self.0.control(t, x, mode, u)
+    }
+}
+
 /// `L` lanes of `f64`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(32))]
@@ -257,6 +333,52 @@ mod tests {
             let out = Lanes(lane).cbrt();
             for (o, x) in out.0.iter().zip(lane) {
                 assert!(o.to_bits() == fast_cbrt(x).to_bits() || (o.is_nan() && x.is_nan()), "cbrt({x}) = {o}");
+            }
+        }
+    }
+
+    /// A lane implementation run through [`Vectorized`] (its AVX2 build where
+    /// the CPU has it) gives the bits of the same code on each lane's `f64`:
+    /// the wide build must not fuse or reorder anything.
+    #[test]
+    fn vectorized_lanes_are_the_scalar_bits() {
+        use crate::system::{Control, Dynamics, Mode};
+        #[derive(Clone, Copy)]
+        struct Field;
+        impl<S: Scalar> Dynamics<S> for Field {
+            #[inline(always)]
+            fn xdot(&self, _t: f64, x: &[S], u: &[S], out: &mut [S]) {
+                let c = x[0].cbrt();
+                out[0] = x[1] * c + u[0] * 0.1;
+                out[1] = (x[0] * x[1] - 3.0) / (c * c + 2.0) + (x[1] * x[1] + 1.0).sqrt() * u[0];
+            }
+        }
+        impl<S: Scalar> Control<S> for Field {
+            #[inline(always)]
+            fn control(&self, _t: f64, x: &[S], _mode: &Mode, u: &mut [S]) {
+                u[0] = -(x[0] * 2.0 + x[1] * 3.0) / (x[1] * x[1] + 0.5) + x[0].cbrt() * x[1];
+            }
+        }
+        let wide = Vectorized::of(&Field);
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 20.0 - 10.0
+        };
+        for _ in 0..64 {
+            let x: [Batch; 2] = [Lanes(std::array::from_fn(|_| next())), Lanes(std::array::from_fn(|_| next()))];
+            let (mut u, mut dx) = ([Batch::splat(0.0)], [Batch::splat(0.0); 2]);
+            Control::<Batch>::control(wide, 0.0, &x, &Mode::default(), &mut u);
+            Dynamics::<Batch>::xdot(wide, 0.0, &x, &u, &mut dx);
+            for l in 0..LANES {
+                let xl = [x[0].0[l], x[1].0[l]];
+                let (mut ul, mut dl) = ([0.0], [0.0; 2]);
+                Control::<f64>::control(&Field, 0.0, &xl, &Mode::default(), &mut ul);
+                Dynamics::<f64>::xdot(&Field, 0.0, &xl, &ul, &mut dl);
+                assert_eq!(u[0].0[l].to_bits(), ul[0].to_bits(), "u, lane {l}");
+                assert_eq!([dx[0].0[l].to_bits(), dx[1].0[l].to_bits()], [dl[0].to_bits(), dl[1].to_bits()], "xdot, lane {l}");
             }
         }
     }

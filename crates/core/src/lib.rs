@@ -67,7 +67,7 @@ pub mod trace;
 pub use dual_jet::DualJet;
 pub use error::Error;
 pub use jet::Jet;
-pub use lanes::{Batch, LANES, Lanes};
+pub use lanes::{Batch, LANES, Lanes, Vectorized, has_avx2};
 pub use scalar::{Dual64, Scalar};
 pub use structure::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf, SymbolicForm};
 pub use system::{

@@ -58,7 +58,8 @@ impl Dims for Chained {
 }
 
 impl<S: Scalar> Dynamics<S> for Chained {
-    #[inline]
+    /// (`inline(always)`: into the AVX2 build of its lanes, `Vectorized`.)
+    #[inline(always)]
     fn xdot(&self, _t: f64, x: &[S], u: &[S], out: &mut [S]) {
         if let ([2, 2, 2], [x1, x2, x3, x4, x5, x6], [u1, u2], [o1, o2, o3, o4, o5, o6]) = (&self.orders[..], x, u, &mut *out) {
             // (16) written out: the Monte Carlo hot path
@@ -92,7 +93,7 @@ impl Plant for Chained {
     }
     /// (14)/(16) are branch-free polynomial code: batchable.
     fn on_lanes(&self) -> Option<&dyn Dynamics<nrfl_core::Batch>> {
-        Some(self)
+        Some(nrfl_core::Vectorized::of(self))
     }
     /// The same generic code, traced once per model (a parameter sweep's lanes).
     fn on_symbols(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Sym>> {

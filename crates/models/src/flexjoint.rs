@@ -895,7 +895,7 @@ impl Plant for FlexJoint {
     }
     /// [`flex_xdot`]: generic, branch-free code (the solve included) that does not read `t`.
     fn on_lanes(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Batch>> {
-        Some(self)
+        Some(nrfl_core::Vectorized::of(self))
     }
     /// The same generic code, traced once per model (a parameter sweep's lanes).
     fn on_symbols(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Sym>> {
@@ -1050,7 +1050,7 @@ impl Plant for FlexJoint2 {
     }
     /// [`flex_xdot`]: generic, branch-free code (the solve included) that does not read `t`.
     fn on_lanes(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Batch>> {
-        Some(self)
+        Some(nrfl_core::Vectorized::of(self))
     }
     /// The same generic code, traced once per model (a parameter sweep's lanes).
     fn on_symbols(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Sym>> {

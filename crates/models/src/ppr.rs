@@ -216,7 +216,7 @@ impl Plant for PprRobot {
     }
     /// The dynamics are generic, branch-free code (the solve included) and do not read `t`.
     fn on_lanes(&self) -> Option<&dyn Dynamics<nrfl_core::Batch>> {
-        Some(self)
+        Some(nrfl_core::Vectorized::of(self))
     }
     /// The same generic code, traced once per model (a parameter sweep's lanes).
     fn on_symbols(&self) -> Option<&dyn nrfl_core::Dynamics<nrfl_core::Sym>> {

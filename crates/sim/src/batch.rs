@@ -222,7 +222,26 @@ pub fn simulate_family(samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Resu
     run_batch(LaneEval::Family { file: &file, plants: [first.plant; LANES] }, samples, t0, cfg)
 }
 
+/// The lanes' integrator loop is compiled twice, the second time for AVX2,
+/// picked at run time ([`nrfl_core::has_avx2`]): the loop, its rounds, stages
+/// and monitors are `#[inline(always)]` into both.
 fn run_batch(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        fn wide(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
+            run_method(eval, samples, t0, cfg)
+        }
+        if nrfl_core::has_avx2() {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { wide(eval, samples, t0, cfg) };
+        }
+    }
+    run_method(eval, samples, t0, cfg)
+}
+
+#[inline(always)]
+fn run_method(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
     match cfg.method {
         Method::Dop853 => run_lanes::<dop853::Dop853Lanes>(eval, samples, t0, cfg),
         _ => run_lanes::<dopri5::Dopri5Lanes>(eval, samples, t0, cfg),
@@ -236,6 +255,7 @@ fn simulate_one(plant: &dyn Plant, controller: &dyn Controller, x0: &[f64], t0: 
 }
 
 /// The batched loop for method `M`.
+#[inline(always)]
 fn run_lanes<M: LaneMethod>(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
     let mut results: Vec<Option<Result<RunSummary, SimError>>> = (0..samples.len()).map(|_| None).collect();
     let mut batch = LaneRun::<M>::new(samples[0].plant, eval, cfg);
@@ -601,6 +621,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
 
     /// One attempt in every busy lane, then each lane's accept/reject, monitors
     /// and end of run. Returns the samples that finished.
+    #[inline(always)]
     fn round(&mut self) -> Vec<(usize, RunSummary)> {
         let mut done = Vec::new();
         let (cfg, t_end) = (self.ac, self.cfg.t_end);
@@ -719,6 +740,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
     /// The run loop's three monitors ([`RunGuards::eval_monitors`]: singular
     /// surface, convergence, domain) at every lane's state, given the
     /// controller's singular values there: the same operations lane-wise.
+    #[inline(always)]
     fn monitors(&self, singular: Batch) -> [[f64; 3]; LANES] {
         let cfg = self.cfg;
         // each lane's rest point (x - 0.0 is x, bit for bit, as `distance` without a target)
@@ -751,13 +773,14 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
     /// (the controller offers [`Controller::singular_lanes`]).
     fn after_step(&mut self, l: usize, monitors: Option<[f64; 3]>) -> Option<RunSummary> {
         let n = self.n;
-        let mode = self.mode.unwrap_or_default();
         let st = &self.lane[l];
         let model = self.models[l].as_ref().expect("a busy lane has its model");
         let (plant, controller) = (model.plant, model.controller);
-        let guards = RunGuards {
+        // Built only where needed: a `Mode` is 152 bytes, and copying it
+        // twice per lane step was 6 % of a chained sweep.
+        let guards = || RunGuards {
             controller,
-            mode,
+            mode: self.mode.unwrap_or_default(),
             n_controller: 0,
             has_singular: st.has_singular,
             cfg: self.cfg,
@@ -767,10 +790,11 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         let mut g_end = [0.0; 3];
         match monitors {
             Some(g) => g_end = g,
-            None => guards.eval(st.t, &self.lane_x(&self.x, l)[..n], &mut g_end),
+            None => guards().eval(st.t, &self.lane_x(&self.x, l)[..n], &mut g_end),
         }
         let crossed = (0..3).any(|g| Direction::Falling.crossed(st.g_start[g], g_end[g]));
         if crossed {
+            let (guards, mode) = (guards(), self.mode.unwrap_or_default());
             // Locate the event on this lane's dense output with the scalar code,
             // as `advance` does: the dense output made ready, then the search.
             self.method.load(&mut self.scalar, l, st, &self.x, &self.x_prev);
@@ -816,7 +840,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             if st.next_output <= st.t {
                 // the output samples in this step, on its dense output (the scalar code)
                 self.method.load(&mut self.scalar, l, st, &self.x, &self.x_prev);
-                let sys = ClosedLoop::new(plant, controller, mode, self.m);
+                let sys = ClosedLoop::new(plant, controller, self.mode.unwrap_or_default(), self.m);
                 let st = &mut self.lane[l];
                 output_samples(&self.scalar, &sys, dt, st.t, &mut st.next_output, &mut st.max_u);
             }

@@ -131,7 +131,24 @@ pub fn singular_distance(x: &[f64]) -> f64 {
 
 /// [`singular_distance`] on lanes, equal to it lane by lane bit for bit (the
 /// batched sweep evaluates it once per round for all its lanes).
+/// Compiled twice, the second time for AVX2 (picked at run time, [`nrfl_core::has_avx2`]).
 pub fn singular_distance_lanes(x: &[Batch]) -> Batch {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        fn wide(x: &[Batch]) -> Batch {
+            singular_distance_on_lanes(x)
+        }
+        if nrfl_core::has_avx2() {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { wide(x) };
+        }
+    }
+    singular_distance_on_lanes(x)
+}
+
+#[inline(always)]
+fn singular_distance_on_lanes(x: &[Batch]) -> Batch {
     let (z3, norm) = singular_parts(x);
     let mut out = z3;
     for (o, (z, n)) in out.0.iter_mut().zip(z3.0.into_iter().zip(norm.0)) {

@@ -135,7 +135,8 @@ impl ChainedLinearizing {
 
 impl<S: Scalar> Control<S> for ChainedLinearizing {
     /// $u_1 = x_5^{1/3}$, $u_2 = (v - \alpha)/\beta$ with $v = -K T(x)$.
-    #[inline]
+    /// (`inline(always)`: into the AVX2 build of its lanes, `Vectorized`.)
+    #[inline(always)]
     fn control(&self, _t: f64, x: &[S], _mode: &Mode, u: &mut [S]) {
         let (z, alpha, _) = fused(x);
         u[0] = z[2];
@@ -149,7 +150,7 @@ impl Controller for ChainedLinearizing {
     }
     /// (25) is branch-free and time-invariant: batchable.
     fn on_lanes(&self) -> Option<&dyn Control<nrfl_core::Batch>> {
-        Some(self)
+        Some(nrfl_core::Vectorized::of(self))
     }
     fn n_states(&self) -> usize {
         6

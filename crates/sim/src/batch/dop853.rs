@@ -65,33 +65,35 @@ impl LaneMethod for Dop853Lanes {
         u_end: &mut [Batch; MAX_INPUTS],
     ) -> ([f64; LANES], [u64; LANES]) {
         let n = x.len();
-        let mut u = [Batch::splat(0.0); MAX_INPUTS];
+        // the stages' inputs go straight to `u_end`: the last stage's are the step end's
+        // (a 1 KiB local copied out per attempt was 8 % of a chained sweep)
+        let u = u_end;
         let k = &mut self.k;
         lincomb(y, x, h, [(A21, &k[0])]);
-        f.eval(y, &mut k[1], &mut u);
+        f.eval(y, &mut k[1], u);
         lincomb(y, x, h, [(A31, &k[0]), (A32, &k[1])]);
-        f.eval(y, &mut k[2], &mut u);
+        f.eval(y, &mut k[2], u);
         lincomb(y, x, h, [(A41, &k[0]), (A43, &k[2])]);
-        f.eval(y, &mut k[3], &mut u);
+        f.eval(y, &mut k[3], u);
         lincomb(y, x, h, [(A51, &k[0]), (A53, &k[2]), (A54, &k[3])]);
-        f.eval(y, &mut k[4], &mut u);
+        f.eval(y, &mut k[4], u);
         lincomb(y, x, h, [(A61, &k[0]), (A64, &k[3]), (A65, &k[4])]);
-        f.eval(y, &mut k[5], &mut u);
+        f.eval(y, &mut k[5], u);
         lincomb(y, x, h, [(A71, &k[0]), (A74, &k[3]), (A75, &k[4]), (A76, &k[5])]);
-        f.eval(y, &mut k[6], &mut u);
+        f.eval(y, &mut k[6], u);
         lincomb(y, x, h, [(A81, &k[0]), (A84, &k[3]), (A85, &k[4]), (A86, &k[5]), (A87, &k[6])]);
-        f.eval(y, &mut k[7], &mut u);
+        f.eval(y, &mut k[7], u);
         lincomb(y, x, h, [(A91, &k[0]), (A94, &k[3]), (A95, &k[4]), (A96, &k[5]), (A97, &k[6]), (A98, &k[7])]);
-        f.eval(y, &mut k[8], &mut u);
+        f.eval(y, &mut k[8], u);
         lincomb(y, x, h, [(A101, &k[0]), (A104, &k[3]), (A105, &k[4]), (A106, &k[5]), (A107, &k[6]), (A108, &k[7]), (A109, &k[8])]);
-        f.eval(y, &mut k[9], &mut u);
+        f.eval(y, &mut k[9], u);
         lincomb(
             y,
             x,
             h,
             [(A111, &k[0]), (A114, &k[3]), (A115, &k[4]), (A116, &k[5]), (A117, &k[6]), (A118, &k[7]), (A119, &k[8]), (A1110, &k[9])],
         );
-        f.eval(y, &mut k[10], &mut u);
+        f.eval(y, &mut k[10], u);
         lincomb(
             y,
             x,
@@ -108,7 +110,7 @@ impl LaneMethod for Dop853Lanes {
                 (A1211, &k[10]),
             ],
         );
-        f.eval(y, &mut k[11], &mut u);
+        f.eval(y, &mut k[11], u);
 
         let (rtol, atol) = (ac.rtol, ac.atol);
         let (mut sum5, mut sum3) = (Batch::splat(0.0), Batch::splat(0.0));
@@ -135,8 +137,7 @@ impl LaneMethod for Dop853Lanes {
             sum5 += q5 * q5;
         }
         // k13 = f(t_new, x_new): the next step's k1 where the attempt is accepted.
-        f.eval(x_new, &mut k[12], &mut u);
-        *u_end = u;
+        f.eval(x_new, &mut k[12], u);
 
         let mut err = [0.0; LANES];
         let mut n_rhs = [11; LANES];

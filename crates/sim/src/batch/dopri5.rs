@@ -52,21 +52,22 @@ impl LaneMethod for Dopri5Lanes {
         u_end: &mut [Batch; MAX_INPUTS],
     ) -> ([f64; LANES], [u64; LANES]) {
         let n = x.len();
-        let mut u = [Batch::splat(0.0); MAX_INPUTS];
+        // the stages' inputs go straight to `u_end`: the last stage's are the step end's
+        // (a 1 KiB local copied out per attempt was 8 % of a chained sweep)
+        let u = u_end;
         let k = &mut self.k;
         lincomb(y, x, h, [(A21, &k[0])]);
-        f.eval(y, &mut k[1], &mut u);
+        f.eval(y, &mut k[1], u);
         lincomb(y, x, h, [(A31, &k[0]), (A32, &k[1])]);
-        f.eval(y, &mut k[2], &mut u);
+        f.eval(y, &mut k[2], u);
         lincomb(y, x, h, [(A41, &k[0]), (A42, &k[1]), (A43, &k[2])]);
-        f.eval(y, &mut k[3], &mut u);
+        f.eval(y, &mut k[3], u);
         lincomb(y, x, h, [(A51, &k[0]), (A52, &k[1]), (A53, &k[2]), (A54, &k[3])]);
-        f.eval(y, &mut k[4], &mut u);
+        f.eval(y, &mut k[4], u);
         lincomb(y, x, h, [(A61, &k[0]), (A62, &k[1]), (A63, &k[2]), (A64, &k[3]), (A65, &k[4])]);
-        f.eval(y, &mut k[5], &mut u);
+        f.eval(y, &mut k[5], u);
         lincomb(x_new, x, h, [(B1, &k[0]), (B3, &k[2]), (B4, &k[3]), (B5, &k[4]), (B6, &k[5])]);
-        f.eval(x_new, &mut k[6], &mut u);
-        *u_end = u;
+        f.eval(x_new, &mut k[6], u);
 
         let (rtol, atol) = (ac.rtol, ac.atol);
         let mut sum = Batch::splat(0.0);
