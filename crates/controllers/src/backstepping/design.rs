@@ -58,6 +58,19 @@
 //! 500 N m (`scenarios/flexjoint3-basin.toml`). On the 2-link box above no grid point
 //! brings more than 12 of 64 starts to rest within 1,000 N m.
 //!
+//! **No one pair fits the 3-link arms' shipped starts** (peak $|\tau|$ in N m, `nrfl simulate`,
+//! 2026-12-22). The horizontal arm of `scenarios/flexjoint3-linearizing.toml` from its
+//! start (springs unloaded, at rest) under this controller: at $\gamma = 2$, $\omega$ = 1.5:
+//! 83, 2: 10.4, 2.5: 10.2, 3: 326, 3.5: $1.8\cdot10^5$, the rule's 4.57: leaves the domain
+//! at 0.44 s ($4.3\cdot10^7$); at $\gamma = 3.5$, $\omega$ = 1: 17.7, 1.25: 8.6, 1.5: 3.5, 2: 47,
+//! 2.5: $4\cdot10^5$, 3: leaves. The vertical arm of `scenarios/flexjoint3-triangular.toml`
+//! from its start ($q_{1,1} = 0.01$, springs not yet holding gravity) the other way round:
+//! at $\gamma = 2$, $\omega \le 2$ leave the domain, 2.5: $10^7$, 3: $7.8\cdot10^4$, 3.87: 424,
+//! 4.57: 200; at $\gamma = 3.5$, $\omega$ = 1.25: leaves, 2: 2,763, 3: 176, 4.57: $1.6\cdot10^6$.
+//! No point of that grid stays below 500 N m from both starts, so no rule in
+//! $\omega$ and $\gamma$ alone can meet the issue's "converges by default from the shipped
+//! starts" with bounded torque; the rule stays, and the per-plant answer is `nrfl tune`.
+//!
 //! ## Planned path: regulation without a step
 //!
 //! Regulating $\xi_1$ to its rest value $\xi_{1,e}$ from a step puts the whole start
