@@ -404,3 +404,55 @@ fn linearizing_family_batch_equals_scalar() {
         "some runs converge to their own rest point"
     );
 }
+
+/// The generic triangular backstepping on the vertical 3-link arm of
+/// `flexjoint3-basin.toml` (its tuned gains, ω = 1.25, γ = 3.5): its whole law
+/// is a tape of the plant state (the map to the cascade is a reordering), so a
+/// sweep over starts traces law and plant into one closed-loop tape, with the
+/// singular surface (the couplings of (20)) monitored on lanes. The couplings
+/// on lanes equal the `f64` singular values bit for bit, and every sample's
+/// summary equals its scalar run, whatever the outcome.
+#[test]
+fn triangular_closed_loop_batch_equals_scalar() {
+    use nrfl_controllers::backstepping::triangular::{PlantCascade, TriangularBackstepping};
+    use nrfl_core::{Batch, Lanes, Mode};
+    let plant = nrfl_tests::flexjoint3_scenario_plant(9.81);
+    let form = PlantCascade::new(&*plant, "triangular-backstepping").unwrap();
+    let c = TriangularBackstepping::new(form, vec![1.0; 12], true).unwrap().with_bandwidth(Some(1.25), 3.5).unwrap();
+    assert!(c.straight_line().is_some() && plant.on_symbols().is_some(), "the closed loop must trace");
+    let eq = c.equilibrium_state().to_vec();
+    let mut rng = Rng::new(77);
+    // starts around the rest point: links up to 0.4 rad off, motors at the balance
+    let x0s: Vec<Vec<f64>> = (0..3 * LANES + 5)
+        .map(|_| {
+            let mut x = eq.clone();
+            for (xi, d) in x.iter_mut().zip(rng.vec(&[0.4, 0.4, 0.4])) {
+                *xi += d;
+            }
+            x
+        })
+        .collect();
+    let surface = c.singular_surface().expect("couplings");
+    for group in x0s.chunks_exact(LANES) {
+        let x: Vec<Batch> = (0..eq.len()).map(|i| Lanes(std::array::from_fn(|l| group[l][i]))).collect();
+        let lanes = surface.singular_lanes(&x, &Mode::default()).expect("the couplings trace");
+        for (l, xl) in group.iter().enumerate() {
+            let f = surface.singular(0.0, xl, &Mode::default()).unwrap().value;
+            assert_eq!(lanes.0[l].to_bits(), f.to_bits(), "singular value, lane {l}");
+        }
+    }
+    let mut outcomes = std::collections::BTreeSet::new();
+    for method in METHODS {
+        let base = SimConfig { t_end: 4.0, domain_limit: 1e3, method, ..SimConfig::default() };
+        for cfg in [base.clone(), SimConfig { input_limit: Some(300.0), ..base }] {
+            assert!(batchable(&*plant, &c, &cfg), "must take the batched path");
+            let batched = simulate_many(&*plant, &c, &x0s, 0.0, &cfg);
+            for (k, (x0, b)) in x0s.iter().zip(&batched).enumerate() {
+                assert_eq!(format!("{b:?}"), scalar(&*plant, &c, x0, &cfg), "{method:?}: sample {k} from {x0:?}");
+                outcomes.insert(b.as_ref().map_or("error".to_string(), |r| r.outcome.name().to_string()));
+            }
+        }
+    }
+    // the starts must reach more than one outcome, or the monitors went untested
+    assert!(outcomes.len() >= 2, "outcomes {outcomes:?}");
+}

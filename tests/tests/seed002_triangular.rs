@@ -694,10 +694,13 @@ fn compiled_equals_jets<P: Seed002Plant>(what: &str, c: &TriangularBackstepping<
             assert_eq!(vl[0].0[l].to_bits(), v[0].to_bits(), "{what}, lane {l}");
         }
     }
-    // the whole step law [w, x] -> tau as one tape (the flexible-joint robots'
-    // input map traces): the controller's f64 torque is the parts' (chain input
-    // tape, then (19) and the input map on f64), `==`; on lanes, bit for bit
+    // the whole step law as one tape (the flexible-joint robots' input map
+    // traces, and their map to the cascade, so it is x -> tau: a straight-line
+    // program the sweeps trace with the plant): the controller's f64 torque is
+    // the parts' (chain input tape, then (19) and the input map on f64), `==`;
+    // on lanes, bit for bit
     let whole = c.compiled_torque().unwrap_or_else(|| panic!("{what}: the input map traces, so the whole law does"));
+    assert!(c.straight_line().is_some(), "{what}: the whole law is a program of the plant state");
     println!("{what}, whole law: {}", whole.stats());
     let plant_states: Vec<Vec<f64>> = states
         .iter()

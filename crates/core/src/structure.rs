@@ -100,6 +100,14 @@ pub trait CascadeForm: Assumption1Of<f64> + Assumption1Of<Jet> + Send + Sync {
     fn plant_input_on_symbols(&self, _state: &[Sym], _u: &[Sym], _out: &mut [Sym]) -> bool {
         false
     }
+    /// [`CascadeForm::to_cascade`] on the tracing scalar, for a map that is
+    /// generic, branch-free code (a reordering, for a mechanical plant): a
+    /// controller then records its whole law as one tape of the *plant* state,
+    /// a straight-line program the sweeps trace together with the plant
+    /// (`Controller::straight_line`). `false` (the default): not available.
+    fn to_cascade_on_symbols(&self, _state: &[Sym], _w: &mut [Sym]) -> bool {
+        false
+    }
 }
 
 /// A cascade form on the tracing scalar [`Sym`] and on `Jet<Sym>`

@@ -247,6 +247,11 @@ macro_rules! flexible_joint {
                 fn on_symbols(&self) -> Option<&dyn $crate::__core::SymbolicForm> {
                     Some(self)
                 }
+                /// A reordering ([`fj::flex_to_cascade`]): it traces.
+                fn to_cascade_on_symbols(&self, s: &[$crate::__core::Sym], w: &mut [$crate::__core::Sym]) -> bool {
+                    fj::flex_to_cascade(FlexJointModel::n(self), s, w);
+                    true
+                }
             }
 
             impl Dims for $t {
@@ -269,7 +274,7 @@ macro_rules! flexible_joint {
 
 /// The cascade state $w = [x, \dot x, y, \dot y] = [q_1, \dot q_1, q_2, \dot q_2]$
 /// from the robot's $[q_1, q_2, \dot q_1, \dot q_2]$.
-pub fn flex_to_cascade(n: usize, s: &[f64], w: &mut [f64]) {
+pub fn flex_to_cascade<S: Copy>(n: usize, s: &[S], w: &mut [S]) {
     w[..n].copy_from_slice(&s[..n]);
     w[n..2 * n].copy_from_slice(&s[2 * n..3 * n]);
     w[2 * n..3 * n].copy_from_slice(&s[n..2 * n]);

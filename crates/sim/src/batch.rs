@@ -119,8 +119,9 @@ pub fn simulate_many(
     if !batchable(plant, controller, cfg) || cfg.validate().is_err() || x0s.len() < MIN_BATCH {
         return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
     }
-    // One closed-loop tape for every lane when the law is one and the plant traces.
-    let closed = controller.singular_surface().is_none().then(|| ClosedTape::trace(plant, controller, &x0s[0])).flatten();
+    // One closed-loop tape for every lane when the law is one and the plant traces
+    // (a singular surface is monitored as on `Shared` lanes, below).
+    let closed = ClosedTape::trace(plant, controller, &x0s[0]);
     if let Some(closed) = closed {
         let fixed = controller.straight_line().map_or(&[][..], |l| l.fixed);
         let tape = Arc::new(closed.0);
@@ -716,13 +717,18 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             // The singular-surface monitor for all lanes at once, where the controller offers it.
             let mode = self.mode.unwrap_or_default();
             let monitors = match self.eval {
-                LaneEval::Shared { .. } => {
+                // one model: its singular surface on lanes where the controller
+                // offers it, else (`None`) every lane's monitors on `f64`
+                LaneEval::Shared { .. } | LaneEval::Closed { per_sample: false, .. } => {
                     let first = self.models.iter().flatten().next().map(|m| m.controller);
-                    first.and_then(|c| c.singular_surface()).and_then(|s| s.singular_lanes(&self.x, &mode)).map(|s| self.monitors(s))
+                    match first.and_then(|c| c.singular_surface()) {
+                        Some(s) => s.singular_lanes(&self.x, &mode).map(|s| self.monitors(s)),
+                        None if matches!(self.eval, LaneEval::Closed { .. }) => Some(self.monitors(Batch::splat(f64::NAN))),
+                        None => None,
+                    }
                 }
                 // a family has no singular surfaces (`same_family`)
-                // nor does a closed-loop tape (`simulate_many` takes it only without one)
-                LaneEval::Family { .. } | LaneEval::Closed { .. } => Some(self.monitors(Batch::splat(f64::NAN))),
+                LaneEval::Family { .. } | LaneEval::Closed { per_sample: true, .. } => Some(self.monitors(Batch::splat(f64::NAN))),
             };
             for l in (0..LANES).filter(|&l| accepted[l]) {
                 if let Some(r) = self.after_step(l, monitors.map(|g| g[l])) {

@@ -479,10 +479,18 @@ pub struct TriangularBackstepping<P: Seed002Plant, D: DesignFunctions = ZeroDesi
     /// form exists on symbols ([`CascadeForm::on_symbols`]); the jet code below
     /// is the definition and the fallback.
     compiled: Option<CompiledLaw>,
-    /// The whole step law $[w, x] \mapsto \tau$ (the chain input, (19) and the
-    /// plant's input map) as one tape, if the plant's input map traces
-    /// ([`CascadeForm::plant_input_on_symbols`]).
+    /// The whole step law (the chain input, (19) and the plant's input map) as
+    /// one tape, if the plant's input map traces
+    /// ([`CascadeForm::plant_input_on_symbols`]): of the plant state $x$ where
+    /// the map to the cascade traces too ([`CascadeForm::to_cascade_on_symbols`];
+    /// `torque_of_state`), else of $[w, x]$.
     compiled_torque: Option<CompiledLaw>,
+    /// Whether `compiled_torque`'s inputs are the plant state alone: then the
+    /// law is a straight-line program of the state ([`Controller::straight_line`]).
+    torque_of_state: bool,
+    /// The couplings $a_k$ of (20) as a tape of the plant state (with
+    /// `torque_of_state`): the singular-surface monitor on lanes.
+    compiled_couplings: Option<CompiledLaw>,
 }
 
 /// The planned path of a backstepping run ([`design`]).
@@ -610,6 +618,8 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
             eq_plant,
             compiled: None,
             compiled_torque: None,
+            torque_of_state: false,
+            compiled_couplings: None,
         })
     }
 
@@ -619,6 +629,8 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
     fn compile(mut self) -> Self {
         self.compiled = None;
         self.compiled_torque = None;
+        self.torque_of_state = false;
+        self.compiled_couplings = None;
         let Some(form) = self.plant.form().on_symbols() else { return self };
         let (n, m) = (self.n, self.m);
         let ns = 2 * (n + m);
@@ -627,18 +639,40 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
             self.alpha_recursion(form, &chain_from_cascade(w, n, m), zero, zero).1
         };
         let chain_input = CompiledLaw::trace(&self.eq_cascade, |w| vec![v_of(w)]);
-        // the whole law, inputs [w, x]: w for the chain, x for the plant's input map
         let m_in = self.plant.n_plant_inputs();
-        let at = [self.eq_cascade.as_slice(), self.eq_plant.as_slice()].concat();
-        let whole = CompiledLaw::trace(&at, |wx| {
-            let (w, x) = wx.split_at(ns);
+        let torque = |w: &[Sym], x: &[Sym]| {
             let t = triangulate(form, &self.design, w, v_of(w));
             let mut tau = vec![Sym::zero(); m_in];
             // not available: no outputs, and the tape is dropped below
             if self.plant.form().plant_input_on_symbols(x, &t.u, &mut tau) { tau } else { Vec::new() }
-        });
+        };
+        // w from x on symbols too (a reordering): one tape of the plant state
+        let cascade_of = |x: &[Sym]| {
+            let mut w = vec![Sym::zero(); ns];
+            self.plant.form().to_cascade_on_symbols(x, &mut w).then_some(w)
+        };
+        let whole_of_state = CompiledLaw::trace(&self.eq_plant, |x| cascade_of(x).map_or_else(Vec::new, |w| torque(&w, x)));
+        let whole = match whole_of_state.filter(|l| l.n_outputs() == m_in && m_in > 0) {
+            Some(law) => {
+                self.torque_of_state = true;
+                let couplings = CompiledLaw::trace(&self.eq_plant, |x| {
+                    cascade_of(x).map_or_else(Vec::new, |w| triangulate(form, &self.design, &w, Sym::zero()).coupling)
+                });
+                self.compiled_couplings = couplings.filter(|l| l.n_outputs() == self.nominal.len());
+                Some(law)
+            }
+            // else the whole law of [w, x]: w for the chain, x for the plant's input map
+            None => {
+                let at = [self.eq_cascade.as_slice(), self.eq_plant.as_slice()].concat();
+                CompiledLaw::trace(&at, |wx| {
+                    let (w, x) = wx.split_at(ns);
+                    torque(w, x)
+                })
+            }
+        };
         self.compiled = chain_input;
         self.compiled_torque = whole.filter(|l| l.n_outputs() == m_in && m_in > 0);
+        self.torque_of_state &= self.compiled_torque.is_some();
         self
     }
 
@@ -821,6 +855,12 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
     /// Theorem 1's feedback and chain at a plant state, for chain input $v$.
     pub fn triangulation(&self, state: &[f64], v: f64) -> Triangulation<f64> {
         triangulate(self.plant.form(), &self.design, &self.cascade_state(state), v)
+    }
+
+    /// The singular-surface distance of couplings $a_k$: $\min_k |a_k/\bar a_k|$ (0 if NaN).
+    fn coupling_distance(&self, coupling: &[f64]) -> f64 {
+        let d = coupling.iter().zip(&self.nominal).map(|(a, n)| (a / n).abs()).fold(f64::INFINITY, f64::min);
+        if d.is_nan() { 0.0 } else { d }
     }
 
     /// The right-hand side of the chain (20), $\dot\xi$, at a plant state for input $v$.
@@ -1015,6 +1055,10 @@ impl<P: Seed002Plant, D: DesignFunctions> Control<f64> for TriangularBacksteppin
         {
             let len = 2 * (self.n + self.m) + self.plant.n_plant_states();
             let m_in = self.plant.n_plant_inputs();
+            if self.torque_of_state {
+                law.eval(&x[..self.plant.n_plant_states()], &mut u[..m_in]);
+                return;
+            }
             nrfl_core::linalg::with_scratch(len, |buf: &mut [f64]| {
                 self.whole_inputs(x, buf);
                 law.eval(buf, &mut u[..m_in]);
@@ -1041,8 +1085,13 @@ impl<P: Seed002Plant, D: DesignFunctions> Control<nrfl_core::Batch> for Triangul
             u.fill(nrfl_core::Batch::splat(f64::NAN));
             return;
         };
+        let m_in = self.plant.n_plant_inputs();
+        if self.torque_of_state {
+            law.eval_lanes(&x[..self.plant.n_plant_states()], &mut u[..m_in]);
+            return;
+        }
         let len = 2 * (self.n + self.m) + self.plant.n_plant_states();
-        law.eval_lanes_assembled(x, len, |xl, buf| self.whole_inputs(xl, buf), &mut u[..self.plant.n_plant_inputs()]);
+        law.eval_lanes_assembled(x, len, |xl, buf| self.whole_inputs(xl, buf), &mut u[..m_in]);
     }
 }
 
@@ -1069,6 +1118,12 @@ impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<
     fn switching(&self) -> Option<&dyn Switching> {
         self.path.as_ref().map(|_| self as &dyn Switching)
     }
+    /// The whole step law as a tape of the plant state (where the plant's map
+    /// to the cascade traces): sweeps trace it with the plant into one closed loop.
+    fn straight_line(&self) -> Option<nrfl_core::StraightLine<'_>> {
+        let law = self.compiled_torque.as_ref().filter(|_| self.path.is_none() && self.torque_of_state)?;
+        Some(nrfl_core::StraightLine { tape: law.tape(), fixed: &[] })
+    }
     fn gain_design(&self) -> Option<nrfl_core::design::GainDesign> {
         design::gain_design(self.bandwidth.then_some(self.omega), &self.gains, &self.error_couplings())
     }
@@ -1081,8 +1136,27 @@ impl<P: Seed002Plant, D: DesignFunctions> SingularSurface for TriangularBackstep
     /// by zero: the distance is $\min_k |a_k / \bar a_k|$ (1 for constant couplings).
     fn singular(&self, _t: f64, x: &[f64], _mode: &Mode) -> Option<Singular> {
         let t = self.triangulation(x, 0.0);
-        let d = t.coupling.iter().zip(&self.nominal).map(|(a, n)| (a / n).abs()).fold(f64::INFINITY, f64::min);
-        Some(Singular { value: if d.is_nan() { 0.0 } else { d }, surface: "a coupling l or e_k of the chain (20) is 0" })
+        Some(Singular { value: self.coupling_distance(&t.coupling), surface: "a coupling l or e_k of the chain (20) is 0" })
+    }
+    /// The couplings by their tape on lanes, then [`Self::coupling_distance`]
+    /// lane by lane: each lane the `f64` value, bit for bit.
+    fn singular_lanes(&self, x: &[nrfl_core::Batch], _mode: &Mode) -> Option<nrfl_core::Batch> {
+        use nrfl_core::linalg::with_scratch;
+        let law = self.compiled_couplings.as_ref()?;
+        let k = self.nominal.len();
+        let mut out = nrfl_core::Batch::splat(0.0);
+        with_scratch(k, |a: &mut [nrfl_core::Batch]| {
+            law.eval_lanes(&x[..self.plant.n_plant_states()], a);
+            with_scratch(k, |lane: &mut [f64]| {
+                for (l, o) in out.0.iter_mut().enumerate() {
+                    for (v, a) in lane.iter_mut().zip(a.iter()) {
+                        *v = a.0[l];
+                    }
+                    *o = self.coupling_distance(lane);
+                }
+            });
+        });
+        Some(out)
     }
 }
 
