@@ -456,3 +456,30 @@ fn triangular_closed_loop_batch_equals_scalar() {
     // the starts must reach more than one outcome, or the monitors went untested
     assert!(outcomes.len() >= 2, "outcomes {outcomes:?}");
 }
+
+/// `cascade-linearizing` on the 2-link robot: its whole law is a tape of
+/// [state, gains] (the map to the cascade is a reordering), so a sweep over
+/// starts runs law and plant as one closed-loop tape: every sample as its
+/// scalar run, bit for bit.
+#[test]
+fn cascade_linearizing_closed_loop_batch_equals_scalar() {
+    use nrfl_controllers::linearizing::cascade::CascadeLinearizing;
+    let plant = nrfl_models::FlexJoint2::default();
+    let c = CascadeLinearizing::all_poles_at(plant.clone(), 4.0).unwrap();
+    assert!(c.straight_line().is_some() && plant.on_symbols().is_some(), "the closed loop must trace");
+    let mut rng = Rng::new(78);
+    let x0s: Vec<Vec<f64>> = (0..2 * LANES + 3).map(|_| rng.vec(&[0.6, 0.6, 0.6, 0.6, 0.5, 0.5, 0.5, 0.5])).collect();
+    let mut outcomes = std::collections::BTreeSet::new();
+    for method in METHODS {
+        let base = SimConfig { t_end: 3.0, domain_limit: 1e3, method, ..SimConfig::default() };
+        for cfg in [base.clone(), SimConfig { input_limit: Some(200.0), ..base }] {
+            assert!(batchable(&plant, &c, &cfg), "must take the batched path");
+            let batched = simulate_many(&plant, &c, &x0s, 0.0, &cfg);
+            for (k, (x0, b)) in x0s.iter().zip(&batched).enumerate() {
+                assert_eq!(format!("{b:?}"), scalar(&plant, &c, x0, &cfg), "{method:?}: sample {k} from {x0:?}");
+                outcomes.insert(b.as_ref().map_or("error".to_string(), |r| r.outcome.name().to_string()));
+            }
+        }
+    }
+    assert!(outcomes.len() >= 2, "outcomes {outcomes:?}");
+}

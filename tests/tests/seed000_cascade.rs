@@ -222,6 +222,9 @@ fn compiled_cascade_input_is_the_jet_law() {
         // the whole law (the flexible-joint input map traces too) runs on lanes
         let whole = c.compiled_torque().unwrap_or_else(|| panic!("{what}: the input map traces"));
         println!("{what}, whole law: {}", whole.stats());
+        // and the map to the cascade (a reordering): a program of [x, gains]
+        let line = c.straight_line().unwrap_or_else(|| panic!("{what}: the whole law is a program of the state"));
+        assert_eq!((line.tape.n_inputs(), line.fixed), (4 * n + c.gains.len(), &c.gains[..]), "{what}");
         let mut states = Vec::new();
         for round in 0..20 {
             let s = if round == 0 { vec![0.0; 4 * n] } else { r.vec(&vec![amp; 4 * n]) };
@@ -254,5 +257,5 @@ fn compiled_cascade_input_is_the_jet_law() {
     c3.gains.iter_mut().enumerate().for_each(|(i, g)| *g *= 1.0 + 0.01 * i as f64);
     check("dyn flexjoint3", &c3, 0.5, &mut r);
     let user = CascadeLinearizing::all_poles_at(Cascade(GOOD), 1.0).unwrap();
-    assert!(user.compiled().is_none() && user.compiled_torque().is_none() && user.on_lanes().is_none());
+    assert!(user.compiled().is_none() && user.compiled_torque().is_none() && user.on_lanes().is_none() && user.straight_line().is_none());
 }

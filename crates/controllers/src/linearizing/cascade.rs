@@ -51,10 +51,14 @@ pub struct CascadeLinearizing<P: Seed002Plant> {
     /// exists on symbols ([`CascadeForm::on_symbols`]); the jet code is the
     /// definition and the fallback.
     compiled: Option<CompiledLaw>,
-    /// The whole law $[w, l, x] \mapsto \tau$ (the cascade input and the plant's
-    /// input map) as one tape, if the plant's input map traces too
-    /// ([`CascadeForm::plant_input_on_symbols`]); on `f64` and on lanes.
+    /// The whole law (the cascade input and the plant's input map) as one
+    /// tape, if the plant's input map traces too
+    /// ([`CascadeForm::plant_input_on_symbols`]); on `f64` and on lanes. Of
+    /// $[x, l]$ (plant state, gains: a straight-line program of the state,
+    /// [`Controller::straight_line`]) where the map to the cascade traces
+    /// ([`CascadeForm::to_cascade_on_symbols`]; `torque_of_state`), else of $[w, l, x]$.
     compiled_torque: Option<CompiledLaw>,
+    torque_of_state: bool,
 }
 
 /// Relative size under which a structurally zero entry counts as zero.
@@ -75,9 +79,12 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
             return Err(Error::NotApplicable("a cascade needs at least one link".into()));
         }
         super::check_gains(&gains, 4 * n)?;
-        let mut c = CascadeLinearizing { plant, n, gains, compiled: None, compiled_torque: None };
+        let mut c = CascadeLinearizing { plant, n, gains, compiled: None, compiled_torque: None, torque_of_state: false };
         c.compiled = c.trace();
-        c.compiled_torque = c.trace_whole();
+        (c.compiled_torque, c.torque_of_state) = match c.trace_whole_of_state() {
+            Some(law) => (Some(law), true),
+            None => (c.trace_whole(), false),
+        };
         for k in 0..4 {
             // the origin, then three spread states
             let w: Vec<f64> = (0..4 * n).map(|i| if k == 0 { 0.0 } else { 0.3 * ((i * 7 + k * 3) % 5) as f64 / 4.0 - 0.15 }).collect();
@@ -293,14 +300,50 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
         .filter(|law| law.n_outputs() == m_in && m_in > 0)
     }
 
-    /// $[w, l, x]$ for the whole compiled law, in `buf`.
-    fn whole_inputs(&self, state: &[f64], buf: &mut [f64]) {
+    /// The whole law of $[x, l]$ (`None` where the input map or the map to the
+    /// cascade does not trace): $w$ from $x$ on symbols, then as [`Self::trace_whole`].
+    fn trace_whole_of_state(&self) -> Option<CompiledLaw> {
+        let form = self.plant.form().on_symbols()?;
         let r = 4 * self.n;
+        let m_in = self.plant.n_plant_inputs();
+        let mut xe = vec![0.0; self.plant.n_plant_states()];
+        self.plant.from_cascade(&vec![0.0; r], &mut xe);
+        let nx = xe.len();
+        let x0: Vec<f64> = [xe, self.gains.clone()].concat();
+        CompiledLaw::trace(&x0, |xl| {
+            let (x, l) = xl.split_at(nx);
+            let mut w = vec![Sym::zero(); r];
+            if !self.plant.form().to_cascade_on_symbols(x, &mut w) {
+                return Vec::new();
+            }
+            let mut u = vec![Sym::zero(); self.n];
+            self.cascade_input_in(form, &w, l, &mut u);
+            let mut tau = vec![Sym::zero(); m_in];
+            if self.plant.form().plant_input_on_symbols(x, &u, &mut tau) { tau } else { Vec::new() }
+        })
+        .filter(|law| law.n_outputs() == m_in && m_in > 0)
+    }
+
+    /// The whole compiled law's inputs, in `buf`: $[x, l]$ (`torque_of_state`) or $[w, l, x]$.
+    fn whole_inputs(&self, state: &[f64], buf: &mut [f64]) {
         let ng = self.gains.len();
+        if self.torque_of_state {
+            let nx = buf.len() - ng;
+            buf[..nx].copy_from_slice(&state[..nx]);
+            buf[nx..].copy_from_slice(&self.gains);
+            return;
+        }
+        let r = 4 * self.n;
         self.plant.to_cascade(state, &mut buf[..r]);
         buf[r..r + ng].copy_from_slice(&self.gains);
         let nx = buf.len() - r - ng;
         buf[r + ng..].copy_from_slice(&state[..nx]);
+    }
+
+    /// The number of the whole compiled law's inputs.
+    fn whole_len(&self) -> usize {
+        let cascade = if self.torque_of_state { 0 } else { 4 * self.n };
+        cascade + self.gains.len() + self.plant.n_plant_states()
     }
 
     /// The whole compiled law (`None` if the plant's input map does not trace).
@@ -344,7 +387,7 @@ impl<P: Seed002Plant> Control<f64> for CascadeLinearizing<P> {
     fn control(&self, _t: f64, state: &[f64], _mode: &Mode, out: &mut [f64]) {
         match &self.compiled_torque {
             Some(law) => {
-                let len = 4 * self.n + self.gains.len() + self.plant.n_plant_states();
+                let len = self.whole_len();
                 nrfl_core::linalg::with_scratch(len, |buf: &mut [f64]| {
                     self.whole_inputs(state, buf);
                     law.eval(buf, &mut out[..self.plant.n_plant_inputs()]);
@@ -362,7 +405,7 @@ impl<P: Seed002Plant> Control<nrfl_core::Batch> for CascadeLinearizing<P> {
             u.fill(nrfl_core::Batch::splat(f64::NAN));
             return;
         };
-        let len = 4 * self.n + self.gains.len() + self.plant.n_plant_states();
+        let len = self.whole_len();
         law.eval_lanes_assembled(x, len, |xl, buf| self.whole_inputs(xl, buf), &mut u[..self.plant.n_plant_inputs()]);
     }
 }
@@ -408,6 +451,11 @@ impl<P: Seed002Plant> Controller for CascadeLinearizing<P> {
     /// The whole compiled law, time-invariant and branch-free: sweeps batch it.
     fn on_lanes(&self) -> Option<&dyn Control<nrfl_core::Batch>> {
         self.compiled_torque.is_some().then_some(self as &dyn Control<nrfl_core::Batch>)
+    }
+    /// The whole law as a tape of $[x, l]$, where the plant's map to the cascade traces.
+    fn straight_line(&self) -> Option<nrfl_core::StraightLine<'_>> {
+        let law = self.compiled_torque.as_ref().filter(|_| self.torque_of_state)?;
+        Some(nrfl_core::StraightLine { tape: law.tape(), fixed: &self.gains })
     }
 }
 
