@@ -1045,7 +1045,25 @@ impl Plant for FlexJoint2 {
         if self.p1 + self.p2 <= 0.0 {
             return Err(Error::invalid("plant.p2", self.p2, "M1[0][0] = p1 + p2 cos^2 q12 must stay positive: need p1 + p2 > 0"));
         }
-        check_mass_matrix(self, "plant.p2", "plant.p4")
+        // M = [[M1, M2], [M2^T, M3]] with M1 = diag(p1 + p2 cos^2 q12, p3), the
+        // only coupling M2[0][1] = p4 and M3 = diag(p5, p6): by the Schur complement,
+        // M > 0 for every q iff M1 > 0 and p6 - p4^2 / M11 > 0 at the smallest
+        // M11 = min(p1, p1 + p2). Exact, where sampling configurations
+        // (`check_mass_matrix`, for the n-link arm) could miss a thin failing set,
+        // and the check runs once per model of a parameter sweep.
+        let m11_min = self.p1.min(self.p1 + self.p2);
+        if !(self.p6 * m11_min > self.p4 * self.p4) {
+            return Err(Error::invalid(
+                "plant.p4",
+                self.p4,
+                format!(
+                    "the inertia matrix [[M1, M2], [M2^T, M3]] is not positive definite at cos^2 q12 = {}: need p4^2 < p6 min(p1, p1 + p2) = {}",
+                    if self.p2 < 0.0 { 1 } else { 0 },
+                    self.p6 * m11_min
+                ),
+            ));
+        }
+        Ok(())
     }
     fn as_lagrangian(&self) -> Option<&dyn Lagrangian> {
         Some(self)

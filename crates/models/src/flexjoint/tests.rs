@@ -489,6 +489,34 @@ fn bad_parameters_are_refused_with_their_key() {
     assert!(p.check_assumption_4().unwrap_err().to_string().contains("plant.m2[1][2]"));
 }
 
+/// `FlexJoint2::validate`'s closed-form test of M > 0 (Schur complement)
+/// against the sampled Cholesky test the n-link arm uses, on random inertia
+/// parameters around the positive-definiteness boundary: they agree wherever
+/// the margin p6 min(p1, p1 + p2) - p4^2 exceeds 1e-6 relative (the sampled
+/// test's pivot tolerance is 1e-12; near the boundary its 67 configurations
+/// may miss cos^2 q12 = 0 or 1 exactly, so that band is skipped).
+#[test]
+fn flexjoint2_closed_form_mass_test_agrees_with_sampling() {
+    let mut rng = Rng(31);
+    let (mut ok, mut refused) = (0, 0);
+    for _ in 0..2000 {
+        let r = rng.vec(4, 1.0);
+        let p = FlexJoint2 { p1: 1.0 + r[0].abs() * 4.0, p2: r[1] * 3.0, p4: r[2] * 3.0, p6: 0.5 + r[3].abs() * 2.0, ..Default::default() };
+        if p.p1 + p.p2 <= 0.1 {
+            continue;
+        }
+        let margin = p.p6 * p.p1.min(p.p1 + p.p2) - p.p4 * p.p4;
+        if margin.abs() < 1e-6 * p.p4 * p.p4 {
+            continue;
+        }
+        let closed = p.validate();
+        let sampled = check_mass_matrix(&p, "plant.p2", "plant.p4");
+        assert_eq!(closed.is_ok(), sampled.is_ok(), "{p:?}: closed form {closed:?}, sampled {sampled:?}");
+        if closed.is_ok() { ok += 1 } else { refused += 1 }
+    }
+    assert!(ok > 200 && refused > 200, "both sides of the boundary: {ok} accepted, {refused} refused");
+}
+
 /// A jet of `len` coefficients: value `v0`, the others uniform in [-1, 1].
 fn random_jet(rng: &mut Rng, v0: f64, len: usize) -> Jet {
     let mut c = rng.vec(len, 1.0);
