@@ -130,7 +130,6 @@
 //! turns it off.
 
 use std::cell::RefCell;
-use std::collections::HashMap;
 use std::fmt;
 use std::hash::{BuildHasherDefault, Hasher};
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
@@ -201,7 +200,7 @@ impl Bin {
 }
 
 /// A node of the graph: an operation on earlier nodes (by index).
-#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
 enum Op {
     Input(u32),
     /// The bits of the constant (so `-0.0` and each NaN are their own constants).
@@ -212,6 +211,24 @@ enum Op {
     Powf(u32, u64),
     /// [`root_node`]`(x, n)`, `n` not 1, 2 or 3.
     Root(u32, u32),
+}
+
+/// Two words per node (an injective packing, so equal keys are equal ops):
+/// the derived `Hash` fed the hasher four times for a binary node.
+impl std::hash::Hash for Op {
+    #[inline]
+    fn hash<H: Hasher>(&self, h: &mut H) {
+        let (tag, a, b) = match *self {
+            Op::Input(i) => (0, i as u64, 0),
+            Op::Const(bits) => (1, 0, bits),
+            Op::Un(u, x) => (2 | (u as u64) << 3, x as u64, 0),
+            Op::Bin(op, x, y) => (3 | (op as u64) << 3, x as u64, y as u64),
+            Op::Powf(x, p) => (4, x as u64, p),
+            Op::Root(x, n) => (5, x as u64, n as u64),
+        };
+        h.write_u64(tag | a << 8);
+        h.write_u64(b);
+    }
 }
 
 impl Op {
@@ -266,7 +283,11 @@ impl Hasher for Fx {
     }
 }
 
-type FxMap<K, V> = HashMap<K, V, BuildHasherDefault<Fx>>;
+#[inline]
+fn op_hash(op: &Op) -> u64 {
+    use std::hash::BuildHasher;
+    BuildHasherDefault::<Fx>::default().hash_one(op)
+}
 
 // ---------------------------------------------------------------------------
 // The graph under construction
@@ -282,7 +303,9 @@ struct Graph {
     ops: Vec<Op>,
     /// The value of each node at the trace point.
     values: Vec<f64>,
-    index: FxMap<Op, u32>,
+    /// The node ids, hashed by their operation (hash-consing): the table
+    /// holds 4-byte ids and compares through `ops`.
+    index: hashbrown::HashTable<u32>,
     /// Operations the traced code asked for (constants not counted) ...
     requested: usize,
     /// ... answered by an existing node ...
@@ -298,7 +321,7 @@ struct Graph {
 /// A finished graph's buffers, cleared, for the next trace on this thread: a
 /// parameter sweep traces a closed loop per sample, and growing a fresh table
 /// and fresh vectors each time was a fifth of such a small trace (perf).
-type Buffers = (Vec<Op>, Vec<f64>, FxMap<Op, u32>);
+type Buffers = (Vec<Op>, Vec<f64>, hashbrown::HashTable<u32>);
 
 thread_local! {
     static SPARE: RefCell<Option<Buffers>> = const { RefCell::new(None) };
@@ -343,15 +366,33 @@ impl Graph {
         let id = self.ops.len() as u32;
         self.ops.push(op);
         self.values.push(value);
-        self.index.insert(op, id);
+        let ops = &self.ops;
+        self.index.insert_unique(op_hash(&op), id, |&k| op_hash(&ops[k as usize]));
         id
+    }
+
+    /// The node of `op`, if there is one.
+    #[inline]
+    fn find(&self, op: Op) -> Option<u32> {
+        self.index.find(op_hash(&op), |&k| self.ops[k as usize] == op).copied()
     }
 
     /// The node of `op` (whose operands are canonical already), made if new.
     fn intern(&mut self, op: Op) -> u32 {
-        if let Some(&id) = self.index.get(&op) {
-            self.merged += 1;
-            return id;
+        let hash = op_hash(&op);
+        let ops = &self.ops;
+        let slot = match self.index.entry(hash, |&k| ops[k as usize] == op, |&k| op_hash(&ops[k as usize])) {
+            hashbrown::hash_table::Entry::Occupied(e) => {
+                if !matches!(op, Op::Const(_)) {
+                    self.merged += 1;
+                }
+                return *e.get();
+            }
+            hashbrown::hash_table::Entry::Vacant(e) => e,
+        };
+        if self.ops.len() >= u32::MAX as usize {
+            self.full = true; // reported by `trace`; any existing node keeps the code running
+            return 0;
         }
         let v = |k: u32| self.values[k as usize];
         let value = match op {
@@ -362,15 +403,15 @@ impl Graph {
             Op::Powf(a, p) => v(a).powf(f64::from_bits(p)),
             Op::Root(a, n) => root_node(v(a), n),
         };
-        self.push(op, value)
+        let id = self.ops.len() as u32;
+        slot.insert(id);
+        self.ops.push(op);
+        self.values.push(value);
+        id
     }
 
     fn constant(&mut self, v: f64) -> u32 {
-        let op = Op::Const(v.to_bits());
-        match self.index.get(&op) {
-            Some(&id) => id,
-            None => self.push(op, v),
-        }
+        self.intern(Op::Const(v.to_bits()))
     }
 
     fn konst(&self, id: u32) -> Option<f64> {
@@ -411,8 +452,8 @@ impl Graph {
     fn neg_of(&mut self, a: u32) -> u32 {
         match self.ops[a as usize] {
             Op::Un(Un::Neg, inner) => inner,
-            _ => match self.index.get(&Op::Un(Un::Neg, a)) {
-                Some(&id) => id,
+            _ => match self.find(Op::Un(Un::Neg, a)) {
+                Some(id) => id,
                 None => self.intern(Op::Un(Un::Neg, a)),
             },
         }
@@ -1052,8 +1093,8 @@ fn steps(g: &Graph, live: &[bool], outputs: &[u32], fuse_mul_add: bool) -> Vec<S
         let (args, m) = op.operands();
         let step = |code: Code, args: [u32; 3], n_args: usize| Step { node: op, code, dst: [i as u32, u32::MAX], args, n_args };
         let partner = match op {
-            Op::Un(Un::Sin, a) => g.index.get(&Op::Un(Un::Cos, a)).map(|&c| (i as u32, c, a)),
-            Op::Un(Un::Cos, a) => g.index.get(&Op::Un(Un::Sin, a)).map(|&s| (s, i as u32, a)),
+            Op::Un(Un::Sin, a) => g.find(Op::Un(Un::Cos, a)).map(|c| (i as u32, c, a)),
+            Op::Un(Un::Cos, a) => g.find(Op::Un(Un::Sin, a)).map(|s| (s, i as u32, a)),
             _ => None,
         };
         if let Some((s, c, a)) = partner.filter(|&(s, c, _)| live[s as usize] && live[c as usize]) {
