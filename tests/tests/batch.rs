@@ -343,6 +343,14 @@ fn family_of(wrap: fn(nrfl_models::FlexJoint2) -> std::sync::Arc<dyn Plant>) {
             x
         })
         .collect();
+    // The lanes trace each law with its plant (`Controller::on_symbols`): the
+    // controllers' own tapes are not traced (until the scalar runs below).
+    let samples: Vec<Sample> =
+        models.iter().zip(&x0s).map(|((p, c), x0)| Sample { plant: p.as_ref(), controller: c.as_ref(), x0 }).collect();
+    simulate_family(&samples, 0.0, &cfg);
+    if wrap(nrfl_models::FlexJoint2::default()).on_symbols().is_some() {
+        assert!(format!("{:?}", models[1].1).contains("not traced yet"), "{:?}", models[1].1);
+    }
     for method in METHODS {
         let sampled = SimConfig { method, output_dt: Some(0.05), ..cfg.clone() };
         let sampled = (method == Method::Dopri5).then_some(sampled); // DOP853 with output_dt runs one at a time

@@ -48,6 +48,38 @@ impl PartialEq for CompiledLaw {
     }
 }
 
+/// A [`CompiledLaw`] traced at its first use, not at build: a parameter
+/// sweep builds a controller per sample and, on lanes, traces each one's law
+/// together with its plant ([`nrfl_core::Controller::on_symbols`]), so a tape
+/// of the law alone would be traced and compiled for nothing (on
+/// `flexjoint2-stiffness`: a third of a model's construction).
+#[derive(Clone, Default)]
+pub struct LazyLaw(std::sync::OnceLock<Option<CompiledLaw>>);
+
+impl LazyLaw {
+    /// The law, traced by `trace` the first time (`None` if it does not trace).
+    pub fn get_or_trace(&self, trace: impl FnOnce() -> Option<CompiledLaw>) -> Option<&CompiledLaw> {
+        self.0.get_or_init(trace).as_ref()
+    }
+}
+
+impl fmt::Debug for LazyLaw {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0.get() {
+            Some(Some(law)) => law.fmt(f),
+            Some(None) => f.write_str("LazyLaw(untraceable)"),
+            None => f.write_str("LazyLaw(not traced yet)"),
+        }
+    }
+}
+
+/// As [`CompiledLaw`]'s: a function of the controller's other fields.
+impl PartialEq for LazyLaw {
+    fn eq(&self, _other: &Self) -> bool {
+        true
+    }
+}
+
 thread_local! {
     // One register file per thread and scalar: the controllers are shared
     // (`&self`, `Sync`) by the sweep's threads, each of which evaluates one law.

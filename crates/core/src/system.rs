@@ -219,6 +219,20 @@ pub trait Controller: Control<f64> + Debug + Send + Sync {
     fn straight_line(&self) -> Option<StraightLine<'_>> {
         None
     }
+    /// The feedback as generic code on [`crate::trace::Sym`], so that a sweep
+    /// can trace it together with the plant ([`Plant::on_symbols`]) into one
+    /// closed-loop tape, without first tracing the law alone. Offer it
+    /// (`Some(self)`) under the promise of [`Controller::straight_line`]: in the
+    /// default mode, for every `t` and `x`, it performs the operations of
+    /// `control` on `f64` (no switching, no time, no branch on a value; a
+    /// branch is caught at trace time and the sample then runs unbatched). A
+    /// parameter sweep builds a controller per sample, and each would
+    /// otherwise trace and compile its law once more than it runs it; a
+    /// controller offering this can trace its own tape lazily, at its first
+    /// `f64` call.
+    fn on_symbols(&self) -> Option<&dyn Control<crate::trace::Sym>> {
+        None
+    }
     /// Hybrid switching: modes, guards and the mode update at events.
     fn switching(&self) -> Option<&dyn Switching> {
         None

@@ -123,11 +123,10 @@ pub fn simulate_many(
     // (a singular surface is monitored as on `Shared` lanes, below).
     let closed = ClosedTape::trace(plant, controller, &x0s[0]);
     if let Some(closed) = closed {
-        let fixed = controller.straight_line().map_or(&[][..], |l| l.fixed);
-        let tape = Arc::new(closed.0);
-        let mut file = LaneFile::new(tape.clone(), fixed.len());
+        let tape = Arc::new(closed.tape);
+        let mut file = LaneFile::new(tape.clone(), closed.fixed.len());
         for l in 0..LANES {
-            let loaded = file.load_lane(l, &tape, fixed);
+            let loaded = file.load_lane(l, &tape, closed.fixed);
             debug_assert!(loaded, "a tape runs its own program");
         }
         let file = RefCell::new(file);
@@ -137,20 +136,39 @@ pub fn simulate_many(
 }
 
 /// The closed loop as one tape: inputs $[x, \text{fixed}]$ (the law's fixed
-/// inputs), outputs $[u, \dot x]$ with $u$ the controller's tape
-/// ([`Controller::straight_line`]) and $\dot x$ the plant's field on it
-/// ([`Plant::on_symbols`]), traced together so that what both compute (on the
-/// robots: $\sin$ and $\cos$ of the link angles, the link inertia, the
-/// bias forces that the torque cancels) is computed once. The same operations
-/// as the law's tape followed by the plant's `f64` code, so each lane is
-/// still the scalar run bit for bit.
-struct ClosedTape(Tape);
+/// inputs), outputs $[u, \dot x]$ with $u$ the controller's law and $\dot x$
+/// the plant's field on it ([`Plant::on_symbols`]), traced together so that
+/// what both compute (on the robots: $\sin$ and $\cos$ of the link angles,
+/// the link inertia, the bias forces that the torque cancels) is computed
+/// once. The law is the controller's generic code where it offers it
+/// ([`Controller::on_symbols`]; no fixed inputs), else its tape
+/// ([`Controller::straight_line`]) replayed. Either way the same operations
+/// as the controller's `f64` law followed by the plant's `f64` code, so each
+/// lane is still the scalar run bit for bit.
+struct ClosedTape<'c> {
+    tape: Tape,
+    fixed: &'c [f64],
+}
 
-impl ClosedTape {
-    fn trace(plant: &dyn Plant, controller: &dyn Controller, x0: &[f64]) -> Option<Self> {
-        let (f, law) = (plant.on_symbols()?, controller.straight_line()?);
+impl<'c> ClosedTape<'c> {
+    fn trace(plant: &dyn Plant, controller: &'c dyn Controller, x0: &[f64]) -> Option<Self> {
+        let f = plant.on_symbols()?;
         let (n, m) = (plant.n_states(), plant.n_inputs());
-        if x0.len() != n || law.tape.n_inputs() != n + law.fixed.len() || law.tape.n_outputs() != m {
+        if x0.len() != n || controller.n_inputs() != m {
+            return None;
+        }
+        if let Some(law) = controller.on_symbols() {
+            let tape = nrfl_core::trace::trace(x0, |s| {
+                let mut out = vec![Sym::cst(f64::NAN); m + n];
+                let (u, dx) = out.split_at_mut(m);
+                law.control(f64::NAN, s, &Mode::default(), u);
+                f.xdot(f64::NAN, s, u, dx);
+                out
+            });
+            return tape.ok().map(|tape| ClosedTape { tape, fixed: &[] });
+        }
+        let law = controller.straight_line()?;
+        if law.tape.n_inputs() != n + law.fixed.len() || law.tape.n_outputs() != m {
             return None;
         }
         let inputs: Vec<f64> = x0.iter().chain(law.fixed).copied().collect();
@@ -162,7 +180,7 @@ impl ClosedTape {
             }
             out
         });
-        tape.ok().map(ClosedTape)
+        tape.ok().map(|tape| ClosedTape { tape, fixed: law.fixed })
     }
 }
 
@@ -190,13 +208,18 @@ impl Sample<'_> {
 /// plant on `f64`) with the same dimensions.
 pub fn same_family(a: (&dyn Plant, &dyn Controller), b: (&dyn Plant, &dyn Controller), cfg: &SimConfig) -> bool {
     let family = |p: &dyn Plant, c: &dyn Controller| lanes_eligible(p, c, cfg) && c.singular_surface().is_none();
+    if !(family(a.0, a.1) && family(b.0, b.1) && a.0.n_states() == b.0.n_states() && a.0.n_inputs() == b.0.n_inputs()) {
+        return false;
+    }
+    // Laws traced with their plants: the programs are compared when each lane
+    // loads its closed-loop tape (a sample whose program differs runs alone),
+    // so grouping needs no tape of the law alone.
+    let traces = |p: &dyn Plant, c: &dyn Controller| p.on_symbols().is_some() && c.on_symbols().is_some();
+    if traces(a.0, a.1) && traces(b.0, b.1) {
+        return true;
+    }
     let (Some(la), Some(lb)) = (a.1.straight_line(), b.1.straight_line()) else { return false };
-    family(a.0, a.1)
-        && family(b.0, b.1)
-        && a.0.n_states() == b.0.n_states()
-        && a.0.n_inputs() == b.0.n_inputs()
-        && la.fixed.len() == lb.fixed.len()
-        && la.tape.same_program(lb.tape)
+    la.fixed.len() == lb.fixed.len() && la.tape.same_program(lb.tape)
 }
 
 /// Runs samples of different models (a parameter sweep: each sample its own
@@ -206,19 +229,21 @@ pub fn same_family(a: (&dyn Plant, &dyn Controller), b: (&dyn Plant, &dyn Contro
 /// in one run of their shared program ([`LaneFile`]). Samples outside the first one's family
 /// ([`same_family`]) run alone.
 pub fn simulate_family(samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
-    let first = samples.first().map(|s| (s.plant, s.controller));
-    let Some(law) = first.filter(|f| same_family(*f, *f, cfg)).and_then(|f| f.1.straight_line()) else {
-        return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
+    let alone = || samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
+    let Some(&first) = samples.first().filter(|f| same_family((f.plant, f.controller), (f.plant, f.controller), cfg)) else {
+        return alone();
     };
     if cfg.validate().is_err() || samples.len() < MIN_BATCH {
-        return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
+        return alone();
     }
-    let first = samples[0];
     // Law and plant in one tape per sample when the plants trace (else each lane's plant on `f64`).
     if let Some(closed) = ClosedTape::trace(first.plant, first.controller, first.x0) {
-        let file = RefCell::new(LaneFile::new(Arc::new(closed.0), law.fixed.len()));
+        let file = RefCell::new(LaneFile::new(Arc::new(closed.tape), closed.fixed.len()));
         return run_batch(LaneEval::Closed { file: &file, per_sample: true }, samples, t0, cfg);
     }
+    let Some(law) = first.controller.straight_line() else {
+        return alone();
+    };
     let file = RefCell::new(LaneFile::new(law.tape.clone(), law.fixed.len()));
     run_batch(LaneEval::Family { file: &file, plants: [first.plant; LANES] }, samples, t0, cfg)
 }
@@ -440,6 +465,19 @@ struct LaneModel<'a> {
     plant: &'a dyn Plant,
     controller: &'a dyn Controller,
     target: Vec<f64>,
+    /// This sample's closed-loop tape (per-sample closed lanes), for its scalar steps.
+    closed: Option<ClosedTape<'a>>,
+}
+
+impl<'a> LaneModel<'a> {
+    /// The scalar closed loop in `mode`, by the lane's tape where it has one.
+    fn closed_loop(&self, mode: Mode, m: usize) -> ClosedLoop<'_> {
+        let sys = ClosedLoop::new(self.plant, self.controller, mode, m);
+        match &self.closed {
+            Some(c) => sys.with_tape(&c.tape, c.fixed),
+            None => sys,
+        }
+    }
 }
 
 struct LaneRun<'a, M: LaneMethod> {
@@ -523,13 +561,11 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             plants[l] = plant;
             self.eval = LaneEval::Family { file, plants };
         }
+        let mut closed = None;
         if let LaneEval::Closed { file, per_sample: true } = self.eval {
             // this sample's law and plant, traced; its constants and fixed inputs into lane l
-            let loaded = controller
-                .straight_line()
-                .zip(ClosedTape::trace(plant, controller, x0))
-                .is_some_and(|(law, closed)| file.borrow_mut().load_lane(l, &closed.0, law.fixed));
-            if !loaded || plant.n_states() != self.n || plant.n_inputs() != self.m {
+            closed = ClosedTape::trace(plant, controller, x0).filter(|c| file.borrow_mut().load_lane(l, &c.tape, c.fixed));
+            if closed.is_none() || plant.n_states() != self.n || plant.n_inputs() != self.m {
                 return Start::Scalar;
             }
         }
@@ -537,8 +573,9 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         let target = controller.equilibrium().filter(|e| e.len() == self.n).unwrap_or_default();
         let has_singular = singular_at(controller, t0, x0, &mode).is_some();
         let converge_tol = self.cfg.converge_tol_for(distance(x0, &target));
-        self.models[l] = Some(LaneModel { plant, controller, target });
-        let sys = ClosedLoop::new(plant, controller, mode, self.m);
+        self.models[l] = Some(LaneModel { plant, controller, target, closed });
+        let model = self.models[l].as_ref().expect("just set");
+        let sys = model.closed_loop(mode, self.m);
         // A fresh stepper's counters (Stats survive `init`).
         *M::scalar_stats(&mut self.scalar) = Stats::default();
         if let Err(e) = self.scalar.init(&sys, t0, x0) {
@@ -781,7 +818,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
         let n = self.n;
         let st = &self.lane[l];
         let model = self.models[l].as_ref().expect("a busy lane has its model");
-        let (plant, controller) = (model.plant, model.controller);
+        let controller = model.controller;
         // Built only where needed: a `Mode` is 152 bytes, and copying it
         // twice per lane step was 6 % of a chained sweep.
         let guards = || RunGuards {
@@ -804,7 +841,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             // Locate the event on this lane's dense output with the scalar code,
             // as `advance` does: the dense output made ready, then the search.
             self.method.load(&mut self.scalar, l, st, &self.x, &self.x_prev);
-            let sys = ClosedLoop::new(plant, controller, mode, self.m);
+            let sys = model.closed_loop(mode, self.m);
             if let Err(e) = self.scalar.prepare_dense(&sys) {
                 let x = self.lane_x(&self.x, l)[..n].to_vec();
                 return Some(self.summary(l, failure_outcome(e), st.t, x, st.max_u, self.scalar.stats()));
@@ -846,7 +883,7 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
             if st.next_output <= st.t {
                 // the output samples in this step, on its dense output (the scalar code)
                 self.method.load(&mut self.scalar, l, st, &self.x, &self.x_prev);
-                let sys = ClosedLoop::new(plant, controller, self.mode.unwrap_or_default(), self.m);
+                let sys = model.closed_loop(self.mode.unwrap_or_default(), self.m);
                 let st = &mut self.lane[l];
                 output_samples(&self.scalar, &sys, dt, st.t, &mut st.next_output, &mut st.max_u);
             }

@@ -5,9 +5,9 @@
 //! domain, non-finite, singular surface reached, horizon reached, step budget spent, switch limit,
 //! chattering, solver failure. Errors ([`SimError`]) are for bad input only.
 
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 
-use nrfl_core::{Controller, Crossing, Mode, Plant, initial_mode, mode_name, n_guards, singular_at};
+use nrfl_core::{Controller, Crossing, Mode, Plant, Scratch, Tape, initial_mode, mode_name, n_guards, singular_at};
 use serde::{Deserialize, Serialize};
 
 use crate::ode::{
@@ -296,7 +296,41 @@ pub(crate) struct ClosedLoop<'a> {
     last_t: Cell<f64>,
     last_x: [Cell<f64>; MAX_STATES],
     last_u: [Cell<f64>; MAX_INPUTS],
+    /// The controller and plant as one tape, where a batch traced it.
+    tape: Option<TapeLoop<'a>>,
 }
+
+/// A closed loop's tape of $[x, \text{fixed}] \mapsto [u, \dot x]$ (the
+/// sweep's per-sample lanes trace one, `batch::ClosedTape`), evaluated on
+/// `f64`: the same operations as the controller's `control` followed by the
+/// plant's `xdot` (the tracing contract), so a lane's scalar start and events
+/// need neither the controller's own tape nor its jet code.
+struct TapeLoop<'a> {
+    tape: &'a Tape,
+    fixed: &'a [f64],
+    scratch: RefCell<Scratch<f64>>,
+}
+
+impl TapeLoop<'_> {
+    fn eval(&self, x: &[f64], u: &mut [f64], dx: &mut [f64]) {
+        let (n, m) = (x.len(), u.len());
+        let mut inputs = [0.0; MAX_STATES + MAX_FIXED];
+        let mut out = [0.0; MAX_INPUTS + MAX_STATES];
+        let ok = n <= MAX_STATES && self.fixed.len() <= MAX_FIXED && dx.len() == n && {
+            inputs[..n].copy_from_slice(x);
+            inputs[n..n + self.fixed.len()].copy_from_slice(self.fixed);
+            self.tape.eval(&inputs[..n + self.fixed.len()], &mut out[..m + n], &mut self.scratch.borrow_mut()).is_ok()
+        };
+        if !ok {
+            out.fill(f64::NAN);
+        }
+        u.copy_from_slice(&out[..m]);
+        dx.copy_from_slice(&out[m..m + dx.len()]);
+    }
+}
+
+/// Fixed inputs of a closed-loop tape evaluated on `f64` (more: NaN, the run then ends non-finite).
+const MAX_FIXED: usize = 64;
 
 /// States beyond this are not cached (the cache is only an optimization).
 pub(crate) const MAX_STATES: usize = 16;
@@ -311,7 +345,16 @@ impl<'a> ClosedLoop<'a> {
             last_t: Cell::new(f64::NAN),
             last_x: std::array::from_fn(|_| Cell::new(f64::NAN)),
             last_u: std::array::from_fn(|_| Cell::new(0.0)),
+            tape: None,
         }
+    }
+
+    /// Evaluates the closed loop by its tape (inputs $[x, \text{fixed}]$,
+    /// outputs $[u, \dot x]$), which must perform the controller's and the
+    /// plant's `f64` operations in this mode.
+    pub(crate) fn with_tape(mut self, tape: &'a Tape, fixed: &'a [f64]) -> Self {
+        self.tape = Some(TapeLoop { tape, fixed, scratch: RefCell::new(Scratch::new()) });
+        self
     }
 
     #[inline]
@@ -323,7 +366,13 @@ impl<'a> ClosedLoop<'a> {
             }
             return;
         }
-        self.controller.control(t, x, &self.mode, &mut u[..m]);
+        match &self.tape {
+            Some(tl) => {
+                let mut dx = [0.0; MAX_STATES];
+                tl.eval(x, &mut u[..m], &mut dx[..x.len().min(MAX_STATES)]);
+            }
+            None => self.controller.control(t, x, &self.mode, &mut u[..m]),
+        }
     }
 }
 
@@ -335,8 +384,13 @@ impl OdeSystem for ClosedLoop<'_> {
     fn rhs(&self, t: f64, x: &[f64], dx: &mut [f64]) {
         let m = self.n_inputs;
         let mut u = [0.0; MAX_INPUTS];
-        self.controller.control(t, x, &self.mode, &mut u[..m]);
-        self.plant.xdot(t, x, &u[..m], dx);
+        match &self.tape {
+            Some(tl) => tl.eval(x, &mut u[..m], dx),
+            None => {
+                self.controller.control(t, x, &self.mode, &mut u[..m]);
+                self.plant.xdot(t, x, &u[..m], dx);
+            }
+        }
         if x.len() <= MAX_STATES {
             self.last_t.set(t);
             for (c, v) in self.last_x.iter().zip(x) {

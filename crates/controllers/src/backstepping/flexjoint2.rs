@@ -59,9 +59,10 @@
 //! $\dot\alpha_{i-1}(t)$ is the derivative of the series $\alpha_{i-1}(\xi(t))$.
 
 use nrfl_core::mechanics::partial_feedback;
+use nrfl_core::trace::Sym;
 use nrfl_core::{Batch, Control, Controller, Error, Jet, Mode, Plant, Scalar, Switching};
 
-use crate::compiled::CompiledLaw;
+use crate::compiled::{CompiledLaw, LazyLaw};
 
 use super::design::{self, Horizon, Regulation};
 use nrfl_models::FlexJoint2;
@@ -166,9 +167,9 @@ pub struct FlexJoint2Backstepping {
     bandwidth: bool,
     /// The planned path's horizon rule, if the run tracks one.
     path: Option<Horizon>,
-    /// The step-regulation torque law traced to a tape ([`crate::compiled`]);
-    /// the jet code below is the definition and the fallback.
-    compiled: Option<CompiledLaw>,
+    /// The step-regulation torque law traced to a tape ([`crate::compiled`]) at
+    /// its first use; the jet code below is the definition and the fallback.
+    compiled: LazyLaw,
 }
 
 /// Number of Taylor coefficients: orders 0..=7 (the 7th derivative of $\alpha_1$).
@@ -212,7 +213,15 @@ impl FlexJoint2Backstepping {
         }
         let s = design::step_scales(&step_couplings(plant), 1.0);
         let sigma = std::array::from_fn(|i| s[i]);
-        Ok(FlexJoint2Backstepping { plant: plant.clone(), gains, sigma, omega: 1.0, bandwidth: false, path: None, compiled: None })
+        Ok(FlexJoint2Backstepping {
+            plant: plant.clone(),
+            gains,
+            sigma,
+            omega: 1.0,
+            bandwidth: false,
+            path: None,
+            compiled: LazyLaw::default(),
+        })
     }
 
     /// The bandwidth design of [`design`]: scaled couplings $\omega$ (default
@@ -229,22 +238,25 @@ impl FlexJoint2Backstepping {
         Ok(self.compile())
     }
 
-    /// Traces the step-regulation torque law $x \mapsto \tau(x, \alpha_8(x))$ ((32) with
-    /// $v$ of the recursion above) once, at the equilibrium (the tape holds for every state).
+    /// Forgets the traced law (the gains changed): [`FlexJoint2Backstepping::compiled`]
+    /// traces the step-regulation torque law again at its next use.
     fn compile(mut self) -> Self {
-        self.compiled = None;
-        let x0 = self.equilibrium();
-        let law = CompiledLaw::trace(&x0, |x| {
-            let (_, v) = self.z_and_v_generic(x);
-            torque(&self.plant, x, v).to_vec()
-        });
-        self.compiled = law;
+        self.compiled = LazyLaw::default();
         self
     }
 
-    /// The compiled law (`None` only if tracing failed; it does not for this law).
+    /// The step-regulation torque law $x \mapsto \tau(x, \alpha_8(x))$ ((32) with
+    /// $v$ of the recursion above) traced once, at the equilibrium (the tape
+    /// holds for every state), at the first call. `None` only if tracing
+    /// failed; it does not for this law.
     pub fn compiled(&self) -> Option<&CompiledLaw> {
-        self.compiled.as_ref()
+        self.compiled.get_or_trace(|| CompiledLaw::trace(&self.equilibrium(), |x| self.torque_generic(x).to_vec()))
+    }
+
+    /// The step-regulation torque on any scalar, by the jet code.
+    fn torque_generic<S: Scalar>(&self, x: &[S]) -> [S; 2] {
+        let (_, v) = self.z_and_v_generic(x);
+        torque(&self.plant, x, v)
     }
 
     /// The step-regulation torque by the jet code itself (the definition the
@@ -404,7 +416,7 @@ impl FlexJoint2Backstepping {
 
 impl Control<f64> for FlexJoint2Backstepping {
     fn control(&self, t: f64, x: &[f64], mode: &Mode, u: &mut [f64]) {
-        match &self.compiled {
+        match self.compiled() {
             Some(law) if mode.id != design::MODE_PATH => law.eval(x, &mut u[..2]),
             _ => {
                 let v = self.z_and_v_at(t, x, mode).1;
@@ -414,10 +426,18 @@ impl Control<f64> for FlexJoint2Backstepping {
     }
 }
 
+/// The step-regulation law on symbols: what [`FlexJoint2Backstepping::compiled`]
+/// traces, for a sweep to trace it with the plant ([`Controller::on_symbols`]).
+impl Control<Sym> for FlexJoint2Backstepping {
+    fn control(&self, _t: f64, x: &[Sym], _mode: &Mode, u: &mut [Sym]) {
+        u[..2].copy_from_slice(&self.torque_generic(x));
+    }
+}
+
 /// The compiled step law on lanes ([`Controller::on_lanes`] offers it only without a path).
 impl Control<Batch> for FlexJoint2Backstepping {
     fn control(&self, _t: f64, x: &[Batch], _mode: &Mode, u: &mut [Batch]) {
-        match &self.compiled {
+        match self.compiled() {
             Some(law) => law.eval_lanes(x, &mut u[..2]),
             None => u.fill(Batch::splat(f64::NAN)),
         }
@@ -442,12 +462,16 @@ impl Controller for FlexJoint2Backstepping {
     }
     /// The compiled step law, time-invariant and branch-free: sweeps batch it.
     fn on_lanes(&self) -> Option<&dyn Control<Batch>> {
-        (self.path.is_none() && self.compiled.is_some()).then_some(self as &dyn Control<Batch>)
+        (self.path.is_none() && self.compiled().is_some()).then_some(self as &dyn Control<Batch>)
     }
     /// The compiled step law (inputs: the state), without a path.
     fn straight_line(&self) -> Option<nrfl_core::StraightLine<'_>> {
-        let law = self.compiled.as_ref().filter(|_| self.path.is_none())?;
+        let law = self.compiled().filter(|_| self.path.is_none())?;
         Some(nrfl_core::StraightLine { tape: law.tape(), fixed: &[] })
+    }
+    /// The jet code on symbols (the code the compiled law is traced from), without a path.
+    fn on_symbols(&self) -> Option<&dyn Control<Sym>> {
+        self.path.is_none().then_some(self as &dyn Control<Sym>)
     }
     /// Every scaled coupling of the error dynamics is $\omega$ ([`design::error_poles`]).
     fn gain_design(&self) -> Option<nrfl_core::design::GainDesign> {
