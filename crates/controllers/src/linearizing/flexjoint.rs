@@ -43,7 +43,7 @@ use nrfl_models::FlexJoint;
 use serde::{Deserialize, Serialize};
 
 use crate::backstepping::design::{self as path_design, Horizon, Regulation};
-use crate::compiled::CompiledLaw;
+use crate::compiled::{CompiledLaw, LazyLaw};
 
 pub use super::{Linearization, TorqueModel};
 
@@ -55,12 +55,14 @@ pub struct FlexJointLinearizing {
     pub gains: Vec<f64>,
     /// The cascade input $[x, l] \mapsto u$ of (23), (26) traced to a tape
     /// ([`crate::compiled`]) with the gains as inputs (so it holds for any
-    /// `gains`); the jet code is the definition and the fallback.
-    compiled: Option<CompiledLaw>,
+    /// `gains`), at its first use; the jet code is the definition and the fallback.
+    compiled: LazyLaw,
     /// The whole law $[x, l] \mapsto \tau$: the cascade input, then the motor
     /// torque (21) in the explicit branch-free form of
-    /// [`nrfl_models::flexjoint::flex_plant_input`], as one tape (on `f64` and lanes).
-    compiled_torque: Option<CompiledLaw>,
+    /// [`nrfl_models::flexjoint::flex_plant_input`], as one tape (on `f64` and
+    /// lanes), at its first use (a family sweep's lanes trace the law with the
+    /// plant instead, [`Controller::on_symbols`]).
+    compiled_torque: LazyLaw,
     /// The planned path's horizon rule, if the run tracks one ([`Self::with_path`]).
     path: Option<Horizon>,
 }
@@ -74,9 +76,7 @@ impl FlexJointLinearizing {
         })?;
         let n = plant.n_links();
         super::check_gains(&gains, 4 * n)?;
-        let mut c = FlexJointLinearizing { plant, gains, compiled: None, compiled_torque: None, path: None };
-        c.compiled = c.trace();
-        c.compiled_torque = c.trace_whole();
+        let c = FlexJointLinearizing { plant, gains, compiled: LazyLaw::default(), compiled_torque: LazyLaw::default(), path: None };
         let probe: Vec<f64> = (0..4 * n).map(|i| 0.1 + 0.05 * i as f64).collect();
         let l = c.linearization(&probe);
         if !l.gamma1.is_finite() || l.gamma1.abs() <= 1e-12 {
@@ -223,7 +223,7 @@ impl FlexJointLinearizing {
 
     /// The whole compiled law (`None` if tracing failed).
     pub fn compiled_torque(&self) -> Option<&CompiledLaw> {
-        self.compiled_torque.as_ref()
+        self.compiled_torque.get_or_trace(|| self.trace_whole())
     }
 
     /// The torque by the parts: the compiled cascade input (or the jet code),
@@ -231,7 +231,7 @@ impl FlexJointLinearizing {
     pub fn torque_by_parts(&self, x: &[f64], tau: &mut [f64]) {
         let n = self.n();
         let mut u = vec![0.0; n];
-        match &self.compiled {
+        match self.compiled() {
             Some(law) => {
                 let xl: Vec<f64> = x[..4 * n].iter().chain(&self.gains).copied().collect();
                 law.eval(&xl, &mut u);
@@ -250,7 +250,7 @@ impl FlexJointLinearizing {
 
     /// The compiled cascade input (inputs: the state, then the gains; `None` if tracing failed).
     pub fn compiled(&self) -> Option<&CompiledLaw> {
-        self.compiled.as_ref()
+        self.compiled.get_or_trace(|| self.trace())
     }
 
     /// Track a planned path for $h = q_{1,1}$ from the run's start instead of
@@ -348,7 +348,7 @@ impl FlexJointLinearizing {
 impl Control<f64> for FlexJointLinearizing {
     fn control(&self, t: f64, x: &[f64], mode: &Mode, tau: &mut [f64]) {
         let n = self.n();
-        match &self.compiled_torque {
+        match self.compiled_torque() {
             _ if mode.id == path_design::MODE_PATH => self.torque_at(t, x, mode, tau),
             Some(law) => nrfl_core::linalg::with_scratch(4 * n + self.gains.len(), |buf: &mut [f64]| {
                 self.whole_inputs(x, buf);
@@ -359,10 +359,23 @@ impl Control<f64> for FlexJointLinearizing {
     }
 }
 
+/// The whole step law on symbols (what [`FlexJointLinearizing::compiled_torque`]
+/// traces, with the gains as constants instead of inputs), for a sweep to
+/// trace it with the plant ([`Controller::on_symbols`]).
+impl Control<Sym> for FlexJointLinearizing {
+    fn control(&self, _t: f64, x: &[Sym], _mode: &Mode, tau: &mut [Sym]) {
+        let (n, r) = (self.n(), 4 * self.n());
+        let gains: Vec<Sym> = self.gains.iter().map(|&l| Sym::cst(l)).collect();
+        let mut u = vec![Sym::zero(); n];
+        self.cascade_input_of(&x[..r], &gains, &mut u);
+        nrfl_models::flexjoint::flex_plant_input(&self.plant, &x[..r], &u, &mut tau[..n]);
+    }
+}
+
 /// The whole compiled law on lanes ([`Controller::on_lanes`]).
 impl Control<nrfl_core::Batch> for FlexJointLinearizing {
     fn control(&self, _t: f64, x: &[nrfl_core::Batch], _mode: &Mode, u: &mut [nrfl_core::Batch]) {
-        let Some(law) = &self.compiled_torque else {
+        let Some(law) = self.compiled_torque() else {
             u.fill(nrfl_core::Batch::splat(f64::NAN));
             return;
         };
@@ -378,15 +391,19 @@ impl Controller for FlexJointLinearizing {
     /// The whole compiled step law, time-invariant and branch-free: sweeps batch it
     /// (a planned path depends on time and the start: it runs on `f64`).
     fn on_lanes(&self) -> Option<&dyn Control<nrfl_core::Batch>> {
-        (self.path.is_none() && self.compiled_torque.is_some()).then_some(self as &dyn Control<nrfl_core::Batch>)
+        (self.path.is_none() && self.compiled_torque().is_some()).then_some(self as &dyn Control<nrfl_core::Batch>)
     }
     fn switching(&self) -> Option<&dyn nrfl_core::Switching> {
         self.path.as_ref().map(|_| self as &dyn nrfl_core::Switching)
     }
     /// The whole compiled step law, inputs `[x, l]`: the gains are fixed inputs.
     fn straight_line(&self) -> Option<nrfl_core::StraightLine<'_>> {
-        let law = self.compiled_torque.as_ref().filter(|_| self.path.is_none())?;
+        let law = self.compiled_torque().filter(|_| self.path.is_none())?;
         Some(nrfl_core::StraightLine { tape: law.tape(), fixed: &self.gains })
+    }
+    /// The whole step law on symbols, the gains as constants (without a path).
+    fn on_symbols(&self) -> Option<&dyn Control<Sym>> {
+        self.path.is_none().then_some(self as &dyn Control<Sym>)
     }
     fn n_inputs(&self) -> usize {
         self.plant.n_inputs()
