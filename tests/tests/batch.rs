@@ -494,3 +494,54 @@ fn cascade_linearizing_closed_loop_batch_equals_scalar() {
     }
     assert!(outcomes.len() >= 2, "outcomes {outcomes:?}");
 }
+
+/// The PPR robot under (25) through its normal form (32)-(33): the whole law
+/// traces with the plant (the form's maps on symbols), so one-model sweeps and
+/// a family of robots with other d3 (the controller's model fixed: the
+/// `ppr-mismatch` scenario) run on lanes, with the singular surfaces (the
+/// form's cos q3 = 0 and (25)'s x5 = 0) monitored lane by lane. Each sample
+/// equals its scalar run bit for bit, over at least two outcomes.
+#[test]
+fn ppr_through_its_normal_form_batch_equals_scalar() {
+    use nrfl_controllers::via_form::on_chained_form_traced;
+    use nrfl_models::PprRobot;
+    use nrfl_sim::batch::{Sample, same_family, simulate_family};
+    use std::sync::Arc;
+    let model = PprRobot::default();
+    let law = on_chained_form_traced(&model, ChainedLinearizing::all_poles_at(1.0).unwrap(), "chained-linearizing").unwrap();
+    assert!(law.on_symbols().is_some() && law.singular_surface().is_some());
+    // the closed loop traces (no branch on a value), so the lanes run its tape
+    let closed = nrfl_core::trace::trace(&[1.0, 5.5, -1.2, 0.0, -2.2, 0.0], |x| {
+        let mut out = vec![<nrfl_core::Sym as nrfl_core::Scalar>::zero(); 8];
+        let (u, dx) = out.split_at_mut(2);
+        law.on_symbols().unwrap().control(f64::NAN, x, &nrfl_core::Mode::default(), u);
+        model.on_symbols().unwrap().xdot(f64::NAN, x, u, dx);
+        out
+    });
+    assert!(closed.is_ok(), "{:?}", closed.err());
+    let mut rng = Rng::new(23);
+    // around the start of `ppr-in-w.toml`, q = (1, 5.5, -1.28), dq2 = -2.2
+    let x0s: Vec<Vec<f64>> = (0..3 * LANES + 3)
+        .map(|_| vec![1.0 + 0.5 * rng.uniform(), 5.5 + rng.uniform(), -1.2765617616837088 + 0.3 * rng.uniform(), 0.0, -2.2, 0.0])
+        .collect();
+    let robots: Vec<Arc<dyn Plant>> =
+        (0..x0s.len()).map(|_| Arc::new(PprRobot { d3: 1.0 + 0.02 * rng.uniform(), ..model }) as Arc<dyn Plant>).collect();
+    let cfg = SimConfig { t_end: 15.0, rtol: 1e-9, atol: 1e-12, max_steps: 4000, ..SimConfig::default() };
+    assert!(same_family((robots[0].as_ref(), law.as_ref()), (robots[1].as_ref(), law.as_ref()), &cfg));
+    for method in METHODS {
+        let cfg = SimConfig { method, ..cfg.clone() };
+        assert!(batchable(&model, law.as_ref(), &cfg), "{method:?}");
+        let mut outcomes = std::collections::BTreeSet::new();
+        for (k, (x0, b)) in x0s.iter().zip(simulate_many(&model, law.as_ref(), &x0s, 0.0, &cfg)).enumerate() {
+            assert_eq!(format!("{b:?}"), scalar(&model, law.as_ref(), x0, &cfg), "{method:?}: one model, sample {k}");
+            outcomes.insert(b.map(|r| r.outcome.name().to_string()).unwrap_or_default());
+        }
+        let samples: Vec<Sample> =
+            robots.iter().zip(&x0s).map(|(p, x0)| Sample { plant: p.as_ref(), controller: law.as_ref(), x0 }).collect();
+        for (k, (s, b)) in samples.iter().zip(simulate_family(&samples, 0.0, &cfg)).enumerate() {
+            assert_eq!(format!("{b:?}"), scalar(s.plant, s.controller, s.x0, &cfg), "{method:?}: family, sample {k}");
+            outcomes.insert(b.map(|r| r.outcome.name().to_string()).unwrap_or_default());
+        }
+        assert!(outcomes.contains("singular") && outcomes.len() >= 2, "{method:?}: {outcomes:?}");
+    }
+}

@@ -2,8 +2,9 @@
 //! chained system (16) steers any plant that can be brought into that form
 //! (the PPR robot by (32)-(33)).
 
+use nrfl_core::trace::Sym;
 use nrfl_core::{
-    Certificate, Control, Controller, Coordinates, Crossing, Error, Mode, NormalForm, Plant, Singular, SingularSurface, Switching,
+    Certificate, Control, Controller, Coordinates, Crossing, Error, Mode, NormalForm, Plant, Scalar, Singular, SingularSurface, Switching,
 };
 
 /// `inner` written for the form's coordinates, applied to the plant:
@@ -12,6 +13,22 @@ use nrfl_core::{
 pub struct OnNormalForm<C> {
     model: Box<dyn Plant>,
     inner: C,
+    /// `self` as the law on symbols, where `C` has one ([`on_chained_form_traced`]):
+    /// a function pointer, since the `Controller` impl cannot name that bound.
+    on_symbols: Option<fn(&Self) -> &dyn Control<Sym>>,
+}
+
+/// $u = \Psi^{-1}(x, \kappa(\Phi(x)))$ on symbols, with the form's maps on symbols
+/// ([`NormalForm::to_form_on_symbols`]): the same operations as on `f64`.
+impl<C: Control<Sym>> Control<Sym> for OnNormalForm<C> {
+    fn control(&self, t: f64, x: &[Sym], mode: &Mode, u: &mut [Sym]) {
+        let mut y = [Sym::zero(); 6];
+        let mut w = [Sym::zero(); 2];
+        // offered only where both maps are (`Controller::on_symbols` below)
+        self.form().to_form_on_symbols(x, &mut y);
+        self.inner.control(t, &y, mode, &mut w);
+        self.form().input_to_plant_on_symbols(x, &w, u);
+    }
 }
 
 impl<C> OnNormalForm<C> {
@@ -55,6 +72,12 @@ impl<C: Controller> Controller for OnNormalForm<C> {
     }
     fn coordinates(&self) -> Option<&dyn Coordinates> {
         Some(self)
+    }
+    /// Where the inner law and the form's maps trace and nothing switches: a
+    /// sweep then traces the whole law with the plant and runs it on lanes.
+    fn on_symbols(&self) -> Option<&dyn Control<Sym>> {
+        let traces = self.inner.switching().is_none() && self.form().traces_on_symbols();
+        self.on_symbols.filter(|_| traces).map(|f| f(self))
     }
 }
 
@@ -127,6 +150,26 @@ impl<C: Controller> Coordinates for OnNormalForm<C> {
 /// Builds `law` (written for (16)) for `plant`: directly for the chained
 /// system, through the normal form for plants that have a chained one.
 pub fn on_chained_form<C: Controller + 'static>(plant: &dyn Plant, law: C, name: &str) -> Result<Box<dyn Controller>, Error> {
+    on_chained_form_with(plant, law, name, None)
+}
+
+/// [`on_chained_form`] for a law that is generic code on symbols too: through
+/// a normal form that traces, the whole law is then offered on symbols
+/// ([`Controller::on_symbols`]).
+pub fn on_chained_form_traced<C: Controller + Control<Sym> + 'static>(
+    plant: &dyn Plant,
+    law: C,
+    name: &str,
+) -> Result<Box<dyn Controller>, Error> {
+    on_chained_form_with(plant, law, name, Some(|c| c as &dyn Control<Sym>))
+}
+
+fn on_chained_form_with<C: Controller + 'static>(
+    plant: &dyn Plant,
+    law: C,
+    name: &str,
+    on_symbols: Option<fn(&OnNormalForm<C>) -> &dyn Control<Sym>>,
+) -> Result<Box<dyn Controller>, Error> {
     if let Some(orders) = plant.chained_orders() {
         if orders == [2, 2, 2] {
             return Ok(Box::new(law));
@@ -136,7 +179,9 @@ pub fn on_chained_form<C: Controller + 'static>(plant: &dyn Plant, law: C, name:
         )));
     }
     match plant.normal_form() {
-        Some(f) if f.form() == "chained" && f.n_form_states() == 6 => Ok(Box::new(OnNormalForm { model: plant.clone_box(), inner: law })),
+        Some(f) if f.form() == "chained" && f.n_form_states() == 6 => {
+            Ok(Box::new(OnNormalForm { model: plant.clone_box(), inner: law, on_symbols }))
+        }
         _ => Err(Error::NotApplicable(format!(
             "controller `{name}` needs the chained system (16) or a plant with a chained normal form (e.g. `ppr`); this plant has neither"
         ))),

@@ -44,6 +44,24 @@ pub trait NormalForm: Send + Sync {
     fn singularity(&self, x: &[f64]) -> f64;
     /// Names of the form coordinates (e.g. `x1..x6`).
     fn form_state_names(&self) -> Vec<String>;
+    /// Whether [`NormalForm::to_form_on_symbols`] and
+    /// [`NormalForm::input_to_plant_on_symbols`] are offered: then a controller
+    /// driving the plant through the form ([`Plant::normal_form`]) traces into
+    /// one tape with the plant, and its sweeps run on lanes.
+    fn traces_on_symbols(&self) -> bool {
+        false
+    }
+    /// [`NormalForm::to_form`] on [`crate::trace::Sym`]: the same operations,
+    /// without the test for a singular configuration (the run's singular
+    /// monitor stops before it). `false` (`y` untouched) if not offered.
+    fn to_form_on_symbols(&self, _x: &[crate::trace::Sym], _y: &mut [crate::trace::Sym]) -> bool {
+        false
+    }
+    /// [`NormalForm::input_to_plant`] on [`crate::trace::Sym`], the same
+    /// operations. `false` (`u` untouched) if not offered.
+    fn input_to_plant_on_symbols(&self, _x: &[crate::trace::Sym], _w: &[crate::trace::Sym], _u: &mut [crate::trace::Sym]) -> bool {
+        false
+    }
 }
 
 /// A plant: a typetag-serializable model the simulator and the controllers share.

@@ -17,8 +17,9 @@
 //! $q_3 = \pi/2 + k\pi$.
 
 use nrfl_core::error::{require_finite, require_positive};
-use nrfl_core::linalg::{guard_pivot, solve_in_place};
+use nrfl_core::linalg::guard_pivot;
 use nrfl_core::mechanics::{Lagrangian, MechanicalDims, MechanicsOf, Split};
+use nrfl_core::trace::Sym;
 use nrfl_core::{Dims, Dynamics, Error, NormalForm, Plant, Scalar};
 use serde::{Deserialize, Serialize};
 
@@ -68,6 +69,42 @@ impl PprRobot {
         let a4 = self.m3 * self.d3;
         let den = a4 - a1 * self.l3;
         PprConstants { a1, a2, a3, a4, a5: (a4 - a2 * self.l3) / den, a6: (a4 * self.l3 - a3) / den }
+    }
+
+    /// $y = \Phi(x)$ of (32) on any scalar (branch-free; see [`NormalForm::to_form`]).
+    fn to_form_generic<S: Scalar>(&self, x: &[S], y: &mut [S]) {
+        let k = self.constants();
+        let (s, c) = x[2].sin_cos();
+        let r = k.a6 / k.a5;
+        y[0] = x[1] - (c - 1.0) * r;
+        y[1] = x[4] + s * r * x[5];
+        y[2] = s * k.a5 / c;
+        y[3] = x[5] * k.a5 / (c * c);
+        y[4] = x[0] - s * k.a6;
+        y[5] = x[3] - c * k.a6 * x[5];
+    }
+
+    /// The plant input for form input $w$ (see [`NormalForm::input_to_plant`]) on
+    /// any scalar, branch-free. $J J^T = I + l_3^2 n n^T$ with $n = (s_3, -c_3)$, so
+    /// by Sherman–Morrison $F = Jb - n\,\frac{l_3^2\, n^T Jb}{1 + l_3^2 (s_3^2 + c_3^2)}$
+    /// for $b = M\ddot q + H$ (exact for every $q_3$, no pivoting: a pivoting LU
+    /// branched on values and could not be traced).
+    pub fn input_to_plant_generic<S: Scalar>(&self, x: &[S], w: &[S], u: &mut [S]) {
+        let k = self.constants();
+        let (s, c) = x[2].sin_cos();
+        let dq3s = x[5] * x[5];
+        let t = s / c;
+        let v2 = w[1] * c * c / k.a5 - t * 2.0 * dq3s;
+        let v1 = w[0] - (s * v2 + c * dq3s) * (k.a6 / k.a5);
+        let qdd = [t * k.a5 * v1 + v2 * k.a6 / c, v1, v2];
+        let (m, h, _) = self.terms(x[2], x[5], &[S::zero(), S::zero()]);
+        let b: [S; 3] = std::array::from_fn(|i| m[3 * i] * qdd[0] + m[3 * i + 1] * qdd[1] + m[3 * i + 2] * qdd[2] + h[i]);
+        // J b for J = [[0, 1, -l s], [1, 0, l c]]
+        let l = self.l3;
+        let jb = [b[1] - s * l * b[2], b[0] + c * l * b[2]];
+        let g = (s * jb[0] - c * jb[1]) * (l * l) / ((s * s + c * c) * (l * l) + 1.0);
+        u[0] = jb[0] - s * g;
+        u[1] = jb[1] + c * g;
     }
 
     /// Mass matrix (row-major), bias $H$ and $J^T F$ at $(q, \dot q)$.
@@ -236,18 +273,11 @@ impl NormalForm for PprRobot {
     /// $\dot y_1 = \dot q_2 + \frac{a_6}{a_5} s_3 \dot q_3$, $\dot y_2 = a_5 \sec^2 q_3\, \dot q_3$,
     /// $\dot y_3 = \dot q_1 - a_6 c_3 \dot q_3$.
     fn to_form(&self, x: &[f64], y: &mut [f64]) -> bool {
-        let k = self.constants();
-        let (s, c) = x[2].sin_cos();
-        if c == 0.0 {
+        // `cos` of a double is never exactly 0 (pi/2 is irrational): kept as the contract's guard
+        if x[2].cos() == 0.0 {
             return false;
         }
-        let r = k.a6 / k.a5;
-        y[0] = x[1] - r * (c - 1.0);
-        y[1] = x[4] + r * s * x[5];
-        y[2] = k.a5 * s / c;
-        y[3] = k.a5 * x[5] / (c * c);
-        y[4] = x[0] - k.a6 * s;
-        y[5] = x[3] - k.a6 * c * x[5];
+        self.to_form_generic(x, y);
         true
     }
 
@@ -269,33 +299,24 @@ impl NormalForm for PprRobot {
 
     /// Inverts (33) for $v = (\ddot q_2, \ddot q_3)$, completes $\ddot q_1$ by (31), and
     /// returns the unique $F$ with $J^T F = M \ddot q + H$ (consistent by construction;
-    /// computed as $F = (J J^T)^{-1} J (M\ddot q + H)$).
+    /// $F = (J J^T)^{-1} J (M\ddot q + H)$, see [`PprRobot::input_to_plant_generic`]).
     fn input_to_plant(&self, x: &[f64], w: &[f64], u: &mut [f64]) -> bool {
-        let k = self.constants();
-        let (s, c) = x[2].sin_cos();
-        if c == 0.0 {
+        if x[2].cos() == 0.0 {
             return false;
         }
-        let dq3s = x[5] * x[5];
-        let t = s / c;
-        let v2 = w[1] * c * c / k.a5 - 2.0 * t * dq3s;
-        let v1 = w[0] - (k.a6 / k.a5) * (s * v2 + c * dq3s);
-        let qdd = [k.a5 * t * v1 + k.a6 * v2 / c, v1, v2];
-        let (m, h, _) = self.terms(x[2], x[5], &[0.0, 0.0]);
-        let mut b = [0.0; 3];
-        for i in 0..3 {
-            b[i] = (0..3).map(|j| m[3 * i + j] * qdd[j]).sum::<f64>() + h[i];
-        }
-        // J b and J J^T for J = [[0, 1, -l s], [1, 0, l c]]
-        let l = self.l3;
-        let jb = [b[1] - l * s * b[2], b[0] + l * c * b[2]];
-        let mut jjt = [1.0 + l * l * s * s, -l * l * s * c, -l * l * s * c, 1.0 + l * l * c * c];
-        let mut f = jb;
-        if !solve_in_place(&mut jjt, &mut f) {
-            return false;
-        }
-        u[0] = f[0];
-        u[1] = f[1];
+        self.input_to_plant_generic(x, w, u);
+        u[..2].iter().all(|v| v.is_finite())
+    }
+
+    fn traces_on_symbols(&self) -> bool {
+        true
+    }
+    fn to_form_on_symbols(&self, x: &[Sym], y: &mut [Sym]) -> bool {
+        self.to_form_generic(x, y);
+        true
+    }
+    fn input_to_plant_on_symbols(&self, x: &[Sym], w: &[Sym], u: &mut [Sym]) -> bool {
+        self.input_to_plant_generic(x, w, u);
         true
     }
 
@@ -328,6 +349,7 @@ impl NormalForm for PprRobot {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nrfl_core::linalg::solve_in_place;
 
     /// Kinetic energy written from the geometry, independent of `M`:
     /// link 1 moves with $q_1$ (y), link 2 with $(q_2, q_1)$, link 3's centre of
@@ -419,6 +441,33 @@ mod tests {
                 // O(h^2) truncation with third derivatives up to ~1e3 near |q3| = 1.3 (sec^2 terms)
                 assert!((fd - expected[i]).abs() < 1e-5 * (1.0 + expected[i].abs()), "component {i}: {fd} vs {}", expected[i]);
             }
+        }
+    }
+
+    /// The maps on symbols, traced once, give the `f64` maps' numbers at every
+    /// state (`==`: the same operations), so a traced controller through the
+    /// form is the `f64` one.
+    #[test]
+    fn form_maps_on_symbols_trace_to_the_f64_maps() {
+        let p = PprRobot { m1: 0.7, m2: 0.4, m3: 1.3, i3: 0.6, d3: 0.8, l3: 1.5 };
+        assert!(p.traces_on_symbols());
+        let x0 = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8];
+        let tape = nrfl_core::trace::trace(&x0, |s| {
+            let (x, w) = s.split_at(6);
+            let mut out = vec![Sym::zero(); 8];
+            let (y, u) = out.split_at_mut(6);
+            assert!(p.to_form_on_symbols(x, y) && p.input_to_plant_on_symbols(x, w, u));
+            out
+        })
+        .unwrap();
+        let mut scratch = nrfl_core::Scratch::new();
+        for (x, f) in states(50) {
+            let (mut y, mut u, mut out) = ([0.0; 6], [0.0; 2], [0.0; 8]);
+            assert!(p.to_form(&x, &mut y) && p.input_to_plant(&x, &f, &mut u));
+            let xw: Vec<f64> = x.iter().chain(&f).copied().collect();
+            tape.eval(&xw, &mut out, &mut scratch).unwrap();
+            assert_eq!(out[..6], y, "at {x:?}");
+            assert_eq!(out[6..], u, "at {x:?}");
         }
     }
 

@@ -77,7 +77,14 @@ pub const MIN_BATCH: usize = LANES / 2;
 /// Whether [`simulate_many`] batches this plant and controller under `cfg`
 /// (otherwise it runs each sample through [`simulate`]).
 pub fn batchable(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig) -> bool {
-    lanes_eligible(plant, controller, cfg) && controller.on_lanes().is_some()
+    lanes_eligible(plant, controller, cfg) && (controller.on_lanes().is_some() || traces(plant, controller))
+}
+
+/// Whether plant and controller offer their code on symbols, to be traced
+/// into one closed-loop tape ([`ClosedTape`]; code that turns out to branch on
+/// a value fails the trace, and runs unbatched).
+fn traces(plant: &dyn Plant, controller: &dyn Controller) -> bool {
+    plant.on_symbols().is_some() && controller.on_symbols().is_some()
 }
 
 /// What both batched paths need: a method with a lanes path, a plant that
@@ -113,9 +120,6 @@ pub fn simulate_many(
     cfg: &SimConfig,
 ) -> Vec<Result<RunSummary, SimError>> {
     let samples: Vec<Sample> = x0s.iter().map(|x0| Sample { plant, controller, x0 }).collect();
-    let (Some(lane_plant), Some(lane_control)) = (plant.on_lanes(), controller.on_lanes()) else {
-        return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
-    };
     if !batchable(plant, controller, cfg) || cfg.validate().is_err() || x0s.len() < MIN_BATCH {
         return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
     }
@@ -132,6 +136,9 @@ pub fn simulate_many(
         let file = RefCell::new(file);
         return run_batch(LaneEval::Closed { file: &file, per_sample: false }, &samples, t0, cfg);
     }
+    let (Some(lane_plant), Some(lane_control)) = (plant.on_lanes(), controller.on_lanes()) else {
+        return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
+    };
     run_batch(LaneEval::Shared { plant: lane_plant, control: lane_control }, &samples, t0, cfg)
 }
 
@@ -207,16 +214,19 @@ impl Sample<'_> {
 /// lanes (the promise of time-invariant dynamics; each lane evaluates its own
 /// plant on `f64`) with the same dimensions.
 pub fn same_family(a: (&dyn Plant, &dyn Controller), b: (&dyn Plant, &dyn Controller), cfg: &SimConfig) -> bool {
-    let family = |p: &dyn Plant, c: &dyn Controller| lanes_eligible(p, c, cfg) && c.singular_surface().is_none();
-    if !(family(a.0, a.1) && family(b.0, b.1) && a.0.n_states() == b.0.n_states() && a.0.n_inputs() == b.0.n_inputs()) {
+    let lanes = |p: &dyn Plant, c: &dyn Controller| lanes_eligible(p, c, cfg);
+    if !(lanes(a.0, a.1) && lanes(b.0, b.1) && a.0.n_states() == b.0.n_states() && a.0.n_inputs() == b.0.n_inputs()) {
         return false;
     }
     // Laws traced with their plants: the programs are compared when each lane
     // loads its closed-loop tape (a sample whose program differs runs alone),
-    // so grouping needs no tape of the law alone.
-    let traces = |p: &dyn Plant, c: &dyn Controller| p.on_symbols().is_some() && c.on_symbols().is_some();
+    // so grouping needs no tape of the law alone; singular surfaces are
+    // monitored lane by lane with each lane's own controller.
     if traces(a.0, a.1) && traces(b.0, b.1) {
         return true;
+    }
+    if a.1.singular_surface().is_some() || b.1.singular_surface().is_some() {
+        return false;
     }
     let (Some(la), Some(lb)) = (a.1.straight_line(), b.1.straight_line()) else { return false };
     la.fixed.len() == lb.fixed.len() && la.tape.same_program(lb.tape)
@@ -241,7 +251,8 @@ pub fn simulate_family(samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Resu
         let file = RefCell::new(LaneFile::new(Arc::new(closed.tape), closed.fixed.len()));
         return run_batch(LaneEval::Closed { file: &file, per_sample: true }, samples, t0, cfg);
     }
-    let Some(law) = first.controller.straight_line() else {
+    // (the law's tape with each lane's plant on `f64`: no singular surfaces, `same_family`)
+    let Some(law) = first.controller.straight_line().filter(|_| first.controller.singular_surface().is_none()) else {
         return alone();
     };
     let file = RefCell::new(LaneFile::new(law.tape.clone(), law.fixed.len()));
@@ -764,7 +775,11 @@ impl<'a, M: LaneMethod> LaneRun<'a, M> {
                         None => None,
                     }
                 }
-                // a family has no singular surfaces (`same_family`)
+                // each lane's own singular surface on `f64` (`None`) where a busy lane has one
+                LaneEval::Closed { per_sample: true, .. } if (0..LANES).any(|l| self.sample[l].is_some() && self.lane[l].has_singular) => {
+                    None
+                }
+                // a `Family` has no singular surfaces (`same_family`)
                 LaneEval::Family { .. } | LaneEval::Closed { per_sample: true, .. } => Some(self.monitors(Batch::splat(f64::NAN))),
             };
             for l in (0..LANES).filter(|&l| accepted[l]) {

@@ -17,7 +17,7 @@ use nrfl_core::{Control, Controller, Error, Jet, Mode, Plant, Scalar, Singular};
 use serde::{Deserialize, Serialize};
 
 use crate::certificates::chained::{self as cert, Certificate};
-use crate::via_form::on_chained_form;
+use crate::via_form::on_chained_form_traced;
 
 /// $z = T(x)$, (18).
 pub fn transform<S: Scalar>(x: &[S]) -> [S; 6] {
@@ -210,6 +210,6 @@ impl ChainedLinearizingSpec {
 #[typetag::serde(name = "chained-linearizing")]
 impl nrfl_core::ControllerSpec for ChainedLinearizingSpec {
     fn build(&self, plant: &dyn Plant) -> Result<Box<dyn Controller>, Error> {
-        on_chained_form(plant, self.law()?, "chained-linearizing")
+        on_chained_form_traced(plant, self.law()?, "chained-linearizing")
     }
 }
