@@ -15,8 +15,11 @@ pub struct OnNormalForm<C> {
     inner: C,
     /// `self` as the law on symbols, where `C` has one ([`on_chained_form_traced`]):
     /// a function pointer, since the `Controller` impl cannot name that bound.
-    on_symbols: Option<fn(&Self) -> &dyn Control<Sym>>,
+    on_symbols: Option<AsSymbolic<C>>,
 }
+
+/// An [`OnNormalForm`] as its law on symbols.
+type AsSymbolic<C> = fn(&OnNormalForm<C>) -> &dyn Control<Sym>;
 
 /// $u = \Psi^{-1}(x, \kappa(\Phi(x)))$ on symbols, with the form's maps on symbols
 /// ([`NormalForm::to_form_on_symbols`]): the same operations as on `f64`.
@@ -168,7 +171,7 @@ fn on_chained_form_with<C: Controller + 'static>(
     plant: &dyn Plant,
     law: C,
     name: &str,
-    on_symbols: Option<fn(&OnNormalForm<C>) -> &dyn Control<Sym>>,
+    on_symbols: Option<AsSymbolic<C>>,
 ) -> Result<Box<dyn Controller>, Error> {
     if let Some(orders) = plant.chained_orders() {
         if orders == [2, 2, 2] {
