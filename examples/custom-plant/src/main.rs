@@ -13,7 +13,7 @@
 
 mod flex3;
 
-use nrfl_core::{Dims, Dynamics, Error, NormalForm, Plant, Scalar};
+use nrfl_core::{Dims, Dynamics, Error, NormalForm, Plant, Scalar, Sym};
 use serde::{Deserialize, Serialize};
 
 /// $\ddot y_3 = a\,y_2 u_1$ with a nonzero coupling $a$.
@@ -57,6 +57,24 @@ impl Plant for ScaledChained {
     fn normal_form(&self) -> Option<&dyn NormalForm> {
         Some(self)
     }
+    /// The dynamics are generic, branch-free and do not read `t`: sweeps
+    /// integrate 8 samples at a time (AVX2 where the CPU has it).
+    fn on_lanes(&self) -> Option<&dyn Dynamics<nrfl_core::Batch>> {
+        Some(nrfl_core::Vectorized::of(self))
+    }
+    /// The same code on the tracing scalar: a sweep traces plant and law into one tape.
+    fn on_symbols(&self) -> Option<&dyn Dynamics<Sym>> {
+        Some(self)
+    }
+}
+
+impl ScaledChained {
+    /// $x \mapsto y$ on any scalar (the `f64` map and the traced one are this code).
+    fn to_form_generic<S: Scalar>(&self, x: &[S], y: &mut [S]) {
+        y[..4].copy_from_slice(&x[..4]);
+        y[4] = x[4] / self.a;
+        y[5] = x[5] / self.a;
+    }
 }
 
 impl NormalForm for ScaledChained {
@@ -67,9 +85,7 @@ impl NormalForm for ScaledChained {
         6
     }
     fn to_form(&self, x: &[f64], y: &mut [f64]) -> bool {
-        y[..4].copy_from_slice(&x[..4]);
-        y[4] = x[4] / self.a;
-        y[5] = x[5] / self.a;
+        self.to_form_generic(x, y);
         true
     }
     fn from_form(&self, y: &[f64], x: &mut [f64]) -> bool {
@@ -92,6 +108,20 @@ impl NormalForm for ScaledChained {
     }
     fn form_state_names(&self) -> Vec<String> {
         (1..=6).map(|i| format!("x{i}")).collect()
+    }
+    /// The maps on symbols too: (25) through this form then traces with the
+    /// plant, and a sweep under `chained-linearizing` runs on lanes, a sweep
+    /// over `a` included (each lane its own plant).
+    fn traces_on_symbols(&self) -> bool {
+        true
+    }
+    fn to_form_on_symbols(&self, x: &[Sym], y: &mut [Sym]) -> bool {
+        self.to_form_generic(x, y);
+        true
+    }
+    fn input_to_plant_on_symbols(&self, _x: &[Sym], w: &[Sym], u: &mut [Sym]) -> bool {
+        u[..2].copy_from_slice(&w[..2]);
+        true
     }
 }
 
