@@ -155,6 +155,36 @@ fn a_closure_factory_sweeps_controller_parameters() {
     assert!(rows[1..].iter().any(|r| r.verdict.is_success()) && rows[1..].iter().any(|r| !r.verdict.is_success()), "{rows:?}");
 }
 
+/// A family of models (the backstepping robot with k2 and the start varied, a
+/// controller per sample): the threads share each chunk's samples through one
+/// queue (`nrfl_sim::batch::simulate_shared`), and the rows are still those of
+/// one sample at a time, for any thread count and chunk size; an invalid sample
+/// (k2 < 0 is refused) keeps its place.
+#[test]
+fn a_family_sweep_shared_by_threads_keeps_the_rows_of_single_runs() {
+    use nrfl_controllers::backstepping::flexjoint2::FlexJoint2Backstepping;
+    let factory = |v: &[f64]| -> Result<Case, String> {
+        let robot = FlexJoint2 { k2: v[0], ..FlexJoint2::default() };
+        robot.validate().map_err(|e| e.to_string())?;
+        let law = FlexJoint2Backstepping::new(&robot, [4.0; 8]).map_err(|e| e.to_string())?;
+        let x0 = vec![0.0, v[1], 0.0, std::f64::consts::FRAC_PI_8, 0.0, 0.0, 0.0, 0.0];
+        Ok(Case {
+            plant: Arc::new(robot),
+            controller: Arc::new(law),
+            x0,
+            sim: SimConfig { t_end: 2.0, domain_limit: 1e3, ..SimConfig::default() },
+        })
+    };
+    let sweep =
+        || MonteCarlo::new(factory, Space::new(Sampler::Sobol, 90).seed(5).axis("k2", -20.0, 400.0).axis("q1_2", -1.5, 1.5)).unwrap();
+    let rows = |mc: MonteCarlo<_>| mc.collect().unwrap().iter().map(|r| format!("{r:?}")).collect::<Vec<_>>();
+    let reference = rows(sweep().threads(1).batched(false));
+    assert!(reference.iter().any(|r| r.contains("Invalid")) && reference.iter().any(|r| !r.contains("Invalid")), "{reference:?}");
+    for (threads, chunk) in [(1, 2048), (2, 2048), (2, 16), (3, 7)] {
+        assert_eq!(rows(sweep().threads(threads).chunk(chunk)), reference, "threads {threads}, chunk {chunk}");
+    }
+}
+
 /// Static balance on the backstepping paper's robot: by Newton on $N_{unact}(q, 0) = 0$ it
 /// must reproduce the closed form $q_2 = q_1 + K_e^{-1}G_1(q_1)$ with
 /// $G_1 = (0, p_7\cos q_{1,2})$, and leave the links with zero acceleration

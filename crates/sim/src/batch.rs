@@ -120,13 +120,22 @@ pub fn simulate_many(
     cfg: &SimConfig,
 ) -> Vec<Result<RunSummary, SimError>> {
     let samples: Vec<Sample> = x0s.iter().map(|x0| Sample { plant, controller, x0 }).collect();
-    if !batchable(plant, controller, cfg) || cfg.validate().is_err() || x0s.len() < MIN_BATCH {
-        return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
+    let feed = InOrder::new(samples.len());
+    run_model(&samples, t0, cfg, &feed);
+    feed.results()
+}
+
+/// The samples of one model (`samples[0]`'s plant and controller for all) that
+/// `feed` hands out, on this thread's lanes where [`batchable`], else one at a time.
+fn run_model(samples: &[Sample], t0: f64, cfg: &SimConfig, feed: &dyn Feed) {
+    let Some(first) = samples.first() else { return };
+    let (plant, controller) = (first.plant, first.controller);
+    if !batchable(plant, controller, cfg) || cfg.validate().is_err() || samples.len() < MIN_BATCH {
+        return run_alone(samples, t0, cfg, feed);
     }
     // One closed-loop tape for every lane when the law is one and the plant traces
     // (a singular surface is monitored as on `Shared` lanes, below).
-    let closed = ClosedTape::trace(plant, controller, &x0s[0]);
-    if let Some(closed) = closed {
+    if let Some(closed) = ClosedTape::trace(plant, controller, first.x0) {
         let tape = Arc::new(closed.tape);
         let mut file = LaneFile::new(tape.clone(), closed.fixed.len());
         for l in 0..LANES {
@@ -134,12 +143,111 @@ pub fn simulate_many(
             debug_assert!(loaded, "a tape runs its own program");
         }
         let file = RefCell::new(file);
-        return run_batch(LaneEval::Closed { file: &file, per_sample: false }, &samples, t0, cfg);
+        return run_batch(LaneEval::Closed { file: &file, per_sample: false }, samples, t0, cfg, feed);
     }
     let (Some(lane_plant), Some(lane_control)) = (plant.on_lanes(), controller.on_lanes()) else {
-        return samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
+        return run_alone(samples, t0, cfg, feed);
     };
-    run_batch(LaneEval::Shared { plant: lane_plant, control: lane_control }, &samples, t0, cfg)
+    run_batch(LaneEval::Shared { plant: lane_plant, control: lane_control }, samples, t0, cfg, feed)
+}
+
+/// Every sample `feed` hands out, one at a time.
+fn run_alone(samples: &[Sample], t0: f64, cfg: &SimConfig, feed: &dyn Feed) {
+    while let Some(i) = feed.next() {
+        feed.done(i, samples[i].run_alone(t0, cfg));
+    }
+}
+
+/// Where a batched run takes its samples (indices into its slice) and leaves
+/// their results: each sample is handed out once, to one run.
+pub trait Feed {
+    /// The next sample to start, if any is left.
+    fn next(&self) -> Option<usize>;
+    /// Sample `i`'s result.
+    fn done(&self, i: usize, result: Result<RunSummary, SimError>);
+}
+
+/// One run's own samples, in order.
+struct InOrder {
+    next: std::cell::Cell<usize>,
+    results: RefCell<Vec<Option<Result<RunSummary, SimError>>>>,
+}
+
+impl InOrder {
+    fn new(n: usize) -> Self {
+        InOrder { next: std::cell::Cell::new(0), results: RefCell::new((0..n).map(|_| None).collect()) }
+    }
+    fn results(self) -> Vec<Result<RunSummary, SimError>> {
+        self.results.into_inner().into_iter().map(|r| r.expect("every sample is run exactly once")).collect()
+    }
+}
+
+impl Feed for InOrder {
+    fn next(&self) -> Option<usize> {
+        let i = self.next.get();
+        (i < self.results.borrow().len()).then(|| {
+            self.next.set(i + 1);
+            i
+        })
+    }
+    fn done(&self, i: usize, result: Result<RunSummary, SimError>) {
+        self.results.borrow_mut()[i] = Some(result);
+    }
+}
+
+/// Samples shared by several threads' runs (a sweep's chunk of one model or
+/// one family): each run takes the next untaken sample when a lane falls idle,
+/// so the threads finish within about one trajectory of each other and each
+/// drains its lanes once per chunk (lanes drained at the end of every fixed
+/// task cost 10 % of a one-thread robot sweep). `stop` ends the handing out
+/// early (a cancelled sweep).
+pub struct SharedFeed<'a> {
+    next: std::sync::atomic::AtomicUsize,
+    results: Vec<std::sync::OnceLock<Result<RunSummary, SimError>>>,
+    stop: &'a (dyn Fn() -> bool + Sync),
+}
+
+impl<'a> SharedFeed<'a> {
+    pub fn new(n: usize, stop: &'a (dyn Fn() -> bool + Sync)) -> Self {
+        SharedFeed { next: std::sync::atomic::AtomicUsize::new(0), results: (0..n).map(|_| std::sync::OnceLock::new()).collect(), stop }
+    }
+    /// Every sample's result, `None` for samples never handed out (after `stop`).
+    pub fn results(self) -> Vec<Option<Result<RunSummary, SimError>>> {
+        self.results.into_iter().map(|r| r.into_inner()).collect()
+    }
+}
+
+impl Feed for SharedFeed<'_> {
+    fn next(&self) -> Option<usize> {
+        if (self.stop)() {
+            return None;
+        }
+        let i = self.next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        (i < self.results.len()).then_some(i)
+    }
+    fn done(&self, i: usize, result: Result<RunSummary, SimError>) {
+        let set = self.results[i].set(result);
+        debug_assert!(set.is_ok(), "sample {i} handed out twice");
+    }
+}
+
+/// How the samples of a [`SharedFeed`] relate: all of one model (only their
+/// starts differ), or of one family of models ([`same_family`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kinship {
+    OneModel,
+    Family,
+}
+
+/// One thread's share of `samples` (all of one model or all of one family, as
+/// `kinship` says: the caller checks), taken from `feed` until it is empty,
+/// on this thread's lanes; every thread of a sweep's pool runs this with the
+/// same `feed`. Each sample's result is its scalar run's, bit for bit.
+pub fn simulate_shared(samples: &[Sample], kinship: Kinship, t0: f64, cfg: &SimConfig, feed: &SharedFeed) {
+    match kinship {
+        Kinship::OneModel => run_model(samples, t0, cfg, feed),
+        Kinship::Family => run_family(samples, t0, cfg, feed),
+    }
 }
 
 /// The closed loop as one tape: inputs $[x, \text{fixed}]$ (the law's fixed
@@ -239,49 +347,56 @@ pub fn same_family(a: (&dyn Plant, &dyn Controller), b: (&dyn Plant, &dyn Contro
 /// in one run of their shared program ([`LaneFile`]). Samples outside the first one's family
 /// ([`same_family`]) run alone.
 pub fn simulate_family(samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
-    let alone = || samples.iter().map(|s| s.run_alone(t0, cfg)).collect();
+    let feed = InOrder::new(samples.len());
+    run_family(samples, t0, cfg, &feed);
+    feed.results()
+}
+
+/// The samples of one family (`samples[0]`'s, [`same_family`]) that `feed`
+/// hands out, on this thread's lanes (samples outside it, one at a time).
+fn run_family(samples: &[Sample], t0: f64, cfg: &SimConfig, feed: &dyn Feed) {
     let Some(&first) = samples.first().filter(|f| same_family((f.plant, f.controller), (f.plant, f.controller), cfg)) else {
-        return alone();
+        return run_alone(samples, t0, cfg, feed);
     };
     if cfg.validate().is_err() || samples.len() < MIN_BATCH {
-        return alone();
+        return run_alone(samples, t0, cfg, feed);
     }
     // Law and plant in one tape per sample when the plants trace (else each lane's plant on `f64`).
     if let Some(closed) = ClosedTape::trace(first.plant, first.controller, first.x0) {
         let file = RefCell::new(LaneFile::new(Arc::new(closed.tape), closed.fixed.len()));
-        return run_batch(LaneEval::Closed { file: &file, per_sample: true }, samples, t0, cfg);
+        return run_batch(LaneEval::Closed { file: &file, per_sample: true }, samples, t0, cfg, feed);
     }
     // (the law's tape with each lane's plant on `f64`: no singular surfaces, `same_family`)
     let Some(law) = first.controller.straight_line().filter(|_| first.controller.singular_surface().is_none()) else {
-        return alone();
+        return run_alone(samples, t0, cfg, feed);
     };
     let file = RefCell::new(LaneFile::new(law.tape.clone(), law.fixed.len()));
-    run_batch(LaneEval::Family { file: &file, plants: [first.plant; LANES] }, samples, t0, cfg)
+    run_batch(LaneEval::Family { file: &file, plants: [first.plant; LANES] }, samples, t0, cfg, feed)
 }
 
 /// The lanes' integrator loop is compiled twice, the second time for AVX2,
 /// picked at run time ([`nrfl_core::has_avx2`]): the loop, its rounds, stages
 /// and monitors are `#[inline(always)]` into both.
-fn run_batch(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
+fn run_batch(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig, feed: &dyn Feed) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2")]
-        fn wide(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
-            run_method(eval, samples, t0, cfg)
+        fn wide(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig, feed: &dyn Feed) {
+            run_method(eval, samples, t0, cfg, feed)
         }
         if nrfl_core::has_avx2() {
             // SAFETY: the CPU has AVX2.
-            return unsafe { wide(eval, samples, t0, cfg) };
+            return unsafe { wide(eval, samples, t0, cfg, feed) };
         }
     }
-    run_method(eval, samples, t0, cfg)
+    run_method(eval, samples, t0, cfg, feed)
 }
 
 #[inline(always)]
-fn run_method(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
+fn run_method(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig, feed: &dyn Feed) {
     match cfg.method {
-        Method::Dop853 => run_lanes::<dop853::Dop853Lanes>(eval, samples, t0, cfg),
-        _ => run_lanes::<dopri5::Dopri5Lanes>(eval, samples, t0, cfg),
+        Method::Dop853 => run_lanes::<dop853::Dop853Lanes>(eval, samples, t0, cfg, feed),
+        _ => run_lanes::<dopri5::Dopri5Lanes>(eval, samples, t0, cfg, feed),
     }
 }
 
@@ -291,21 +406,23 @@ fn simulate_one(plant: &dyn Plant, controller: &dyn Controller, x0: &[f64], t0: 
     check_problem(&p, cfg).and_then(|_| simulate(&p, cfg, &mut |_| {}))
 }
 
-/// The batched loop for method `M`.
+/// The batched loop for method `M`: lanes take samples from `feed` until it is empty.
 #[inline(always)]
-fn run_lanes<M: LaneMethod>(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig) -> Vec<Result<RunSummary, SimError>> {
-    let mut results: Vec<Option<Result<RunSummary, SimError>>> = (0..samples.len()).map(|_| None).collect();
+fn run_lanes<M: LaneMethod>(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &SimConfig, feed: &dyn Feed) {
     let mut batch = LaneRun::<M>::new(samples[0].plant, eval, cfg);
-    let mut pending = 0..samples.len();
+    let mut empty = false;
     loop {
         // Refill idle lanes; samples that cannot start in a lane finish here.
         for l in 0..LANES {
-            while batch.sample[l].is_none() {
-                let Some(i) = pending.next() else { break };
+            while batch.sample[l].is_none() && !empty {
+                let Some(i) = feed.next() else {
+                    empty = true;
+                    break;
+                };
                 match batch.start(l, i, &samples[i], t0) {
                     Start::Lane => {}
-                    Start::Done(r) => results[i] = Some(r),
-                    Start::Scalar => results[i] = Some(samples[i].run_alone(t0, cfg)),
+                    Start::Done(r) => feed.done(i, r),
+                    Start::Scalar => feed.done(i, samples[i].run_alone(t0, cfg)),
                 }
             }
         }
@@ -313,10 +430,9 @@ fn run_lanes<M: LaneMethod>(eval: LaneEval, samples: &[Sample], t0: f64, cfg: &S
             break;
         }
         for (i, r) in batch.round() {
-            results[i] = Some(Ok(r));
+            feed.done(i, Ok(r));
         }
     }
-    results.into_iter().map(|r| r.expect("every sample is run exactly once")).collect()
 }
 
 /// What the lanes evaluate: one model on all lanes (its plant and controller

@@ -181,6 +181,11 @@ impl<F: CaseFactory> MonteCarlo<F> {
         }
         let values: Vec<Vec<f64>> = indices.iter().map(|&i| self.values(i)).collect();
         let cases: Vec<Result<Case, String>> = values.iter().map(|v| self.factory.case(v)).collect();
+        self.run_cases(indices, &values, &cases)
+    }
+
+    /// [`MonteCarlo::run_indices`] with the samples' values and cases made.
+    fn run_cases(&self, indices: &[u64], values: &[Vec<f64>], cases: &[Result<Case, String>]) -> Vec<Row> {
         let mut rows = Vec::with_capacity(indices.len());
         let mut k = 0;
         while k < indices.len() {
@@ -236,9 +241,11 @@ impl<F: CaseFactory> MonteCarlo<F> {
         let pool = self.pool()?;
         let mut delivered = 0u64;
         let total = range.end.saturating_sub(range.start);
-        let run = |r: Range<u64>| self.run_indices(&r.collect::<Vec<_>>());
-        let task = task_size(total.min(self.chunk), pool.current_num_threads());
-        run_ordered_batches(range, self.chunk, task, &pool, run, |_, row| {
+        let threads = pool.current_num_threads();
+        let task = task_size(total.min(self.chunk), threads);
+        let run = |r: Range<u64>| self.run_chunk(r, task, threads);
+        // one batch per chunk: `run_chunk` spreads it over the pool
+        run_ordered_batches(range, self.chunk, self.chunk, &pool, run, |_, row| {
             if self.cancelled() {
                 return Err(SweepError::Interrupted.into());
             }
@@ -251,6 +258,55 @@ impl<F: CaseFactory> MonteCarlo<F> {
             }
             Ok(())
         })
+    }
+
+    /// One chunk's rows, computed on the pool (`threads` of them): the cases
+    /// are made in parallel; a chunk whose samples are all of one model, or
+    /// all of one family, is then shared by one lane run per thread, each
+    /// taking the next sample when a lane falls idle
+    /// ([`crate::batch::simulate_shared`]); any other chunk runs in tasks of
+    /// `task` consecutive samples ([`MonteCarlo::run_indices`]).
+    fn run_chunk(&self, range: Range<u64>, task: u64, threads: usize) -> Vec<Row> {
+        use crate::batch::{Kinship, Sample, SharedFeed, simulate_shared};
+        use rayon::prelude::*;
+        let indices: Vec<u64> = range.collect();
+        let task = task.max(1) as usize;
+        let in_tasks = |indices: &[u64]| -> Vec<Row> { indices.par_chunks(task).map(|t| self.run_indices(t)).collect::<Vec<_>>().concat() };
+        if self.cancelled() || !self.batched {
+            return in_tasks(&indices);
+        }
+        let values: Vec<Vec<f64>> = indices.par_iter().map(|&i| self.values(i)).collect();
+        let cases: Vec<Result<Case, String>> = values.par_iter().with_max_len(4).map(|v| self.factory.case(v)).collect();
+        let ok = || cases.iter().filter_map(|c| c.as_ref().ok());
+        let first = ok().next();
+        let kinship = first.and_then(|f| {
+            if ok().all(|c| c.same_model(f)) {
+                Some(Kinship::OneModel)
+            } else if ok().all(|c| c.same_family(f)) {
+                Some(Kinship::Family)
+            } else {
+                None
+            }
+        });
+        let (Some(first), Some(kinship)) = (first, kinship) else {
+            let chunks = indices.par_chunks(task).zip(values.par_chunks(task)).zip(cases.par_chunks(task));
+            return chunks.map(|((i, v), c)| self.run_cases(i, v, c)).collect::<Vec<_>>().concat();
+        };
+        let samples: Vec<Sample> = ok().map(|c| Sample { plant: c.plant.as_ref(), controller: c.controller.as_ref(), x0: &c.x0 }).collect();
+        let stop = || self.cancelled();
+        let feed = SharedFeed::new(samples.len(), &stop);
+        (0..threads).into_par_iter().for_each(|_| simulate_shared(&samples, kinship, 0.0, &first.sim, &feed));
+        let mut results = feed.results().into_iter();
+        let mut rows = Vec::with_capacity(indices.len());
+        for (k, case) in cases.iter().enumerate() {
+            let (i, v) = (indices[k], values[k].clone());
+            rows.push(match (case, case.is_ok().then(|| results.next()).flatten().flatten()) {
+                (Ok(c), Some(r)) => Row::from_run(i, v, &c.x0, self.certified(c), r),
+                // invalid, or never started (cancelled: a placeholder the sink never delivers)
+                _ => Row::invalid(i, v),
+            });
+        }
+        rows
     }
 
     /// Every row, in index order.
