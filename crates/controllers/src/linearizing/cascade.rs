@@ -50,13 +50,25 @@ pub struct CascadeLinearizing<P: Seed002Plant> {
     /// the gains are inputs, so it holds for any `gains`), if the plant's form
     /// exists on symbols ([`CascadeForm::on_symbols`]); the jet code is the
     /// definition and the fallback.
-    compiled: Option<CompiledLaw>,
+    ///
     /// The whole law (the cascade input and the plant's input map) as one
     /// tape, if the plant's input map traces too
     /// ([`CascadeForm::plant_input_on_symbols`]); on `f64` and on lanes. Of
     /// $[x, l]$ (plant state, gains: a straight-line program of the state,
     /// [`Controller::straight_line`]) where the map to the cascade traces
     /// ([`CascadeForm::to_cascade_on_symbols`]; `torque_of_state`), else of $[w, l, x]$.
+    ///
+    /// Both traced at their first use: a family sweep's lanes trace the whole
+    /// law with the plant instead ([`Controller::on_symbols`]).
+    tapes: std::sync::OnceLock<Tapes>,
+    /// Whether the whole law is generic code of the plant state ([`Controller::on_symbols`]).
+    of_state: std::sync::OnceLock<bool>,
+}
+
+/// [`CascadeLinearizing`]'s tapes.
+#[derive(Debug, Clone)]
+struct Tapes {
+    compiled: Option<CompiledLaw>,
     compiled_torque: Option<CompiledLaw>,
     torque_of_state: bool,
 }
@@ -79,12 +91,7 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
             return Err(Error::NotApplicable("a cascade needs at least one link".into()));
         }
         super::check_gains(&gains, 4 * n)?;
-        let mut c = CascadeLinearizing { plant, n, gains, compiled: None, compiled_torque: None, torque_of_state: false };
-        c.compiled = c.trace();
-        (c.compiled_torque, c.torque_of_state) = match c.trace_whole_of_state() {
-            Some(law) => (Some(law), true),
-            None => (c.trace_whole(), false),
-        };
+        let c = CascadeLinearizing { plant, n, gains, tapes: std::sync::OnceLock::new(), of_state: std::sync::OnceLock::new() };
         for k in 0..4 {
             // the origin, then three spread states
             let w: Vec<f64> = (0..4 * n).map(|i| if k == 0 { 0.0 } else { 0.3 * ((i * 7 + k * 3) % 5) as f64 / 4.0 - 0.15 }).collect();
@@ -265,6 +272,38 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
         u[0] = (-lz - lf_r) / gamma1;
     }
 
+    /// The tapes, traced at the first call.
+    fn tapes(&self) -> &Tapes {
+        self.tapes.get_or_init(|| {
+            let compiled = self.trace();
+            let (compiled_torque, torque_of_state) = match self.trace_whole_of_state() {
+                Some(law) => (Some(law), true),
+                None => (self.trace_whole(), false),
+            };
+            Tapes { compiled, compiled_torque, torque_of_state }
+        })
+    }
+
+    /// Whether the plant's maps to the cascade and back to its inputs exist on
+    /// symbols (a trace of the two maps alone, once), so that the whole law is
+    /// generic code of the plant state.
+    fn law_of_state_traces(&self) -> bool {
+        *self.of_state.get_or_init(|| {
+            let Some(_) = self.plant.form().on_symbols() else { return false };
+            let ok = std::cell::Cell::new(false);
+            let x0 = vec![0.0; self.plant.n_plant_states()];
+            let traced = nrfl_core::trace::trace(&x0, |x| {
+                let mut w = vec![Sym::zero(); 4 * self.n];
+                let mut tau = vec![Sym::zero(); self.plant.n_plant_inputs()];
+                let u = vec![Sym::zero(); self.n];
+                let form = self.plant.form();
+                ok.set(form.to_cascade_on_symbols(x, &mut w) && form.plant_input_on_symbols(x, &u, &mut tau));
+                [w, tau].concat()
+            });
+            traced.is_ok() && ok.get() && self.plant.n_plant_inputs() > 0
+        })
+    }
+
     /// Traces $[w, l] \mapsto u$ at the origin (the tape holds everywhere), if
     /// the plant's form exists on symbols.
     fn trace(&self) -> Option<CompiledLaw> {
@@ -327,7 +366,7 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
     /// The whole compiled law's inputs, in `buf`: $[x, l]$ (`torque_of_state`) or $[w, l, x]$.
     fn whole_inputs(&self, state: &[f64], buf: &mut [f64]) {
         let ng = self.gains.len();
-        if self.torque_of_state {
+        if self.tapes().torque_of_state {
             let nx = buf.len() - ng;
             buf[..nx].copy_from_slice(&state[..nx]);
             buf[nx..].copy_from_slice(&self.gains);
@@ -342,13 +381,13 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
 
     /// The number of the whole compiled law's inputs.
     fn whole_len(&self) -> usize {
-        let cascade = if self.torque_of_state { 0 } else { 4 * self.n };
+        let cascade = if self.tapes().torque_of_state { 0 } else { 4 * self.n };
         cascade + self.gains.len() + self.plant.n_plant_states()
     }
 
     /// The whole compiled law (`None` if the plant's input map does not trace).
     pub fn compiled_torque(&self) -> Option<&CompiledLaw> {
-        self.compiled_torque.as_ref()
+        self.tapes().compiled_torque.as_ref()
     }
 
     /// The torque by the parts: the compiled cascade input (or the jet code),
@@ -358,7 +397,7 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
         let mut w = vec![0.0; 4 * n];
         self.plant.to_cascade(state, &mut w);
         let mut u = vec![0.0; n];
-        match &self.compiled {
+        match self.compiled() {
             Some(law) => {
                 w.extend_from_slice(&self.gains);
                 law.eval(&w, &mut u);
@@ -372,7 +411,7 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
 
     /// The compiled cascade input (inputs: the cascade state, then the gains).
     pub fn compiled(&self) -> Option<&CompiledLaw> {
-        self.compiled.as_ref()
+        self.tapes().compiled.as_ref()
     }
 
     /// $z$ (11) at a plant state.
@@ -385,7 +424,7 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
 
 impl<P: Seed002Plant> Control<f64> for CascadeLinearizing<P> {
     fn control(&self, _t: f64, state: &[f64], _mode: &Mode, out: &mut [f64]) {
-        match &self.compiled_torque {
+        match self.compiled_torque() {
             Some(law) => {
                 let len = self.whole_len();
                 nrfl_core::linalg::with_scratch(len, |buf: &mut [f64]| {
@@ -398,10 +437,27 @@ impl<P: Seed002Plant> Control<f64> for CascadeLinearizing<P> {
     }
 }
 
+/// The whole law on symbols, of the plant state, with the gains as constants
+/// (what [`CascadeLinearizing::compiled_torque`] traces with the gains as
+/// inputs), for a sweep to trace it with the plant ([`Controller::on_symbols`]).
+impl<P: Seed002Plant> Control<Sym> for CascadeLinearizing<P> {
+    fn control(&self, _t: f64, x: &[Sym], _mode: &Mode, tau: &mut [Sym]) {
+        let form = self.plant.form();
+        let Some(on_symbols) = form.on_symbols() else { return };
+        let mut w = vec![Sym::zero(); 4 * self.n];
+        let gains: Vec<Sym> = self.gains.iter().map(|&l| Sym::cst(l)).collect();
+        let mut u = vec![Sym::zero(); self.n];
+        // offered only where both maps trace (`law_of_state_traces`)
+        form.to_cascade_on_symbols(x, &mut w);
+        self.cascade_input_in(on_symbols, &w, &gains, &mut u);
+        form.plant_input_on_symbols(x, &u, tau);
+    }
+}
+
 /// The whole compiled law on lanes ([`Controller::on_lanes`]).
 impl<P: Seed002Plant> Control<nrfl_core::Batch> for CascadeLinearizing<P> {
     fn control(&self, _t: f64, x: &[nrfl_core::Batch], _mode: &Mode, u: &mut [nrfl_core::Batch]) {
-        let Some(law) = &self.compiled_torque else {
+        let Some(law) = self.compiled_torque() else {
             u.fill(nrfl_core::Batch::splat(f64::NAN));
             return;
         };
@@ -450,12 +506,17 @@ impl<P: Seed002Plant> Controller for CascadeLinearizing<P> {
     }
     /// The whole compiled law, time-invariant and branch-free: sweeps batch it.
     fn on_lanes(&self) -> Option<&dyn Control<nrfl_core::Batch>> {
-        self.compiled_torque.is_some().then_some(self as &dyn Control<nrfl_core::Batch>)
+        self.compiled_torque().is_some().then_some(self as &dyn Control<nrfl_core::Batch>)
     }
     /// The whole law as a tape of $[x, l]$, where the plant's map to the cascade traces.
     fn straight_line(&self) -> Option<nrfl_core::StraightLine<'_>> {
-        let law = self.compiled_torque.as_ref().filter(|_| self.torque_of_state)?;
+        let t = self.tapes();
+        let law = t.compiled_torque.as_ref().filter(|_| t.torque_of_state)?;
         Some(nrfl_core::StraightLine { tape: law.tape(), fixed: &self.gains })
+    }
+    /// The whole law on symbols (gains as constants), where the plant's maps trace.
+    fn on_symbols(&self) -> Option<&dyn Control<Sym>> {
+        self.law_of_state_traces().then_some(self as &dyn Control<Sym>)
     }
 }
 
