@@ -474,9 +474,20 @@ pub struct TriangularBackstepping<P: Seed002Plant, D: DesignFunctions = ZeroDesi
     nominal: Vec<f64>,
     eq_cascade: Vec<f64>,
     eq_plant: Vec<f64>,
+    /// The compiled laws ([`Tapes`]), traced at their first use: a family
+    /// sweep's lanes trace the whole law with the plant instead
+    /// ([`Controller::on_symbols`]).
+    tapes: std::sync::OnceLock<Tapes>,
+    /// Whether the plant's maps to the cascade and back trace ([`Controller::on_symbols`]).
+    of_state: std::sync::OnceLock<bool>,
+}
+
+/// [`TriangularBackstepping`]'s tapes.
+#[derive(Debug, Clone, Default)]
+struct Tapes {
     /// The step-regulation chain input $w \mapsto v = \alpha_{2N}$ traced to a
     /// tape ([`crate::compiled`]; inputs the cascade state $w$), if the plant's
-    /// form exists on symbols ([`CascadeForm::on_symbols`]); the jet code below
+    /// form exists on symbols ([`CascadeForm::on_symbols`]); the jet code
     /// is the definition and the fallback.
     compiled: Option<CompiledLaw>,
     /// The whole step law (the chain input, (19) and the plant's input map) as
@@ -616,22 +627,29 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
             nominal,
             eq_cascade: w,
             eq_plant,
-            compiled: None,
-            compiled_torque: None,
-            torque_of_state: false,
-            compiled_couplings: None,
+            tapes: std::sync::OnceLock::new(),
+            of_state: std::sync::OnceLock::new(),
         })
     }
 
-    /// Traces the step-regulation chain input $w \mapsto v$ once, at the
-    /// equilibrium (the tape holds for every state: the code does not branch on
-    /// values), if the plant's form exists on symbols; else leaves the jet code.
+    /// Forgets the traced laws (the gains or scales changed): they are traced
+    /// again at their next use ([`Self::tapes`]).
     fn compile(mut self) -> Self {
-        self.compiled = None;
-        self.compiled_torque = None;
-        self.torque_of_state = false;
-        self.compiled_couplings = None;
-        let Some(form) = self.plant.form().on_symbols() else { return self };
+        self.tapes = std::sync::OnceLock::new();
+        self
+    }
+
+    /// The compiled laws, traced at the first call: the step-regulation chain
+    /// input $w \mapsto v$ once, at the equilibrium (the tape holds for every
+    /// state: the code does not branch on values), if the plant's form exists
+    /// on symbols; else the jet code stays.
+    fn tapes(&self) -> &Tapes {
+        self.tapes.get_or_init(|| self.trace_tapes())
+    }
+
+    fn trace_tapes(&self) -> Tapes {
+        let mut tapes = Tapes::default();
+        let Some(form) = self.plant.form().on_symbols() else { return tapes };
         let (n, m) = (self.n, self.m);
         let ns = 2 * (n + m);
         let v_of = |w: &[Sym]| {
@@ -654,11 +672,11 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
         let whole_of_state = CompiledLaw::trace(&self.eq_plant, |x| cascade_of(x).map_or_else(Vec::new, |w| torque(&w, x)));
         let whole = match whole_of_state.filter(|l| l.n_outputs() == m_in && m_in > 0) {
             Some(law) => {
-                self.torque_of_state = true;
+                tapes.torque_of_state = true;
                 let couplings = CompiledLaw::trace(&self.eq_plant, |x| {
                     cascade_of(x).map_or_else(Vec::new, |w| triangulate(form, &self.design, &w, Sym::zero()).coupling)
                 });
-                self.compiled_couplings = couplings.filter(|l| l.n_outputs() == self.nominal.len());
+                tapes.compiled_couplings = couplings.filter(|l| l.n_outputs() == self.nominal.len());
                 Some(law)
             }
             // else the whole law of [w, x]: w for the chain, x for the plant's input map
@@ -670,22 +688,59 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
                 })
             }
         };
-        self.compiled = chain_input;
-        self.compiled_torque = whole.filter(|l| l.n_outputs() == m_in && m_in > 0);
-        self.torque_of_state &= self.compiled_torque.is_some();
-        self
+        tapes.compiled = chain_input;
+        tapes.compiled_torque = whole.filter(|l| l.n_outputs() == m_in && m_in > 0);
+        tapes.torque_of_state &= tapes.compiled_torque.is_some();
+        tapes
+    }
+
+    /// Whether the plant's maps to the cascade and to its inputs exist on
+    /// symbols (a trace of the two maps alone, once): then the whole step law
+    /// is generic code of the plant state.
+    fn law_of_state_traces(&self) -> bool {
+        *self.of_state.get_or_init(|| {
+            let form = self.plant.form();
+            if form.on_symbols().is_none() || self.plant.n_plant_inputs() == 0 {
+                return false;
+            }
+            let ok = std::cell::Cell::new(false);
+            let traced = nrfl_core::trace::trace(&self.eq_plant, |x| {
+                let mut w = vec![Sym::zero(); 2 * (self.n + self.m)];
+                let mut tau = vec![Sym::zero(); self.plant.n_plant_inputs()];
+                let u = vec![Sym::zero(); self.plant.n_plant_inputs().max(self.m)];
+                ok.set(form.to_cascade_on_symbols(x, &mut w) && form.plant_input_on_symbols(x, &u[..self.m], &mut tau));
+                [w, tau].concat()
+            });
+            traced.is_ok() && ok.get()
+        })
+    }
+
+    /// The whole step law on symbols, of the plant state (what the whole
+    /// compiled law traces), `false` where the plant's maps do not trace.
+    fn torque_on_symbols(&self, x: &[Sym], tau: &mut [Sym]) -> bool {
+        let Some(form) = self.plant.form().on_symbols() else { return false };
+        let (n, m) = (self.n, self.m);
+        let ns = 2 * (n + m);
+        let mut w = vec![Sym::zero(); ns];
+        if !self.plant.form().to_cascade_on_symbols(x, &mut w) {
+            return false;
+        }
+        let zero = Jet::from_coeffs(&vec![Sym::zero(); ns]);
+        let v = self.alpha_recursion(form, &chain_from_cascade(&w, n, m), zero, zero).1;
+        let t = triangulate(form, &self.design, &w, v);
+        self.plant.form().plant_input_on_symbols(x, &t.u, tau)
     }
 
     /// The whole compiled step law ($[w, x] \mapsto \tau$; `None` if the plant's
     /// input map does not trace).
     pub fn compiled_torque(&self) -> Option<&CompiledLaw> {
-        self.compiled_torque.as_ref()
+        self.tapes().compiled_torque.as_ref()
     }
 
     /// The step-regulation torque by the compiled chain input and the `f64`
     /// input map (the definition the whole compiled law is checked against).
     pub fn torque_by_parts(&self, state: &[f64]) -> Vec<f64> {
-        let v = match &self.compiled {
+        let v = match &self.tapes().compiled {
             Some(law) => {
                 let mut v = [0.0];
                 law.eval(&self.cascade_state(state), &mut v);
@@ -706,7 +761,7 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
 
     /// The compiled chain input ($w \mapsto v$; `None` if the plant's form does not trace).
     pub fn compiled(&self) -> Option<&CompiledLaw> {
-        self.compiled.as_ref()
+        self.tapes().compiled.as_ref()
     }
 
     /// The step-regulation chain input $v$ by the jet code itself (the
@@ -1050,12 +1105,12 @@ impl<P: Seed002Plant, D: DesignFunctions> TriangularBackstepping<P, D> {
 
 impl<P: Seed002Plant, D: DesignFunctions> Control<f64> for TriangularBackstepping<P, D> {
     fn control(&self, t: f64, x: &[f64], mode: &Mode, u: &mut [f64]) {
-        if let Some(law) = &self.compiled_torque
+        if let Some(law) = &self.tapes().compiled_torque
             && mode.id != design::MODE_PATH
         {
             let len = 2 * (self.n + self.m) + self.plant.n_plant_states();
             let m_in = self.plant.n_plant_inputs();
-            if self.torque_of_state {
+            if self.tapes().torque_of_state {
                 law.eval(&x[..self.plant.n_plant_states()], &mut u[..m_in]);
                 return;
             }
@@ -1065,7 +1120,7 @@ impl<P: Seed002Plant, D: DesignFunctions> Control<f64> for TriangularBacksteppin
             });
             return;
         }
-        let tau = match &self.compiled {
+        let tau = match &self.tapes().compiled {
             Some(law) if mode.id != design::MODE_PATH => {
                 let mut v = [0.0];
                 law.eval(&self.cascade_state(x), &mut v);
@@ -1079,14 +1134,24 @@ impl<P: Seed002Plant, D: DesignFunctions> Control<f64> for TriangularBacksteppin
 
 /// The whole compiled step law on lanes ([`Controller::on_lanes`] offers it only
 /// without a path): each lane's $[w, x]$ assembled as on `f64`, one tape for all.
+/// The whole step law on symbols ([`Controller::on_symbols`]): what the whole
+/// compiled law traces, for a sweep to trace it with the plant.
+impl<P: Seed002Plant, D: DesignFunctions> Control<Sym> for TriangularBackstepping<P, D> {
+    fn control(&self, _t: f64, x: &[Sym], _mode: &Mode, u: &mut [Sym]) {
+        let m_in = self.plant.n_plant_inputs();
+        // offered only where the maps trace (`law_of_state_traces`)
+        self.torque_on_symbols(x, &mut u[..m_in]);
+    }
+}
+
 impl<P: Seed002Plant, D: DesignFunctions> Control<nrfl_core::Batch> for TriangularBackstepping<P, D> {
     fn control(&self, _t: f64, x: &[nrfl_core::Batch], _mode: &Mode, u: &mut [nrfl_core::Batch]) {
-        let Some(law) = &self.compiled_torque else {
+        let Some(law) = &self.tapes().compiled_torque else {
             u.fill(nrfl_core::Batch::splat(f64::NAN));
             return;
         };
         let m_in = self.plant.n_plant_inputs();
-        if self.torque_of_state {
+        if self.tapes().torque_of_state {
             law.eval_lanes(&x[..self.plant.n_plant_states()], &mut u[..m_in]);
             return;
         }
@@ -1113,7 +1178,7 @@ impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<
     }
     /// The whole compiled step law, time-invariant and branch-free: sweeps batch it.
     fn on_lanes(&self) -> Option<&dyn Control<nrfl_core::Batch>> {
-        (self.path.is_none() && self.compiled_torque.is_some()).then_some(self as &dyn Control<nrfl_core::Batch>)
+        (self.path.is_none() && self.tapes().compiled_torque.is_some()).then_some(self as &dyn Control<nrfl_core::Batch>)
     }
     fn switching(&self) -> Option<&dyn Switching> {
         self.path.as_ref().map(|_| self as &dyn Switching)
@@ -1121,8 +1186,13 @@ impl<P: Seed002Plant, D: DesignFunctions> Controller for TriangularBackstepping<
     /// The whole step law as a tape of the plant state (where the plant's map
     /// to the cascade traces): sweeps trace it with the plant into one closed loop.
     fn straight_line(&self) -> Option<nrfl_core::StraightLine<'_>> {
-        let law = self.compiled_torque.as_ref().filter(|_| self.path.is_none() && self.torque_of_state)?;
+        let t = self.tapes();
+        let law = t.compiled_torque.as_ref().filter(|_| self.path.is_none() && t.torque_of_state)?;
         Some(nrfl_core::StraightLine { tape: law.tape(), fixed: &[] })
+    }
+    /// The whole step law on symbols, where the plant's maps trace (without a path).
+    fn on_symbols(&self) -> Option<&dyn Control<Sym>> {
+        (self.path.is_none() && self.law_of_state_traces()).then_some(self as &dyn Control<Sym>)
     }
     fn gain_design(&self) -> Option<nrfl_core::design::GainDesign> {
         design::gain_design(self.bandwidth.then_some(self.omega), &self.gains, &self.error_couplings())
@@ -1142,7 +1212,7 @@ impl<P: Seed002Plant, D: DesignFunctions> SingularSurface for TriangularBackstep
     /// lane by lane: each lane the `f64` value, bit for bit.
     fn singular_lanes(&self, x: &[nrfl_core::Batch], _mode: &Mode) -> Option<nrfl_core::Batch> {
         use nrfl_core::linalg::with_scratch;
-        let law = self.compiled_couplings.as_ref()?;
+        let law = self.tapes().compiled_couplings.as_ref()?;
         let k = self.nominal.len();
         let mut out = nrfl_core::Batch::splat(0.0);
         with_scratch(k, |a: &mut [nrfl_core::Batch]| {
