@@ -468,6 +468,51 @@ fn triangular_closed_loop_batch_equals_scalar() {
     assert!(outcomes.len() >= 2, "outcomes {outcomes:?}");
 }
 
+/// A family of 3-link vertical arms (gravity varied, each with its own
+/// `triangular-backstepping` and rest point): the law traces with each plant
+/// (`Controller::on_symbols`), the singular surface (the couplings of (20)) is
+/// monitored lane by lane, and each sample equals its scalar run bit for bit.
+#[test]
+fn triangular_family_batch_equals_scalar() {
+    use nrfl_controllers::backstepping::triangular::{PlantCascade, TriangularBackstepping};
+    use nrfl_sim::batch::{Sample, same_family, simulate_family};
+    let mut rng = Rng::new(78);
+    let models: Vec<(Box<dyn Plant>, Box<dyn Controller>)> = (0..2 * LANES + 3)
+        .map(|_| {
+            let plant = nrfl_tests::flexjoint3_scenario_plant(9.81 * (0.5 + 0.5 * rng.uniform().abs()));
+            let form = PlantCascade::new(&*plant, "triangular-backstepping").unwrap();
+            let c = TriangularBackstepping::new(form, vec![1.0; 12], true).unwrap().with_bandwidth(Some(1.25), 3.5).unwrap();
+            (plant, Box::new(c) as Box<dyn Controller>)
+        })
+        .collect();
+    // links off the rest point by up to 0.02 rad (the run goes on) or 0.4 rad (it leaves the domain)
+    let x0s: Vec<Vec<f64>> = models
+        .iter()
+        .enumerate()
+        .map(|(k, (_, c))| {
+            let mut x = c.equilibrium().unwrap();
+            let size = if k % 2 == 0 { 0.02 } else { 0.4 };
+            for (xi, d) in x.iter_mut().zip(rng.vec(&[size; 3])) {
+                *xi += d;
+            }
+            x
+        })
+        .collect();
+    let cfg = SimConfig { t_end: 4.0, domain_limit: 1e3, ..SimConfig::default() };
+    assert!(models[0].1.on_symbols().is_some() && models[0].1.singular_surface().is_some());
+    assert!(same_family((&*models[0].0, &*models[0].1), (&*models[1].0, &*models[1].1), &cfg));
+    let mut outcomes = std::collections::BTreeSet::new();
+    for method in METHODS {
+        let cfg = SimConfig { method, ..cfg.clone() };
+        let samples: Vec<Sample> = models.iter().zip(&x0s).map(|((p, c), x0)| Sample { plant: &**p, controller: &**c, x0 }).collect();
+        for (k, (s, b)) in samples.iter().zip(simulate_family(&samples, 0.0, &cfg)).enumerate() {
+            assert_eq!(format!("{b:?}"), scalar(s.plant, s.controller, s.x0, &cfg), "{method:?}: sample {k}");
+            outcomes.insert(b.map_or("error".to_string(), |r| r.outcome.name().to_string()));
+        }
+    }
+    assert!(outcomes.len() >= 2, "outcomes {outcomes:?}");
+}
+
 /// `cascade-linearizing` on the 2-link robot: its whole law is a tape of
 /// [state, gains] (the map to the cascade is a reordering), so a sweep over
 /// starts runs law and plant as one closed-loop tape: every sample as its
