@@ -316,11 +316,14 @@ impl Sample<'_> {
 }
 
 /// Whether two samples' models can share the lanes of one [`simulate_family`]
-/// run under `cfg`: both controllers are straight-line programs
-/// ([`Controller::straight_line`]) running the same program with as many fixed
-/// inputs, neither switches nor has a singular surface, and both plants offer
-/// lanes (the promise of time-invariant dynamics; each lane evaluates its own
-/// plant on `f64`) with the same dimensions.
+/// run under `cfg`: neither controller switches, both plants offer lanes (the
+/// promise of time-invariant dynamics) with the same dimensions, and either
+/// both laws and plants offer themselves on symbols (then each lane traces its
+/// own closed loop, a lane whose program differs runs alone, and a singular
+/// surface is monitored lane by lane on `f64`) or both controllers are
+/// straight-line programs ([`Controller::straight_line`]) running the same
+/// program with as many fixed inputs and without a singular surface (each
+/// lane's plant then on `f64`).
 pub fn same_family(a: (&dyn Plant, &dyn Controller), b: (&dyn Plant, &dyn Controller), cfg: &SimConfig) -> bool {
     let lanes = |p: &dyn Plant, c: &dyn Controller| lanes_eligible(p, c, cfg);
     if !(lanes(a.0, a.1) && lanes(b.0, b.1) && a.0.n_states() == b.0.n_states() && a.0.n_inputs() == b.0.n_inputs()) {
