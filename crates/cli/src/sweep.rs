@@ -445,8 +445,17 @@ pub fn dry_run(file: &Path, set: &[String], threads: Option<usize>) -> Result<St
     // (refinement simulates the coarse lattice and the boundary cells: at most the full grid)
     let estimate = per * n as f64 / threads as f64;
     let converged = rows.iter().filter(|r| r.verdict.is_success()).count();
+    // how the samples run: the first valid sample and its successor
+    let cases: Vec<_> = (0..n.min(64)).filter_map(|i| sw.mc.case(i).ok()).take(2).collect();
+    fn sample(c: &nrfl_sim::montecarlo::Case) -> nrfl_sim::batch::Sample<'_> {
+        nrfl_sim::batch::Sample { plant: c.plant.as_ref(), controller: c.controller.as_ref(), x0: &c.x0 }
+    }
+    let plan = match cases.first() {
+        Some(first) => nrfl_sim::batch::lane_plan(sample(first), cases.get(1).map(sample), &first.sim),
+        None => "no sample of the first 64 builds".to_string(),
+    };
     Ok(format!(
-        "dry run: {n} samples over {} ({:?}{}), {:.3} ms per sample on one thread ({k} timed, {converged} converged): about {} on {threads} threads; nothing written",
+        "dry run: {n} samples over {} ({:?}{}), {:.3} ms per sample on one thread ({k} timed, {converged} converged): about {} on {threads} threads; nothing written\nruns {plan}",
         sw.spec.vary.join(", "),
         sw.spec.sampler,
         sw.spec.refine.map(|l| format!(", refine {l}: at most the full grid")).unwrap_or_default(),

@@ -272,6 +272,21 @@ fn dry_run_estimates_and_writes_nothing() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("dry run: 25921 samples") && text.contains("nothing written"), "{text}");
+    // and how the samples will run: on lanes (one model, or a family), or one at a time and why
+    assert!(text.contains("runs on SIMD lanes") && text.contains("one model"), "{text}");
+    for (file, set, says) in [
+        (
+            "flexjoint2-stiffness.toml",
+            "sim.t_end=1.0",
+            "a family of models, each lane its own law and plant traced into one closed-loop tape",
+        ),
+        ("chained-slice.toml", "controller.type=\"chained-switching\"", "one sample at a time: the controller switches"),
+        ("chained-slice.toml", "sim.method=\"rk4\"", "`sim.method = rk4` has no batched path"),
+    ] {
+        let out = nrfl().current_dir(&d).args(["sweep", scenario(file).to_str().unwrap(), "--dry-run", "--set", set]).output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success() && text.contains(says), "{file} {set}: {text}{}", String::from_utf8_lossy(&out.stderr));
+    }
     assert_eq!(std::fs::read_dir(&d).unwrap().count(), 0, "no file written");
     let far = nrfl().arg("simulate").arg(scenario("chained-in-d.toml")).args(["--set", "initial.x=[1e155,0,0,0,1,0]"]).output().unwrap();
     let err = String::from_utf8_lossy(&far.stderr);

@@ -80,6 +80,54 @@ pub fn batchable(plant: &dyn Plant, controller: &dyn Controller, cfg: &SimConfig
     lanes_eligible(plant, controller, cfg) && (controller.on_lanes().is_some() || traces(plant, controller))
 }
 
+/// How a sweep whose first samples are `first` and `second` (the next one, if
+/// any) runs under `cfg`, in one line for a user: on lanes as one model or as a
+/// family of models, with a closed-loop tape (its length) or lane code, or one
+/// sample at a time and which capability is missing (`nrfl sweep --dry-run`).
+pub fn lane_plan(first: Sample, second: Option<Sample>, cfg: &SimConfig) -> String {
+    let (plant, controller) = (first.plant, first.controller);
+    let alone = |why: &str| format!("one sample at a time: {why}");
+    if !lanes_method(cfg) {
+        return alone(&format!(
+            "`sim.method = {}` has no batched path (dopri5 has; dop853 without `sim.output_dt`)",
+            format!("{:?}", cfg.method).to_lowercase()
+        ));
+    }
+    if plant.on_lanes().is_none() {
+        return alone("the plant does not offer lanes (`Plant::on_lanes`: generic code that neither branches on values nor reads t)");
+    }
+    if controller.switching().is_some() {
+        return alone("the controller switches");
+    }
+    if plant.n_states() > MAX_STATES || plant.n_inputs() > MAX_INPUTS {
+        return alone(&format!("more than {MAX_STATES} states or {MAX_INPUTS} inputs"));
+    }
+    let one_model = second.is_none_or(|s| std::ptr::addr_eq(s.plant, plant) && std::ptr::addr_eq(s.controller, controller));
+    let tape = ClosedTape::trace(plant, controller, first.x0).map(|c| c.tape.stats().instructions);
+    let closed = |n: usize| format!("law and plant traced into one closed-loop tape of {n} instructions");
+    if one_model {
+        return match (tape, controller.on_lanes()) {
+            (Some(n), _) => format!("on SIMD lanes, {LANES} samples at a time: one model, {}", closed(n)),
+            (None, Some(_)) => format!("on SIMD lanes, {LANES} samples at a time: one model, the plant's and the controller's lane code"),
+            (None, None) => alone(
+                "the controller offers neither lanes (`Controller::on_lanes`) nor a law that traces with the plant (`Controller::on_symbols`)",
+            ),
+        };
+    }
+    let s = second.expect("not one model");
+    if !same_family((plant, controller), (s.plant, s.controller), cfg) {
+        return alone(
+            "each sample has its own model, and the laws are not one family (`Controller::on_symbols` with `Plant::on_symbols`, or `Controller::straight_line` without a singular surface)",
+        );
+    }
+    match tape {
+        Some(n) => format!("on SIMD lanes, {LANES} samples at a time: a family of models, each lane its own {}", closed(n)),
+        None => format!(
+            "on SIMD lanes, {LANES} samples at a time: a family of models, one law tape with each lane's constants and each lane's plant on f64"
+        ),
+    }
+}
+
 /// Whether plant and controller offer their code on symbols, to be traced
 /// into one closed-loop tape ([`ClosedTape`]; code that turns out to branch on
 /// a value fails the trace, and runs unbatched).
