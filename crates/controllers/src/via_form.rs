@@ -22,15 +22,16 @@ pub struct OnNormalForm<C> {
 type AsSymbolic<C> = fn(&OnNormalForm<C>) -> &dyn Control<Sym>;
 
 /// $u = \Psi^{-1}(x, \kappa(\Phi(x)))$ on symbols, with the form's maps on symbols
-/// ([`NormalForm::to_form_on_symbols`]): the same operations as on `f64`.
+/// ([`NormalForm::on_symbols`]): the same operations as on `f64`.
 impl<C: Control<Sym>> Control<Sym> for OnNormalForm<C> {
     fn control(&self, t: f64, x: &[Sym], mode: &Mode, u: &mut [Sym]) {
+        // offered only where the form has its maps on symbols (`Controller::on_symbols` below)
+        let Some(maps) = self.form().on_symbols() else { return };
         let mut y = [Sym::zero(); 6];
         let mut w = [Sym::zero(); 2];
-        // offered only where both maps are (`Controller::on_symbols` below)
-        self.form().to_form_on_symbols(x, &mut y);
+        maps.map_to_form(x, &mut y);
         self.inner.control(t, &y, mode, &mut w);
-        self.form().input_to_plant_on_symbols(x, &w, u);
+        maps.map_input_to_plant(x, &w, u);
     }
 }
 
@@ -79,7 +80,7 @@ impl<C: Controller> Controller for OnNormalForm<C> {
     /// Where the inner law and the form's maps trace and nothing switches: a
     /// sweep then traces the whole law with the plant and runs it on lanes.
     fn on_symbols(&self) -> Option<&dyn Control<Sym>> {
-        let traces = self.inner.switching().is_none() && self.form().traces_on_symbols();
+        let traces = self.inner.switching().is_none() && self.form().on_symbols().is_some();
         self.on_symbols.filter(|_| traces).map(|f| f(self))
     }
 }

@@ -71,7 +71,7 @@ pub use lanes::{Batch, LANES, Lanes, Vectorized, has_avx2};
 pub use scalar::{Dual64, Scalar};
 pub use structure::{Assumption1Of, CascadeDims, CascadeForm, CascadeOf, SymbolicForm};
 pub use system::{
-    Certificate, Control, Controller, ControllerSpec, Coordinates, Crossing, Dims, Dynamics, MODE_MEMORY, Mode, NormalForm, Plant,
-    PlantBoilerplate, Singular, SingularSurface, StraightLine, Switching, initial_mode, mode_name, n_guards, singular_at,
+    Certificate, Control, Controller, ControllerSpec, Coordinates, Crossing, Dims, Dynamics, FormMapsOf, MODE_MEMORY, Mode, NormalForm,
+    Plant, PlantBoilerplate, Singular, SingularSurface, StraightLine, Switching, initial_mode, mode_name, n_guards, singular_at,
 };
 pub use trace::{LaneFile, Scratch, Sym, Tape, TapeStats, TraceError, trace_dynamics};

@@ -44,24 +44,26 @@ pub trait NormalForm: Send + Sync {
     fn singularity(&self, x: &[f64]) -> f64;
     /// Names of the form coordinates (e.g. `x1..x6`).
     fn form_state_names(&self) -> Vec<String>;
-    /// Whether [`NormalForm::to_form_on_symbols`] and
-    /// [`NormalForm::input_to_plant_on_symbols`] are offered: then a controller
-    /// driving the plant through the form ([`Plant::normal_form`]) traces into
-    /// one tape with the plant, and its sweeps run on lanes.
-    fn traces_on_symbols(&self) -> bool {
-        false
+    /// The maps a controller applies at every call ([`FormMapsOf`]) on the
+    /// tracing scalar: then a controller driving the plant through the form
+    /// traces into one tape with the plant, and its sweeps run on lanes. Offer
+    /// it with `Some(self)` from one generic `impl<S: Scalar> FormMapsOf<S>`
+    /// (branch-free code: the run's singular monitor stops before the form's
+    /// singular configurations), as [`Plant::on_symbols`] offers the dynamics.
+    fn on_symbols(&self) -> Option<&dyn FormMapsOf<crate::trace::Sym>> {
+        None
     }
-    /// [`NormalForm::to_form`] on [`crate::trace::Sym`]: the same operations,
-    /// without the test for a singular configuration (the run's singular
-    /// monitor stops before it). `false` (`y` untouched) if not offered.
-    fn to_form_on_symbols(&self, _x: &[crate::trace::Sym], _y: &mut [crate::trace::Sym]) -> bool {
-        false
-    }
-    /// [`NormalForm::input_to_plant`] on [`crate::trace::Sym`], the same
-    /// operations. `false` (`u` untouched) if not offered.
-    fn input_to_plant_on_symbols(&self, _x: &[crate::trace::Sym], _w: &[crate::trace::Sym], _u: &mut [crate::trace::Sym]) -> bool {
-        false
-    }
+}
+
+/// The two maps of a [`NormalForm`] that a controller through the form applies
+/// at every call, on any scalar: [`NormalForm::to_form`] and
+/// [`NormalForm::input_to_plant`], the same operations, without their tests for
+/// a singular configuration.
+pub trait FormMapsOf<S> {
+    /// $y = \Phi(x)$.
+    fn map_to_form(&self, x: &[S], y: &mut [S]);
+    /// The plant input $u$ that produces form input $w$ at state $x$.
+    fn map_input_to_plant(&self, x: &[S], w: &[S], u: &mut [S]);
 }
 
 /// A plant: a typetag-serializable model the simulator and the controllers share.

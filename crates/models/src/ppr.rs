@@ -20,7 +20,7 @@ use nrfl_core::error::{require_finite, require_positive};
 use nrfl_core::linalg::guard_pivot;
 use nrfl_core::mechanics::{Lagrangian, MechanicalDims, MechanicsOf, Split};
 use nrfl_core::trace::Sym;
-use nrfl_core::{Dims, Dynamics, Error, NormalForm, Plant, Scalar};
+use nrfl_core::{Dims, Dynamics, Error, FormMapsOf, NormalForm, Plant, Scalar};
 use serde::{Deserialize, Serialize};
 
 /// PPR robot parameters; defaults are Table 1 of the chained-form paper.
@@ -69,42 +69,6 @@ impl PprRobot {
         let a4 = self.m3 * self.d3;
         let den = a4 - a1 * self.l3;
         PprConstants { a1, a2, a3, a4, a5: (a4 - a2 * self.l3) / den, a6: (a4 * self.l3 - a3) / den }
-    }
-
-    /// $y = \Phi(x)$ of (32) on any scalar (branch-free; see [`NormalForm::to_form`]).
-    fn to_form_generic<S: Scalar>(&self, x: &[S], y: &mut [S]) {
-        let k = self.constants();
-        let (s, c) = x[2].sin_cos();
-        let r = k.a6 / k.a5;
-        y[0] = x[1] - (c - 1.0) * r;
-        y[1] = x[4] + s * r * x[5];
-        y[2] = s * k.a5 / c;
-        y[3] = x[5] * k.a5 / (c * c);
-        y[4] = x[0] - s * k.a6;
-        y[5] = x[3] - c * k.a6 * x[5];
-    }
-
-    /// The plant input for form input $w$ (see [`NormalForm::input_to_plant`]) on
-    /// any scalar, branch-free. $J J^T = I + l_3^2 n n^T$ with $n = (s_3, -c_3)$, so
-    /// by Sherman–Morrison $F = Jb - n\,\frac{l_3^2\, n^T Jb}{1 + l_3^2 (s_3^2 + c_3^2)}$
-    /// for $b = M\ddot q + H$ (exact for every $q_3$, no pivoting: a pivoting LU
-    /// branched on values and could not be traced).
-    pub fn input_to_plant_generic<S: Scalar>(&self, x: &[S], w: &[S], u: &mut [S]) {
-        let k = self.constants();
-        let (s, c) = x[2].sin_cos();
-        let dq3s = x[5] * x[5];
-        let t = s / c;
-        let v2 = w[1] * c * c / k.a5 - t * 2.0 * dq3s;
-        let v1 = w[0] - (s * v2 + c * dq3s) * (k.a6 / k.a5);
-        let qdd = [t * k.a5 * v1 + v2 * k.a6 / c, v1, v2];
-        let (m, h, _) = self.terms(x[2], x[5], &[S::zero(), S::zero()]);
-        let b: [S; 3] = std::array::from_fn(|i| m[3 * i] * qdd[0] + m[3 * i + 1] * qdd[1] + m[3 * i + 2] * qdd[2] + h[i]);
-        // J b for J = [[0, 1, -l s], [1, 0, l c]]
-        let l = self.l3;
-        let jb = [b[1] - s * l * b[2], b[0] + c * l * b[2]];
-        let g = (s * jb[0] - c * jb[1]) * (l * l) / ((s * s + c * c) * (l * l) + 1.0);
-        u[0] = jb[0] - s * g;
-        u[1] = jb[1] + c * g;
     }
 
     /// Mass matrix (row-major), bias $H$ and $J^T F$ at $(q, \dot q)$.
@@ -261,6 +225,45 @@ impl Plant for PprRobot {
     }
 }
 
+/// (32)-(33) on any scalar: the `f64` maps of [`NormalForm`] and the traced ones are this code.
+impl<S: Scalar> FormMapsOf<S> for PprRobot {
+    /// $y = \Phi(x)$ of (32), branch-free.
+    fn map_to_form(&self, x: &[S], y: &mut [S]) {
+        let k = self.constants();
+        let (s, c) = x[2].sin_cos();
+        let r = k.a6 / k.a5;
+        y[0] = x[1] - (c - 1.0) * r;
+        y[1] = x[4] + s * r * x[5];
+        y[2] = s * k.a5 / c;
+        y[3] = x[5] * k.a5 / (c * c);
+        y[4] = x[0] - s * k.a6;
+        y[5] = x[3] - c * k.a6 * x[5];
+    }
+
+    /// The plant input for form input $w$ (see [`NormalForm::input_to_plant`]) on
+    /// any scalar, branch-free. $J J^T = I + l_3^2 n n^T$ with $n = (s_3, -c_3)$, so
+    /// by Sherman–Morrison $F = Jb - n\,\frac{l_3^2\, n^T Jb}{1 + l_3^2 (s_3^2 + c_3^2)}$
+    /// for $b = M\ddot q + H$ (exact for every $q_3$, no pivoting: a pivoting LU
+    /// branched on values and could not be traced).
+    fn map_input_to_plant(&self, x: &[S], w: &[S], u: &mut [S]) {
+        let k = self.constants();
+        let (s, c) = x[2].sin_cos();
+        let dq3s = x[5] * x[5];
+        let t = s / c;
+        let v2 = w[1] * c * c / k.a5 - t * 2.0 * dq3s;
+        let v1 = w[0] - (s * v2 + c * dq3s) * (k.a6 / k.a5);
+        let qdd = [t * k.a5 * v1 + v2 * k.a6 / c, v1, v2];
+        let (m, h, _) = self.terms(x[2], x[5], &[S::zero(), S::zero()]);
+        let b: [S; 3] = std::array::from_fn(|i| m[3 * i] * qdd[0] + m[3 * i + 1] * qdd[1] + m[3 * i + 2] * qdd[2] + h[i]);
+        // J b for J = [[0, 1, -l s], [1, 0, l c]]
+        let l = self.l3;
+        let jb = [b[1] - s * l * b[2], b[0] + c * l * b[2]];
+        let g = (s * jb[0] - c * jb[1]) * (l * l) / ((s * s + c * c) * (l * l) + 1.0);
+        u[0] = jb[0] - s * g;
+        u[1] = jb[1] + c * g;
+    }
+}
+
 impl NormalForm for PprRobot {
     fn form(&self) -> &'static str {
         "chained"
@@ -277,7 +280,7 @@ impl NormalForm for PprRobot {
         if x[2].cos() == 0.0 {
             return false;
         }
-        self.to_form_generic(x, y);
+        self.map_to_form(x, y);
         true
     }
 
@@ -299,25 +302,17 @@ impl NormalForm for PprRobot {
 
     /// Inverts (33) for $v = (\ddot q_2, \ddot q_3)$, completes $\ddot q_1$ by (31), and
     /// returns the unique $F$ with $J^T F = M \ddot q + H$ (consistent by construction;
-    /// $F = (J J^T)^{-1} J (M\ddot q + H)$, see [`PprRobot::input_to_plant_generic`]).
+    /// $F = (J J^T)^{-1} J (M\ddot q + H)$, see [`FormMapsOf::map_input_to_plant`]).
     fn input_to_plant(&self, x: &[f64], w: &[f64], u: &mut [f64]) -> bool {
         if x[2].cos() == 0.0 {
             return false;
         }
-        self.input_to_plant_generic(x, w, u);
+        self.map_input_to_plant(x, w, u);
         u[..2].iter().all(|v| v.is_finite())
     }
 
-    fn traces_on_symbols(&self) -> bool {
-        true
-    }
-    fn to_form_on_symbols(&self, x: &[Sym], y: &mut [Sym]) -> bool {
-        self.to_form_generic(x, y);
-        true
-    }
-    fn input_to_plant_on_symbols(&self, x: &[Sym], w: &[Sym], u: &mut [Sym]) -> bool {
-        self.input_to_plant_generic(x, w, u);
-        true
+    fn on_symbols(&self) -> Option<&dyn FormMapsOf<Sym>> {
+        Some(self)
     }
 
     /// (33) with $v = (\ddot q_2, \ddot q_3)$ from the dynamics (30):
@@ -450,13 +445,14 @@ mod tests {
     #[test]
     fn form_maps_on_symbols_trace_to_the_f64_maps() {
         let p = PprRobot { m1: 0.7, m2: 0.4, m3: 1.3, i3: 0.6, d3: 0.8, l3: 1.5 };
-        assert!(p.traces_on_symbols());
+        let maps = NormalForm::on_symbols(&p).expect("the maps trace");
         let x0 = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8];
         let tape = nrfl_core::trace::trace(&x0, |s| {
             let (x, w) = s.split_at(6);
             let mut out = vec![Sym::zero(); 8];
             let (y, u) = out.split_at_mut(6);
-            assert!(p.to_form_on_symbols(x, y) && p.input_to_plant_on_symbols(x, w, u));
+            maps.map_to_form(x, y);
+            maps.map_input_to_plant(x, w, u);
             out
         })
         .unwrap();

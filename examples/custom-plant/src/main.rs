@@ -13,7 +13,7 @@
 
 mod flex3;
 
-use nrfl_core::{Dims, Dynamics, Error, NormalForm, Plant, Scalar, Sym};
+use nrfl_core::{Dims, Dynamics, Error, FormMapsOf, NormalForm, Plant, Scalar, Sym};
 use serde::{Deserialize, Serialize};
 
 /// $\ddot y_3 = a\,y_2 u_1$ with a nonzero coupling $a$.
@@ -68,12 +68,19 @@ impl Plant for ScaledChained {
     }
 }
 
-impl ScaledChained {
-    /// $x \mapsto y$ on any scalar (the `f64` map and the traced one are this code).
-    fn to_form_generic<S: Scalar>(&self, x: &[S], y: &mut [S]) {
+/// The form's maps on any scalar: the `f64` maps below and the traced ones
+/// (`NormalForm::on_symbols`) are this code, so (25) through this form traces
+/// with the plant, and a sweep under `chained-linearizing` runs on lanes, a
+/// sweep over `a` included (each lane its own plant).
+impl<S: Scalar> FormMapsOf<S> for ScaledChained {
+    fn map_to_form(&self, x: &[S], y: &mut [S]) {
         y[..4].copy_from_slice(&x[..4]);
         y[4] = x[4] / self.a;
         y[5] = x[5] / self.a;
+    }
+    /// The inputs are the same in both coordinates.
+    fn map_input_to_plant(&self, _x: &[S], w: &[S], u: &mut [S]) {
+        u[..2].copy_from_slice(&w[..2]);
     }
 }
 
@@ -85,7 +92,7 @@ impl NormalForm for ScaledChained {
         6
     }
     fn to_form(&self, x: &[f64], y: &mut [f64]) -> bool {
-        self.to_form_generic(x, y);
+        self.map_to_form(x, y);
         true
     }
     fn from_form(&self, y: &[f64], x: &mut [f64]) -> bool {
@@ -94,9 +101,8 @@ impl NormalForm for ScaledChained {
         x[5] = y[5] * self.a;
         true
     }
-    /// The inputs are the same in both coordinates.
-    fn input_to_plant(&self, _x: &[f64], w: &[f64], u: &mut [f64]) -> bool {
-        u[..2].copy_from_slice(&w[..2]);
+    fn input_to_plant(&self, x: &[f64], w: &[f64], u: &mut [f64]) -> bool {
+        self.map_input_to_plant(x, w, u);
         true
     }
     fn input_to_form(&self, _x: &[f64], u: &[f64], w: &mut [f64]) -> bool {
@@ -109,19 +115,8 @@ impl NormalForm for ScaledChained {
     fn form_state_names(&self) -> Vec<String> {
         (1..=6).map(|i| format!("x{i}")).collect()
     }
-    /// The maps on symbols too: (25) through this form then traces with the
-    /// plant, and a sweep under `chained-linearizing` runs on lanes, a sweep
-    /// over `a` included (each lane its own plant).
-    fn traces_on_symbols(&self) -> bool {
-        true
-    }
-    fn to_form_on_symbols(&self, x: &[Sym], y: &mut [Sym]) -> bool {
-        self.to_form_generic(x, y);
-        true
-    }
-    fn input_to_plant_on_symbols(&self, _x: &[Sym], w: &[Sym], u: &mut [Sym]) -> bool {
-        u[..2].copy_from_slice(&w[..2]);
-        true
+    fn on_symbols(&self) -> Option<&dyn FormMapsOf<Sym>> {
+        Some(self)
     }
 }
 
