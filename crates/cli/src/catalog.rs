@@ -63,7 +63,16 @@ const POLES: Param = p("poles", "1/s", "closed-loop poles as [re, im] pairs (con
 
 // the linearizing controllers' automatic pole design (nrfl_core::design, docs/pole-design.md)
 const DAMPING: Param = p("damping", "-", "automatic design: each pole's decay at least damping |mu| (default 0)");
-const MIN_DECAY: Param = p("min_decay", "1/s", "automatic design: each pole's decay at least this (default 2)");
+const MIN_DECAY: Param = p(
+    "min_decay",
+    "1/s",
+    "automatic design: each pole's decay at least this (default 2; with design = \"lqr\": the degree of stability, default 0.5)",
+);
+const DESIGN: Param =
+    p("design", "-", "automatic design: \"spectrum\" (default, poles from the spectrum of X) or \"lqr\" (Bryson weights)");
+const ANGLE_SCALE: Param = p("angle_scale", "rad", "design = \"lqr\": an angle (position) of this size costs 1 (default 1)");
+const RATE_SCALE: Param = p("rate_scale", "rad/s", "design = \"lqr\": a rate of this size costs 1 (default 1)");
+const TORQUE_SCALE: Param = p("torque_scale", "N m", "design = \"lqr\": a motor torque of this size costs 1 (default 1)");
 
 // the backstepping design from the plant (nrfl_controllers::backstepping::design)
 const OMEGA: Param =
@@ -182,8 +191,12 @@ pub static TYPES: &[TypeDoc] = &[
         params: &[
             p("lambda", "1/s", "all 4n poles at -lambda (default: the automatic design)"),
             POLES,
+            DESIGN,
             DAMPING,
             MIN_DECAY,
+            ANGLE_SCALE,
+            RATE_SCALE,
+            TORQUE_SCALE,
             p(
                 "regulation",
                 "-",
@@ -199,7 +212,16 @@ pub static TYPES: &[TypeDoc] = &[
         name: "cascade-linearizing",
         summary: "Theorem 1 for any cascade (4) in the class (flexjoint, flexjoint2): u2..un solved backwards (9), z (11) and u1 (12) by the Lie engine",
         source: "section 2, Theorem 1, Remark 1, eq. (4)-(12)",
-        params: &[p("lambda", "1/s", "all 4n poles at -lambda (default: the automatic design)"), POLES, DAMPING, MIN_DECAY],
+        params: &[
+            p("lambda", "1/s", "all 4n poles at -lambda (default: the automatic design)"),
+            POLES,
+            DESIGN,
+            DAMPING,
+            MIN_DECAY,
+            ANGLE_SCALE,
+            RATE_SCALE,
+            TORQUE_SCALE,
+        ],
         example: include_str!("../../../scenarios/flexjoint2-cascade-linearizing.toml"),
     },
     TypeDoc {

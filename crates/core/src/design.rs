@@ -28,6 +28,15 @@
 //! order of the spring modes' own coefficients.
 //!
 //! The eigenvalues come from faer's dense eigendecomposition ([`eigenvalues`]).
+//!
+//! **The LQR alternative** ([`LqrProblem`]): the poles of the linear-quadratic
+//! regulator of the chain's free input, with a prescribed degree of stability,
+//! from the stable eigenvalues of the Hamiltonian matrix. The linearizing
+//! controllers offer it as `design = "lqr"`, with Bryson weights on the angles,
+//! the rates and every motor torque. It damps the spring modes that the rule above
+//! leaves alone, and it keeps the torques of the slaved inputs in the cost. It
+//! wins from spring-loaded starts and loses from starts with the springs at rest
+//! (`docs/pole-design.md`).
 
 use crate::jet::Jet;
 
@@ -154,24 +163,148 @@ pub fn place_from_spectrum(spectrum: &[(f64, f64)], rule: &PoleRule) -> Vec<(f64
     p
 }
 
-/// The row-major Jacobian $\partial F/\partial x$ at `x` of a field written over
-/// a generic scalar, by first-order Taylor jets $x + t e_j$ (one column per
-/// pass, exact to rounding; jets because every plant and cascade form offers
-/// them, duals not always).
-pub fn jacobian(field: impl Fn(&[Jet], &mut [Jet]), x: &[f64]) -> Vec<f64> {
+/// A linear-quadratic regulator problem: $\dot x = Ax + Bu$ ($n$ states, $m$
+/// inputs, row-major matrices) with the cost
+/// $$J = \int_0^\infty x^T Q x + 2x^T S u + u^T R u\,dt,$$
+/// $Q \succeq 0$ ($n \times n$), $S$ ($n \times m$), $R \succ 0$ ($m \times m$) and
+/// $Q - SR^{-1}S^T \succeq 0$. A torque cost $\tau^T W \tau$ with $\tau = Cx + Du$
+/// gives $Q \mathrel{+}= C^TWC$, $S = C^TWD$, $R = D^TWD$ ([`LqrProblem::add_output_cost`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LqrProblem {
+    pub n: usize,
+    pub m: usize,
+    pub a: Vec<f64>,
+    pub b: Vec<f64>,
+    pub q: Vec<f64>,
+    pub s: Vec<f64>,
+    pub r: Vec<f64>,
+}
+
+impl LqrProblem {
+    /// $\dot x = Ax + Bu$ with the state cost $Q = \operatorname{diag}(1/x_{\max,i}^2)$
+    /// and no input cost yet (Bryson's rule: each state costs 1 at its scale).
+    pub fn with_state_scales(a: Vec<f64>, b: Vec<f64>, n: usize, m: usize, scales: &[f64]) -> Self {
+        let mut q = vec![0.0; n * n];
+        for (i, x) in scales.iter().enumerate().take(n) {
+            q[i * n + i] = 1.0 / (x * x);
+        }
+        LqrProblem { n, m, a, b, q, s: vec![0.0; n * m], r: vec![0.0; m * m] }
+    }
+
+    /// Adds the cost $\sum_k (y_k/y_{\max,k})^2$ of outputs $y = Cx + Du$ ($p$
+    /// of them, $C$ row-major $p \times n$, $D$ $p \times m$): $W = \operatorname{diag}(1/y_{\max}^2)$.
+    pub fn add_output_cost(&mut self, c: &[f64], d: &[f64], scales: &[f64]) {
+        let (n, m) = (self.n, self.m);
+        for (k, y) in scales.iter().enumerate() {
+            let w = 1.0 / (y * y);
+            let (ck, dk) = (&c[k * n..(k + 1) * n], &d[k * m..(k + 1) * m]);
+            for i in 0..n {
+                for j in 0..n {
+                    self.q[i * n + j] += w * ck[i] * ck[j];
+                }
+                for j in 0..m {
+                    self.s[i * m + j] += w * ck[i] * dk[j];
+                }
+            }
+            for i in 0..m {
+                for j in 0..m {
+                    self.r[i * m + j] += w * dk[i] * dk[j];
+                }
+            }
+        }
+    }
+
+    /// The poles of the optimal closed loop $\dot x = (A - BK)x$ with a
+    /// prescribed degree of stability $\alpha \ge 0$: the regulator of the
+    /// cost $\int e^{2\alpha t}(\dots)\,dt$, i.e. of $A + \alpha I$, whose poles all
+    /// lie left of $-\alpha$ (Anderson & Moore, *Optimal Control: Linear
+    /// Quadratic Methods*, sec. 3.5).
+    ///
+    /// They are the $n$ stable eigenvalues of the Hamiltonian
+    /// $$H = \begin{bmatrix} \bar A & -BR^{-1}B^T \\ -\bar Q & -\bar A^T \end{bmatrix},\qquad
+    /// \bar A = A + \alpha I - BR^{-1}S^T,\quad \bar Q = Q - SR^{-1}S^T,$$
+    /// (whose spectrum is symmetric about the imaginary axis), shifted back by $-\alpha$;
+    /// no Riccati solve is needed when only the poles are wanted. Errors when $R$ is
+    /// singular or $H$ has eigenvalues on the imaginary axis (a mode there neither
+    /// controllable nor seen by the cost: no stabilizing solution).
+    pub fn closed_loop_poles(&self, alpha: f64) -> Result<Vec<(f64, f64)>, String> {
+        let (n, m) = (self.n, self.m);
+        if self.a.len() != n * n || self.b.len() != n * m || self.q.len() != n * n || self.s.len() != n * m || self.r.len() != m * m {
+            return Err(format!("lqr: matrix sizes do not fit n = {n}, m = {m}"));
+        }
+        if !(alpha >= 0.0 && alpha.is_finite()) {
+            return Err(format!("lqr: the degree of stability {alpha} must be >= 0 and finite"));
+        }
+        // R^-1 B^T (m x n) and R^-1 S^T (m x n), column by column
+        let solve_r = |rhs: &dyn Fn(usize, usize) -> f64| -> Result<Vec<f64>, String> {
+            let mut out = vec![0.0; m * n];
+            for j in 0..n {
+                let mut r = self.r.clone();
+                let mut col: Vec<f64> = (0..m).map(|i| rhs(i, j)).collect();
+                if !crate::linalg::solve_in_place(&mut r, &mut col) {
+                    return Err("lqr: the input weight R is singular (no cost on some input)".into());
+                }
+                for i in 0..m {
+                    out[i * n + j] = col[i];
+                }
+            }
+            Ok(out)
+        };
+        let rib = solve_r(&|i, j| self.b[j * m + i])?;
+        let ris = solve_r(&|i, j| self.s[j * m + i])?;
+        let nn = 2 * n;
+        let mut h = vec![0.0; nn * nn];
+        for i in 0..n {
+            for j in 0..n {
+                let bs: f64 = (0..m).map(|k| self.b[i * m + k] * ris[k * n + j]).sum();
+                let abar = self.a[i * n + j] + if i == j { alpha } else { 0.0 } - bs;
+                let g: f64 = (0..m).map(|k| self.b[i * m + k] * rib[k * n + j]).sum();
+                let ss: f64 = (0..m).map(|k| self.s[i * m + k] * ris[k * n + j]).sum();
+                h[i * nn + j] = abar;
+                h[i * nn + n + j] = -g;
+                h[(n + i) * nn + j] = -(self.q[i * n + j] - ss);
+                h[(n + j) * nn + n + i] = -abar;
+            }
+        }
+        let ev = eigenvalues(&h, nn)?;
+        let scale = ev.iter().map(|p| p.0.hypot(p.1)).fold(1.0, f64::max);
+        let mut stable: Vec<(f64, f64)> = ev.iter().filter(|p| p.0 < -1e-9 * scale).map(|&(re, im)| (re - alpha, im)).collect();
+        if stable.len() != n {
+            return Err(format!(
+                "lqr: {} of the Hamiltonian's {nn} eigenvalues are stable, not {n}: a mode on the imaginary axis is \
+                 not controllable or not seen by the cost",
+                stable.len()
+            ));
+        }
+        sort_poles(&mut stable);
+        Ok(stable)
+    }
+}
+
+/// The row-major $p \times n$ Jacobian at `x` of a map to `p` outputs written over a
+/// generic scalar, by first-order jets (as [`jacobian`], not square).
+pub fn jacobian_of_map(map: impl Fn(&[Jet], &mut [Jet]), x: &[f64], p: usize) -> Vec<f64> {
     let n = x.len();
-    let mut a = vec![0.0; n * n];
+    let mut a = vec![0.0; p * n];
     let mut xj: Vec<Jet> = x.iter().map(|&v| Jet::from_coeffs(&[v, 0.0])).collect();
-    let mut out = vec![Jet::constant(0.0); n];
+    let mut out = vec![Jet::constant(0.0); p];
     for j in 0..n {
         xj[j] = Jet::from_coeffs(&[x[j], 1.0]);
-        field(&xj, &mut out);
-        for i in 0..n {
+        map(&xj, &mut out);
+        for i in 0..p {
             a[i * n + j] = out[i].coeff(1);
         }
         xj[j] = Jet::from_coeffs(&[x[j], 0.0]);
     }
     a
+}
+
+/// The row-major Jacobian $\partial F/\partial x$ at `x` of a field written over
+/// a generic scalar, by first-order Taylor jets $x + t e_j$ (one column per
+/// pass, exact to rounding; jets because every plant and cascade form offers
+/// them, duals not always).
+pub fn jacobian(field: impl Fn(&[Jet], &mut [Jet]), x: &[f64]) -> Vec<f64> {
+    jacobian_of_map(field, x, x.len())
 }
 
 /// The largest distance from a pole of `a` to its partner in `b`, relative to
@@ -269,6 +402,101 @@ mod tests {
         assert!(p.iter().all(|q| q.0 < 0.0));
         assert!(PoleRule { damping: 1.0, min_decay: 1.0 }.validate().is_err());
         assert!(PoleRule { damping: 0.2, min_decay: 0.0 }.validate().is_err());
+    }
+
+    /// Double integrator $\dot x_1 = x_2$, $\dot x_2 = u$, $Q = \operatorname{diag}(q_1, q_2)$,
+    /// $R = 1$: the Riccati equation solves by hand to $K = [\sqrt{q_1}, \sqrt{q_2 + 2\sqrt{q_1}}]$,
+    /// so the poles are the roots of $s^2 + \sqrt{q_2 + 2\sqrt{q_1}}\,s + \sqrt{q_1}$.
+    #[test]
+    fn lqr_poles_of_the_double_integrator_by_hand() {
+        for (q1, q2) in [(1.0, 1.0), (4.0, 0.0), (100.0, 3.0)] {
+            let mut p = LqrProblem::with_state_scales(vec![0.0, 1.0, 0.0, 0.0], vec![0.0, 1.0], 2, 1, &[1.0 / q1.sqrt(), 1.0 / q2.sqrt()]);
+            p.add_output_cost(&[0.0, 0.0], &[1.0], &[1.0]);
+            let got = p.closed_loop_poles(0.0).unwrap();
+            let (b, c) = ((q2 + 2.0 * q1.sqrt()).sqrt(), q1.sqrt());
+            let disc = b * b - 4.0 * c;
+            let want = if disc >= 0.0 {
+                vec![(-0.5 * b - 0.5 * disc.sqrt(), 0.0), (-0.5 * b + 0.5 * disc.sqrt(), 0.0)]
+            } else {
+                vec![(-0.5 * b, 0.5 * (-disc).sqrt()), (-0.5 * b, -0.5 * (-disc).sqrt())]
+            };
+            // 1e-7: (q1, q2) = (4, 0) has the double root -sqrt2 (disc = 0), which
+            // the eigensolver splits by ~sqrt(eps); the others agree to ~1e-14
+            assert!(spectrum_distance(&want, &got) < 1e-7, "{q1} {q2}: {got:?} vs {want:?}");
+        }
+        // the double integrator with no cost on x1: its pole at 0 has no stabilizing solution
+        let mut p = LqrProblem::with_state_scales(vec![0.0, 1.0, 0.0, 0.0], vec![0.0, 1.0], 2, 1, &[f64::INFINITY, 1.0]);
+        p.add_output_cost(&[0.0, 0.0], &[1.0], &[1.0]);
+        assert!(p.closed_loop_poles(0.0).is_err());
+        // no input cost: R singular
+        let p = LqrProblem::with_state_scales(vec![0.0, 1.0, 0.0, 0.0], vec![0.0, 1.0], 2, 1, &[1.0, 1.0]);
+        assert!(p.closed_loop_poles(0.0).unwrap_err().contains("singular"));
+    }
+
+    /// Second route: Kleinman's Newton iteration on the Riccati equation (each step a
+    /// Lyapunov equation, solved here by its Kronecker form), from the zero gain of a
+    /// stable open loop, with a cross term and a degree of stability; its gain's
+    /// closed-loop eigenvalues must be the Hamiltonian's stable ones.
+    #[test]
+    fn lqr_poles_agree_with_kleinmans_iteration() {
+        let (n, m) = (4, 2);
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let mut a: Vec<f64> = (0..n * n).map(|_| rnd()).collect();
+        let b: Vec<f64> = (0..n * m).map(|_| rnd()).collect();
+        let c: Vec<f64> = (0..m * n).map(|_| rnd()).collect();
+        let d = vec![1.0, 0.3, -0.2, 0.8];
+        for i in 0..n {
+            a[i * n + i] -= 4.0; // a stable open loop, so K = 0 starts the iteration
+        }
+        let alpha = 0.5;
+        let mut p = LqrProblem::with_state_scales(a.clone(), b.clone(), n, m, &[1.0, 2.0, 0.5, 1.0]);
+        p.add_output_cost(&c, &d, &[0.7, 1.5]);
+        let got = p.closed_loop_poles(alpha).unwrap();
+
+        // the cross term removed: Abar = A + alpha I - B R^-1 S^T, Qbar = Q - S R^-1 S^T
+        let inv_r = {
+            let det = p.r[0] * p.r[3] - p.r[1] * p.r[2];
+            [p.r[3] / det, -p.r[1] / det, -p.r[2] / det, p.r[0] / det]
+        };
+        let mat = |x: &[f64], y: &[f64], r: usize, k: usize, c: usize| -> Vec<f64> {
+            (0..r * c).map(|ij| (0..k).map(|l| x[(ij / c) * k + l] * y[l * c + ij % c]).sum()).collect()
+        };
+        let tr = |x: &[f64], r: usize, c: usize| -> Vec<f64> { (0..r * c).map(|ij| x[(ij % r) * c + ij / r]).collect() };
+        let ris = mat(&inv_r, &tr(&p.s, n, m), m, m, n);
+        let bris = mat(&b, &ris, n, m, n);
+        let sris = mat(&p.s, &ris, n, m, n);
+        let abar: Vec<f64> = (0..n * n).map(|ij| a[ij] - bris[ij] + if ij / n == ij % n { alpha } else { 0.0 }).collect();
+        let qbar: Vec<f64> = (0..n * n).map(|ij| p.q[ij] - sris[ij]).collect();
+        let mut k = vec![0.0; m * n];
+        for _ in 0..40 {
+            let bk = mat(&b, &k, n, m, n);
+            let f: Vec<f64> = (0..n * n).map(|ij| abar[ij] - bk[ij]).collect();
+            let rk = mat(&p.r, &k, m, m, n);
+            let krk = mat(&tr(&k, m, n), &rk, n, m, n);
+            // F^T P + P F = -(Qbar + K^T R K), row-major vec(P)
+            let mut big = vec![0.0; n * n * n * n];
+            let mut rhs: Vec<f64> = (0..n * n).map(|ij| -(qbar[ij] + krk[ij])).collect();
+            for i in 0..n {
+                for j in 0..n {
+                    for l in 0..n {
+                        big[(i * n + j) * n * n + l * n + j] += f[l * n + i];
+                        big[(i * n + j) * n * n + i * n + l] += f[l * n + j];
+                    }
+                }
+            }
+            assert!(crate::linalg::solve_in_place(&mut big, &mut rhs));
+            k = mat(&inv_r, &mat(&tr(&b, n, m), &rhs, m, n, n), m, m, n);
+        }
+        let bk = mat(&b, &k, n, m, n);
+        let closed: Vec<f64> = (0..n * n).map(|ij| abar[ij] - bk[ij] - if ij / n == ij % n { alpha } else { 0.0 }).collect();
+        let want = eigenvalues(&closed, n).unwrap();
+        // 1e-10: both routes are backward stable on a well-conditioned 4x4 problem
+        assert!(spectrum_distance(&want, &got) < 1e-10, "{got:?} vs {want:?}");
+        assert!(got.iter().all(|q| q.0 < -alpha), "{got:?}");
     }
 
     #[test]

@@ -137,6 +137,43 @@ impl<P: Seed002Plant> CascadeLinearizing<P> {
         nrfl_core::design::jacobian(|x, out| self.field(x, nrfl_core::Jet::constant(0.0), out), &w)
     }
 
+    /// The LQR problem of [`super::AutoRule::Lqr`] at rest in cascade coordinates
+    /// $w = [x, \dot x, y, \dot y]$: $\dot w = Aw + bu_1$ ($A$ = [`Self::open_loop_jacobian`],
+    /// $b$ by jets), Bryson's state cost on positions $x, y$ and rates $\dot x, \dot y$,
+    /// and the cost of the plant's inputs $\tau(w, u_1)$ (the plant's input map of the
+    /// cascade input $[u_1, u_2..u_n]$ of the backward solution (9)) linearized by
+    /// five-point central differences, since the plant's maps are `f64` code.
+    pub fn lqr_problem(&self, scales: &super::LqrScales) -> nrfl_core::design::LqrProblem {
+        let (n, r) = (self.n, 4 * self.n);
+        let m = self.plant.n_plant_inputs();
+        let mut we = vec![0.0; r];
+        if let Some(xe) = self.equilibrium() {
+            self.plant.to_cascade(&xe, &mut we);
+        }
+        let wu: Vec<f64> = we.iter().copied().chain([0.0]).collect();
+        let field = |wu: &[Jet], out: &mut [Jet]| self.field(&wu[..r], wu[r], out);
+        let fw = nrfl_core::design::jacobian_of_map(field, &wu, r);
+        let a: Vec<f64> = (0..r * r).map(|ij| fw[(ij / r) * (r + 1) + ij % r]).collect();
+        let b: Vec<f64> = (0..r).map(|i| fw[i * (r + 1) + r]).collect();
+        let torque = |wu: &[f64], tau: &mut [f64]| {
+            let (mut acc, mut u) = (vec![0.0; n], vec![0.0; n]);
+            self.backward(&wu[..r], &mut acc, &mut u);
+            u[0] = wu[r];
+            let mut state = vec![0.0; self.plant.n_plant_states()];
+            self.plant.from_cascade(&wu[..r], &mut state);
+            if !self.plant.plant_input(&state, &u, tau) {
+                tau.fill(f64::NAN);
+            }
+        };
+        let tw = super::five_point_jacobian(torque, &wu, m);
+        let c: Vec<f64> = (0..m * r).map(|ij| tw[(ij / r) * (r + 1) + ij % r]).collect();
+        let d: Vec<f64> = (0..m).map(|i| tw[i * (r + 1) + r]).collect();
+        let state_scales: Vec<f64> = (0..r).map(|i| if (i / n) % 2 == 0 { scales.angle } else { scales.rate }).collect();
+        let mut p = nrfl_core::design::LqrProblem::with_state_scales(a, b, r, 1, &state_scales);
+        p.add_output_cost(&c, &d, &vec![scales.torque; m]);
+        p
+    }
+
     /// Assumption 3 at cascade state `w`: $Mg$ strictly upper triangular with
     /// $(Mg)_{i,i+1} \ne 0$, $Mp$ upper triangular with $(Mp)_{ii} \ne 0$, $M_{nn} \ne 0$.
     pub fn check_structure(&self, w: &[f64]) -> Result<(), Error> {
@@ -546,17 +583,34 @@ pub struct CascadeLinearizingSpec {
     /// $\zeta$ of the automatic rule (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub damping: Option<f64>,
-    /// $\sigma_{\min}$ of the automatic rule, 1/s (default 2).
+    /// $\sigma_{\min}$ of the spectrum rule, 1/s (default 2); the LQR's degree of stability $\alpha$ (default 0.5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_decay: Option<f64>,
+    /// The automatic rule: `"spectrum"` (default) or `"lqr"` ([`super::AutoRule`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub design: Option<super::AutoRule>,
+    /// Bryson scales of `design = "lqr"` ([`super::LqrScales`]): position, rate and input units (defaults 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angle_scale: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_scale: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_scale: Option<f64>,
 }
 
 impl CascadeLinearizingSpec {
     fn build_for<P: Seed002Plant>(&self, p: &P) -> Result<(CascadeLinearizing<P>, super::Design), Error> {
         let r = 4 * p.form().n_x();
         let mut c = CascadeLinearizing::new(p.clone(), vec![1.0; r])?;
-        let auto = super::AutoKeys { damping: self.damping, min_decay: self.min_decay };
-        let d = super::design_gains(self.lambda, self.poles.as_deref(), auto, &c.open_loop_jacobian(), r)?;
+        let auto = super::AutoKeys {
+            rule: self.design,
+            damping: self.damping,
+            min_decay: self.min_decay,
+            angle_scale: self.angle_scale,
+            rate_scale: self.rate_scale,
+            torque_scale: self.torque_scale,
+        };
+        let d = super::design_gains(self.lambda, self.poles.as_deref(), auto, &c.open_loop_jacobian(), r, Some(&|s| c.lqr_problem(s)))?;
         c.gains = d.gains.clone();
         Ok((c, d))
     }

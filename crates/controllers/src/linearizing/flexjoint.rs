@@ -38,7 +38,7 @@
 use nrfl_core::hurwitz::gains_all_at;
 use nrfl_core::mechanics::MechanicsOf;
 use nrfl_core::trace::Sym;
-use nrfl_core::{Control, Controller, Dims, Error, Mode, Plant, Scalar};
+use nrfl_core::{Control, Controller, Dims, Error, Jet, Mode, Plant, Scalar};
 use nrfl_models::FlexJoint;
 use serde::{Deserialize, Serialize};
 
@@ -101,7 +101,7 @@ impl FlexJointLinearizing {
     pub fn auto(plant: FlexJoint, auto: super::AutoKeys) -> Result<(Self, super::Design), Error> {
         let n = plant.n_links();
         let mut c = Self::new(plant, vec![1.0; 4 * n])?;
-        let d = super::design_gains(None, None, auto, &c.open_loop_jacobian(), 4 * n)?;
+        let d = super::design_gains(None, None, auto, &c.open_loop_jacobian(), 4 * n, Some(&|s| c.lqr_problem(s)))?;
         c.gains = d.gains.clone();
         Ok((c, d))
     }
@@ -116,6 +116,38 @@ impl FlexJointLinearizing {
     /// polynomial is the one of $L_X^{4n}h = -\sum a_i z_i$ linearized.
     pub fn open_loop_jacobian(&self) -> Vec<f64> {
         nrfl_core::design::jacobian(|x, out| self.field(x, nrfl_core::Jet::constant(0.0), out), &self.rest())
+    }
+
+    /// The LQR problem of [`super::AutoRule::Lqr`] at rest: $\dot x = Ax + bu_1$ with
+    /// $A$ = [`Self::open_loop_jacobian`] and $b = \partial X/\partial u_1$, the state cost of
+    /// Bryson's rule on $x - x_e = [\delta q, \dot q]$, and the cost of the motor
+    /// torques (21) $\tau \approx \tau_e + Cx + Du_1$ linearized through the backward
+    /// solution (23) (all by first-order jets).
+    pub fn lqr_problem(&self, scales: &super::LqrScales) -> nrfl_core::design::LqrProblem {
+        let (n, r) = (self.n(), 4 * self.n());
+        let xe = self.rest();
+        let xu: Vec<f64> = xe.iter().copied().chain([0.0]).collect();
+        let field = |xu: &[Jet], out: &mut [Jet]| self.field(&xu[..r], xu[r], out);
+        let fx = nrfl_core::design::jacobian_of_map(field, &xu, r);
+        let (a, b): (Vec<f64>, Vec<f64>) = {
+            let a = (0..r * r).map(|ij| fx[(ij / r) * (r + 1) + ij % r]).collect();
+            let b = (0..r).map(|i| fx[i * (r + 1) + r]).collect();
+            (a, b)
+        };
+        let torque = |xu: &[Jet], tau: &mut [Jet]| {
+            let mut w = vec![Jet::constant(0.0); n];
+            let mut u = vec![Jet::constant(0.0); n];
+            self.backward(&xu[..r], &mut w, &mut u);
+            u[0] = xu[r];
+            nrfl_models::flexjoint::flex_plant_input(&self.plant, &xu[..r], &u, tau);
+        };
+        let tx = nrfl_core::design::jacobian_of_map(torque, &xu, n);
+        let c: Vec<f64> = (0..n * r).map(|ij| tx[(ij / r) * (r + 1) + ij % r]).collect();
+        let d: Vec<f64> = (0..n).map(|i| tx[i * (r + 1) + r]).collect();
+        let state_scales: Vec<f64> = (0..r).map(|i| if i < 2 * n { scales.angle } else { scales.rate }).collect();
+        let mut p = nrfl_core::design::LqrProblem::with_state_scales(a, b, r, 1, &state_scales);
+        p.add_output_cost(&c, &d, &vec![scales.torque; n]);
+        p
     }
 
     pub fn plant(&self) -> &FlexJoint {
@@ -448,7 +480,11 @@ impl nrfl_core::Coordinates for FlexJointLinearizing {
 /// All poles at one $-\lambda$ turns a spring-loaded start into a peaking
 /// transient ($z_k(0) \sim \omega^{k-1}\delta$ with spring modes $\omega$ up to
 /// ~40 rad/s; errata, Ge-Sun-Lee, n = 4); the automatic rule keeps the poles at
-/// the spectrum of $X$ linearized at rest, mirrored and damped.
+/// the spectrum of $X$ linearized at rest, mirrored and damped. `design = "lqr"`
+/// (keys `angle_scale`, `rate_scale`, `torque_scale`, `min_decay`) places the poles of
+/// the LQR of $u_1$ with Bryson weights on the angles, rates and all motor torques
+/// instead ([`super::AutoRule::Lqr`]): better from spring-loaded starts, worse from
+/// starts with the springs at rest (`docs/pole-design.md`).
 ///
 /// `regulation = "path"` tracks a planned path $r(t)$ for $h = q_{1,1}$ instead
 /// ([`FlexJointLinearizing::with_path`]; the polynomial of degree $8n - 1$ of
@@ -476,9 +512,19 @@ pub struct FlexJointLinearizingSpec {
     /// $\zeta$ of the automatic rule (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub damping: Option<f64>,
-    /// $\sigma_{\min}$ of the automatic rule, 1/s (default 2).
+    /// $\sigma_{\min}$ of the spectrum rule, 1/s (default 2); the LQR's degree of stability $\alpha$ (default 0.5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_decay: Option<f64>,
+    /// The automatic rule: `"spectrum"` (default) or `"lqr"` ([`super::AutoRule`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub design: Option<super::AutoRule>,
+    /// Bryson scales of `design = "lqr"` ([`super::LqrScales`]): rad, rad/s, N m (defaults 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angle_scale: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_scale: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_scale: Option<f64>,
     /// `"step"` (regulate $z$ to 0, the paper's (26)) or `"path"` (track a planned path for $h$).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub regulation: Option<Regulation>,
@@ -501,13 +547,15 @@ impl FlexJointLinearizingSpec {
         fj.validate()?;
         let n = fj.n_links();
         let mut c = FlexJointLinearizing::new(fj.clone(), vec![1.0; 4 * n])?;
-        let d = super::design_gains(
-            self.lambda,
-            self.poles.as_deref(),
-            super::AutoKeys { damping: self.damping, min_decay: self.min_decay },
-            &c.open_loop_jacobian(),
-            4 * n,
-        )?;
+        let auto = super::AutoKeys {
+            rule: self.design,
+            damping: self.damping,
+            min_decay: self.min_decay,
+            angle_scale: self.angle_scale,
+            rate_scale: self.rate_scale,
+            torque_scale: self.torque_scale,
+        };
+        let d = super::design_gains(self.lambda, self.poles.as_deref(), auto, &c.open_loop_jacobian(), 4 * n, Some(&|s| c.lqr_problem(s)))?;
         c.gains = d.gains.clone();
         if let Some(h) = path_design::check_design_keys(false, None, None, self.regulation, self.horizon, self.torque_budget)? {
             // no horizon and no budget: the horizon of least predicted peak (the

@@ -11,7 +11,7 @@ pub mod chained;
 pub mod flexjoint;
 pub mod high_order;
 
-use nrfl_core::design::{PoleRule, eigenvalues, place_from_spectrum};
+use nrfl_core::design::{LqrProblem, PoleRule, eigenvalues, place_from_spectrum};
 use nrfl_core::hurwitz::{gains_all_at, gains_from_poles};
 use nrfl_core::jet::factorial;
 use nrfl_core::lie::{MAX_ORDER, flow_jets_of};
@@ -52,35 +52,150 @@ pub struct Design {
     pub gains: Vec<f64>,
 }
 
+/// The rule of the automatic design (scenario key `design`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AutoRule {
+    /// The poles from the spectrum of $X$, mirrored and damped ([`place_from_spectrum`]).
+    #[default]
+    Spectrum,
+    /// The poles of the linear-quadratic regulator of $u_1$ with Bryson weights
+    /// on the angles, rates and motor torques ([`LqrScales`]).
+    Lqr,
+}
+
+/// Bryson's rule for [`AutoRule::Lqr`]: the cost
+/// $$J = \int_0^\infty e^{2\alpha t}\Big(\sum_i \frac{\delta q_i^2}{q_{\max}^2} + \sum_i \frac{\dot q_i^2}{\dot q_{\max}^2} + \sum_k \frac{\tau_k^2}{\tau_{\max}^2}\Big)dt$$
+/// of the closed loop linearized at rest, with $u_2..u_n$ from the backward
+/// solution and $u_1$ the free input, so the motor torques $\tau = Cx + Du_1$
+/// (all of them, not only the one $u_1$ drives) are what the design trades
+/// against the state. Each term costs 1 at its scale: one radian, one radian
+/// per second and one newton metre weigh the same by default.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LqrScales {
+    /// $q_{\max}$, rad (links and motors).
+    pub angle: f64,
+    /// $\dot q_{\max}$, rad/s.
+    pub rate: f64,
+    /// $\tau_{\max}$, N m.
+    pub torque: f64,
+    /// $\alpha$, 1/s: every pole lies left of $-\alpha$.
+    pub alpha: f64,
+}
+
+/// The default LQR scales (see [`AutoRule::Lqr`] and `docs/pole-design.md` for the measurements behind them).
+pub const DEFAULT_LQR_SCALES: LqrScales = LqrScales { angle: 1.0, rate: 1.0, torque: 1.0, alpha: 0.5 };
+
 /// The scenario keys of the automatic design, shared by the linearizing specs.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AutoKeys {
+    /// `design`: the rule (default [`AutoRule::Spectrum`]).
+    pub rule: Option<AutoRule>,
     /// $\zeta$ of [`nrfl_core::design::place_from_spectrum`] (default 0).
     pub damping: Option<f64>,
-    /// $\sigma_{\min}$ in 1/s (default 2).
+    /// $\sigma_{\min}$ in 1/s (default 2); with `design = "lqr"` the degree of stability $\alpha$ (default 0.5).
     pub min_decay: Option<f64>,
+    /// [`LqrScales::angle`], [`LqrScales::rate`], [`LqrScales::torque`].
+    pub angle_scale: Option<f64>,
+    pub rate_scale: Option<f64>,
+    pub torque_scale: Option<f64>,
+}
+
+impl AutoKeys {
+    /// The keys that are set, by their scenario names.
+    fn set_keys(&self) -> Vec<&'static str> {
+        let set = [
+            ("design", self.rule.is_some()),
+            ("damping", self.damping.is_some()),
+            ("min_decay", self.min_decay.is_some()),
+            ("angle_scale", self.angle_scale.is_some()),
+            ("rate_scale", self.rate_scale.is_some()),
+            ("torque_scale", self.torque_scale.is_some()),
+        ];
+        set.iter().filter(|k| k.1).map(|k| k.0).collect()
+    }
+
+    /// The LQR scales, defaults filled in, each checked positive and finite.
+    pub fn lqr_scales(&self) -> Result<LqrScales, Error> {
+        let d = DEFAULT_LQR_SCALES;
+        let s = LqrScales {
+            angle: self.angle_scale.unwrap_or(d.angle),
+            rate: self.rate_scale.unwrap_or(d.rate),
+            torque: self.torque_scale.unwrap_or(d.torque),
+            alpha: self.min_decay.unwrap_or(d.alpha),
+        };
+        for (key, v) in [("angle_scale", s.angle), ("rate_scale", s.rate), ("torque_scale", s.torque)] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(Error::invalid(format!("controller.{key}"), v, "must be positive and finite"));
+            }
+        }
+        if !(s.alpha >= 0.0 && s.alpha.is_finite()) {
+            return Err(Error::invalid("controller.min_decay", s.alpha, "the LQR's degree of stability must be >= 0 and finite"));
+        }
+        Ok(s)
+    }
 }
 
 /// The gains from a spec: `poles` as given, `lambda` (all at $-\lambda$), or,
-/// when neither is given, the automatic rule of [`nrfl_core::design`] on
-/// `spectrum` (the open-loop $X$ linearized at the equilibrium, row-major
-/// Jacobian `a`, $r \times r$). `damping`/`min_decay` only go with the automatic rule.
-pub(crate) fn design_gains(lambda: Option<f64>, poles: Option<&[[f64; 2]]>, auto: AutoKeys, a: &[f64], r: usize) -> Result<Design, Error> {
+/// when neither is given, the automatic rule of `auto` on the open-loop $X$
+/// linearized at the equilibrium (row-major Jacobian `a`, $r \times r$): the spectrum
+/// rule of [`nrfl_core::design`], or the LQR of `lqr` (the controller's
+/// [`LqrProblem`] for the given scales; `None` where it offers none). The
+/// automatic keys only go with the automatic rule.
+pub(crate) fn design_gains(
+    lambda: Option<f64>,
+    poles: Option<&[[f64; 2]]>,
+    auto: AutoKeys,
+    a: &[f64],
+    r: usize,
+    lqr: Option<&dyn Fn(&LqrScales) -> LqrProblem>,
+) -> Result<Design, Error> {
     let spectrum = eigenvalues(a, r).map_err(|e| Error::NotApplicable(format!("the linearization at the equilibrium: {e}")))?;
     let manual = lambda.is_some() || poles.is_some();
     if lambda.is_some() && poles.is_some() {
         return Err(Error::invalid("controller.lambda", lambda.unwrap_or(0.0), "give `lambda` or `poles`, not both"));
     }
-    if manual && (auto.damping.is_some() || auto.min_decay.is_some()) {
+    if let (true, [first, ..]) = (manual, auto.set_keys().as_slice()) {
         return Err(Error::invalid(
-            "controller.damping",
-            format!("{:?}", (auto.damping, auto.min_decay)),
-            "`damping` and `min_decay` set the automatic design; they do not go with `lambda` or `poles`",
+            format!("controller.{first}"),
+            auto.set_keys().join(", "),
+            "`design`, `damping`, `min_decay` and the LQR scales set the automatic design; they do not go with `lambda` or `poles`",
+        ));
+    }
+    let rule = auto.rule.unwrap_or_default();
+    if rule == AutoRule::Spectrum && (auto.angle_scale.is_some() || auto.rate_scale.is_some() || auto.torque_scale.is_some()) {
+        return Err(Error::invalid(
+            "controller.torque_scale",
+            format!("{:?}", (auto.angle_scale, auto.rate_scale, auto.torque_scale)),
+            "`angle_scale`, `rate_scale` and `torque_scale` are the weights of `design = \"lqr\"`",
         ));
     }
     let (rule, placed) = match (lambda, poles) {
         (_, Some(p)) => ("poles".to_string(), p.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>()),
         (Some(l), None) => (format!("lambda = {l}"), vec![(-l, 0.0); r]),
+        (None, None) if rule == AutoRule::Lqr => {
+            if auto.damping.is_some() {
+                return Err(Error::invalid(
+                    "controller.damping",
+                    auto.damping.unwrap_or(0.0),
+                    "`damping` is a key of the spectrum rule, not of `design = \"lqr\"`",
+                ));
+            }
+            let Some(problem) = lqr else {
+                return Err(Error::NotApplicable("this controller offers no `design = \"lqr\"`".into()));
+            };
+            let s = auto.lqr_scales()?;
+            let poles = problem(&s)
+                .closed_loop_poles(s.alpha)
+                .map_err(|e| Error::NotApplicable(format!("the LQR design at the equilibrium: {e}")))?;
+            (
+                format!(
+                    "auto lqr (Bryson weights: angles 1/({} rad)^2, rates 1/({} rad/s)^2, torques 1/({} N m)^2; degree of stability {} 1/s)",
+                    s.angle, s.rate, s.torque, s.alpha
+                ),
+                poles,
+            )
+        }
         (None, None) => {
             let d = PoleRule::default();
             let rule = PoleRule { damping: auto.damping.unwrap_or(d.damping), min_decay: auto.min_decay.unwrap_or(d.min_decay) };
