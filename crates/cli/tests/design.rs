@@ -226,3 +226,25 @@ fn path_design_lines_and_torque_warning() {
     let text = nrfl_cli::design_report(&t).unwrap().join("\n");
     assert!(text.contains("warning: the planned path's predicted peak"), "{text}");
 }
+
+/// The shipped scenarios with `design = "lqr"` (the linearizing controller on the
+/// 3-link arm's spring-loaded starts, the generic cascade controller on the
+/// backstepping paper's robot): `nrfl check` names the LQR rule, every pole lies
+/// left of the degree of stability, and the closed loop linearized by differences
+/// of the real plant and torque has those poles (the design's formulas are
+/// checked against Kleinman's iteration and the Lyapunov cost in
+/// `tests/tests/lqr_design.rs`).
+#[test]
+fn lqr_scenarios_report_their_rule_and_match_their_poles() {
+    let alpha = nrfl_controllers::linearizing::DEFAULT_LQR_SCALES.alpha;
+    for file in ["flexjoint3-loaded.toml", "flexjoint2-box.toml"] {
+        let t = scenario::load_table(&scenario_path(file), &[]).unwrap();
+        let text = nrfl_cli::design_report(&t).unwrap_or_else(|| panic!("{file}: no design lines")).join("\n");
+        assert!(text.contains("auto lqr (Bryson weights"), "{file}:\n{text}");
+        assert!(text.contains("poles match the design"), "{file}:\n{text}");
+        let poles = text.lines().find(|l| l.contains("closed-loop poles:")).unwrap_or_else(|| panic!("{file}:\n{text}"));
+        for re in poles.split(": ").nth(1).unwrap().split(", ").map(|p| p.split('±').next().unwrap().parse::<f64>().unwrap()) {
+            assert!(re < -alpha, "{file}: pole with real part {re} not left of -{alpha}:\n{text}");
+        }
+    }
+}
