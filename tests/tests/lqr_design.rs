@@ -104,8 +104,11 @@ fn lqr_poles_are_the_closed_loop_and_the_same_through_the_generic_cascade() {
     assert!(bad.build_with_design(&*plant).unwrap_err().to_string().contains("damping"));
     let bad = FlexJointLinearizingSpec { torque_scale: Some(1.0), ..Default::default() };
     assert!(bad.build_with_design(&*plant).unwrap_err().to_string().contains("torque_scale"));
-    let bad = FlexJointLinearizingSpec { torque_scale: Some(-1.0), ..lqr_spec() };
-    assert!(bad.build_with_design(&*plant).is_err());
+    for v in [-1.0, 0.0, 1e-300, 1e300, f64::NAN] {
+        // 1e-300: its weight 1/v^2 overflows to infinity; refused by name, not by the eigensolver
+        let bad = FlexJointLinearizingSpec { torque_scale: Some(v), ..lqr_spec() };
+        assert!(bad.build_with_design(&*plant).unwrap_err().to_string().contains("torque_scale"), "{v}");
+    }
 }
 
 /// Optimality by a second route: the cost $x_0^T P x_0$ of the closed loop linearized

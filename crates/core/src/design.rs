@@ -272,7 +272,7 @@ impl LqrProblem {
         if stable.len() != n {
             return Err(format!(
                 "lqr: {} of the Hamiltonian's {nn} eigenvalues are stable, not {n}: a mode on the imaginary axis is \
-                 not controllable or not seen by the cost",
+                 not controllable or not seen by the cost, or the weights span too many orders of magnitude",
                 stable.len()
             ));
         }

@@ -125,8 +125,14 @@ impl AutoKeys {
             alpha: self.min_decay.unwrap_or(d.alpha),
         };
         for (key, v) in [("angle_scale", s.angle), ("rate_scale", s.rate), ("torque_scale", s.torque)] {
-            if !(v > 0.0 && v.is_finite()) {
-                return Err(Error::invalid(format!("controller.{key}"), v, "must be positive and finite"));
+            // the weight is 1/scale^2: it must be a finite, nonzero f64 too
+            let w = 1.0 / (v * v);
+            if !(v > 0.0 && v.is_finite() && w.is_finite() && w > 0.0) {
+                return Err(Error::invalid(
+                    format!("controller.{key}"),
+                    format!("{v:e}"),
+                    "must be positive, between about 1e-150 and 1e150",
+                ));
             }
         }
         if !(s.alpha >= 0.0 && s.alpha.is_finite()) {
