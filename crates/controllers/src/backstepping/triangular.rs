@@ -1208,7 +1208,7 @@ impl<P: Seed002Plant, D: DesignFunctions> SingularSurface for TriangularBackstep
         let t = self.triangulation(x, 0.0);
         Some(Singular { value: self.coupling_distance(&t.coupling), surface: "a coupling l or e_k of the chain (20) is 0" })
     }
-    /// The couplings by their tape on lanes, then [`Self::coupling_distance`]
+    /// The couplings by their tape on lanes, then `Self::coupling_distance`
     /// lane by lane: each lane the `f64` value, bit for bit.
     fn singular_lanes(&self, x: &[nrfl_core::Batch], _mode: &Mode) -> Option<nrfl_core::Batch> {
         use nrfl_core::linalg::with_scratch;

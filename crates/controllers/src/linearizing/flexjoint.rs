@@ -349,7 +349,7 @@ impl FlexJointLinearizing {
     }
 
     /// The torque at time `t` in `mode` by the jet code: the chain input of
-    /// [`Self::v_at`], $u_1 = (v - L_X^{4n}h)/\gamma_1$ (23), the backward solution, (21).
+    /// `Self::v_at`, $u_1 = (v - L_X^{4n}h)/\gamma_1$ (23), the backward solution, (21).
     pub fn torque_at(&self, t: f64, x: &[f64], mode: &Mode, tau: &mut [f64]) {
         let n = self.n();
         let (v, lin) = self.v_at(t, x, mode);

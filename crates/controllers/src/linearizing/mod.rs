@@ -37,7 +37,7 @@ pub(crate) fn spec_gains(lambda: f64, poles: Option<&[[f64; 2]]>, r: usize) -> R
     }
 }
 
-/// How the gains of $v = -Lz$ were chosen ([`design_gains`]), for `nrfl check`
+/// How the gains of $v = -Lz$ were chosen (`design_gains`), for `nrfl check`
 /// and for tests that compare the closed loop's linearization with the design.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Design {
@@ -290,7 +290,7 @@ pub struct TorqueModel {
 
 impl TorqueModel {
     /// By five-point central differences in $x$ at the rest point `xe` (step
-    /// [`FD_STEP`]) and a central difference in $v$ (exact: $\tau$ is affine in $v$);
+    /// `FD_STEP`) and a central difference in $v$ (exact: $\tau$ is affine in $v$);
     /// `m` inputs, `tau(x, v, out)`, `phi(x, z)` with $r$ = `xe.len()` coordinates.
     pub fn at_rest(xe: &[f64], m: usize, tau: impl Fn(&[f64], f64, &mut [f64]), phi: impl Fn(&[f64], &mut [f64])) -> Self {
         let r = xe.len();
