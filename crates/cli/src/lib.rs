@@ -173,7 +173,7 @@ enum Command {
         file: PathBuf,
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
-        /// A grid axis, repeatable: KEY=v1,v2,... (e.g. controller.omega=1,1.5,2,3).
+        /// A grid axis, repeatable: KEY=v1,v2,... of numbers or words (e.g. controller.omega=1,1.5,2,3 or controller.design=spectrum,lqr).
         #[arg(long = "grid", value_name = "KEY=V1,V2,...", required = true)]
         grid: Vec<String>,
         /// Starts per point (default: the file's sweep.n).

@@ -1,5 +1,6 @@
 //! `nrfl tune`: gains chosen by Monte Carlo. Every point of a grid over
-//! scenario keys (e.g. `controller.omega`, `controller.gamma`) runs the
+//! scenario keys (e.g. `controller.omega`, `controller.gamma`, or a choice such as
+//! `controller.design=spectrum,lqr`) runs the
 //! scenario's `[sweep]` of starts, and the points are ranked by how many starts
 //! converge within a torque budget, then by the median peak $|u|$ of those.
 //!
@@ -21,27 +22,59 @@ use crate::sweep::{RunControl, Sweep};
 /// Most grid points one `tune` runs (each is a whole sweep).
 pub const MAX_POINTS: usize = 10_000;
 
+/// A value a grid key takes: a number (a gain, a bandwidth) or a word (a choice
+/// such as `controller.design=spectrum,lqr`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(untagged)]
+pub enum Value {
+    Number(f64),
+    Word(String),
+}
+
+impl Value {
+    /// The value as a TOML literal (a word quoted), for `--set` and the report's best point.
+    pub fn as_toml(&self) -> String {
+        match self {
+            Value::Number(x) => format!("{x:?}"),
+            Value::Word(w) => format!("\"{w}\""),
+        }
+    }
+}
+
+impl std::fmt::Display for Value {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Value::Number(x) => write!(f, "{x}"),
+            Value::Word(w) => f.write_str(w),
+        }
+    }
+}
+
 /// One key of the grid and the values it takes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Axis {
     pub key: String,
-    pub values: Vec<f64>,
+    pub values: Vec<Value>,
 }
 
-/// Parses `KEY=v1,v2,...` (a dotted scenario key and finite numbers).
+/// Parses `KEY=v1,v2,...`: a dotted scenario key and finite numbers or words
+/// (letters, digits, `_` and `-`, starting with a letter).
 pub fn parse_axis(s: &str) -> Result<Axis> {
     let (key, vals) = s.split_once('=').ok_or_else(|| anyhow!("--grid `{s}`: write KEY=v1,v2,... (e.g. controller.omega=1,2,4)"))?;
     let key = key.trim();
     if !key.contains('.') || key.split('.').any(str::is_empty) {
         bail!("--grid `{s}`: `{key}` is not a dotted scenario key (e.g. controller.omega)");
     }
+    let is_word =
+        |w: &str| w.starts_with(|c: char| c.is_ascii_alphabetic()) && w.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
     let mut values = Vec::new();
-    for v in vals.split(',') {
-        let x: f64 = v.trim().parse().map_err(|_| anyhow!("--grid `{s}`: `{}` is not a number", v.trim()))?;
-        if !x.is_finite() {
-            bail!("--grid `{s}`: `{}` is not finite", v.trim());
+    for v in vals.split(',').map(str::trim) {
+        match v.parse::<f64>() {
+            Ok(x) if x.is_finite() => values.push(Value::Number(x)),
+            Ok(_) => bail!("--grid `{s}`: `{v}` is not finite"),
+            Err(_) if is_word(v) => values.push(Value::Word(v.to_string())),
+            Err(_) => bail!("--grid `{s}`: `{v}` is neither a number nor a word (e.g. controller.design=spectrum,lqr)"),
         }
-        values.push(x);
     }
     Ok(Axis { key: key.to_string(), values })
 }
@@ -50,7 +83,7 @@ pub fn parse_axis(s: &str) -> Result<Axis> {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Point {
     /// The keys and their values at this point, in the order of the axes.
-    pub assignment: Vec<(String, f64)>,
+    pub assignment: Vec<(String, Value)>,
     /// Why the scenario could not be built at this point (then no sweep ran).
     pub refused: Option<String>,
     pub n: u64,
@@ -72,7 +105,7 @@ impl Point {
 }
 
 /// The cartesian product of the axes' values, the first axis slowest.
-pub fn grid_points(axes: &[Axis]) -> Result<Vec<Vec<(String, f64)>>> {
+pub fn grid_points(axes: &[Axis]) -> Result<Vec<Vec<(String, Value)>>> {
     if axes.is_empty() {
         bail!("give at least one --grid KEY=v1,v2,...");
     }
@@ -87,7 +120,8 @@ pub fn grid_points(axes: &[Axis]) -> Result<Vec<Vec<(String, f64)>>> {
     }
     let mut points = vec![Vec::new()];
     for a in axes {
-        points = points.into_iter().flat_map(|p| a.values.iter().map(move |&v| [p.clone(), vec![(a.key.clone(), v)]].concat())).collect();
+        points =
+            points.into_iter().flat_map(|p| a.values.iter().map(move |v| [p.clone(), vec![(a.key.clone(), v.clone())]].concat())).collect();
     }
     Ok(points)
 }
@@ -114,7 +148,7 @@ pub fn tune(file: &Path, set: &[String], axes: &[Axis], n: Option<u64>, budget: 
     let mut out = Vec::with_capacity(points.len());
     for assignment in points {
         let mut sets = set.to_vec();
-        sets.extend(assignment.iter().map(|(k, v)| format!("{k}={v:?}")));
+        sets.extend(assignment.iter().map(|(k, v)| format!("{k}={}", v.as_toml())));
         if let Some(n) = n {
             sets.push(format!("sweep.n={n}"));
         }
@@ -174,7 +208,7 @@ pub fn report(points: &[Point], budget: f64) -> String {
     if let Some(best) = points.first().filter(|p| p.refused.is_none()) {
         s.push_str("best, as scenario keys:\n");
         for (k, v) in &best.assignment {
-            s.push_str(&format!("  {k} = {v:?}\n"));
+            s.push_str(&format!("  {k} = {}\n", v.as_toml()));
         }
     }
     s

@@ -38,7 +38,7 @@ fn every_point_counts_what_its_own_sweep_counts_and_the_best_comes_first() {
     assert!(pts[0].within_budget >= pts[1].within_budget, "{pts:?}");
     let report = tune::report(&pts, f64::INFINITY);
     let best = &pts[0].assignment[0];
-    assert!(report.contains(&format!("  {} = {:?}", best.0, best.1)), "{report}");
+    assert!(report.contains(&format!("  {} = {}", best.0, best.1.as_toml())), "{report}");
 }
 
 #[test]
@@ -58,7 +58,8 @@ fn bad_grids_are_refused_naming_the_key() {
     for (arg, needle) in [
         ("omega=1,2", "dotted"),
         ("controller.c", "KEY=v1"),
-        ("controller.c=1,x", "`x` is not a number"),
+        ("controller.c=1,x y", "`x y` is neither a number nor a word"),
+        ("controller.c=1,[2]", "neither a number nor a word"),
         ("controller.c=1,NaN", "not finite"),
     ] {
         let e = tune::parse_axis(arg).unwrap_err().to_string();
@@ -72,7 +73,32 @@ fn bad_grids_are_refused_naming_the_key() {
     // a typo refuses every point: one error naming it
     let e = run(&[tune::parse_axis("controller.cc=1,2").unwrap()]);
     assert!(e.contains("cc"), "{e}");
-    let e = run(&[Axis { key: "controller.c".into(), values: vec![1.0] }, Axis { key: "controller.c".into(), values: vec![2.0] }]);
+    let one = |x: f64| Axis { key: "controller.c".into(), values: vec![tune::Value::Number(x)] };
+    let e = run(&[one(1.0), one(2.0)]);
     assert!(e.contains("twice"), "{e}");
     assert!(tune::tune(&file, &[], &[tune::parse_axis("controller.c=4").unwrap()], Some(2), -1.0, Some(1)).is_err());
+}
+
+/// A grid of words: the two automatic designs of the generic linearizing controller
+/// on the backstepping paper's robot (`flexjoint2-box.toml`, 8 starts). Each point
+/// counts what a plain sweep with that word set counts, and the best point is
+/// printed as a quoted TOML string.
+#[test]
+fn a_grid_of_words_compares_designs() {
+    let file = scenario_path("flexjoint2-box.toml");
+    let axes = [tune::parse_axis("controller.design=spectrum,lqr").unwrap()];
+    assert_eq!(axes[0].values, [tune::Value::Word("spectrum".into()), tune::Value::Word("lqr".into())]);
+    let pts = tune::tune(&file, &[], &axes, Some(8), 1000.0, Some(2)).unwrap();
+    assert_eq!(pts.len(), 2);
+    for p in &pts {
+        assert!(p.refused.is_none(), "{p:?}");
+        let sets = [format!("controller.design={}", p.assignment[0].1.as_toml()), "sweep.n=8".to_string()];
+        let t = scenario::load_table(&file, &sets).unwrap();
+        let sw = Sweep::new(t, "flexjoint2-box").unwrap().configure(&RunControl { threads: Some(1), ..Default::default() }).unwrap();
+        let (rows, summary) = sw.rows(None).unwrap();
+        assert_eq!(p.n, rows.len() as u64);
+        assert_eq!(p.converged, summary.outcomes.get("converged").copied().unwrap_or(0), "{p:?} vs {:?}", summary.outcomes);
+    }
+    let report = tune::report(&pts, 1000.0);
+    assert!(report.contains(&format!("  controller.design = \"{}\"", pts[0].assignment[0].1)), "{report}");
 }
