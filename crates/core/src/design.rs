@@ -169,6 +169,18 @@ pub fn place_from_spectrum(spectrum: &[(f64, f64)], rule: &PoleRule) -> Vec<(f64
 /// $Q \succeq 0$ ($n \times n$), $S$ ($n \times m$), $R \succ 0$ ($m \times m$) and
 /// $Q - SR^{-1}S^T \succeq 0$. A torque cost $\tau^T W \tau$ with $\tau = Cx + Du$
 /// gives $Q \mathrel{+}= C^TWC$, $S = C^TWD$, $R = D^TWD$ ([`LqrProblem::add_output_cost`]).
+///
+/// The double integrator $\ddot y = u$ with Bryson scales (1 for $y$ and $\dot y$,
+/// 1 for $u$): its optimal poles are the roots of $s^2 + \sqrt3\,s + 1$.
+/// ```
+/// use nrfl_core::design::LqrProblem;
+/// let mut p = LqrProblem::with_state_scales(vec![0.0, 1.0, 0.0, 0.0], vec![0.0, 1.0], 2, 1, &[1.0, 1.0]);
+/// p.add_output_cost(&[0.0, 0.0], &[1.0], &[1.0]); // the input itself, scale 1
+/// let poles = p.closed_loop_poles(0.0).unwrap();
+/// for (re, im) in poles {
+///     assert!((re + 3f64.sqrt() / 2.0).abs() < 1e-12 && (im.abs() - 0.5).abs() < 1e-12);
+/// }
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct LqrProblem {
     pub n: usize,
