@@ -38,10 +38,11 @@ fn jacobian(f: impl Fn(&[f64], &mut [f64]), x: &[f64], m: usize) -> Vec<f64> {
 
 /// The cost matrix $P$ of the closed loop linearized at rest, $x^T P x = \int_0^\infty e^{2\alpha t}
 /// (x^T Q x + \tau^T W \tau)\,dt$ with Bryson's weights of the default scales (all 1):
-/// $Q = I$, $W = I$. $A_{cl}$ and $\partial\tau/\partial x$ by central differences of the plant
-/// under the controller, $P$ from $(A_{cl} + \alpha I)^T P + P(A_{cl} + \alpha I) = -(Q + K^T W K)$ by
-/// its Kronecker form. `None` if the shifted loop is not stable (no finite cost).
-fn closed_loop_cost(plant: &dyn Plant, c: &dyn Controller, alpha: f64) -> Option<Vec<f64>> {
+/// $Q = I$ (angle and rate scales 1), $W = w I$ ($w = 1/\tau_{\max}^2$). $A_{cl}$ and
+/// $\partial\tau/\partial x$ by central differences of the plant under the controller, $P$
+/// from $(A_{cl} + \alpha I)^T P + P(A_{cl} + \alpha I) = -(Q + K^T W K)$ by its Kronecker form.
+/// `None` if the shifted loop is not stable (no finite cost).
+fn closed_loop_cost(plant: &dyn Plant, c: &dyn Controller, alpha: f64, w: f64) -> Option<Vec<f64>> {
     let (n, m) = (plant.n_states(), plant.n_inputs());
     let xe = c.equilibrium().unwrap_or_else(|| vec![0.0; n]);
     let torque = |x: &[f64], u: &mut [f64]| c.control(0.0, x, &Mode::default(), u);
@@ -64,7 +65,7 @@ fn closed_loop_cost(plant: &dyn Plant, c: &dyn Controller, alpha: f64) -> Option
     for i in 0..n {
         for j in 0..n {
             let ktk: f64 = (0..m).map(|l| k[l * n + i] * k[l * n + j]).sum();
-            rhs[i * n + j] = -(if i == j { 1.0 } else { 0.0 } + ktk);
+            rhs[i * n + j] = -(if i == j { 1.0 } else { 0.0 } + w * ktk);
             for l in 0..n {
                 big[(i * n + j) * n * n + l * n + j] += a[l * n + i];
                 big[(i * n + j) * n * n + i * n + l] += a[l * n + j];
@@ -114,45 +115,51 @@ fn lqr_poles_are_the_closed_loop_and_the_same_through_the_generic_cascade() {
 /// Optimality by a second route: the cost $x_0^T P x_0$ of the closed loop linearized
 /// by differences (plant and torque), with the LQR's weights, is lower at the LQR
 /// poles than with any of them moved (each pair in turn, 5 % in decay or frequency)
-/// and than under the spectrum rule or all poles at $-3$, from random starts.
+/// and than under the spectrum rule or all poles at $-3$, from random starts. At the
+/// default torque scale and at $10^{-3}$ N m (weight $10^6$): unbalanced, that
+/// Hamiltonian gave a pole at $\pm117i$ and this test failed.
 #[test]
 fn lqr_poles_minimize_the_closed_loop_cost() {
     let plant = nrfl_tests::flexjoint3_scenario_plant(0.0);
     let alpha = DEFAULT_LQR_SCALES.alpha;
-    let (c, d) = lqr_spec().build_with_design(&*plant).unwrap();
-    let best = closed_loop_cost(&*plant, &c, alpha).expect("the LQR loop decays faster than alpha");
-    let mut r = nrfl_tests::Rng::new(77);
-    let starts: Vec<Vec<f64>> = (0..8).map(|_| r.vec(&[1.0; 12])).collect();
-    let mut others = Vec::new();
-    for (i, p) in d.poles.iter().enumerate() {
-        if p.1 < 0.0 {
-            continue; // move the pair through its upper member
-        }
-        for (dre, dim) in [(1.05, 1.0), (0.95, 1.0), (1.0, 1.05), (1.0, 0.95)] {
-            if p.1 == 0.0 && dim != 1.0 {
-                continue;
+    for torque_scale in [1.0, 1e-3] {
+        let w = 1.0 / (torque_scale * torque_scale);
+        let spec = FlexJointLinearizingSpec { torque_scale: Some(torque_scale), ..lqr_spec() };
+        let (c, d) = spec.build_with_design(&*plant).unwrap();
+        let best = closed_loop_cost(&*plant, &c, alpha, w).expect("the LQR loop decays faster than alpha");
+        let mut r = nrfl_tests::Rng::new(77);
+        let starts: Vec<Vec<f64>> = (0..8).map(|_| r.vec(&[1.0; 12])).collect();
+        let mut others = Vec::new();
+        for (i, p) in d.poles.iter().enumerate() {
+            if p.1 < 0.0 {
+                continue; // move the pair through its upper member
             }
-            let mut poles = d.poles.clone();
-            poles[i] = (p.0 * dre, p.1 * dim);
-            if p.1 > 0.0 {
-                let j = (0..poles.len()).find(|&j| j != i && poles[j] == (p.0, -p.1)).unwrap();
-                poles[j] = (p.0 * dre, -p.1 * dim);
+            for (dre, dim) in [(1.05, 1.0), (0.95, 1.0), (1.0, 1.05), (1.0, 0.95)] {
+                if p.1 == 0.0 && dim != 1.0 {
+                    continue;
+                }
+                let mut poles = d.poles.clone();
+                poles[i] = (p.0 * dre, p.1 * dim);
+                if p.1 > 0.0 {
+                    let j = (0..poles.len()).find(|&j| j != i && poles[j] == (p.0, -p.1)).unwrap();
+                    poles[j] = (p.0 * dre, -p.1 * dim);
+                }
+                others.push((format!("pole {i} moved by ({dre}, {dim})"), poles));
             }
-            others.push((format!("pole {i} moved by ({dre}, {dim})"), poles));
         }
-    }
-    let spectrum = FlexJointLinearizingSpec::default().build_with_design(&*plant).unwrap().1.poles;
-    others.push(("spectrum rule".into(), spectrum));
-    others.push(("all at -3".into(), vec![(-3.0, 0.0); 12]));
-    for (what, poles) in others {
-        let spec = FlexJointLinearizingSpec { poles: Some(poles.iter().map(|p| [p.0, p.1]).collect()), ..Default::default() };
-        let other = spec.build(&*plant).unwrap();
-        let Some(p) = closed_loop_cost(&*plant, &*other, alpha) else { continue };
-        for x0 in &starts {
-            let (jo, jb) = (quad(&p, x0), quad(&best, x0));
-            // 1e-6 relative: the differenced loops carry ~1e-9 errors; a 5 % move
-            // raises the cost by ~1e-3 relative or more
-            assert!(jo >= jb * (1.0 - 1e-6), "{what}: cost {jo} below the LQR's {jb} from {x0:?}");
+        let spectrum = FlexJointLinearizingSpec::default().build_with_design(&*plant).unwrap().1.poles;
+        others.push(("spectrum rule".into(), spectrum));
+        others.push(("all at -3".into(), vec![(-3.0, 0.0); 12]));
+        for (what, poles) in others {
+            let spec = FlexJointLinearizingSpec { poles: Some(poles.iter().map(|p| [p.0, p.1]).collect()), ..Default::default() };
+            let other = spec.build(&*plant).unwrap();
+            let Some(p) = closed_loop_cost(&*plant, &*other, alpha, w) else { continue };
+            for x0 in &starts {
+                let (jo, jb) = (quad(&p, x0), quad(&best, x0));
+                // 1e-6 relative: the differenced loops carry ~1e-9 errors; a 5 % move
+                // raises the cost by ~1e-3 relative or more
+                assert!(jo >= jb * (1.0 - 1e-6), "torque scale {torque_scale}, {what}: cost {jo} below the LQR's {jb} from {x0:?}");
+            }
         }
     }
 }

@@ -117,7 +117,10 @@ pub fn eigenvalues(a: &[f64], n: usize) -> Result<Vec<(f64, f64)>, String> {
     if let Some(i) = a.iter().position(|v| !v.is_finite()) {
         return Err(format!("eigenvalues: entry ({}, {}) = {} is not finite", i / n + 1, i % n + 1, a[i]));
     }
-    let m = faer::Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
+    // balanced first: faer's routine does not balance, and misses badly scaled spectra (see `balance`)
+    let mut b = a.to_vec();
+    balance(&mut b, n);
+    let m = faer::Mat::<f64>::from_fn(n, n, |i, j| b[i * n + j]);
     let ev = m.eigenvalues().map_err(|e| format!("eigenvalues: the QR iteration did not converge ({e:?})"))?;
     // Make conjugates exact and real ones real: pair each Im > 0 with its partner.
     let mut out: Vec<(f64, f64)> = Vec::with_capacity(n);
@@ -290,6 +293,58 @@ impl LqrProblem {
         }
         sort_poles(&mut stable);
         Ok(stable)
+    }
+}
+
+/// Balances the row-major $n \times n$ matrix `a` in place by a diagonal similarity
+/// $D^{-1}AD$ with powers of two (exact in floating point, the eigenvalues are
+/// unchanged), until each row and column have about the same norm (Parlett and
+/// Reinsch, "Balancing a matrix for calculation of eigenvalues and eigenvectors",
+/// Numer. Math. 13, 1969; LAPACK's `dgebal` without permutations).
+///
+/// Why by hand: faer 0.24's `eigenvalues` does not balance, and on badly scaled
+/// matrices its result can be far off, not just inaccurate: a 3x3 matrix scaled by
+/// $\operatorname{diag}(1, 10^6, 10^{-4})$ came out with eigenvalues $-10.6, 7.0, -1.41$ for
+/// $-3.08, -0.96 \pm 2.00i$, and an LQR Hamiltonian with a torque weight of $10^6$
+/// (blocks from $10^{-5}$ to $10^{10}$) with a pole at $\pm117i$ that SciPy's
+/// `solve_continuous_are` does not have. [`eigenvalues`] balances first (tests
+/// `balancing_equalizes_norms_and_keeps_eigenvalues`, `lqr_poles_minimize_the_closed_loop_cost`).
+fn balance(a: &mut [f64], n: usize) {
+    const RADIX: f64 = 2.0;
+    for _sweep in 0..100 {
+        let mut done = true;
+        for i in 0..n {
+            let (mut c, mut r) = (0.0f64, 0.0f64);
+            for j in (0..n).filter(|&j| j != i) {
+                c += a[j * n + i].abs();
+                r += a[i * n + j].abs();
+            }
+            if c == 0.0 || r == 0.0 || !(c + r).is_finite() {
+                continue;
+            }
+            let s = c + r;
+            let mut f = 1.0;
+            let (lo, hi) = (r / RADIX, r * RADIX);
+            while c < lo {
+                f *= RADIX;
+                c *= RADIX * RADIX;
+            }
+            while c > hi {
+                f /= RADIX;
+                c /= RADIX * RADIX;
+            }
+            // c is now f^2 times the column norm: (c + r)/f is the new c + r
+            if (c + r) / f < 0.95 * s {
+                done = false;
+                for j in 0..n {
+                    a[i * n + j] /= f;
+                    a[j * n + i] *= f;
+                }
+            }
+        }
+        if done {
+            break;
+        }
     }
 }
 
@@ -509,6 +564,46 @@ mod tests {
         // 1e-10: both routes are backward stable on a well-conditioned 4x4 problem
         assert!(spectrum_distance(&want, &got) < 1e-10, "{got:?} vs {want:?}");
         assert!(got.iter().all(|q| q.0 < -alpha), "{got:?}");
+    }
+
+    /// Balancing a badly scaled similarity of a known matrix: row and column norms
+    /// end within a factor 2^2 of each other (the radix squared), only powers of two
+    /// are applied (the diagonal is untouched), and the eigenvalues are the original's.
+    #[test]
+    fn balancing_equalizes_norms_and_keeps_eigenvalues() {
+        let a0 = [-1.0, 2.0, 0.5, -2.0, -1.0, 0.3, 0.1, 0.4, -3.0];
+        let d = [1.0, 1e6, 1e-4];
+        let mut a: Vec<f64> = (0..9).map(|ij| a0[ij] * d[ij % 3] / d[ij / 3]).collect();
+        // eigenvalues() balances: the scaled matrix has the original's spectrum
+        // (unbalanced, faer gave -10.6, 7.0, -1.41 here)
+        let scaled = eigenvalues(&a, 3).unwrap();
+        let truth = eigenvalues(&a0, 3).unwrap();
+        // 1e-12: a similarity by powers of two is exact; only the QR iteration's rounding differs
+        assert!(spectrum_distance(&truth, &scaled) < 1e-12, "{scaled:?} vs {truth:?}");
+        // the truth by a second route: each root of det(sI - A0) = s^3 - t s^2 + m s - d
+        let at = |i: usize, j: usize| a0[i * 3 + j];
+        let t = at(0, 0) + at(1, 1) + at(2, 2);
+        let m = at(0, 0) * at(1, 1) - at(0, 1) * at(1, 0) + at(0, 0) * at(2, 2) - at(0, 2) * at(2, 0) + at(1, 1) * at(2, 2)
+            - at(1, 2) * at(2, 1);
+        let det = at(0, 0) * (at(1, 1) * at(2, 2) - at(1, 2) * at(2, 1)) - at(0, 1) * (at(1, 0) * at(2, 2) - at(1, 2) * at(2, 0))
+            + at(0, 2) * (at(1, 0) * at(2, 1) - at(1, 1) * at(2, 0));
+        for &(re, im) in &truth {
+            let mul = |(a, b): (f64, f64), (c, d): (f64, f64)| (a * c - b * d, a * d + b * c);
+            let l = (re, im);
+            let (l2, l3) = (mul(l, l), mul(mul(l, l), l));
+            let p = (l3.0 - t * l2.0 + m * l.0 - det, l3.1 - t * l2.1 + m * l.1);
+            // 1e-12: the polynomial's coefficients are O(10), its roots O(3)
+            assert!(p.0.hypot(p.1) < 1e-12, "{l:?} is no root: {p:?}");
+        }
+        balance(&mut a, 3);
+        for i in 0..3 {
+            assert_eq!(a[i * 3 + i], a0[i * 3 + i]);
+            let c: f64 = (0..3).filter(|&j| j != i).map(|j| a[j * 3 + i].abs()).sum();
+            let r: f64 = (0..3).filter(|&j| j != i).map(|j| a[i * 3 + j].abs()).sum();
+            assert!(c / r < 8.0 && r / c < 8.0, "row {i}: column {c}, row {r}: {a:?}");
+        }
+        let after = eigenvalues(&a, 3).unwrap();
+        assert!(spectrum_distance(&truth, &after) < 1e-12, "{after:?} vs {truth:?}");
     }
 
     #[test]
