@@ -302,8 +302,9 @@ impl LqrProblem {
 /// Reinsch, "Balancing a matrix for calculation of eigenvalues and eigenvectors",
 /// Numer. Math. 13, 1969; LAPACK's `dgebal` without permutations).
 ///
-/// Why by hand: faer 0.24's `eigenvalues` does not balance, and on badly scaled
-/// matrices its result can be far off, not just inaccurate: a 3x3 matrix scaled by
+/// Why by hand: faer 0.24's `eigenvalues` does not balance (LAPACK's `dgeev`
+/// does), and the error of an unbalanced QR iteration, $\varepsilon\lVert A\rVert$ times the
+/// eigenvalues' condition, reaches $O(1)$ on badly scaled matrices: a 3x3 matrix scaled by
 /// $\operatorname{diag}(1, 10^6, 10^{-4})$ came out with eigenvalues $-10.6, 7.0, -1.41$ for
 /// $-3.08, -0.96 \pm 2.00i$, and an LQR Hamiltonian with a torque weight of $10^6$
 /// (blocks from $10^{-5}$ to $10^{10}$) with a pole at $\pm117i$ that SciPy's
