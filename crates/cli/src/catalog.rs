@@ -31,6 +31,7 @@ impl Kind {
 }
 
 /// One documented key of a type's table.
+#[derive(Clone, Copy)]
 pub struct Param {
     pub name: &'static str,
     pub unit: &'static str,
@@ -73,6 +74,31 @@ const DESIGN: Param =
 const ANGLE_SCALE: Param = p("angle_scale", "rad", "design = \"lqr\": an angle (position) of this size costs 1 (default 1)");
 const RATE_SCALE: Param = p("rate_scale", "rad/s", "design = \"lqr\": a rate of this size costs 1 (default 1)");
 const TORQUE_SCALE: Param = p("torque_scale", "N m", "design = \"lqr\": a motor torque of this size costs 1 (default 1)");
+
+/// The gain keys both linearizing controllers share: all poles at one value, given
+/// poles, or one of the two automatic designs with its parameters.
+const LINEARIZING_GAINS: [Param; 8] = [
+    p("lambda", "1/s", "all 4n poles at -lambda (default: the automatic design)"),
+    POLES,
+    DESIGN,
+    DAMPING,
+    MIN_DECAY,
+    ANGLE_SCALE,
+    RATE_SCALE,
+    TORQUE_SCALE,
+];
+
+/// `a` then `b`, as one array of length `N` (= `A + B`, checked at compile time).
+const fn concat<const A: usize, const B: usize, const N: usize>(a: [Param; A], b: [Param; B]) -> [Param; N] {
+    assert!(A + B == N, "concat: N must be A + B");
+    let mut out = [a[0]; N];
+    let mut i = 0;
+    while i < N {
+        out[i] = if i < A { a[i] } else { b[i - A] };
+        i += 1;
+    }
+    out
+}
 
 // the backstepping design from the plant (nrfl_controllers::backstepping::design)
 const OMEGA: Param =
@@ -188,23 +214,18 @@ pub static TYPES: &[TypeDoc] = &[
         name: "flexjoint-linearizing",
         summary: "global nonregular linearizing controller for the n-link flexible-joint robot (partial feedback (20), u2..un by the backward solution (23), v = -Lz)",
         source: "section 3, eq. (20)-(27)",
-        params: &[
-            p("lambda", "1/s", "all 4n poles at -lambda (default: the automatic design)"),
-            POLES,
-            DESIGN,
-            DAMPING,
-            MIN_DECAY,
-            ANGLE_SCALE,
-            RATE_SCALE,
-            TORQUE_SCALE,
-            p(
-                "regulation",
-                "-",
-                "\"step\" (default: v = -Lz) or \"path\": track a planned path of h = q1_1 to rest (opt-in: it peaks higher)",
-            ),
-            p("horizon", "s", "duration of the planned path (regulation = \"path\"); default: least predicted peak torque"),
-            p("torque_budget", "N m", "the planned path's shortest horizon whose linearized torque prediction fits this"),
-        ],
+        params: &concat::<8, 3, 11>(
+            LINEARIZING_GAINS,
+            [
+                p(
+                    "regulation",
+                    "-",
+                    "\"step\" (default: v = -Lz) or \"path\": track a planned path of h = q1_1 to rest (opt-in: it peaks higher)",
+                ),
+                p("horizon", "s", "duration of the planned path (regulation = \"path\"); default: least predicted peak torque"),
+                p("torque_budget", "N m", "the planned path's shortest horizon whose linearized torque prediction fits this"),
+            ],
+        ),
         example: include_str!("../../../scenarios/flexjoint3-linearizing.toml"),
     },
     TypeDoc {
@@ -212,16 +233,7 @@ pub static TYPES: &[TypeDoc] = &[
         name: "cascade-linearizing",
         summary: "Theorem 1 for any cascade (4) in the class (flexjoint, flexjoint2): u2..un solved backwards (9), z (11) and u1 (12) by the Lie engine",
         source: "section 2, Theorem 1, Remark 1, eq. (4)-(12)",
-        params: &[
-            p("lambda", "1/s", "all 4n poles at -lambda (default: the automatic design)"),
-            POLES,
-            DESIGN,
-            DAMPING,
-            MIN_DECAY,
-            ANGLE_SCALE,
-            RATE_SCALE,
-            TORQUE_SCALE,
-        ],
+        params: &LINEARIZING_GAINS,
         example: include_str!("../../../scenarios/flexjoint2-cascade-linearizing.toml"),
     },
     TypeDoc {

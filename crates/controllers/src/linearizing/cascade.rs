@@ -587,6 +587,8 @@ pub struct CascadeLinearizingSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_decay: Option<f64>,
     /// The automatic rule: `"spectrum"` (default) or `"lqr"` ([`super::AutoRule`]).
+    /// (These keys repeat in both linearizing specs, read by `auto_keys_of!`:
+    /// serde's `flatten` does not work with `deny_unknown_fields`.)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub design: Option<super::AutoRule>,
     /// Bryson scales of `design = "lqr"` ([`super::LqrScales`]): position, rate and input units (defaults 1).
@@ -602,14 +604,7 @@ impl CascadeLinearizingSpec {
     fn build_for<P: Seed002Plant>(&self, p: &P) -> Result<(CascadeLinearizing<P>, super::Design), Error> {
         let r = 4 * p.form().n_x();
         let mut c = CascadeLinearizing::new(p.clone(), vec![1.0; r])?;
-        let auto = super::AutoKeys {
-            rule: self.design,
-            damping: self.damping,
-            min_decay: self.min_decay,
-            angle_scale: self.angle_scale,
-            rate_scale: self.rate_scale,
-            torque_scale: self.torque_scale,
-        };
+        let auto = super::auto_keys_of!(self);
         let d = super::design_gains(self.lambda, self.poles.as_deref(), auto, &c.open_loop_jacobian(), r, Some(&|s| c.lqr_problem(s)))?;
         c.gains = d.gains.clone();
         Ok((c, d))

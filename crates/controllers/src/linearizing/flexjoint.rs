@@ -516,6 +516,8 @@ pub struct FlexJointLinearizingSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_decay: Option<f64>,
     /// The automatic rule: `"spectrum"` (default) or `"lqr"` ([`super::AutoRule`]).
+    /// (These keys repeat in both linearizing specs, read by `auto_keys_of!`:
+    /// serde's `flatten` does not work with `deny_unknown_fields`.)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub design: Option<super::AutoRule>,
     /// Bryson scales of `design = "lqr"` ([`super::LqrScales`]): rad, rad/s, N m (defaults 1).
@@ -547,14 +549,7 @@ impl FlexJointLinearizingSpec {
         fj.validate()?;
         let n = fj.n_links();
         let mut c = FlexJointLinearizing::new(fj.clone(), vec![1.0; 4 * n])?;
-        let auto = super::AutoKeys {
-            rule: self.design,
-            damping: self.damping,
-            min_decay: self.min_decay,
-            angle_scale: self.angle_scale,
-            rate_scale: self.rate_scale,
-            torque_scale: self.torque_scale,
-        };
+        let auto = super::auto_keys_of!(self);
         let d = super::design_gains(self.lambda, self.poles.as_deref(), auto, &c.open_loop_jacobian(), 4 * n, Some(&|s| c.lqr_problem(s)))?;
         c.gains = d.gains.clone();
         if let Some(h) = path_design::check_design_keys(false, None, None, self.regulation, self.horizon, self.torque_budget)? {

@@ -101,6 +101,24 @@ pub struct AutoKeys {
     pub torque_scale: Option<f64>,
 }
 
+/// The [`AutoKeys`] of a linearizing spec's fields of the same names (`design`,
+/// `damping`, `min_decay`, `angle_scale`, `rate_scale`, `torque_scale`). The specs
+/// declare the fields themselves: serde's `flatten` does not work with
+/// `deny_unknown_fields`, which the scenario files need.
+macro_rules! auto_keys_of {
+    ($spec:expr) => {
+        $crate::linearizing::AutoKeys {
+            rule: $spec.design,
+            damping: $spec.damping,
+            min_decay: $spec.min_decay,
+            angle_scale: $spec.angle_scale,
+            rate_scale: $spec.rate_scale,
+            torque_scale: $spec.torque_scale,
+        }
+    };
+}
+pub(crate) use auto_keys_of;
+
 impl AutoKeys {
     /// The keys that are set, by their scenario names.
     fn set_keys(&self) -> Vec<&'static str> {
